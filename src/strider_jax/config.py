@@ -1,0 +1,151 @@
+"""Static simulation settings: everything that sets a shape, a loop length or a code path.
+
+A :class:`Config` is hashable and passed to ``jax.jit`` as a static argument; changing it
+recompiles. Swept and differentiated quantities live in :class:`~strider_jax.Design`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["Config", "Contact", "ControlHold", "Precision"]
+
+
+class Contact(enum.Enum):
+    """Touchdown rule.
+
+    LENIENT: paper-compatible; anything the foot does before it first rises above
+        ``arm_height`` is ignored (its dip is reported as ``initial_penetration``).
+    STRICT: any penetration deeper than ``Config.penetration_tol`` before arming is the
+        failure ``immediate_contact``.
+    """
+
+    LENIENT = "lenient"
+    STRICT = "strict"
+
+
+class ControlHold(enum.Enum):
+    """How the controller enters the RK4 step.
+
+    CONTINUOUS: torques evaluated at every RK4 stage (the model's ODE).
+    ZOH: torques computed at the start of each ``dt`` step and held (as MuJoCo ``ctrl``).
+    """
+
+    CONTINUOUS = "continuous"
+    ZOH = "zoh"
+
+
+class Precision(enum.Enum):
+    """Floating-point precision of the whole simulation."""
+
+    F32 = "f32"
+    F64 = "f64"
+
+    @property
+    def dtype(self) -> Any:
+        """The JAX dtype."""
+        return jnp.float32 if self is Precision.F32 else jnp.float64
+
+
+@dataclass(frozen=True)
+class Config:
+    """Static settings of one simulated step.
+
+    Attributes:
+        dt: RK4 step [s], in [1e-5, 0.02].
+        t_max: end of the simulation window [s], > 0.
+        contact: touchdown rule, :class:`Contact`.
+        control_hold: controller timing, :class:`ControlHold`.
+        precision: :class:`Precision` (``f64`` needs ``jax_enable_x64``).
+        block_size: RK4 steps per block; the loop stops after the first block in which
+            every design of a batch has ended.
+        early_exit: stop after the block where all designs ended (``lax.while_loop``,
+            forward only). False runs every block in a ``lax.scan`` (reverse-mode safe).
+        checkpoint: with ``early_exit=False``, rematerialise each block in the backward
+            pass (``jax.checkpoint``): memory per design ~ one state per block.
+        save_trajectory: also return the state at every step (forces ``early_exit=False``).
+        penetration_tol: strict-mode penetration tolerance [m].
+        max_speed: any joint speed above this is ``diverged`` [rad/s].
+        failure_penalty: cost of a failed design [-].
+    """
+
+    dt: float = 1e-3
+    t_max: float = 2.5
+    contact: Contact = Contact.LENIENT
+    control_hold: ControlHold = ControlHold.CONTINUOUS
+    precision: Precision = Precision.F64
+    block_size: int = 50
+    early_exit: bool = True
+    checkpoint: bool = True
+    save_trajectory: bool = False
+    penetration_tol: float = 1e-6
+    max_speed: float = 1e3
+    failure_penalty: float = 100.0
+
+    def __post_init__(self) -> None:
+        for name, enum_type in (("contact", Contact), ("control_hold", ControlHold),
+                                ("precision", Precision)):
+            value = getattr(self, name)
+            if not isinstance(value, enum_type):
+                try:
+                    object.__setattr__(self, name, enum_type(value))
+                except ValueError:
+                    allowed = "|".join(m.value for m in enum_type)
+                    raise ValueError(f"{name} = {value!r} is invalid; allowed: {allowed}") from None
+        _check_range("dt", self.dt, 1e-5, 0.02, "s")
+        _check_range("t_max", self.t_max, 0.0, 60.0, "s", low_open=True)
+        if self.t_max < self.dt:
+            raise ValueError(f"t_max = {self.t_max!r} s is shorter than dt = {self.dt!r} s")
+        if not (isinstance(self.block_size, int) and 1 <= self.block_size <= 10_000):
+            raise ValueError(f"block_size = {self.block_size!r} is invalid; allowed: int in [1, 10000]")
+        _check_range("penetration_tol", self.penetration_tol, 0.0, 1.0, "m")
+        _check_range("max_speed", self.max_speed, 0.0, math.inf, "rad/s", low_open=True)
+        _check_range("failure_penalty", self.failure_penalty, 0.0, 1e12, "-")
+
+    @property
+    def n_steps(self) -> int:
+        """Number of RK4 steps in ``[0, t_max]``."""
+        return max(1, round(self.t_max / self.dt))
+
+    @property
+    def n_blocks(self) -> int:
+        """Number of blocks of ``block_size`` steps covering ``n_steps``."""
+        return -(-self.n_steps // self.block_size)
+
+    @property
+    def dtype(self) -> Any:
+        """Floating dtype of the simulation."""
+        return self.precision.dtype
+
+    def replace(self, **changes: Any) -> Config:
+        """A copy with fields replaced (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def check_runtime(self) -> None:
+        """Raise if the requested precision is unavailable in this process.
+
+        Raises:
+            ValueError: ``precision=f64`` while ``jax_enable_x64`` is off.
+        """
+        if self.precision is Precision.F64 and not jax.config.read("jax_enable_x64"):
+            raise ValueError(
+                "precision = 'f64' needs 64-bit JAX: call "
+                "jax.config.update('jax_enable_x64', True) before any JAX work "
+                "(the strider CLI does this), or use precision='f32'"
+            )
+
+
+def _check_range(name: str, value: Any, low: float, high: float, unit: str,
+                 low_open: bool = False) -> None:
+    ok = isinstance(value, int | float) and math.isfinite(value)
+    ok = ok and (value > low if low_open else value >= low) and value <= high
+    if not ok:
+        lo = "(" if low_open else "["
+        raise ValueError(f"{name} = {value!r} is invalid; allowed range {lo}{low:g}, {high:g}] {unit}")

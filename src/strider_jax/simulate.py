@@ -1,0 +1,83 @@
+"""The public entry point: simulate one step for one design or a batch of designs.
+
+:func:`simulate` validates on the host, casts to the configured precision and calls one
+jitted function (``config`` static), ``vmap``-ped over any leading batch axes.
+:func:`simulate_step` is the pure single-design function for the user's own
+``jit``/``vmap``/``grad``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+
+import jax
+
+from strider_jax.config import Config
+from strider_jax.design import Design, validate_design
+from strider_jax.integrate import Trajectory, integrate
+from strider_jax.metrics import StepResult, step_result
+
+__all__ = ["Solution", "simulate", "simulate_step"]
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class Solution:
+    """What :func:`simulate` returns.
+
+    Attributes:
+        result: the step's outcome and metrics (leading batch axes as the design's).
+        trajectory: every RK4 sample when ``Config.save_trajectory``, else None.
+    """
+
+    result: StepResult
+    trajectory: Trajectory | None
+
+
+def simulate_step(design: Design, config: Config) -> Solution:
+    """Simulate one design (no batch axis); pure and traceable.
+
+    Args:
+        design: a single :class:`Design` in ``config.dtype``.
+        config: static settings.
+
+    Returns:
+        A :class:`Solution` for that design.
+    """
+    start, final, trajectory = integrate(design, config)
+    return Solution(result=step_result(design, start, final, config), trajectory=trajectory)
+
+
+@partial(jax.jit, static_argnames="config")
+def _simulate_jit(design: Design, config: Config) -> Solution:
+    fn = partial(simulate_step, config=config)
+    for _ in design.batch_shape:
+        fn = jax.vmap(fn)
+    return fn(design)
+
+
+def simulate(design: Design, config: Config | None = None) -> Solution:
+    """Simulate one step for a design or a batch of designs.
+
+    Args:
+        design: a :class:`Design`, optionally with leading batch axes ``(B,)``.
+        config: static settings (default :class:`Config`).
+
+    Returns:
+        A :class:`Solution` whose fields carry the design's batch axes.
+
+    Raises:
+        ValueError: an invalid parameter (named), or ``f64`` without ``jax_enable_x64``.
+            Checked before anything compiles; traced designs are not checked.
+
+    Example:
+        >>> import jax; jax.config.update("jax_enable_x64", True)
+        >>> from strider_jax import make_design, simulate
+        >>> sol = simulate(make_design(l3=0.6))
+        >>> float(sol.result.step_time)  # doctest: +SKIP
+    """
+    config = config or Config()
+    config.check_runtime()
+    validate_design(design)
+    return _simulate_jit(design.astype(config.dtype), config)
