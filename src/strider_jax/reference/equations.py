@@ -244,15 +244,14 @@ def dynamics_functions() -> DynamicsFunctions:
     lagrangian = kinetic - potential
 
     momentum = sp.Matrix([sp.diff(lagrangian, ui) for ui in u])
-    mass = momentum.jacobian(uvec).applyfunc(sp.trigsimp)
+    mass = momentum.jacobian(uvec)
     velocity_terms = momentum.jacobian(qvec) * uvec - sp.Matrix([sp.diff(kinetic, qi) for qi in q])
-    velocity_terms = velocity_terms.applyfunc(lambda e: sp.trigsimp(sp.expand(e)))
     gravity = sp.Matrix([sp.diff(potential, qi) for qi in q])
 
     params = (*l, *c, *m, *inertia, g)
     args = (*q, *u, *params)
     dyn = sp.lambdify(args, (mass, velocity_terms, gravity), modules="numpy", cse=True)
-    kin = sp.lambdify(args, sp.trigsimp(kinetic), modules="numpy", cse=True)
+    kin = sp.lambdify(args, kinetic, modules="numpy", cse=True)
     pot = sp.lambdify((*q, *params), potential, modules="numpy", cse=True)
     return DynamicsFunctions(dyn, kin, pot)
 

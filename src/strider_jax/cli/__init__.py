@@ -1,0 +1,69 @@
+"""The ``strider`` command line: a thin shell over the Python API.
+
+Each subcommand lives in its own module exposing ``add_parser(subparsers)`` and
+``run(args) -> int``; heavy imports (JAX model, matplotlib, mujoco) happen inside ``run``.
+Errors in user input print ``strider: error: ...`` and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+__all__ = ["main"]
+
+_COMMANDS = (
+    "simulate",
+    "sweep",
+    "top",
+    "info",
+    "plot",
+    "sensitivity",
+    "report",
+    "refine",
+    "calibrate",
+    "crosscheck",
+    "view3d",
+)
+
+
+def _available_commands() -> list[tuple[str, object]]:
+    modules = []
+    for name in _COMMANDS:
+        try:
+            modules.append((name, importlib.import_module(f"strider_jax.cli.{name}")))
+        except ModuleNotFoundError as err:
+            if err.name != f"strider_jax.cli.{name}":
+                raise
+    return modules
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser with every available subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="strider", description="STriDER single-step design-space explorer (JAX)."
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for _, module in _available_commands():
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``strider`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except ValueError as err:
+        print(f"strider: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("strider: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
