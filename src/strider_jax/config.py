@@ -104,7 +104,9 @@ class Config:
         if self.t_max < self.dt:
             raise ValueError(f"t_max = {self.t_max!r} s is shorter than dt = {self.dt!r} s")
         if not (isinstance(self.block_size, int) and 1 <= self.block_size <= 10_000):
-            raise ValueError(f"block_size = {self.block_size!r} is invalid; allowed: int in [1, 10000]")
+            raise ValueError(
+                f"block_size = {self.block_size!r} is invalid; allowed: int in [1, 10000]"
+            )
         _check_range("penetration_tol", self.penetration_tol, 0.0, 1.0, "m")
         _check_range("max_speed", self.max_speed, 0.0, math.inf, "rad/s", low_open=True)
         _check_range("failure_penalty", self.failure_penalty, 0.0, 1e12, "-")
@@ -148,4 +150,6 @@ def _check_range(name: str, value: Any, low: float, high: float, unit: str,
     ok = ok and (value > low if low_open else value >= low) and value <= high
     if not ok:
         lo = "(" if low_open else "["
-        raise ValueError(f"{name} = {value!r} is invalid; allowed range {lo}{low:g}, {high:g}] {unit}")
+        raise ValueError(
+            f"{name} = {value!r} is invalid; allowed range {lo}{low:g}, {high:g}] {unit}"
+        )

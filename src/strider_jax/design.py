@@ -330,10 +330,7 @@ def validate_design(design: Design) -> None:
         spec = PARAMS[name]
         allow_inf = name.startswith("tau_max")
         bad_nan = np.isnan(value) | (np.isinf(value) & (not allow_inf))
-        if spec.low_open:
-            bad_range = value <= spec.low
-        else:
-            bad_range = value < spec.low
+        bad_range = value <= spec.low if spec.low_open else value < spec.low
         bad_range |= value > spec.high
         bad = bad_nan | bad_range
         if np.any(bad):

@@ -4,7 +4,8 @@ Over a step of length ``h`` from ``(p_0, \\dot p_0)`` to ``(p_1, \\dot p_1)`` a 
 approximated, in the step fraction ``s in [0, 1]``, by
 
 $$p(s) = c_0 + c_1 s + c_2 s^2 + c_3 s^3,\\quad c_0 = p_0,\\ c_1 = h\\dot p_0,$$
-$$c_2 = 3(p_1 - p_0) - h(2\\dot p_0 + \\dot p_1),\\quad c_3 = 2(p_0 - p_1) + h(\\dot p_0 + \\dot p_1),$$
+$$c_2 = 3(p_1 - p_0) - h(2\\dot p_0 + \\dot p_1),$$
+$$c_3 = 2(p_0 - p_1) + h(\\dot p_0 + \\dot p_1),$$
 
 whose local error is O(h^4), matching RK4. Roots are found by a fixed number of Newton
 steps from the linear guess, so the event time is a smooth, differentiable function of
