@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 import sympy as sp
+from sympy.simplify.fu import TR10i
 
 __all__ = [
     "DEFAULT_PARAMS",
@@ -224,23 +225,28 @@ def dynamics_functions() -> DynamicsFunctions:
     inertia = sp.symbols("I1:5", positive=True)
     g = sp.Symbol("g", positive=True)
 
-    theta = [sum(q[: i + 1]) for i in range(4)]
-    omega = [sum(u[: i + 1]) for i in range(4)]
-    axes = [sp.Matrix([sp.sin(th), -sp.cos(th)]) for th in theta]
-    qvec = sp.Matrix(q)
-    uvec = sp.Matrix(u)
-
-    kinetic = sp.Integer(0)
-    potential = sp.Integer(0)
+    # Build T and V with independent absolute angles/rates, collapse sin^2 + cos^2 = 1 and
+    # products into cos(theta_j - theta_k), then substitute the relative coordinates.
+    th = sp.symbols("th1:5")
+    w = sp.symbols("w1:5")
+    axes = [sp.Matrix([sp.sin(a), -sp.cos(a)]) for a in th]
+    pythagoras = {sp.sin(a) ** 2: 1 - sp.cos(a) ** 2 for a in th}
+    kinetic_abs = sp.Integer(0)
+    potential_abs = sp.Integer(0)
     joint = sp.zeros(2, 1)
     for i in range(4):
         cg = joint + c[i] * axes[i]
-        v_cg = cg.jacobian(qvec) * uvec
-        kinetic += sp.Rational(1, 2) * m[i] * (v_cg.T * v_cg)[0, 0]
-        kinetic += sp.Rational(1, 2) * inertia[i] * omega[i] ** 2
-        potential += m[i] * g * cg[1]
+        v_cg = cg.jacobian(sp.Matrix(th)) * sp.Matrix(w)
+        speed2 = TR10i(sp.expand(sp.expand((v_cg.T * v_cg)[0, 0]).subs(pythagoras)))
+        kinetic_abs += sp.Rational(1, 2) * (m[i] * speed2 + inertia[i] * w[i] ** 2)
+        potential_abs += m[i] * g * cg[1]
         joint = joint + l[i] * axes[i]
-    kinetic = sp.expand(kinetic)
+    to_relative = {th[i]: sum(q[: i + 1]) for i in range(4)}
+    to_relative.update({w[i]: sum(u[: i + 1]) for i in range(4)})
+    kinetic = kinetic_abs.subs(to_relative)
+    potential = potential_abs.subs(to_relative)
+    qvec = sp.Matrix(q)
+    uvec = sp.Matrix(u)
     lagrangian = kinetic - potential
 
     momentum = sp.Matrix([sp.diff(lagrangian, ui) for ui in u])
