@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -19,6 +20,7 @@ matplotlib.use("Agg")
 
 import jax
 import numpy as np
+import pandas as pd
 from matplotlib.figure import Figure
 
 from strider_jax.design import Design
@@ -26,7 +28,7 @@ from strider_jax.failure import Failure
 from strider_jax.model import com_position, joint_positions
 from strider_jax.simulate import Solution
 
-__all__ = ["StepFrames", "step_frames", "step_figure", "step_animation"]
+__all__ = ["StepFrames", "step_frames", "step_figure", "step_animation", "trajectory_frame"]
 
 _JOINTS = ("O", "H", "P", "K", "F")
 _LINK_LABELS = (
@@ -253,3 +255,43 @@ def step_animation(design: Design, solution: Solution, path: str | Path,
     anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
     anim.save(path, writer=PillowWriter(fps=fps))
     return path
+
+
+def trajectory_frame(design: Design, solution: Solution,
+                     design_id: Any | None = None) -> pd.DataFrame:
+    """Long-format trajectories of a batch, valid samples only (the sweep's layout).
+
+    Args:
+        design: batched design, fields (B, ...).
+        solution: its solution with a saved trajectory, (B, N) samples.
+        design_id: ids (B,), default ``arange(B)``.
+
+    Returns:
+        Columns ``design_id, t [s], q1..q4 [rad], qd1..qd4 [rad/s], foot_x, foot_y [m]``,
+        with ``foot = sum_i l_i (sin q_i, -cos q_i)``.
+
+    Raises:
+        ValueError: no saved trajectory, or an unbatched design.
+    """
+    traj = solution.trajectory
+    if traj is None:
+        raise ValueError("solution has no trajectory: simulate with "
+                         "Config(save_trajectory=True)")
+    if len(design.batch_shape) != 1:
+        raise ValueError(f"trajectory_frame takes a batch (B,); got {design.batch_shape}")
+    t, q, qd = np.asarray(traj.t), np.asarray(traj.q), np.asarray(traj.qd)
+    valid = np.asarray(traj.valid)
+    n = q.shape[0]
+    ids = np.arange(n) if design_id is None else np.asarray(design_id)
+    lengths = np.asarray(design.length, dtype=float)
+    foot_x = np.einsum("bi,bni->bn", lengths, np.sin(q))
+    foot_y = -np.einsum("bi,bni->bn", lengths, np.cos(q))
+    data = {"design_id": np.broadcast_to(ids[:, None], valid.shape)[valid].astype(np.int64),
+            "t": t[valid]}
+    for i in range(4):
+        data[f"q{i + 1}"] = q[..., i][valid]
+    for i in range(4):
+        data[f"qd{i + 1}"] = qd[..., i][valid]
+    data["foot_x"] = foot_x[valid]
+    data["foot_y"] = foot_y[valid]
+    return pd.DataFrame(data)

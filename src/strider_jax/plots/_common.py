@@ -1,0 +1,152 @@
+"""Shared pieces of the table-based figures: units, axis labels, failure styles, axes.
+
+Host-only (NumPy, pandas, matplotlib); nothing here computes with JAX.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np
+import pandas as pd
+from matplotlib.patches import Patch
+
+from strider_jax.design import PARAM_NAMES, PARAMS
+from strider_jax.failure import Failure
+
+__all__ = [
+    "METRIC_UNITS",
+    "FAILURE_STYLE",
+    "unit_of",
+    "label_of",
+    "check_column",
+    "ok_mask",
+    "failure_codes",
+    "failure_legend",
+    "swept_axes",
+]
+
+METRIC_UNITS: dict[str, str] = {
+    "step_time": "s",
+    "stride": "m",
+    "step_speed": "m/s",
+    "max_clearance": "m",
+    "clearance_peak_time": "s",
+    "impact_vx": "m/s",
+    "impact_vy": "m/s",
+    "cg_height_change": "m",
+    "start_lean_deg": "deg",
+    "end_lean_deg": "deg",
+    "start_spacing": "m",
+    "end_spacing": "m",
+    "start_ratio": "-",
+    "end_ratio": "-",
+    "max_rpm_stance": "RPM",
+    "max_rpm_rotator": "RPM",
+    "max_rpm_flexure": "RPM",
+    "max_rpm_knee": "RPM",
+    "max_torque_rotator": "N m",
+    "max_torque_flexure": "N m",
+    "initial_penetration": "m",
+    "cost": "-",
+    "cost_ratio": "-",
+    "cost_velocity": "-",
+    "cost_cg": "-",
+    "cost_stride": "-",
+}
+"""SI unit of every metric of :data:`strider_jax.METRIC_NAMES` (``-``: dimensionless)."""
+
+FAILURE_STYLE: dict[Failure, dict[str, Any]] = {
+    Failure.INFEASIBLE_START: {"color": "0.55", "hatch": "xx"},
+    Failure.IMMEDIATE_CONTACT: {"color": "0.70", "hatch": "\\\\"},
+    Failure.NO_TOUCHDOWN: {"color": "0.80", "hatch": ".."},
+    Failure.FELL: {"color": "0.45", "hatch": "//"},
+    Failure.LANDED_BEHIND: {"color": "0.90", "hatch": "--"},
+    Failure.DIVERGED: {"color": "0.30", "hatch": "++"},
+}
+"""Grey shade and hatch of each failure code in maps and marker colours in line plots."""
+
+
+def unit_of(name: str) -> str:
+    """The SI unit of a parameter or metric name (``"-"`` for dimensionless)."""
+    if name in PARAMS:
+        return PARAMS[name].unit
+    if name in METRIC_UNITS:
+        return METRIC_UNITS[name]
+    if name == "failed":
+        return "-"
+    raise ValueError(f"unknown parameter or metric {name!r}")
+
+
+def label_of(name: str) -> str:
+    """Axis label ``name [unit]``."""
+    return f"{name} [{unit_of(name)}]"
+
+
+def check_column(frame: pd.DataFrame, name: str, what: str) -> None:
+    """Raise a clear ValueError if ``name`` is not a column of the results table."""
+    if name not in frame.columns:
+        known = [c for c in frame.columns if c not in ("design_id", "failure")]
+        raise ValueError(f"{what} {name!r} is not a column of the results; "
+                         f"known: {', '.join(known)}")
+
+
+def failure_codes(frame: pd.DataFrame) -> np.ndarray:
+    """Integer :class:`Failure` codes of every row, (B,) int."""
+    labels = frame["failure"].astype(str).to_numpy()
+    lookup = {m.label: int(m) for m in Failure}
+    try:
+        return np.array([lookup[s] for s in labels], dtype=np.int64)
+    except KeyError as err:
+        raise ValueError(f"unknown failure label {err.args[0]!r} in the results") from None
+
+
+def ok_mask(frame: pd.DataFrame) -> np.ndarray:
+    """True where the step succeeded (``failure == "ok"``), (B,) bool."""
+    return frame["failure"].astype(str).to_numpy() == Failure.OK.label
+
+
+def failure_legend(codes: Sequence[int]) -> list[Patch]:
+    """Legend patches for the failure codes present (OK excluded)."""
+    patches = []
+    for code in sorted(set(int(c) for c in codes)):
+        f = Failure(code)
+        if f is Failure.OK:
+            continue
+        style = FAILURE_STYLE[f]
+        patches.append(Patch(facecolor=style["color"], hatch=style["hatch"], edgecolor="k",
+                             label=f"failed: {f.label}"))
+    return patches
+
+
+def swept_axes(frame: pd.DataFrame, manifest: Mapping[str, Any] | None = None) -> list[str]:
+    """The swept parameter names: the manifest's ``axes``, else every varying parameter.
+
+    Raises:
+        ValueError: a manifest axis that is not a column of the table.
+    """
+    if manifest is not None and manifest.get("axes"):
+        axes = list(manifest["axes"])
+        for name in axes:
+            check_column(frame, name, "swept axis")
+        return axes
+    varying = [name for name in PARAM_NAMES
+               if name in frame.columns and frame[name].nunique(dropna=True) > 1]
+    return [name for name in varying if not _rod_inertia(frame, name)]
+
+
+def _rod_inertia(frame: pd.DataFrame, name: str) -> bool:
+    """True if column ``I<n>`` only follows the rod formula ``s m_n l_n^2 / 12``."""
+    if not (name.startswith("I") and name[1:].isdigit()):
+        return False
+    n = name[1:]
+    needed = ("inertia_scale", f"m{n}", f"l{n}")
+    if any(c not in frame.columns for c in needed):
+        return False
+    rod = frame["inertia_scale"] * frame[f"m{n}"] * frame[f"l{n}"] ** 2 / 12.0
+    return bool(np.allclose(frame[name].to_numpy(float), rod.to_numpy(float), rtol=1e-6))

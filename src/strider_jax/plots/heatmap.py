@@ -1,0 +1,375 @@
+"""Any metric over any two swept axes of a results table, the other axes reduced.
+
+A results table has one row per design (``design_id``, every parameter, every metric,
+``failure``). For axes ``x`` and ``y`` the rows are grouped into cells: one cell per swept
+value where an axis has at most ``max_levels`` distinct values (a grid axis), otherwise
+``bins`` equal-width bins (a sampled axis). Within each cell the other axes are reduced
+over the successful designs only:
+
+- ``min`` / ``max`` / ``mean`` / ``median``: of the metric over the cell's ok designs;
+- ``best``: the metric of the cell's lowest-cost ok design;
+- ``at:NAME=VALUE[,NAME=VALUE...]``: keep only the rows on that slice (VALUE must be one
+  of NAME's swept values), then ``min`` over whatever axes remain.
+
+A cell without any ok design is *failed*; it shows its most frequent failure code (grey
+shade and hatch, with a legend) instead of a value. The best design (lowest cost among
+the ok designs of the selection) is marked with a star.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.collections import PatchCollection
+from matplotlib.colors import LogNorm, Normalize
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Rectangle
+
+from strider_jax.failure import Failure
+from strider_jax.plots._common import (
+    FAILURE_STYLE,
+    check_column,
+    failure_codes,
+    failure_legend,
+    label_of,
+    ok_mask,
+    swept_axes,
+)
+
+__all__ = [
+    "REDUCERS",
+    "AxisBins",
+    "Best",
+    "Grid",
+    "axis_bins",
+    "select",
+    "reduce_grid",
+    "default_log",
+    "draw_grid",
+    "heatmap_figure",
+]
+
+REDUCERS: tuple[str, ...] = ("min", "max", "mean", "median", "best")
+"""Reductions over the non-plotted axes (besides ``at:NAME=VALUE``)."""
+
+
+@dataclass(frozen=True)
+class AxisBins:
+    """How one axis is divided into cells.
+
+    Attributes:
+        name: parameter name.
+        centers: cell centres, (n,) [unit of the parameter].
+        edges: cell edges, (n + 1,).
+        levels: True if each cell is one swept value (grid axis), False for bins.
+    """
+
+    name: str
+    centers: np.ndarray
+    edges: np.ndarray
+    levels: bool
+
+    def index(self, values: np.ndarray) -> np.ndarray:
+        """Cell index of each value, (B,) int."""
+        values = np.asarray(values, dtype=float)
+        if self.levels:
+            return np.clip(np.searchsorted(self.centers, values), 0, len(self.centers) - 1)
+        idx = np.searchsorted(self.edges, values, side="right") - 1
+        return np.clip(idx, 0, len(self.centers) - 1)
+
+
+def _edges_from_centers(c: np.ndarray) -> np.ndarray:
+    if len(c) == 1:
+        half = 0.05 * abs(c[0]) if c[0] != 0 else 0.5
+        return np.array([c[0] - half, c[0] + half])
+    mid = 0.5 * (c[1:] + c[:-1])
+    return np.concatenate([[c[0] - (mid[0] - c[0])], mid, [c[-1] + (c[-1] - mid[-1])]])
+
+
+def axis_bins(values: np.ndarray, name: str, max_levels: int = 50, bins: int = 20) -> AxisBins:
+    """Cells of one axis: its distinct values if at most ``max_levels``, else ``bins`` bins."""
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        raise ValueError(f"axis {name!r} has no finite values")
+    unique = np.unique(values)
+    if len(unique) <= max_levels:
+        return AxisBins(name, unique, _edges_from_centers(unique), True)
+    edges = np.linspace(unique[0], unique[-1], bins + 1)
+    return AxisBins(name, 0.5 * (edges[1:] + edges[:-1]), edges, False)
+
+
+def _parse_slices(reduce: str, frame: pd.DataFrame,
+                  plotted: Sequence[str]) -> dict[str, float]:
+    body = reduce[len("at:"):]
+    slices: dict[str, float] = {}
+    for item in body.split(","):
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise ValueError(f"reduce {reduce!r}: expected at:NAME=VALUE[,NAME=VALUE...]")
+        check_column(frame, name, "slice parameter")
+        if name in plotted:
+            raise ValueError(f"reduce {reduce!r}: {name} is a plotted axis and cannot be sliced")
+        try:
+            slices[name] = float(text)
+        except ValueError:
+            raise ValueError(f"reduce {reduce!r}: {name} = {text!r} is not a number") from None
+    return slices
+
+
+def select(frame: pd.DataFrame, reduce: str, plotted: Sequence[str]) -> tuple[pd.DataFrame, str]:
+    """Apply an ``at:`` slice (if any) and return the rows and the in-cell reducer.
+
+    Raises:
+        ValueError: an unknown reducer, a malformed slice, or a slice value that is not
+            one of the parameter's swept values (the message lists them).
+    """
+    if not reduce.startswith("at:"):
+        if reduce not in REDUCERS:
+            raise ValueError(f"reduce = {reduce!r} is invalid; allowed: "
+                             f"{'|'.join(REDUCERS)}|at:NAME=VALUE")
+        return frame, reduce
+    rows = frame
+    for name, value in _parse_slices(reduce, frame, plotted).items():
+        levels = np.unique(rows[name].to_numpy(dtype=float))
+        nearest = levels[np.argmin(np.abs(levels - value))]
+        if not np.isclose(nearest, value, rtol=1e-6, atol=1e-12):
+            shown = ", ".join(f"{v:g}" for v in levels[:20]) + (" ..." if len(levels) > 20 else "")
+            raise ValueError(f"{name} = {value:g} is not a swept value; swept values: {shown}")
+        rows = rows[rows[name].to_numpy(dtype=float) == nearest]
+    return rows, "min"
+
+
+@dataclass(frozen=True)
+class Best:
+    """The lowest-cost successful design of a selection.
+
+    Attributes:
+        design_id: its id.
+        x: its x-axis value.
+        y: its y-axis value (None for a 1-D reduction).
+        value: its metric value.
+        cost: its cost [-].
+    """
+
+    design_id: int
+    x: float
+    y: float | None
+    value: float
+    cost: float
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A metric reduced onto the cells of one or two axes.
+
+    Attributes:
+        metric: the metric name.
+        reduce: the reduction as requested.
+        x: cells of the horizontal axis.
+        y: cells of the vertical axis, or None for a 1-D reduction.
+        value: reduced metric over the ok designs of each cell, (ny, nx) or (nx,);
+            NaN where the cell has no ok design.
+        failure: most frequent failure code of each cell without ok designs, 0 elsewhere
+            and where the cell is empty, same shape, int.
+        n_ok: ok designs per cell, same shape, int.
+        n_total: designs per cell, same shape, int.
+        best: the lowest-cost ok design of the selection, or None if none succeeded.
+    """
+
+    metric: str
+    reduce: str
+    x: AxisBins
+    y: AxisBins | None
+    value: np.ndarray
+    failure: np.ndarray
+    n_ok: np.ndarray
+    n_total: np.ndarray
+    best: Best | None
+
+    @property
+    def failed(self) -> np.ndarray:
+        """Cells holding designs, none of them ok, same shape as ``value``, bool."""
+        return (self.n_total > 0) & (self.n_ok == 0)
+
+
+def reduce_grid(frame: pd.DataFrame, x: str, y: str | None, metric: str = "cost",
+                reduce: str = "min", max_levels: int = 50, bins: int = 20) -> Grid:
+    """Reduce ``metric`` onto the cells of axes ``x`` (and ``y``); see the module doc.
+
+    Args:
+        frame: results table (one row per design).
+        x: horizontal-axis parameter.
+        y: vertical-axis parameter, or None for a profile along ``x``.
+        metric: metric (or any numeric column) to show.
+        reduce: one of :data:`REDUCERS` or ``at:NAME=VALUE[,...]``.
+        max_levels: an axis with at most this many distinct values is a grid axis.
+        bins: number of bins of a sampled axis.
+
+    Returns:
+        The :class:`Grid`.
+
+    Raises:
+        ValueError: an unknown column, ``x == y``, a bad reduction, or no rows selected.
+    """
+    for name, what in ((x, "x axis"), (metric, "metric")) + (((y, "y axis"),) if y else ()):
+        check_column(frame, name, what)
+    if y == x:
+        raise ValueError(f"x and y are both {x!r}; pick two different axes")
+    plotted = [x] if y is None else [x, y]
+    rows, how = select(frame, reduce, plotted)
+    if len(rows) == 0:
+        raise ValueError(f"reduce {reduce!r} selects no designs")
+    xb = axis_bins(frame[x].to_numpy(), x, max_levels, bins)
+    yb = axis_bins(frame[y].to_numpy(), y, max_levels, bins) if y else None
+    shape = (len(xb.centers),) if yb is None else (len(yb.centers), len(xb.centers))
+    ix = xb.index(rows[x].to_numpy())
+    flat = ix if yb is None else yb.index(rows[y].to_numpy()) * shape[1] + ix
+    ok = ok_mask(rows)
+    codes = failure_codes(rows)
+    vals = rows[metric].to_numpy(dtype=float)
+    cost = rows["cost"].to_numpy(dtype=float) if "cost" in rows else vals
+    size = int(np.prod(shape))
+    n_total = np.bincount(flat, minlength=size)
+    n_ok = np.bincount(flat[ok], minlength=size)
+    value = np.full(size, np.nan)
+    cells = pd.DataFrame({"cell": flat[ok], "v": vals[ok], "c": cost[ok]})
+    if len(cells):
+        if how == "best":
+            pick = cells.loc[cells.groupby("cell")["c"].idxmin()]
+            value[pick["cell"].to_numpy()] = pick["v"].to_numpy()
+        else:
+            red = cells.groupby("cell")["v"].agg(how)
+            value[red.index.to_numpy()] = red.to_numpy()
+    failure = np.zeros(size, dtype=np.int64)
+    bad = pd.DataFrame({"cell": flat[~ok], "code": codes[~ok]})
+    if len(bad):
+        counts = bad.groupby(["cell", "code"]).size().reset_index(name="n")
+        counts = counts.sort_values(["cell", "n", "code"], ascending=[True, False, True])
+        mode = counts.drop_duplicates("cell")
+        failure[mode["cell"].to_numpy()] = mode["code"].to_numpy()
+    failure[n_ok > 0] = int(Failure.OK)
+    best = None
+    if ok.any():
+        i = int(np.flatnonzero(ok)[np.argmin(cost[ok])])
+        best = Best(design_id=int(rows["design_id"].iloc[i]) if "design_id" in rows else i,
+                    x=float(rows[x].iloc[i]), y=float(rows[y].iloc[i]) if y else None,
+                    value=float(vals[i]), cost=float(cost[i]))
+    return Grid(metric=metric, reduce=reduce, x=xb, y=yb, value=value.reshape(shape),
+                failure=failure.reshape(shape), n_ok=n_ok.reshape(shape),
+                n_total=n_total.reshape(shape), best=best)
+
+
+def default_log(metric: str, values: np.ndarray) -> bool:
+    """Log colour scale for cost columns whose shown values are all positive."""
+    finite = values[np.isfinite(values)]
+    return metric.startswith("cost") and finite.size > 0 and bool(np.all(finite > 0))
+
+
+def make_norm(values: np.ndarray, log: bool) -> Normalize:
+    """A colour norm spanning the finite values (log or linear)."""
+    finite = values[np.isfinite(values)]
+    if finite.size == 0:
+        return Normalize(0.0, 1.0)
+    lo, hi = float(finite.min()), float(finite.max())
+    if log:
+        lo = float(finite[finite > 0].min())
+        return LogNorm(lo, hi if hi > lo else lo * 10.0)
+    return Normalize(lo, hi if hi > lo else lo + 1.0)
+
+
+def reduce_label(grid: Grid, others: Sequence[str]) -> str:
+    """Short description of the reduction, e.g. ``min over k, c4``."""
+    if grid.reduce.startswith("at:"):
+        sliced = {item.partition("=")[0].strip() for item in grid.reduce[3:].split(",")}
+        others = [o for o in others if o not in sliced]
+        rest = f", min over {', '.join(others)}" if others else ""
+        return f"at {grid.reduce[3:]}{rest}"
+    if not others:
+        return "per cell"
+    return f"{grid.reduce} over {', '.join(others)}"
+
+
+def draw_grid(ax: Axes, grid: Grid, norm: Normalize, cmap: str = "viridis",
+              mark_best: bool = True):
+    """Draw a 2-D grid on ``ax``: values, hatched failed cells, best design.
+
+    Returns:
+        The value mesh (``gid="heatmap-values"``), for a colour bar.
+    """
+    if grid.y is None:
+        raise ValueError("draw_grid needs a two-axis grid")
+    masked = np.ma.masked_invalid(grid.value)
+    mesh = ax.pcolormesh(grid.x.edges, grid.y.edges, masked, cmap=cmap, norm=norm,
+                         shading="flat")
+    mesh.set_gid("heatmap-values")
+    for code in np.unique(grid.failure[grid.failed]):
+        style = FAILURE_STYLE[Failure(int(code))]
+        iy, ix = np.nonzero(grid.failed & (grid.failure == code))
+        xe, ye = grid.x.edges, grid.y.edges
+        rects = [Rectangle((xe[i], ye[j]), xe[i + 1] - xe[i], ye[j + 1] - ye[j])
+                 for j, i in zip(iy, ix, strict=True)]
+        coll = PatchCollection(rects, facecolor=style["color"], edgecolor="0.25",
+                               hatch=style["hatch"], linewidth=0.0)
+        coll.set_gid(f"failed-{Failure(int(code)).label}")
+        ax.add_collection(coll)
+    if mark_best and grid.best is not None:
+        ax.plot([grid.best.x], [grid.best.y], marker="*", ms=14, color="red", mec="white",
+                mew=1.0, ls="none", gid="best-design")
+    ax.set_xlim(grid.x.edges[0], grid.x.edges[-1])
+    ax.set_ylim(grid.y.edges[0], grid.y.edges[-1])
+    return mesh
+
+
+def heatmap_figure(frame: pd.DataFrame, x: str, y: str, metric: str = "cost",
+                   reduce: str = "min", log: bool | None = None,
+                   others: Sequence[str] | None = None, max_levels: int = 50,
+                   bins: int = 20) -> Figure:
+    """A metric over two axes, the others reduced; see the module doc.
+
+    Args:
+        frame: results table.
+        x: horizontal-axis parameter.
+        y: vertical-axis parameter.
+        metric: the metric shown in colour.
+        reduce: one of :data:`REDUCERS` or ``at:NAME=VALUE[,...]``.
+        log: log colour scale; default: for cost columns with positive values.
+        others: names of the reduced axes, for the title (default: every other
+            varying parameter).
+        max_levels: see :func:`reduce_grid`.
+        bins: see :func:`reduce_grid`.
+
+    Returns:
+        The figure; the value mesh has ``gid="heatmap-values"``, failed cells are
+        ``PatchCollection`` s with ``gid="failed-<label>"``, the star ``gid="best-design"``.
+    """
+    grid = reduce_grid(frame, x, y, metric, reduce, max_levels, bins)
+    others = [o for o in (swept_axes(frame) if others is None else others) if o not in (x, y)]
+    log = default_log(metric, grid.value) if log is None else log
+    norm = make_norm(grid.value, log)
+    fig = Figure(figsize=(7.5, 5.5), layout="constrained")
+    ax = fig.add_subplot()
+    mesh = draw_grid(ax, grid, norm)
+    fig.colorbar(mesh, ax=ax, label=label_of(metric) + (" (log scale)" if log else ""))
+    ax.set_xlabel(label_of(x) + ("" if grid.x.levels else " (binned)"))
+    ax.set_ylabel(label_of(y) + ("" if grid.y.levels else " (binned)"))
+    ax.set_title(f"{metric}, {reduce_label(grid, others)}")
+    handles = failure_legend(grid.failure[grid.failed])
+    if grid.best is not None:
+        b = grid.best
+        handles.append(Line2D([], [], marker="*", ms=12, color="red", ls="none",
+                              label=f"best: {x}={b.x:.4g}, {y}={b.y:.4g}, cost={b.cost:.4g}"))
+    if handles:
+        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.12),
+                  ncol=2, fontsize=8, frameon=False)
+    return fig
