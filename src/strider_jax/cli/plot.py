@@ -1,0 +1,181 @@
+"""``strider plot``: heatmaps, pair plots and one-at-a-time studies of a sweep; one step.
+
+    strider plot heatmap DIR --x l3 --y c4 [--metric cost] [--reduce min|...|at:NAME=VALUE]
+                         --out F.png
+    strider plot pairs DIR [--metric cost] [--reduce min] --out F.png
+    strider plot oat DIR --param l3 [--at NAME=VALUE ...] [--curves 6] --out F.png
+    strider plot step [--set NAME=VALUE ...] [--design F.toml] --out F.png [--gif F.gif]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from strider_jax.cli._common import add_design_arguments, settings_from_args
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers: Any) -> None:
+    """Register ``strider plot`` and its four kinds."""
+    parser = subparsers.add_parser("plot", help="figures of a sweep directory or of one step",
+                                   description=__doc__,
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+    kinds = parser.add_subparsers(dest="kind", required=True, metavar="KIND")
+
+    def common(p: argparse.ArgumentParser, sweep: bool = True) -> None:
+        if sweep:
+            p.add_argument("dir", metavar="DIR", help="sweep results directory")
+        p.add_argument("--out", required=True, metavar="F.png", help="output image file")
+        p.add_argument("--dpi", type=int, default=120, help="resolution (default 120)")
+
+    hm = kinds.add_parser("heatmap", help="a metric over two swept axes")
+    common(hm)
+    hm.add_argument("--x", required=True, help="horizontal-axis parameter")
+    hm.add_argument("--y", required=True, help="vertical-axis parameter")
+    _metric_args(hm)
+    hm.add_argument("--linear", action="store_true", help="linear colour scale for the cost")
+
+    pairs = kinds.add_parser("pairs", help="every pair of swept axes in one corner figure")
+    common(pairs)
+    _metric_args(pairs)
+
+    oat = kinds.add_parser("oat", help="one-at-a-time study of a parameter (paper Figs 8-13)")
+    common(oat)
+    oat.add_argument("--param", required=True, help="the varied parameter")
+    oat.add_argument("--at", action="append", default=[], metavar="NAME=VALUE",
+                     help="value of another swept axis (default: the lowest-cost design's)")
+    oat.add_argument("--curves", type=int, default=6, help="time histories drawn (default 6)")
+
+    step = kinds.add_parser("step", help="stick-figure strobe of one step (paper Fig. 7)")
+    common(step, sweep=False)
+    add_design_arguments(step)
+    step.add_argument("--gif", metavar="F.gif", help="also write an animation")
+    step.add_argument("--interval", type=float, default=0.1, help="strobe spacing [s]")
+    parser.set_defaults(run=run)
+
+
+def _metric_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--metric", default="cost", help="metric shown (default cost)")
+    p.add_argument("--reduce", default="min",
+                   help="reduction of the other axes: min|max|mean|median|best|"
+                        "at:NAME=VALUE[,NAME=VALUE] (default min)")
+
+
+def load_sweep(directory: str) -> tuple[Any, dict[str, Any]]:
+    """The results table and manifest of a sweep directory.
+
+    Raises:
+        ValueError: the directory does not exist or holds no results.
+    """
+    path = Path(directory)
+    if not path.is_dir():
+        raise ValueError(f"sweep directory {directory!r} does not exist")
+    from strider_jax import sweep
+
+    frame = sweep.load(path)
+    if len(frame) == 0:
+        raise ValueError(f"sweep directory {directory!r} holds no results yet")
+    return frame, dict(sweep.load_manifest(path))
+
+
+def load_trajectories(directory: str) -> Any | None:
+    """The stored long-format trajectories of a sweep, or None if it kept none."""
+    from strider_jax import sweep
+
+    try:
+        traj = sweep.load_trajectories(Path(directory))
+    except (FileNotFoundError, ValueError):
+        return None
+    return traj if traj is not None and len(traj) else None
+
+
+def config_from_manifest(manifest: dict[str, Any]) -> Any:
+    """The :class:`~strider_jax.Config` recorded in a manifest (defaults where absent)."""
+    from strider_jax.config import Config
+    from strider_jax.settings import CONFIG_KEYS
+
+    source = manifest.get("config") if isinstance(manifest.get("config"), dict) else manifest
+    return Config(**{k: source[k] for k in CONFIG_KEYS if k in source})
+
+
+def simulate_rows(rows: Any, config: Any) -> Any:
+    """Simulate table rows again with trajectories, in the sweep's long format."""
+    import numpy as np
+
+    from strider_jax.design import PARAM_NAMES, design_from_columns
+    from strider_jax.plots.step import trajectory_frame
+    from strider_jax.simulate import simulate
+
+    cols = {name: rows[name].to_numpy(float) for name in PARAM_NAMES if name in rows}
+    design = design_from_columns(cols, len(rows), dtype=config.dtype)
+    sol = simulate(design, config.replace(save_trajectory=True))
+    return trajectory_frame(design, sol, design_id=np.asarray(rows["design_id"]))
+
+
+def _save(fig: Any, out: str, dpi: int) -> None:
+    path = Path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    print(f"wrote {path}")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Draw the requested figure."""
+    from strider_jax.cli._common import enable_x64
+
+    enable_x64()
+    if args.dpi < 10 or args.dpi > 1200:
+        raise ValueError(f"--dpi = {args.dpi} is invalid; allowed range [10, 1200]")
+    if args.kind == "step":
+        return _run_step(args)
+    frame, manifest = load_sweep(args.dir)
+    from strider_jax.plots._common import swept_axes
+
+    axes = swept_axes(frame, manifest)
+    if args.kind == "heatmap":
+        from strider_jax.plots.heatmap import heatmap_figure
+
+        fig = heatmap_figure(frame, args.x, args.y, args.metric, args.reduce,
+                             log=False if args.linear else None, others=axes)
+    elif args.kind == "pairs":
+        from strider_jax.plots.pairs import pairs_figure
+
+        fig = pairs_figure(frame, axes, args.metric, args.reduce)
+    else:
+        fig = _oat(args, frame, manifest, axes)
+    _save(fig, args.out, args.dpi)
+    return 0
+
+
+def _oat(args: argparse.Namespace, frame: Any, manifest: dict[str, Any], axes: list[str]) -> Any:
+    from strider_jax.plots.oat import curve_ids, oat_figure, oat_rows
+    from strider_jax.settings import parse_assignments
+
+    if args.curves < 0:
+        raise ValueError(f"--curves = {args.curves} is invalid; allowed: >= 0")
+    at = parse_assignments(args.at)
+    rows = oat_rows(frame, args.param, at, axes)
+    traj = load_trajectories(args.dir)
+    if args.curves and not curve_ids(rows, traj, args.curves):
+        ids = curve_ids(rows, rows[["design_id"]], args.curves)
+        picked = rows[rows["design_id"].isin(ids)]
+        print(f"no stored trajectories for this study: simulating {len(picked)} designs again")
+        traj = simulate_rows(picked, config_from_manifest(manifest))
+    return oat_figure(frame, args.param, traj, at, args.curves, axes=axes)
+
+
+def _run_step(args: argparse.Namespace) -> int:
+    from strider_jax.plots.step import step_animation, step_figure
+    from strider_jax.settings import design_and_config
+    from strider_jax.simulate import simulate
+
+    design, config = design_and_config(settings_from_args(args), save_trajectory=True)
+    sol = simulate(design, config)
+    _save(step_figure(design, sol, args.interval), args.out, args.dpi)
+    if args.gif:
+        Path(args.gif).parent.mkdir(parents=True, exist_ok=True)
+        print(f"wrote {step_animation(design, sol, args.gif)}")
+    return 0
