@@ -55,8 +55,8 @@ class State:
         lowest_unarmed: lowest foot height before arming, () [m].
         clearance: highest foot height so far, () [m].
         clearance_time: time of ``clearance``, () [s].
-        peak_speed: max |joint speed| (stance, rotator, flexure, knee), (4,) [rad/s].
-        peak_torque: max |torque| (rotator, flexure), (2,) [N m].
+        peaks: max |value| so far of the stance, rotator, flexure and knee joint speeds
+            [rad/s] and the rotator and flexure torques [N m], (6,).
     """
 
     # evolving state
@@ -72,8 +72,7 @@ class State:
     lowest_unarmed: jax.Array
     clearance: jax.Array
     clearance_time: jax.Array
-    peak_speed: jax.Array
-    peak_torque: jax.Array
+    peaks: jax.Array
 
     @property
     def done(self) -> jax.Array:
@@ -115,11 +114,26 @@ def _foot_height_rate(design: Design, y: jax.Array) -> jax.Array:
     return jnp.stack([pos[1], vy])
 
 
-def _peaks(design: Design, y: jax.Array) -> tuple[jax.Array, jax.Array]:
-    q, qd = y[:4], y[4:]
-    speed = jnp.abs(jnp.concatenate([qd[:1], qd[1:] - qd[:-1]]))
-    tau = joint_torques(design, q, qd)
-    return speed, jnp.abs(jnp.stack([tau.rotator, tau.flexure]))
+def _channels(design: Design, y: jax.Array, f: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Quantities whose peak |value| is reported, and their time derivatives, (6,) each.
+
+    Stance, rotator, flexure and knee joint speeds [rad/s], then the unsaturated rotator
+    and flexure torques [N m] (their peaks are saturated afterwards).
+    """
+    q, qd, qdd = y[:4], y[4:], f[4:]
+    speed = jnp.concatenate([qd[:1], qd[1:] - qd[:-1]])
+    accel = jnp.concatenate([qdd[:1], qdd[1:] - qdd[:-1]])
+    rotator, d_rotator = -design.k * q[3], -design.k * qd[3]
+    flexure = -design.kp * (q[2] - q[1] - design.phi0) - design.kd * speed[2]
+    d_flexure = -design.kp * speed[2] - design.kd * accel[2]
+    values = jnp.concatenate([speed, jnp.stack([rotator, flexure])])
+    rates = jnp.concatenate([accel, jnp.stack([d_rotator, d_flexure])])
+    return values, rates
+
+
+def _saturate(design: Design, peaks: jax.Array) -> jax.Array:
+    limits = jnp.stack([design.tau_max_rotator, design.tau_max_flexure])
+    return jnp.concatenate([peaks[:4], jnp.minimum(peaks[4:], limits)])
 
 
 def initial_state(design: Design, consts: ChainConstants, config: Config) -> State:
@@ -127,14 +141,15 @@ def initial_state(design: Design, consts: ChainConstants, config: Config) -> Sta
     dtype = config.dtype
     pose = start_pose(design)
     y0 = jnp.concatenate([pose.q, jnp.zeros(4, dtype)])
+    f0 = dynamics(design, consts, y0)
     foot = _foot_height_rate(design, y0)
-    speed, torque = _peaks(design, y0)
+    values, _ = _channels(design, y0, f0)
     failure = jnp.where(pose.feasible, RUNNING, int(Failure.INFEASIBLE_START))
     return State(
-        y=y0, f=dynamics(design, consts, y0), t=jnp.zeros((), dtype),
-        step=jnp.zeros((), jnp.int32), foot=foot, armed=jnp.zeros((), bool),
-        failure=failure.astype(jnp.int32), lowest_unarmed=foot[0], clearance=foot[0],
-        clearance_time=jnp.zeros((), dtype), peak_speed=speed, peak_torque=torque,
+        y=y0, f=f0, t=jnp.zeros((), dtype), step=jnp.zeros((), jnp.int32), foot=foot,
+        armed=jnp.zeros((), bool), failure=failure.astype(jnp.int32),
+        lowest_unarmed=foot[0], clearance=foot[0], clearance_time=jnp.zeros((), dtype),
+        peaks=_saturate(design, jnp.abs(values)),
     )
 
 
@@ -165,29 +180,36 @@ def _step(design: Design, consts: ChainConstants, state: State, config: Config) 
               & jnp.all(jnp.abs(y1[4:]) <= config.max_speed))
     y1 = jnp.where(finite, y1, y0)
     f1 = jnp.where(finite, f1, f0)
-    foot1 = _foot_height_rate(design, y1)
-    (p0, v0), (p1, v1) = state.foot, foot1
+    (p0, v0), (p1, v1) = state.foot, _foot_height_rate(design, y1)
+    foot = hermite_coefficients(p0, v0, p1, v1, h)
 
     # touchdown: first downward crossing of y_F = 0 once armed
     crossing = finite & state.armed & (p1 < 0.0)
     s_end = crossing_fraction(p0, v0, p1, v1, h, crossing)
     y_end = jnp.where(crossing, hermite_interpolate(y0, f0, y1, f1, s_end, h), y1)
-    f_end = jnp.where(crossing, dynamics(design, consts, y_end), f1)
-    t_end = state.t + s_end * h
-    foot_end = _foot_height_rate(design, y_end)
+    foot_end = jnp.where(crossing, jnp.stack([hermite_value(foot, s_end), v1]),
+                         jnp.stack([p1, v1]))
 
-    # extrema of the foot height inside the step, by the same cubic
-    c = hermite_coefficients(p0, v0, p1, v1, h)
+    # extrema inside the step (s <= s_end), located on the same cubics
     rising = (v0 > 0.0) & (v1 <= 0.0)
     s_peak = extremum_fraction(p0, v0, p1, v1, h, rising)
-    peak = jnp.where(rising & (s_peak <= s_end), hermite_value(c, s_peak), foot_end[0])
+    in_step = rising & (s_peak <= s_end)
+    peak = jnp.where(in_step, hermite_value(foot, s_peak), foot_end[0])
+    peak_time = state.t + jnp.where(in_step, s_peak, s_end) * h
+    higher = peak > state.clearance
     falling = (v0 < 0.0) & (v1 >= 0.0)
     s_low = extremum_fraction(p0, v0, p1, v1, h, falling)
-    low = jnp.where(falling, hermite_value(c, s_low), p1)
-    peak_time = state.t + jnp.where(rising & (s_peak <= s_end), s_peak, s_end) * h
-    higher = peak > state.clearance
+    low = jnp.where(falling, hermite_value(foot, s_low), p1)
     lowest_unarmed = jnp.where(state.armed, state.lowest_unarmed,
                                jnp.minimum(state.lowest_unarmed, low))
+    c0, r0 = _channels(design, y0, f0)
+    c1, r1 = _channels(design, y1, f1)
+    turning = r0 * r1 < 0.0
+    s_turn = extremum_fraction(c0, r0, c1, r1, h, turning)
+    turn = jnp.where(turning & (s_turn <= s_end),
+                     hermite_value(hermite_coefficients(c0, r0, c1, r1, h), s_turn), 0.0)
+    at_end = hermite_value(hermite_coefficients(c0, r0, c1, r1, h), s_end)
+    peaks = _saturate(design, jnp.maximum(jnp.abs(turn), jnp.abs(at_end)))
 
     # outcome, by priority
     x_foot = foot_position(design, y_end[:4])[0]
@@ -202,15 +224,13 @@ def _step(design: Design, consts: ChainConstants, state: State, config: Config) 
         RUNNING,
     ).astype(jnp.int32)
 
-    speed, torque = _peaks(design, y_end)
     new = State(
-        y=y_end, f=f_end, t=jnp.where(finite, t_end, state.t), step=state.step + 1,
-        foot=foot_end, armed=state.armed | (p1 > design.arm_height), failure=failure,
-        lowest_unarmed=lowest_unarmed,
+        y=y_end, f=f1, t=jnp.where(finite, state.t + s_end * h, state.t),
+        step=state.step + 1, foot=foot_end, armed=state.armed | (p1 > design.arm_height),
+        failure=failure, lowest_unarmed=lowest_unarmed,
         clearance=jnp.where(higher, peak, state.clearance),
         clearance_time=jnp.where(higher, peak_time, state.clearance_time),
-        peak_speed=jnp.maximum(state.peak_speed, speed),
-        peak_torque=jnp.maximum(state.peak_torque, torque),
+        peaks=jnp.maximum(state.peaks, peaks),
     )
     done = state.done
     return jax.tree.map(lambda old, nw: jnp.where(done, old, nw), state, new)

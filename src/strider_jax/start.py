@@ -64,12 +64,13 @@ def start_pose(design: Design) -> StartPose:
         q, _ = _pose(design, lean)
         return com_position(design, q)[0] - design.cg_offset
 
-    lean = jnp.zeros_like(design.cg_offset)
-    for _ in range(_NEWTON_STEPS):
+    def newton(_: int, lean: jax.Array) -> jax.Array:
         r, dr = jax.value_and_grad(residual)(lean)
         ok = jnp.abs(dr) > 1e-12
         step = jnp.where(ok, r / jnp.where(ok, dr, 1.0), 0.0)
-        lean = jnp.clip(lean - step, -1.2, 1.2)
+        return jnp.clip(lean - step, -1.2, 1.2)
+
+    lean = jax.lax.fori_loop(0, _NEWTON_STEPS, newton, jnp.zeros_like(design.cg_offset))
     q, a = _pose(design, lean)
     tol = 1e-4 if lean.dtype == jnp.float32 else 1e-9
     feasible = (a > 1e-6) & (a < 1.0 - 1e-6) & (jnp.abs(residual(lean)) < tol)
