@@ -1,0 +1,90 @@
+"""fp64 agreement of the JAX model with the independent scalar reference.
+
+The reference (``strider_jax.reference``: sympy Lagrangian in relative coordinates, SciPy
+DOP853 at rtol = atol = 1e-10) shares no code with the JAX model; this file checks that, and
+that both give the same failure code and metrics within 1e-4 relative (or 1e-6 absolute)
+for the two issue designs and 40 random designs (at least 20 of them step).
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from strider_jax import METRIC_NAMES, Failure, design_from_columns, simulate
+from strider_jax.design import design_to_columns
+from strider_jax.reference import simulate_reference
+
+REL, ABS = 1e-4, 1e-6
+N_RANDOM = 40
+BOX = {"l3": (0.5, 1.5), "l4": (1.2, 1.5), "c4": (0.05, 0.75), "k": (1.0, 10.0)}
+
+
+def _designs() -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(20261212)
+    cols = {name: rng.uniform(lo, hi, N_RANDOM) for name, (lo, hi) in BOX.items()}
+    fixed = {"l3": [0.5, 0.5], "l4": [1.3, 1.3], "c4": [0.42, 0.42], "k": [5.0, 5.0]}
+    out = {name: np.concatenate([fixed[name], cols[name]]) for name in BOX}
+    out["inertia_scale"] = np.concatenate([[1.0, 3.689], np.ones(N_RANDOM)])
+    out["shank_angle0_deg"] = np.concatenate([[0.0, -4.0], np.zeros(N_RANDOM)])
+    return out
+
+
+@pytest.fixture(scope="module")
+def pair():
+    cols = _designs()
+    n = len(cols["l3"])
+    design = design_from_columns(cols, n)
+    result = simulate(design).result
+    params = design_to_columns(design)
+    refs = []
+    for i in range(n):
+        p = {name: float(params[name][i]) for name in params if not name.startswith("I")}
+        refs.append(simulate_reference(p))
+    return result, refs
+
+
+def test_same_failure_codes(pair):
+    result, refs = pair
+    jax_labels = [Failure(int(f)).label for f in result.failure]
+    assert jax_labels == [r.failure for r in refs]
+    assert jax_labels.count("ok") >= 22  # both issue designs and >= 20 random ones
+
+
+def test_metrics_agree(pair):
+    result, refs = pair
+    worst = {}
+    for i, ref in enumerate(refs):
+        if ref.failure != "ok":
+            continue
+        for name in METRIC_NAMES:
+            a, b = float(getattr(result, name)[i]), ref.metrics[name]
+            assert math.isfinite(b), name
+            err = abs(a - b)
+            assert err <= REL * abs(b) or err <= ABS, (i, name, a, b)
+            worst[name] = max(worst.get(name, 0.0), err / max(abs(b), ABS / REL))
+    assert worst
+
+
+def test_reference_imports_nothing_from_the_jax_model():
+    """Static check: the reference modules import only stdlib, numpy, scipy, sympy and
+    ``strider_jax.reference`` itself."""
+    allowed = {"numpy", "scipy", "sympy", *sys.stdlib_module_names}
+    root = Path(__file__).resolve().parents[1] / "src" / "strider_jax" / "reference"
+    for path in root.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                assert node.level == 0, f"{path.name}: relative import"
+                names = [node.module or ""]
+            for name in names:
+                top = name.split(".")[0]
+                assert name.startswith("strider_jax.reference") or top in allowed, (
+                    f"{path.name} imports {name}")
