@@ -1,0 +1,85 @@
+"""``strider simulate``: one step of one design, as a table, JSON, a figure or a GIF."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from strider_jax.cli._common import add_design_arguments, enable_x64, print_json, settings_from_args
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers: Any) -> None:
+    """Register the ``simulate`` subcommand."""
+    parser = subparsers.add_parser(
+        "simulate", help="simulate one step of one design",
+        description="Simulate one STriDER step (Table 2 defaults unless --set/--design).",
+    )
+    add_design_arguments(parser)
+    parser.add_argument("--engine", choices=("jax", "reference"), default="jax",
+                        help="JAX model (default) or the independent SciPy reference")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--plot", metavar="FILE.png",
+                        help="stick-figure strobe every 0.1 s beside angles and foot height")
+    parser.add_argument("--animate", metavar="FILE.gif", help="GIF animation of the step")
+    parser.set_defaults(run=run)
+
+
+def _jax_run(settings: dict[str, Any], need_trajectory: bool) -> tuple[dict[str, Any], Any]:
+    from strider_jax.failure import Failure
+    from strider_jax.settings import design_and_config
+    from strider_jax.simulate import simulate
+
+    design, config = design_and_config(settings, save_trajectory=need_trajectory)
+    solution = simulate(design, config)
+    values = {name: float(v) for name, v in solution.result.to_dict().items()
+              if name != "failure"}
+    failure = Failure(int(solution.result.failure))
+    values.update(failure=failure.label, message=failure.message, engine="jax",
+                  precision=config.precision.value, dt=config.dt)
+    return values, (design, solution)
+
+
+def _reference_run(settings: dict[str, Any]) -> dict[str, Any]:
+    from strider_jax.reference import simulate_reference
+    from strider_jax.settings import split_settings
+
+    design, config = split_settings(settings)
+    if config.get("precision", "f64") != "f64" or config.get("control_hold") == "zoh":
+        raise ValueError("the reference engine runs in f64 with continuous control only")
+    if "dt" in config:
+        raise ValueError("the reference engine is adaptive (DOP853): dt does not apply")
+    params = {**design, **{k: v for k, v in config.items() if k in ("contact", "t_max")}}
+    ref = simulate_reference(params)
+    values = dict(ref.metrics)
+    values.update(failure=ref.failure, engine="reference", precision="f64")
+    return values
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the subcommand."""
+    enable_x64()
+    settings = settings_from_args(args)
+    wants_figures = bool(args.plot or args.animate)
+    if args.engine == "reference":
+        if wants_figures:
+            raise ValueError("--plot/--animate need --engine jax")
+        values = _reference_run(settings)
+    else:
+        values, (design, solution) = _jax_run(settings, wants_figures)
+        if wants_figures:
+            from strider_jax.plots.step import step_animation, step_figure
+
+            if args.plot:
+                step_figure(design, solution).savefig(args.plot, dpi=120)
+            if args.animate:
+                step_animation(design, solution, args.animate)
+    if args.json:
+        print_json(values)
+    else:
+        width = max(map(len, values))
+        for name, value in values.items():
+            text = f"{value:.6g}" if isinstance(value, float) else str(value)
+            print(f"{name:<{width}}  {text}")
+    return 0

@@ -1,0 +1,38 @@
+"""``strider simulate``: JSON keys, both engines, figures."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from strider_jax.cli import main
+
+KEYS = {"step_time", "stride", "step_speed", "max_clearance", "impact_vx", "impact_vy",
+        "cg_height_change", "start_lean_deg", "start_spacing", "initial_penetration", "cost",
+        "failure"}
+
+
+def _json(argv, capsys):
+    assert main(argv) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_simulate_json_both_engines_agree(capsys):
+    ours = _json(["simulate", "--json", "--set", "c4=0.3"], capsys)
+    ref = _json(["simulate", "--json", "--engine", "reference", "--set", "c4=0.3"], capsys)
+    assert set(ours) >= KEYS and set(ref) >= KEYS
+    assert ours["failure"] == ref["failure"] == "ok"
+    for key in KEYS - {"failure"}:
+        assert ours[key] == pytest.approx(ref[key], rel=1e-4, abs=1e-6), key
+
+
+def test_simulate_design_file_and_figures(tmp_path, capsys):
+    design = tmp_path / "d.toml"
+    design.write_text('l3 = 0.6\ncontact = "lenient"\n')
+    png, gif = tmp_path / "step.png", tmp_path / "step.gif"
+    out = _json(["simulate", "--json", "--design", str(design), "--set", "k=6",
+                 "--plot", str(png), "--animate", str(gif)], capsys)
+    assert out["failure"] in {"ok", "landed_behind", "no_touchdown", "fell"}
+    assert png.stat().st_size > 10_000
+    assert gif.read_bytes()[:3] == b"GIF"

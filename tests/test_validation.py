@@ -1,0 +1,92 @@
+"""Bad input: each gets a clear ValueError naming the field, before anything compiles."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from strider_jax import Config, design_from_columns, make_design
+from strider_jax.cli import main
+from strider_jax.settings import parse_assignments, read_design_file
+
+
+@pytest.mark.parametrize(("overrides", "match"), [
+    ({"l3": 0.0}, r"l3 = 0\.0 .*\(0, inf\]"),
+    ({"l4": -1.0}, r"l4 = -1\.0"),
+    ({"c4": 1.5}, r"c4 = 1\.5 m lies outside its link.*0 <= c4 <= l4"),
+    ({"c2": -0.01}, r"c2 = -0\.01"),
+    ({"m2": 0.0}, r"m2 = 0\.0"),
+    ({"I4": 0.0}, r"I4 = 0\.0 .*inertia must be positive"),
+    ({"inertia_scale": -1.0}, r"inertia_scale"),
+    ({"k": math.nan}, r"k = nan"),
+    ({"kp": math.inf}, r"kp = inf"),
+    ({"kd": -1.0}, r"kd = -1\.0"),
+    ({"shank_angle0_deg": 120.0}, r"shank_angle0_deg = 120\.0 .*\[-90, 90\]"),
+    ({"tau_max_rotator": 0.0}, r"tau_max_rotator"),
+    ({"g": 0.0}, r"g = 0\.0"),
+])
+def test_invalid_design_parameter(overrides, match):
+    with pytest.raises(ValueError, match=match):
+        make_design(**overrides)
+
+
+def test_invalid_batch_names_the_design():
+    design = design_from_columns({"l3": np.array([0.5, 0.6, -0.1])}, 3)
+    from strider_jax import simulate
+
+    with pytest.raises(ValueError, match=r"l3 = -0\.1 \(design 2\)"):
+        simulate(design)
+
+
+def test_unknown_parameter():
+    with pytest.raises(ValueError, match="unknown design parameter 'l5'"):
+        make_design(l5=1.0)
+
+
+@pytest.mark.parametrize(("changes", "match"), [
+    ({"t_max": 0.0}, r"t_max = 0\.0 is invalid; allowed range \(0"),
+    ({"t_max": -1.0}, r"t_max"),
+    ({"dt": 0.5}, r"dt = 0\.5 is invalid; allowed range \[1e-05, 0\.02\] s"),
+    ({"dt": 0.0}, r"dt = 0\.0"),
+    ({"dt": math.nan}, r"dt = nan"),
+    ({"contact": "sticky"}, r"contact = 'sticky' is invalid; allowed: lenient\|strict"),
+    ({"precision": "f16"}, r"precision = 'f16'"),
+])
+def test_invalid_config(changes, match):
+    with pytest.raises(ValueError, match=match):
+        Config(**changes)
+
+
+def test_set_parsing_errors():
+    with pytest.raises(ValueError, match="unknown setting 'foo'"):
+        parse_assignments(["foo=1"])
+    with pytest.raises(ValueError, match="expected NAME=VALUE"):
+        parse_assignments(["l3"])
+    with pytest.raises(ValueError, match="l3 = 'abc' is not a number"):
+        parse_assignments(["l3=abc"])
+    with pytest.raises(ValueError, match="NaN is not allowed"):
+        parse_assignments(["l3=nan"])
+    assert parse_assignments(["l3=0.6", "contact=strict"]) == {"l3": 0.6, "contact": "strict"}
+
+
+def test_design_file_errors(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        read_design_file(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("l3 = 0.6\nbogus = 1\n")
+    with pytest.raises(ValueError, match="unknown setting 'bogus'"):
+        read_design_file(bad)
+
+
+@pytest.mark.parametrize(("argv", "match"), [
+    (["simulate", "--set", "l9=1"], "unknown setting 'l9'"),
+    (["simulate", "--set", "c4=2"], "c4 = 2 m lies outside its link"),
+    (["simulate", "--set", "dt=1"], "dt = 1.0 is invalid"),
+])
+def test_cli_errors_are_clear(argv, match, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("strider: error: ")
+    assert match in err
