@@ -102,17 +102,26 @@ def config_from_manifest(manifest: dict[str, Any]) -> Any:
 
 
 def simulate_rows(rows: Any, config: Any) -> Any:
-    """Simulate table rows again with trajectories, in the sweep's long format."""
+    """Simulate table rows again with trajectories, in the sweep's long format.
+
+    The batch is padded (repeating the last row) to the next power of two, so a few
+    batch shapes cover every call and the compiled function is reused.
+    """
+    import jax
     import numpy as np
 
     from strider_jax.design import PARAM_NAMES, design_from_columns
     from strider_jax.plots.step import trajectory_frame
     from strider_jax.simulate import simulate
 
+    n = len(rows)
+    size = 1 << max(n - 1, 0).bit_length()
     cols = {name: rows[name].to_numpy(float) for name in PARAM_NAMES if name in rows}
-    design = design_from_columns(cols, len(rows), dtype=config.dtype)
+    cols = {k: np.concatenate([v, np.repeat(v[-1:], size - n)]) for k, v in cols.items()}
+    design = design_from_columns(cols, size, dtype=config.dtype)
     sol = simulate(design, config.replace(save_trajectory=True))
-    return trajectory_frame(design, sol, design_id=np.asarray(rows["design_id"]))
+    head = jax.tree.map(lambda x: x[:n], (design, sol))
+    return trajectory_frame(*head, design_id=np.asarray(rows["design_id"]))
 
 
 def _save(fig: Any, out: str, dpi: int) -> None:

@@ -220,13 +220,19 @@ def reduce_grid(frame: pd.DataFrame, x: str, y: str | None, metric: str = "cost"
         The :class:`Grid`.
 
     Raises:
-        ValueError: an unknown column, ``x == y``, a bad reduction, or no rows selected.
+        ValueError: an unknown column, ``x == y``, an axis with a single value, a bad
+            reduction, or no rows selected.
     """
     for name, what in ((x, "x axis"), (metric, "metric")) + (((y, "y axis"),) if y else ()):
         check_column(frame, name, what)
     if y == x:
         raise ValueError(f"x and y are both {x!r}; pick two different axes")
     plotted = [x] if y is None else [x, y]
+    for name in plotted:
+        levels = frame[name].nunique(dropna=True)
+        if levels < 2:
+            raise ValueError(f"axis {name!r} is not swept: every design has {name} = "
+                             f"{frame[name].iloc[0]:g}")
     rows, how = select(frame, reduce, plotted)
     if len(rows) == 0:
         raise ValueError(f"reduce {reduce!r} selects no designs")

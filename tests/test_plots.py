@@ -1,0 +1,293 @@
+"""Figures: files are written and the plotted data equal the results tables (not pixels)."""
+
+from __future__ import annotations
+
+import itertools
+
+import matplotlib
+import numpy as np
+import pandas as pd
+import pytest
+from matplotlib.collections import PatchCollection, QuadMesh
+
+from strider_jax import Config, design_from_columns, make_design, simulate
+from strider_jax.model import joint_positions
+from strider_jax.plots._common import METRIC_UNITS, swept_axes
+from strider_jax.plots.heatmap import heatmap_figure, reduce_grid
+from strider_jax.plots.oat import foot_vertical_velocity, oat_figure, oat_rows
+from strider_jax.plots.pairs import pairs_figure
+from strider_jax.plots.step import step_animation, step_figure, step_frames, trajectory_frame
+from strider_jax.table import results_frame
+
+L3 = (0.5, 1.0, 1.5)
+L4 = (1.1, 1.3, 1.5)
+C4 = (0.05, 0.42)
+# Every step of these tests ends before 1 s; the scan path runs all of t_max.
+TRAJ_CONFIG = Config(save_trajectory=True, t_max=1.0)
+
+
+@pytest.fixture(scope="module")
+def grid_frame() -> pd.DataFrame:
+    """A 3 x 3 x 2 grid over (l3, l4, c4) run through the engine, with failures."""
+    g = np.array(list(itertools.product(L3, L4, C4))).T
+    design = design_from_columns({"l3": g[0], "l4": g[1], "c4": g[2]}, g.shape[1])
+    frame = results_frame(design, simulate(design).result)
+    assert (frame["failure"] != "ok").any() and (frame["failure"] == "ok").any()
+    return frame
+
+
+@pytest.fixture(scope="module")
+def oat_study() -> tuple[pd.DataFrame, pd.DataFrame]:
+    """One-at-a-time study of l4 with trajectories (failures below 1.2 m)."""
+    values = np.array([1.0, 1.2, 1.3, 1.5])
+    design = design_from_columns({"l4": values}, len(values))
+    sol = simulate(design, TRAJ_CONFIG)
+    return results_frame(design, sol.result), trajectory_frame(design, sol)
+
+
+@pytest.fixture(scope="module")
+def one_step():
+    design = make_design()
+    return design, simulate(design, TRAJ_CONFIG)
+
+
+def _mesh(ax) -> QuadMesh:
+    meshes = [c for c in ax.collections if c.get_gid() == "heatmap-values"]
+    assert len(meshes) == 1
+    return meshes[0]
+
+
+def test_metric_units_cover_every_metric():
+    from strider_jax.metrics import METRIC_NAMES
+
+    assert set(METRIC_UNITS) == set(METRIC_NAMES)
+
+
+def test_swept_axes_ignores_rod_inertias(grid_frame):
+    assert swept_axes(grid_frame) == ["l3", "l4", "c4"]
+    assert swept_axes(grid_frame, {"axes": ["c4", "l3"]}) == ["c4", "l3"]
+    with pytest.raises(ValueError, match="swept axis 'zz'"):
+        swept_axes(grid_frame, {"axes": ["zz"]})
+
+
+def test_heatmap_min_equals_table(grid_frame, tmp_path):
+    fig = heatmap_figure(grid_frame, "l3", "l4", metric="cost")
+    out = tmp_path / "hm.png"
+    fig.savefig(out)
+    assert out.stat().st_size > 1000
+    shown = _mesh(fig.axes[0]).get_array().reshape(len(L4), len(L3))
+    ok = grid_frame[grid_frame["failure"] == "ok"]
+    expect = ok.groupby(["l4", "l3"])["cost"].min().unstack("l3")
+    expect = expect.reindex(index=list(L4), columns=list(L3)).to_numpy()
+    np.testing.assert_array_equal(np.ma.filled(shown, np.nan), expect)
+    assert isinstance(fig.axes[0].collections[0].norm, matplotlib.colors.LogNorm)
+    # Failed cells: exactly the (l3, l4) cells without any ok design, hatched.
+    all_failed = grid_frame.groupby(["l4", "l3"])["failure"].apply(lambda s: (s != "ok").all())
+    n_failed_cells = int(all_failed.sum())
+    assert n_failed_cells > 0
+    patches = [c for c in fig.axes[0].collections if isinstance(c, PatchCollection)]
+    assert sum(len(c.get_paths()) for c in patches) == n_failed_cells
+    assert all(c.get_hatch() for c in patches)
+    # The star sits on the lowest-cost ok design.
+    best = ok.loc[ok["cost"].idxmin()]
+    (star,) = [ln for ln in fig.axes[0].lines if ln.get_gid() == "best-design"]
+    assert star.get_xdata()[0] == best["l3"] and star.get_ydata()[0] == best["l4"]
+    assert fig.axes[1].get_ylabel().startswith("cost [-]")
+    assert fig.axes[0].get_xlabel() == "l3 [m]"
+
+
+def test_heatmap_slice_mean_and_best(grid_frame):
+    g = reduce_grid(grid_frame, "l3", "c4", "max_clearance", "at:l4=1.3")
+    rows = grid_frame[(grid_frame["l4"] == 1.3) & (grid_frame["failure"] == "ok")]
+    for (l3, c4), v in rows.set_index(["l3", "c4"])["max_clearance"].items():
+        assert g.value[C4.index(c4), L3.index(l3)] == v
+    assert np.isnan(g.value).sum() == 6 - len(rows)
+    mean = reduce_grid(grid_frame, "l3", "l4", "step_time", "mean")
+    ok = grid_frame[grid_frame["failure"] == "ok"]
+    exp = ok.groupby(["l4", "l3"])["step_time"].mean()
+    for (l4, l3), v in exp.items():
+        assert mean.value[L4.index(l4), L3.index(l3)] == pytest.approx(v, rel=1e-12)
+    best = reduce_grid(grid_frame, "l3", "l4", "stride", "best")
+    for (l4, l3), cell in ok.groupby(["l4", "l3"]):
+        assert best.value[L4.index(l4), L3.index(l3)] == cell.loc[cell["cost"].idxmin(), "stride"]
+    assert best.best.cost == ok["cost"].min()
+
+
+def test_heatmap_failure_codes_are_the_modes(grid_frame):
+    g = reduce_grid(grid_frame, "l3", "l4")
+    for (l4, l3), cell in grid_frame.groupby(["l4", "l3"], observed=True):
+        code = g.failure[L4.index(l4), L3.index(l3)]
+        if (cell["failure"] == "ok").any():
+            assert code == 0
+        else:
+            labels = cell["failure"].astype(str).value_counts()
+            from strider_jax import Failure
+
+            assert Failure(int(code)).label in labels[labels == labels.max()].index
+
+
+def test_heatmap_bins_sampled_axes():
+    rng = np.random.default_rng(0)
+    n = 400
+    frame = pd.DataFrame({"design_id": np.arange(n), "l3": rng.uniform(0.5, 1.5, n),
+                          "k": rng.uniform(1, 10, n), "cost": rng.uniform(0.1, 5, n),
+                          "failure": pd.Categorical(["ok"] * n)})
+    g = reduce_grid(frame, "l3", "k", bins=5)
+    assert not g.x.levels and g.value.shape == (5, 5)
+    ix = np.clip(np.searchsorted(g.x.edges, frame["l3"], side="right") - 1, 0, 4)
+    iy = np.clip(np.searchsorted(g.y.edges, frame["k"], side="right") - 1, 0, 4)
+    exp = frame.assign(ix=ix, iy=iy).groupby(["iy", "ix"])["cost"].min()
+    for (j, i), v in exp.items():
+        assert g.value[j, i] == v
+    assert g.n_total.sum() == n
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"reduce": "median_of_medians"}, "reduce = 'median_of_medians' is invalid"),
+    ({"reduce": "at:l4=1.25"}, "l4 = 1.25 is not a swept value"),
+    ({"reduce": "at:l3=0.5"}, "plotted axis"),
+    ({"reduce": "at:l4"}, "expected at:NAME=VALUE"),
+    ({"metric": "speed_of_light"}, "metric 'speed_of_light'"),
+    ({"y": "l3"}, "pick two different axes"),
+])
+def test_heatmap_bad_input(grid_frame, kwargs, match):
+    args = {"x": "l3", "y": "c4", **kwargs}
+    with pytest.raises(ValueError, match=match):
+        heatmap_figure(grid_frame, **args)
+
+
+def test_pairs_panels_equal_heatmaps(grid_frame, tmp_path):
+    fig = pairs_figure(grid_frame, ["l3", "l4", "c4"], metric="cost")
+    fig.savefig(tmp_path / "pairs.png")
+    assert (tmp_path / "pairs.png").stat().st_size > 1000
+    n = 3
+    axes = ["l3", "l4", "c4"]
+    for i, j in itertools.product(range(n), range(n)):
+        ax = fig.axes[i * n + j]
+        if j > i:
+            assert not ax.axison
+        elif i == j:
+            (line,) = [ln for ln in ax.lines if ln.get_gid() == f"profile-{axes[i]}"]
+            ok = grid_frame[grid_frame["failure"] == "ok"]
+            exp = ok.groupby(axes[i])["cost"].min()
+            levels = np.unique(grid_frame[axes[i]])
+            np.testing.assert_array_equal(line.get_xdata(), levels)
+            np.testing.assert_array_equal(line.get_ydata(), exp.reindex(levels).to_numpy())
+        else:
+            shown = np.ma.filled(_mesh(ax).get_array(), np.nan)
+            ref = reduce_grid(grid_frame, axes[j], axes[i], "cost").value
+            np.testing.assert_array_equal(shown.reshape(ref.shape), ref)
+
+
+def test_oat_figure_data(oat_study, tmp_path):
+    frame, traj = oat_study
+    fig = oat_figure(frame, "l4", traj, n_curves=4)
+    fig.savefig(tmp_path / "oat.png")
+    assert (tmp_path / "oat.png").stat().st_size > 1000
+    ax_y, ax_v = fig.axes[0], fig.axes[1]
+    assert ax_y.get_ylabel() == "foot height y_F [m]"
+    for did in frame["design_id"]:
+        part = traj[traj["design_id"] == did]
+        (cy,) = [ln for ln in ax_y.lines if ln.get_gid() == f"clearance-{did}"]
+        np.testing.assert_array_equal(cy.get_xdata(), part["t"].to_numpy())
+        np.testing.assert_array_equal(cy.get_ydata(), part["foot_y"].to_numpy())
+        (cv,) = [ln for ln in ax_v.lines if ln.get_gid() == f"velocity-{did}"]
+        lengths = frame.loc[frame["design_id"] == did, ["l1", "l2", "l3", "l4"]].to_numpy()[0]
+        np.testing.assert_allclose(cv.get_ydata(), foot_vertical_velocity(part, lengths))
+    # end-of-step values: the table's, NaN (a break) at failed designs
+    ok = (frame["failure"] == "ok").to_numpy()
+    assert 0 < ok.sum() < len(frame)
+    end_axes = fig.axes[2:6]
+    for ax, metric in zip(end_axes, ("max_clearance", "clearance_peak_time", "impact_vy",
+                                     "step_time"), strict=True):
+        (line,) = [ln for ln in ax.lines if ln.get_gid() == f"end-{metric}"]
+        np.testing.assert_array_equal(line.get_xdata(), frame["l4"].to_numpy())
+        y = np.asarray(line.get_ydata(), float)
+        np.testing.assert_array_equal(y[ok], frame.loc[ok, metric].to_numpy())
+        assert np.isnan(y[~ok]).all()
+        marked = np.concatenate([ln.get_xdata() for ln in ax.lines
+                                 if str(ln.get_gid()).startswith(f"failed-{metric}-")])
+        np.testing.assert_array_equal(np.sort(marked), np.sort(frame.loc[~ok, "l4"]))
+
+
+def test_foot_velocity_matches_finite_difference(oat_study):
+    frame, traj = oat_study
+    did = int(frame.loc[frame["failure"] == "ok", "design_id"].iloc[0])
+    part = traj[traj["design_id"] == did]
+    lengths = frame.loc[frame["design_id"] == did, ["l1", "l2", "l3", "l4"]].to_numpy()[0]
+    v = foot_vertical_velocity(part, lengths)[1:-2]
+    fd = np.gradient(part["foot_y"].to_numpy(), part["t"].to_numpy())[1:-2]
+    np.testing.assert_allclose(v, fd, atol=2e-3)
+
+
+def test_oat_rows_holds_other_axes(grid_frame):
+    rows = oat_rows(grid_frame, "l3", at={"l4": 1.5, "c4": 0.42})
+    assert list(rows["l3"]) == list(L3)
+    assert (rows["l4"] == 1.5).all() and (rows["c4"] == 0.42).all()
+    ok = grid_frame[grid_frame["failure"] == "ok"]
+    best = ok.loc[ok["cost"].idxmin()]
+    rows = oat_rows(grid_frame, "c4")
+    assert (rows["l3"] == best["l3"]).all() and (rows["l4"] == best["l4"]).all()
+    with pytest.raises(ValueError, match="not a swept value"):
+        oat_rows(grid_frame, "l3", at={"l4": 1.2})
+
+
+def test_oat_without_trajectories(grid_frame):
+    fig = oat_figure(grid_frame, "l3")
+    assert any("no trajectories" in t.get_text() for t in fig.axes[0].texts)
+
+
+def test_trajectory_frame_matches_kinematics(oat_study):
+    frame, traj = oat_study
+    row = frame.iloc[-1]
+    part = traj[traj["design_id"] == row["design_id"]]
+    design = make_design(l4=float(row["l4"]))
+    q = part[["q1", "q2", "q3", "q4"]].to_numpy()
+    pts = np.stack([np.asarray(joint_positions(design, qi)) for qi in q[::50]])
+    np.testing.assert_allclose(part[["foot_x", "foot_y"]].to_numpy()[::50], pts[:, 4], atol=1e-12)
+    assert part["t"].iloc[-1] == pytest.approx(row["step_time"], abs=1e-12)
+
+
+def test_step_figure_data(one_step, tmp_path):
+    design, sol = one_step
+    fig = step_figure(design, sol)
+    fig.savefig(tmp_path / "step.png")
+    assert (tmp_path / "step.png").stat().st_size > 1000
+    frames = step_frames(design, sol)
+    strobes = [ln for ln in fig.axes[0].lines if str(ln.get_gid()).startswith("strobe-")]
+    t_end = float(sol.result.step_time)
+    assert len(strobes) == int(np.ceil(t_end / 0.1)) + 1
+    for ln in strobes:
+        i = int(ln.get_gid().split("-")[1])
+        pts = np.asarray(joint_positions(design, sol.trajectory.q[i]))
+        np.testing.assert_allclose(ln.get_xdata(), pts[:, 0], atol=1e-12)
+        np.testing.assert_allclose(ln.get_ydata(), pts[:, 1], atol=1e-12)
+    times = sorted(frames.t[int(ln.get_gid().split("-")[1])] for ln in strobes)
+    np.testing.assert_allclose(times[:-1], np.arange(len(times) - 1) * 0.1, atol=1e-9)
+    assert times[-1] == pytest.approx(t_end, abs=1e-12)
+    (foot,) = [ln for ln in fig.axes[2].lines if ln.get_gid() == "foot-height"]
+    assert np.max(foot.get_ydata()) == pytest.approx(float(sol.result.max_clearance), abs=1e-5)
+    (shank,) = [ln for ln in fig.axes[1].lines if ln.get_gid() == "angle-3"]
+    np.testing.assert_allclose(shank.get_ydata(), np.rad2deg(frames.q[:, 3]))
+    assert fig.axes[0].get_xlabel() == "x [m]" and fig.axes[2].get_ylabel() == "foot height [m]"
+
+
+def test_step_animation_writes_gif(one_step, tmp_path):
+    from PIL import Image
+
+    design, sol = one_step
+    path = step_animation(design, sol, tmp_path / "step.gif", frame_dt=0.05, fps=10)
+    with Image.open(path) as im:
+        assert im.n_frames == int(np.ceil(float(sol.result.step_time) / 0.05)) + 1
+
+
+def test_step_needs_a_trajectory(one_step):
+    design, sol = one_step
+    from strider_jax import Solution
+
+    with pytest.raises(ValueError, match="save_trajectory=True"):
+        step_figure(design, Solution(result=sol.result, trajectory=None))
+    with pytest.raises(ValueError, match="interval"):
+        step_figure(design, sol, interval=0.0)
+    with pytest.raises(ValueError, match="fps"):
+        step_animation(design, sol, "x.gif", fps=0)
