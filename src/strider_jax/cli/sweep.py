@@ -1,0 +1,65 @@
+"""``strider sweep SPEC.toml --out DIR``: run or resume a design sweep."""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``strider sweep``."""
+    parser = subparsers.add_parser(
+        "sweep", help="run or resume a design sweep from a TOML spec",
+        description="Run the designs of a spec file in chunks on every local device, writing "
+        "one Parquet file per chunk into DIR. Rerunning on an interrupted DIR computes only "
+        "the missing chunks.",
+    )
+    parser.add_argument("spec", metavar="SPEC.toml", help="sweep spec file (see sweeps/)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="results directory")
+    parser.add_argument("--precision", choices=("f32", "f64"),
+                        help="override the spec's precision")
+    parser.add_argument("--chunk", type=int, metavar="N",
+                        help="designs per chunk for a new DIR (default: spec, else automatic)")
+    parser.add_argument("--devices", type=int, metavar="N",
+                        help="use the first N local devices (default: all)")
+    parser.add_argument("--force-new", action="store_true",
+                        help="discard DIR's results if they come from a different spec")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary text")
+    group = parser.add_argument_group(
+        "several processes / hosts",
+        "with --distributed every process runs the same command on a shared DIR and computes "
+        "its share of the missing chunks; SLURM and Open MPI are detected, otherwise give all "
+        "of --coordinator, --num-processes and --process-id",
+    )
+    group.add_argument("--distributed", action="store_true",
+                       help="join a multi-process run (jax.distributed.initialize)")
+    group.add_argument("--coordinator", metavar="HOST:PORT", help="address of process 0")
+    group.add_argument("--num-processes", type=int, metavar="N", help="number of processes")
+    group.add_argument("--process-id", type=int, metavar="I", help="this process's id")
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the sweep; exit 0 when this run finished its share, 130 when interrupted."""
+    from strider_jax.cli._common import enable_x64, print_json
+
+    enable_x64()
+    explicit = (args.coordinator, args.num_processes, args.process_id)
+    if not args.distributed and any(v is not None for v in explicit):
+        raise ValueError("--coordinator, --num-processes and --process-id need --distributed")
+    if args.distributed:
+        from strider_jax.sweep.distributed import initialize
+
+        initialize(args.coordinator, args.num_processes, args.process_id)
+    from strider_jax.sweep import run_sweep
+
+    summary = run_sweep(args.spec, args.out, precision=args.precision, chunk=args.chunk,
+                        devices=args.devices, quiet=args.quiet or args.json,
+                        force_new=args.force_new)
+    if args.json:
+        print_json(summary.to_dict())
+    elif not args.quiet:
+        print(summary.format())
+    return 130 if summary.interrupted else 0

@@ -1,0 +1,713 @@
+"""The sweep engine: one jitted, sharded kernel over fixed-size chunks of designs.
+
+The kernel takes the fixed design (replicated) and a ``(B, K)`` array of swept values
+(sharded along ``B`` over a 1-D mesh of local devices with ``jax.shard_map``), sets the
+``K`` swept parameters per row (``Design.set``) and runs
+:func:`~strider_jax.simulate_step` vmapped over the rows of each device's shard. Each
+device stops its early-exit loop once its own rows are done. The batch size ``B`` is the
+chunk size rounded up to a multiple of the device count and never changes within a
+sweep: short (last, or thinned by invalid designs) chunks are padded with copies of a
+valid row, so the kernel compiles once.
+
+The host loop only generates a chunk's values, dispatches it (asynchronously), and
+collects the previous chunk while this one computes; a writer thread turns collected
+metrics into Parquet files, so neither disk nor value generation stalls the devices.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+import pandas as pd
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from strider_jax.config import Config
+from strider_jax.design import PARAM_NAMES, PARAMS, Design, make_design, validate_design
+from strider_jax.failure import Failure
+from strider_jax.metrics import METRIC_NAMES
+from strider_jax.model import foot_position
+from strider_jax.settings import split_settings
+from strider_jax.simulate import simulate_step
+from strider_jax.sweep import distributed, results
+from strider_jax.sweep.spec import SweepSpec, load_spec
+from strider_jax.sweep.summary import SweepSummary
+
+__all__ = ["Kernel", "run_sweep", "evaluate", "evaluate_iter", "auto_chunk", "select_devices",
+           "invalid_mask"]
+
+_BEST_FILE = "best"
+_LABELS = [m.label for m in Failure]
+# rough device memory per design of the early-exit kernel (state, stages, temporaries) [B]
+_BYTES_PER_DESIGN = 16_384
+_CPU_CHUNK_PER_DEVICE = 512
+_GPU_CHUNK_PER_DEVICE = 2**17
+
+
+def select_devices(devices: int | Sequence[Any] | None = None) -> tuple[Any, ...]:
+    """The local devices to shard over.
+
+    Args:
+        devices: None for every local device, a count N for the first N, or the devices.
+
+    Raises:
+        ValueError: a count outside ``[1, number of local devices]``.
+    """
+    local = jax.local_devices()
+    if devices is None:
+        return tuple(local)
+    if isinstance(devices, int):
+        if not 1 <= devices <= len(local):
+            raise ValueError(f"--devices = {devices} is invalid; this process has "
+                             f"{len(local)} local device(s) ({local[0].platform})")
+        return tuple(local[:devices])
+    return tuple(devices)
+
+
+def auto_chunk(devices: Sequence[Any], config: Config, trajectories: bool = False) -> int:
+    """A chunk size for ``devices``: a multiple of the device count sized from memory.
+
+    CPU: :data:`_CPU_CHUNK_PER_DEVICE` per device. Accelerators: at most a quarter of
+    device memory at :data:`_BYTES_PER_DESIGN` per design, capped at
+    :data:`_GPU_CHUNK_PER_DEVICE`, as a power of two. Kept trajectories cost
+    ``n_samples * 11 * itemsize`` more per design.
+    """
+    n_dev = len(devices)
+    itemsize = np.dtype(config.dtype).itemsize
+    per_design = _BYTES_PER_DESIGN * itemsize // 8
+    if trajectories:
+        per_design += (1 + config.n_blocks * config.block_size) * 11 * itemsize * 3
+    dev = devices[0]
+    if dev.platform == "cpu":
+        budget = 2**30
+        cap = _CPU_CHUNK_PER_DEVICE
+    else:
+        stats = dev.memory_stats() or {}
+        budget = int(stats.get("bytes_limit", 16 * 2**30)) // 4
+        cap = _GPU_CHUNK_PER_DEVICE
+    per_dev = max(1, min(cap, budget // per_design))
+    per_dev = 2 ** int(math.log2(per_dev))
+    return per_dev * n_dev
+
+
+def _one(values: jax.Array, base: Design, names: tuple[str, ...], config: Config,
+         trajectories: bool) -> dict[str, Any]:
+    design = base
+    for j, name in enumerate(names):
+        design = design.set(name, values[j])
+    sol = simulate_step(design, config)
+    out: dict[str, Any] = {"result": sol.result, "inertia": design.link_inertias()}
+    if trajectories:
+        traj = sol.trajectory
+        out.update(t=traj.t, q=traj.q, qd=traj.qd, valid=traj.valid,
+                   foot=jax.vmap(lambda q: foot_position(design, q))(traj.q))
+    return out
+
+
+@functools.cache
+def _kernel_fn(config: Config, names: tuple[str, ...], devices: tuple[Any, ...],
+               trajectories: bool) -> tuple[Callable[..., Any], NamedSharding, NamedSharding]:
+    mesh = Mesh(np.array(devices), ("d",))
+    cfg = config.replace(save_trajectory=True) if trajectories else config
+    one = functools.partial(_one, names=names, config=cfg, trajectories=trajectories)
+
+    def local(base: Design, values: jax.Array) -> dict[str, Any]:
+        return jax.vmap(one, in_axes=(0, None))(values, base)
+
+    mapped = jax.shard_map(local, mesh=mesh, in_specs=(P(), P("d")), out_specs=P("d"),
+                           check_vma=False)
+    return jax.jit(mapped), NamedSharding(mesh, P("d")), NamedSharding(mesh, P())
+
+
+class Kernel:
+    """The compiled sweep step for one Config, swept-name tuple and device set.
+
+    Args:
+        config: static settings (``save_trajectory`` is set from ``trajectories``).
+        names: the swept parameter names, in the column order of ``values``.
+        devices: local devices of the 1-D mesh.
+        batch: rows per call; rounded up to a multiple of ``len(devices)``.
+        trajectories: also return every design's trajectory and foot path.
+    """
+
+    def __init__(self, config: Config, names: Sequence[str], devices: Sequence[Any],
+                 batch: int, trajectories: bool = False) -> None:
+        self.config = config
+        self.names = tuple(names)
+        self.devices = tuple(devices)
+        self.batch = -(-batch // len(self.devices)) * len(self.devices)
+        self.trajectories = trajectories
+        self._fn, self._rows, self._replicated = _kernel_fn(config, self.names, self.devices,
+                                                            trajectories)
+
+    @property
+    def compile_count(self) -> int:
+        """How many times the kernel's jitted function has compiled in this process."""
+        return self._fn._cache_size()
+
+    def put_base(self, base: Design) -> Design:
+        """The fixed design on every device."""
+        return jax.device_put(base.astype(self.config.dtype), self._replicated)
+
+    def __call__(self, base: Design, values: np.ndarray) -> dict[str, Any]:
+        """Dispatch one batch (asynchronous).
+
+        Args:
+            base: the fixed design from :meth:`put_base`.
+            values: swept values, (batch, K) in the config dtype.
+
+        Returns:
+            Device arrays: ``result`` (StepResult of (batch,) fields), ``inertia``
+            (batch, 4) and, with trajectories, ``t``, ``q``, ``qd``, ``valid``, ``foot``.
+        """
+        if values.shape != (self.batch, len(self.names)):
+            raise ValueError(f"values of shape {values.shape}; expected "
+                             f"({self.batch}, {len(self.names)})")
+        return self._fn(base, jax.device_put(values, self._rows))
+
+
+def invalid_mask(columns: Mapping[str, np.ndarray], base: Design
+                 ) -> tuple[np.ndarray, dict[str, int]]:
+    """Which designs break :func:`~strider_jax.validate_design`'s rules, on the host.
+
+    Args:
+        columns: swept values ``{name: (R,)}`` over the valid single design ``base``.
+        base: the fixed design.
+
+    Returns:
+        ``bad`` (R,) bool and the count per violated rule (``"c4 > l4"``, ``"k range"``).
+    """
+    n = len(next(iter(columns.values()))) if columns else 0
+    bad = np.zeros(n, bool)
+    reasons: dict[str, int] = {}
+
+    def note(mask: np.ndarray, rule: str) -> None:
+        nonlocal bad
+        new = mask & ~bad
+        if new.any():
+            reasons[rule] = reasons.get(rule, 0) + int(new.sum())
+        bad |= mask
+
+    for name, col in columns.items():
+        p = PARAMS[name]
+        col = np.asarray(col, dtype=np.float64)
+        finite_ok = np.isfinite(col) | (name.startswith("tau_max") & ~np.isnan(col))
+        low_bad = col <= p.low if p.low_open else col < p.low
+        note(~finite_ok | low_bad | (col > p.high), f"{name} range")
+    for i in range(1, 5):
+        c, length = f"c{i}", f"l{i}"
+        if c in columns or length in columns:
+            cv = np.asarray(columns[c]) if c in columns else float(base.get(c))
+            lv = np.asarray(columns[length]) if length in columns else float(base.get(length))
+            note(np.broadcast_to(cv > lv, (n,)), f"{c} > {length}")
+    return bad, reasons
+
+
+def _values(columns: Mapping[str, np.ndarray], names: Sequence[str], rows: np.ndarray,
+            batch: int, dtype: Any) -> np.ndarray:
+    """The (batch, K) value array of ``rows``, padded with copies of the first row."""
+    out = np.empty((batch, len(names)), dtype=dtype)
+    for j, name in enumerate(names):
+        col = np.asarray(columns[name])[rows]
+        out[:len(rows), j] = col
+        out[len(rows):, j] = col[0] if len(rows) else 0.0
+    return out
+
+
+def _check_designs(values: np.ndarray, names: Sequence[str], base: Design) -> None:
+    """``validate_design`` on the rows (host numpy design; raises naming the parameter)."""
+    if not len(values):
+        return
+    fields = {}
+    for fname in base.__dataclass_fields__:
+        v = np.asarray(getattr(base, fname))
+        fields[fname] = np.broadcast_to(v, (len(values), *v.shape))
+    touched: dict[str, np.ndarray] = {}
+    for j, name in enumerate(names):
+        p = PARAMS[name]
+        arr = touched.setdefault(p.field, fields[p.field].copy())
+        if p.index is None:
+            arr[...] = values[:, j]
+        else:
+            arr[:, p.index] = values[:, j]
+        if p.field == "inertia":
+            given = touched.setdefault("inertia_given", fields["inertia_given"].copy())
+            given[:, p.index] = True
+    validate_design(Design(**{**fields, **touched}))
+
+
+@dataclass
+class _Batch:
+    """One dispatched batch: which ids it holds and its device outputs."""
+
+    index: int
+    start: int
+    stop: int
+    ids: np.ndarray
+    values: np.ndarray
+    invalid: int
+    invalid_by: dict[str, int]
+    out: dict[str, Any] | None
+
+
+class _Pipeline:
+    """Dispatch batches to a :class:`Kernel` and turn collected outputs into tables."""
+
+    def __init__(self, kernel: Kernel, base: Design, invalid: str = "error") -> None:
+        self.kernel = kernel
+        self.base = base
+        self.base_dev = kernel.put_base(base)
+        self.dtype = np.dtype(kernel.config.dtype)
+        self.invalid = invalid
+        self.const = {name: np.asarray(base.astype(kernel.config.dtype).get(name))
+                      for name in PARAM_NAMES}
+
+    def dispatch(self, index: int, start: int, ids: np.ndarray,
+                 columns: Mapping[str, np.ndarray]) -> _Batch:
+        """Check, pad and dispatch the designs ``ids`` with swept values ``columns``."""
+        names = self.kernel.names
+        cols = {n: np.asarray(columns[n]) for n in names}
+        bad, reasons = invalid_mask(cols, self.base)
+        if bad.any() and self.invalid == "error":
+            first = int(np.flatnonzero(bad)[0])
+            rule = next(iter(reasons))
+            detail = ", ".join(f"{n} = {cols[n][first]:g}" for n in names)
+            raise ValueError(f"design {int(ids[first])} is invalid ({rule}): {detail}")
+        rows = np.flatnonzero(~bad)
+        if len(rows) > self.kernel.batch:
+            raise ValueError(f"{len(rows)} designs exceed the kernel batch {self.kernel.batch}")
+        values = _values(cols, names, rows, self.kernel.batch, self.dtype)
+        _check_designs(values[:len(rows)], names, self.base)
+        out = self.kernel(self.base_dev, values) if len(rows) else None
+        stop = start + len(ids)
+        return _Batch(index, start, stop, ids[rows], values[:len(rows)], int(bad.sum()),
+                      reasons, out)
+
+    def collect(self, batch: _Batch) -> dict[str, Any]:
+        """Wait for ``batch`` and copy its outputs to the host (numpy)."""
+        r = len(batch.ids)
+        if batch.out is None:
+            return {"rows": 0}
+        host = jax.device_get(batch.out)
+        res = host["result"]
+        data = {"rows": r, "failure": np.asarray(res.failure)[:r],
+                "metrics": {m: np.asarray(getattr(res, m))[:r] for m in METRIC_NAMES},
+                "inertia": np.asarray(host["inertia"])[:r]}
+        if self.kernel.trajectories:
+            data.update({k: np.asarray(host[k])[:r] for k in ("t", "q", "qd", "valid", "foot")})
+        return data
+
+    def table(self, batch: _Batch, data: dict[str, Any], meta: Mapping[str, Any]) -> Any:
+        """The chunk's Arrow table (and bookkeeping) from collected ``data``."""
+        r = data["rows"]
+        params: dict[str, np.ndarray] = {}
+        names = self.kernel.names
+        for name in PARAM_NAMES:
+            p = PARAMS[name]
+            if name in names:
+                params[name] = batch.values[:, names.index(name)]
+            elif p.field == "inertia":
+                params[name] = data["inertia"][:, p.index] if r else np.empty(0)
+            else:
+                params[name] = np.full(r, self.const[name], dtype=self.dtype)
+        failure = data.get("failure", np.empty(0, np.int32))
+        metrics = data.get("metrics", {m: np.empty(0) for m in METRIC_NAMES})
+        counts = np.bincount(np.asarray(failure, dtype=np.int64), minlength=len(_LABELS))
+        meta = {**meta, "chunk": batch.index, "start": batch.start, "stop": batch.stop,
+                "rows": r, "invalid": batch.invalid, "invalid_by": batch.invalid_by,
+                "failures": {lab: int(c) for lab, c in zip(_LABELS, counts, strict=False)}}
+        return results.chunk_table(batch.ids, params, metrics, failure, meta, self.dtype)
+
+    def trajectory_table(self, batch: _Batch, data: dict[str, Any]) -> Any:
+        """The batch's trajectories (long format)."""
+        return results.trajectory_table(batch.ids, data["t"], data["q"], data["qd"],
+                                        data["foot"], data["valid"], self.dtype)
+
+
+class _Stopper:
+    """Turns SIGINT/SIGTERM into 'stop after the chunks in flight' (twice: abort)."""
+
+    def __init__(self, quiet: bool) -> None:
+        self.event = threading.Event()
+        self.quiet = quiet
+        self._old: dict[int, Any] = {}
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.event.is_set():
+            raise KeyboardInterrupt
+        self.event.set()
+        print("\nstrider: stopping after the chunks in flight (Ctrl-C again to abort now)",
+              file=sys.stderr)
+
+    def __enter__(self) -> _Stopper:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+def _versions() -> dict[str, str]:
+    import platform
+
+    import pyarrow
+
+    import strider_jax
+
+    return {"strider_jax": strider_jax.__version__, "jax": jax.__version__,
+            "jaxlib": getattr(jax.lib, "__version__", jax.__version__),
+            "numpy": np.__version__, "pyarrow": pyarrow.__version__,
+            "python": platform.python_version()}
+
+
+def _prepare(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: int | None,
+             devices: Sequence[Any], info: distributed.ProcessInfo, force_new: bool,
+             quiet: bool) -> tuple[int, int]:
+    """Check or create the results directory (process 0 only); returns (chunk, n_chunks)."""
+    manifest_path = out / results.MANIFEST
+    if manifest_path.is_file():
+        manifest = results.load_manifest(out)
+        if manifest.get("spec_hash") != spec_hash:
+            if not force_new:
+                raise ValueError(
+                    f"{str(out)!r} holds results of a different sweep ({manifest.get('name')!r}, "
+                    f"{manifest.get('precision')}, spec hash {manifest.get('spec_hash', '?')[:12]}"
+                    f" != {spec_hash[:12]}); pass --force-new to discard them, or choose "
+                    f"another --out"
+                )
+            results.wipe(out)
+        else:
+            removed = results.remove_stale_temporaries(out)
+            if chunk is not None and chunk != manifest["chunk"] and not quiet:
+                print(f"strider: resuming with the directory's chunk size {manifest['chunk']} "
+                      f"(--chunk {chunk} ignored)", file=sys.stderr)
+            if removed and not quiet:
+                print(f"strider: removed {removed} unfinished temporary file(s)", file=sys.stderr)
+            return int(manifest["chunk"]), int(manifest["n_chunks"])
+    elif out.exists() and any(out.iterdir()):
+        raise ValueError(f"{str(out)!r} exists and is not a sweep results directory (no "
+                         f"{results.MANIFEST}); choose another --out")
+    chunk = chunk or spec.chunk or auto_chunk(devices, config, spec.trajectories)
+    n_chunks = -(-spec.n_designs // chunk)
+    out.mkdir(parents=True, exist_ok=True)
+    if spec.text:
+        (out / results.SPEC_FILE).write_text(spec.text)
+    manifest = {
+        "format": results.FORMAT, "name": spec.name, "description": spec.description,
+        "source": spec.source, "spec_hash": spec_hash, "axes": list(spec.axis_names),
+        "n_designs": spec.n_designs, "chunk": chunk, "n_chunks": n_chunks,
+        "precision": config.precision.value,
+        "config": {"dt": config.dt, "t_max": config.t_max, "contact": config.contact.value,
+                   "control_hold": config.control_hold.value, "block_size": config.block_size,
+                   "failure_penalty": config.failure_penalty},
+        "invalid": spec.invalid, "trajectories": spec.trajectories, "best": spec.best,
+        "spec": spec.normalized(), "versions": _versions(),
+        "created_on": {**distributed.describe(info, devices), "host": socket.gethostname()},
+        "created": results.now(), "finished": None, "status": "incomplete", "counts": None,
+    }
+    results.write_json(manifest, manifest_path)
+    return chunk, n_chunks
+
+
+def _plan(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: int | None,
+          devices: Sequence[Any], info: distributed.ProcessInfo, force_new: bool,
+          quiet: bool) -> tuple[int, int, list[int]]:
+    """Every process: (chunk, n_chunks, missing chunks) as seen by process 0."""
+    header = np.zeros(3, np.int64)
+    error: Exception | None = None
+    if info.index == 0:
+        try:
+            c, n = _prepare(out, spec, config, spec_hash, chunk, devices, info, force_new, quiet)
+            header[:] = (0, c, n)
+        except ValueError as err:
+            error, header[0] = err, 1
+    header = distributed.broadcast(header, info)
+    if header[0]:
+        raise error or ValueError(f"process 0 refused {str(out)!r}; see its output")
+    c, n = int(header[1]), int(header[2])
+    mask = np.zeros(n, np.int64)
+    if info.index == 0:
+        done = results.done_chunks(out)
+        mask[[i for i in range(n) if i not in done]] = 1
+    mask = distributed.broadcast(mask, info)
+    return c, n, [int(i) for i in np.flatnonzero(mask)]
+
+
+def _best_trajectories(out: Path, spec: SweepSpec, config: Config, base: Design,
+                       devices: Sequence[Any]) -> None:
+    """Re-run the best ``spec.best`` designs keeping trajectories (``trajectories/best``)."""
+    path = results.chunk_path(out, 0, results.TRAJECTORIES).with_name(f"{_BEST_FILE}.parquet")
+    if path.exists() or not spec.best:
+        return
+    top = results.top_designs(out, spec.best, "cost")
+    if top.empty:
+        return
+    names = tuple(spec.axis_names)
+    kernel = Kernel(config, names, devices, len(top), trajectories=True)
+    pipe = _Pipeline(kernel, base, spec.invalid)
+    ids = top["design_id"].to_numpy()
+    order = np.argsort(ids)
+    cols = {n: top[n].to_numpy()[order] for n in names}
+    batch = pipe.dispatch(-1, 0, ids[order], cols)
+    data = pipe.collect(batch)
+    results.write_table(pipe.trajectory_table(batch, data), path)
+
+
+def _finalize(out: Path, spec: SweepSpec, config: Config, base: Design, n_chunks: int,
+              devices: Sequence[Any]) -> bool:
+    """If every chunk is done: best trajectories and the final manifest. Returns done."""
+    if len(results.done_chunks(out)) < n_chunks:
+        return False
+    _best_trajectories(out, spec, config, base, devices)
+    manifest = results.load_manifest(out)
+    if manifest.get("status") != "complete":
+        manifest.update(status="complete", finished=results.now(),
+                        counts=results.failure_counts(out))
+        results.write_json(manifest, out / results.MANIFEST)
+    return True
+
+
+def run_sweep(spec_or_path: SweepSpec | str | Path, out_dir: str | Path, *,
+              precision: str | None = None, chunk: int | None = None,
+              devices: int | Sequence[Any] | None = None, quiet: bool = False,
+              force_new: bool = False, writers: int = 2) -> SweepSummary:
+    """Run (or resume) a sweep into ``out_dir``.
+
+    Only the chunks missing from ``out_dir`` are computed. With several processes
+    (:func:`strider_jax.sweep.distributed.initialize` first) each computes its share.
+
+    Args:
+        spec_or_path: a :class:`SweepSpec` or the path of a spec file.
+        out_dir: the results directory (created if needed).
+        precision: ``"f32"`` or ``"f64"``, overriding the spec.
+        chunk: designs per chunk for a new directory (default: the spec's, else
+            :func:`auto_chunk`); a resumed directory keeps its own.
+        devices: local devices to shard over (None: all; N: the first N).
+        quiet: no progress bar and no messages.
+        force_new: discard the results of a different spec found in ``out_dir``.
+        writers: Parquet writer threads.
+
+    Returns:
+        A :class:`SweepSummary` of the directory and this run.
+
+    Raises:
+        ValueError: an invalid spec, ``f64`` without x64, a bad ``devices`` count, or
+            ``out_dir`` holding another sweep (without ``force_new``) or other files.
+    """
+    spec = spec_or_path if isinstance(spec_or_path, SweepSpec) else load_spec(spec_or_path)
+    config = spec.config(precision)
+    config.check_runtime()
+    if chunk is not None and chunk < 1:
+        raise ValueError(f"--chunk = {chunk} is invalid; allowed: integer >= 1")
+    base = spec.base_design(precision)
+    devs = select_devices(devices)
+    info = distributed.process_info()
+    out = Path(out_dir)
+    spec_hash = spec.hash(precision)
+    chunk_size, n_chunks, missing = _plan(out, spec, config, spec_hash, chunk, devs, info,
+                                          force_new, quiet)
+    mine = distributed.share(missing, info)
+    names = tuple(spec.axis_names)
+    kernel = Kernel(config, names, devs, chunk_size, trajectories=spec.trajectories)
+    pipe = _Pipeline(kernel, base, spec.invalid)
+    space = spec.space
+    meta = {"spec_hash": spec_hash, "precision": config.precision.value}
+    started, t0 = results.now(), time.perf_counter()
+    n_mine = sum(min(chunk_size, spec.n_designs - i * chunk_size) for i in mine)
+    computed_chunks = computed_designs = 0
+    first_chunk_s = None
+
+    from tqdm.auto import tqdm
+
+    label = f"{spec.name} {info.label}".strip()
+    bar = tqdm(total=n_mine, unit="designs", unit_scale=True, desc=label, disable=quiet,
+               dynamic_ncols=True, smoothing=0.1)
+    pending: deque[_Batch] = deque()
+    writes: deque[tuple[Future[None], int]] = deque()
+
+    def write(batch: _Batch, data: dict[str, Any]) -> None:
+        if spec.trajectories and data["rows"]:
+            results.write_table(pipe.trajectory_table(batch, data),
+                                results.chunk_path(out, batch.index, results.TRAJECTORIES))
+        results.write_table(pipe.table(batch, data, meta), results.chunk_path(out, batch.index))
+
+    def drain(limit: int) -> None:
+        nonlocal computed_chunks, computed_designs, first_chunk_s
+        while writes and (len(writes) > limit or writes[0][0].done()):
+            future, n = writes.popleft()
+            future.result()
+            computed_chunks += 1
+            computed_designs += n
+            if first_chunk_s is None:
+                first_chunk_s = time.perf_counter() - t0
+            bar.update(n)
+
+    with _Stopper(quiet) as stopper, ThreadPoolExecutor(max_workers=writers) as pool:
+        try:
+            for index in mine:
+                if stopper.event.is_set():
+                    break
+                start = index * chunk_size
+                stop = min(start + chunk_size, spec.n_designs)
+                ids = np.arange(start, stop, dtype=np.int64)
+                pending.append(pipe.dispatch(index, start, ids, space.columns(start, stop)))
+                while len(pending) > 1:
+                    batch = pending.popleft()
+                    writes.append((pool.submit(write, batch, pipe.collect(batch)),
+                                   batch.stop - batch.start))
+                    drain(2 * writers)
+            while pending:
+                batch = pending.popleft()
+                writes.append((pool.submit(write, batch, pipe.collect(batch)),
+                               batch.stop - batch.start))
+            drain(0)
+        finally:
+            bar.close()
+    elapsed = time.perf_counter() - t0
+    interrupted = stopper.event.is_set() and computed_chunks < len(mine)
+
+    record = {"started": started, "finished": results.now(), "host": socket.gethostname(),
+              "pid": os.getpid(), **distributed.describe(info, devs), "chunk": chunk_size,
+              "chunks_computed": computed_chunks, "designs_computed": computed_designs,
+              "elapsed_s": elapsed, "first_chunk_s": first_chunk_s,
+              "designs_per_s": computed_designs / elapsed if elapsed > 0 else 0.0,
+              "interrupted": interrupted, "compile_count": kernel.compile_count,
+              "precision": config.precision.value}
+    stamp = started.replace(":", "").replace("-", "").replace("+", "_")
+    results.write_json(record, out / results.RUNS /
+                       f"{stamp}-{socket.gethostname()}-{os.getpid()}.json")
+    complete = False if interrupted else _finalize(out, spec, config, base, n_chunks, devs)
+    counts = results.failure_counts(out)
+    best = results.top_designs(out, 5) if counts["rows"] else pd.DataFrame()
+    return SweepSummary(
+        out_dir=str(out), name=spec.name, spec_hash=spec_hash,
+        precision=config.precision.value, axes=names, n_designs=spec.n_designs,
+        chunk=chunk_size, n_chunks=n_chunks, chunks_done=counts["chunks"], rows=counts["rows"],
+        invalid=counts["invalid"], invalid_by=counts["invalid_by"],
+        failures=counts["failures"], computed_chunks=computed_chunks,
+        computed_designs=computed_designs, elapsed_s=elapsed,
+        designs_per_s=record["designs_per_s"], complete=complete,
+        interrupted=interrupted, devices=tuple(str(d) for d in devs),
+        process_index=info.index, process_count=info.count,
+        compile_count=kernel.compile_count, best=best,
+    )
+
+
+def _evaluate_inputs(columns: Mapping[str, Any], base_settings: Mapping[str, Any] | None,
+                     config: Config | None) -> tuple[dict[str, np.ndarray], int, Design, Config]:
+    design_over, config_over = split_settings(dict(base_settings or {}))
+    config = (config or Config()).replace(**config_over)
+    config.check_runtime()
+    cols = {}
+    for name, col in columns.items():
+        if name not in PARAMS:
+            raise ValueError(f"unknown design parameter {name!r}; known: {', '.join(PARAMS)}")
+        if name in design_over:
+            raise ValueError(f"{name!r} is given both as a column and in base_settings")
+        cols[name] = np.atleast_1d(np.asarray(col, dtype=np.float64))
+    if not cols:
+        raise ValueError("evaluate needs at least one column of design values")
+    lengths = {len(c) for c in cols.values()}
+    if len(lengths) != 1:
+        raise ValueError(f"columns have different lengths: "
+                         f"{ {k: len(v) for k, v in cols.items()} }")
+    return cols, lengths.pop(), make_design(design_over, dtype=config.dtype), config
+
+
+def evaluate_iter(columns: Mapping[str, Any], base_settings: Mapping[str, Any] | None = None,
+                  config: Config | None = None, chunk: int | None = None, *,
+                  devices: int | Sequence[Any] | None = None,
+                  design_id: np.ndarray | None = None, invalid: str = "error",
+                  trajectories: bool = False) -> Iterator[tuple[pd.DataFrame, Any]]:
+    """Run arbitrary designs through the sweep kernel, one chunk at a time.
+
+    Yields ``(frame, trajectories)`` per chunk: ``frame`` as :func:`evaluate`'s rows of that
+    chunk; ``trajectories`` the long-format trajectory frame, or None.
+    """
+    cols, n, base, config = _evaluate_inputs(columns, base_settings, config)
+    if invalid not in ("error", "skip"):
+        raise ValueError(f"invalid = {invalid!r} is invalid; allowed: error | skip")
+    ids = np.arange(n, dtype=np.int64) if design_id is None else np.asarray(design_id, np.int64)
+    if ids.shape != (n,):
+        raise ValueError(f"design_id has shape {ids.shape}; expected ({n},)")
+    devs = select_devices(devices)
+    if invalid == "error":
+        bad, reasons = invalid_mask(cols, base)
+        if bad.any():
+            first = int(np.flatnonzero(bad)[0])
+            detail = ", ".join(f"{k} = {v[first]:g}" for k, v in cols.items())
+            raise ValueError(f"design {int(ids[first])} is invalid ({next(iter(reasons))}): "
+                             f"{detail}")
+    chunk = chunk or auto_chunk(devs, config, trajectories)
+    names = tuple(cols)
+    kernel = Kernel(config, names, devs, min(chunk, n), trajectories=trajectories)
+    pipe = _Pipeline(kernel, base, invalid)
+    step = kernel.batch
+    pending: deque[_Batch] = deque()
+
+    def emit(batch: _Batch) -> tuple[pd.DataFrame, Any]:
+        data = pipe.collect(batch)
+        frame = results.table_frame(pipe.table(batch, data, {}), sort=False)
+        traj = None
+        if trajectories and data["rows"]:
+            traj = pipe.trajectory_table(batch, data).to_pandas()
+        return frame, traj
+
+    for k, start in enumerate(range(0, n, step)):
+        stop = min(start + step, n)
+        part = {name: c[start:stop] for name, c in cols.items()}
+        pending.append(pipe.dispatch(k, start, ids[start:stop], part))
+        if len(pending) > 1:
+            yield emit(pending.popleft())
+    while pending:
+        yield emit(pending.popleft())
+
+
+def evaluate(columns: Mapping[str, Any], base_settings: Mapping[str, Any] | None = None,
+             config: Config | None = None, chunk: int | None = None, *,
+             devices: int | Sequence[Any] | None = None, design_id: np.ndarray | None = None,
+             invalid: str = "error") -> pd.DataFrame:
+    """Run an arbitrary set of designs through the sweep kernel, in chunks.
+
+    Args:
+        columns: ``{name: (N,)}`` values of the varied design parameters.
+        base_settings: flat settings of the fixed design (and static settings such as
+            ``dt``, applied to ``config``).
+        config: static settings (default :class:`Config`); its precision is the table's.
+        chunk: designs per kernel call (default :func:`auto_chunk`); the kernel compiles
+            once per (config, column names, devices, chunk).
+        devices: local devices (None: all; N: the first N).
+        design_id: ids of the rows (default ``0..N-1``).
+        invalid: ``"error"`` raises on the first invalid design naming the rule;
+            ``"skip"`` leaves invalid designs out of the table.
+
+    Returns:
+        One row per (valid) design, as :func:`strider_jax.sweep.load`, in input order.
+
+    Raises:
+        ValueError: an unknown parameter, unequal column lengths, an invalid design (with
+            ``invalid="error"``) or ``f64`` without x64.
+    """
+    frames = [f for f, _ in evaluate_iter(columns, base_settings, config, chunk,
+                                          devices=devices, design_id=design_id,
+                                          invalid=invalid)]
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+

@@ -1,0 +1,381 @@
+"""The results directory of a sweep: manifest, per-chunk Parquet files, loading.
+
+Layout of ``DIR``::
+
+    spec.toml                     the spec as given
+    manifest.json                 spec hash, versions, devices, precision, counts, times
+    chunks/chunk-00000000.parquet one file per finished chunk (rows sorted by design_id)
+    trajectories/*.parquet        kept trajectories (long format), if the spec keeps any
+    runs/*.json                   one record per process and run (devices, timing)
+
+Every file is written to a temporary name in its final folder and renamed into place
+(``os.replace``, atomic on POSIX file systems), so a process killed at any moment leaves
+finished chunks intact and at worst a ``.*.parquet.tmp`` file that the next run deletes.
+A chunk file exists exactly when its chunk is done; a chunk's trajectory file is renamed
+into place before its results file.
+
+Chunk files hold ``design_id`` (int64), every parameter of
+:data:`~strider_jax.design.PARAM_NAMES` (inertias resolved), every metric of
+:data:`~strider_jax.metrics.METRIC_NAMES` (float32 for ``f32`` sweeps, float64 for ``f64``)
+and ``failure`` (dictionary-encoded labels). Their Parquet metadata key ``strider`` holds the
+chunk's bookkeeping (id range, row and failure counts, designs left out as invalid).
+
+Host-only code (pyarrow, pandas); nothing here is traced.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import json
+import os
+import re
+import shutil
+import socket
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from strider_jax.design import PARAM_NAMES
+from strider_jax.failure import Failure
+from strider_jax.metrics import METRIC_NAMES
+from strider_jax.table import FAILURE_DTYPE
+
+__all__ = [
+    "FORMAT",
+    "TRAJECTORY_COLUMNS",
+    "load",
+    "load_manifest",
+    "load_trajectories",
+    "top_designs",
+    "failure_counts",
+    "chunk_path",
+    "done_chunks",
+    "chunk_table",
+    "trajectory_table",
+    "table_frame",
+    "write_table",
+    "write_json",
+    "now",
+]
+
+FORMAT = 1
+MANIFEST = "manifest.json"
+SPEC_FILE = "spec.toml"
+CHUNKS = "chunks"
+TRAJECTORIES = "trajectories"
+RUNS = "runs"
+META_KEY = b"strider"
+TRAJECTORY_COLUMNS = ("design_id", "t", "q1", "q2", "q3", "q4", "qd1", "qd2", "qd3", "qd4",
+                      "foot_x", "foot_y")
+_CHUNK_RE = re.compile(r"^chunk-(\d{8})\.parquet$")
+_LABELS = [m.label for m in Failure]
+
+
+def now() -> str:
+    """The current UTC time, ISO 8601 with seconds."""
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+
+
+def chunk_path(out: Path, index: int, folder: str = CHUNKS) -> Path:
+    """``DIR/chunks/chunk-00000012.parquet`` (or under ``folder``)."""
+    return Path(out) / folder / f"chunk-{index:08d}.parquet"
+
+
+def _tmp_name(path: Path) -> Path:
+    token = f"{socket.gethostname()}-{os.getpid()}"
+    return path.with_name(f".{path.stem}.{token}.parquet.tmp")
+
+
+def write_table(table: pa.Table, path: Path) -> None:
+    """Write ``table`` to ``path`` atomically (temporary file in the same folder, rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp_name(path)
+    try:
+        pq.write_table(table, tmp)
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+
+
+def write_json(obj: Any, path: Path) -> None:
+    """Write ``obj`` as JSON to ``path`` atomically."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{socket.gethostname()}-{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n")
+    os.replace(tmp, path)
+
+
+def remove_stale_temporaries(out: Path) -> int:
+    """Delete temporary files left by killed writers; returns how many.
+
+    Only call this while no other process writes into ``out``.
+    """
+    count = 0
+    for folder in (Path(out), Path(out) / CHUNKS, Path(out) / TRAJECTORIES, Path(out) / RUNS):
+        if folder.is_dir():
+            for f in folder.glob(".*.tmp"):
+                with contextlib.suppress(FileNotFoundError):
+                    f.unlink()
+                    count += 1
+    return count
+
+
+def done_chunks(out: Path) -> set[int]:
+    """Indices of the chunks whose results file exists."""
+    folder = Path(out) / CHUNKS
+    if not folder.is_dir():
+        return set()
+    return {int(m.group(1)) for f in os.listdir(folder) if (m := _CHUNK_RE.match(f))}
+
+
+def _chunk_files(out: Path, folder: str = CHUNKS) -> list[Path]:
+    base = Path(out) / folder
+    if not base.is_dir():
+        return []
+    return sorted(base / f for f in os.listdir(base) if _CHUNK_RE.match(f))
+
+
+def _failure_array(codes: np.ndarray) -> pa.DictionaryArray:
+    return pa.DictionaryArray.from_arrays(pa.array(np.asarray(codes, dtype=np.int8)),
+                                          pa.array(_LABELS))
+
+
+def chunk_table(design_id: np.ndarray, params: Mapping[str, np.ndarray],
+                metrics: Mapping[str, np.ndarray], failure: np.ndarray,
+                meta: Mapping[str, Any], dtype: Any) -> pa.Table:
+    """One chunk's results as an Arrow table (columns as in the module docstring).
+
+    Args:
+        design_id: ids, (R,) int.
+        params: ``{name: (R,)}`` for every name in ``PARAM_NAMES``.
+        metrics: ``{name: (R,)}`` for every name in ``METRIC_NAMES``.
+        failure: failure codes, (R,) int.
+        meta: bookkeeping stored under the ``strider`` metadata key.
+        dtype: float dtype of the parameter and metric columns.
+    """
+    cols: dict[str, Any] = {"design_id": pa.array(np.asarray(design_id, dtype=np.int64))}
+    for name in PARAM_NAMES:
+        cols[name] = pa.array(np.asarray(params[name], dtype=dtype))
+    for name in METRIC_NAMES:
+        cols[name] = pa.array(np.asarray(metrics[name], dtype=dtype))
+    cols["failure"] = _failure_array(failure)
+    table = pa.table(cols)
+    return table.replace_schema_metadata({META_KEY: json.dumps(dict(meta)).encode()})
+
+
+def trajectory_table(design_id: np.ndarray, t: np.ndarray, q: np.ndarray, qd: np.ndarray,
+                     foot: np.ndarray, valid: np.ndarray, dtype: Any) -> pa.Table:
+    """Kept trajectories in long format, valid samples only.
+
+    Args:
+        design_id: (R,) ids.
+        t: sample times, (R, N) [s].
+        q: link angles, (R, N, 4) [rad].
+        qd: angular velocities, (R, N, 4) [rad/s].
+        foot: swing-foot position, (R, N, 2) [m].
+        valid: (R, N) bool, True up to the step's end.
+        dtype: float dtype of the value columns.
+    """
+    valid = np.asarray(valid, dtype=bool)
+    ids = np.broadcast_to(np.asarray(design_id, dtype=np.int64)[:, None], valid.shape)
+    cols: dict[str, Any] = {"design_id": pa.array(ids[valid]),
+                            "t": pa.array(np.asarray(t, dtype=dtype)[valid])}
+    for i in range(4):
+        cols[f"q{i + 1}"] = pa.array(np.asarray(q[..., i], dtype=dtype)[valid])
+    for i in range(4):
+        cols[f"qd{i + 1}"] = pa.array(np.asarray(qd[..., i], dtype=dtype)[valid])
+    cols["foot_x"] = pa.array(np.asarray(foot[..., 0], dtype=dtype)[valid])
+    cols["foot_y"] = pa.array(np.asarray(foot[..., 1], dtype=dtype)[valid])
+    return pa.table(cols)
+
+
+def chunk_meta(path: Path) -> dict[str, Any]:
+    """The ``strider`` bookkeeping stored in one chunk file."""
+    meta = pq.read_schema(path).metadata or {}
+    return json.loads(meta[META_KEY]) if META_KEY in meta else {}
+
+
+def _require_sweep(out: Path) -> Path:
+    out = Path(out)
+    if not (out / MANIFEST).is_file():
+        raise ValueError(f"{str(out)!r} is not a sweep results directory (no {MANIFEST})")
+    return out
+
+
+def load_manifest(out: str | Path) -> dict[str, Any]:
+    """The manifest of a results directory (``"axes"``: the swept parameter names).
+
+    Raises:
+        ValueError: ``out`` holds no manifest.
+    """
+    out = _require_sweep(Path(out))
+    return json.loads((out / MANIFEST).read_text())
+
+
+def table_frame(table: pa.Table, sort: bool = True) -> pd.DataFrame:
+    """An Arrow results table as a DataFrame (``failure`` categorical), sorted by id."""
+    df = table.to_pandas()
+    if "failure" in df:
+        df["failure"] = df["failure"].astype(FAILURE_DTYPE)
+    if sort and "design_id" in df and not df["design_id"].is_monotonic_increasing:
+        df = df.sort_values("design_id", kind="stable")
+    return df.reset_index(drop=True)
+
+
+def load(out: str | Path, columns: Sequence[str] | None = None) -> pd.DataFrame:
+    """Every finished row of a sweep as one table, sorted by ``design_id``.
+
+    Args:
+        out: the results directory.
+        columns: only these columns (``design_id`` is always included).
+
+    Returns:
+        A DataFrame with ``design_id``, every parameter, every metric (including the cost
+        terms) and ``failure`` (categorical, :data:`~strider_jax.table.FAILURE_DTYPE`).
+        An unfinished sweep gives the rows of its finished chunks.
+
+    Raises:
+        ValueError: ``out`` is not a results directory, or an unknown column.
+    """
+    out = _require_sweep(Path(out))
+    known = ("design_id", *PARAM_NAMES, *METRIC_NAMES, "failure")
+    if columns is not None:
+        unknown = [c for c in columns if c not in known]
+        if unknown:
+            raise ValueError(f"unknown column(s) {', '.join(unknown)}; known: {', '.join(known)}")
+        columns = ["design_id", *[c for c in columns if c != "design_id"]]
+    files = _chunk_files(out)
+    if not files:
+        empty = {c: pd.Series(dtype=np.float64) for c in columns or known}
+        empty["design_id"] = pd.Series(dtype=np.int64)
+        if "failure" in empty:
+            empty["failure"] = pd.Series(dtype=FAILURE_DTYPE)
+        return pd.DataFrame(empty)
+    table = pa.concat_tables(pq.read_table(f, columns=columns) for f in files)
+    return table_frame(table)
+
+
+def load_trajectories(out: str | Path) -> pd.DataFrame:
+    """The kept trajectories of a sweep, long format, sorted by ``design_id`` and ``t``.
+
+    Columns: :data:`TRAJECTORY_COLUMNS` (``design_id``, ``t`` [s], ``q1..q4`` [rad],
+    ``qd1..qd4`` [rad/s], ``foot_x``, ``foot_y`` [m]); only samples with ``t`` up to each
+    step's end.
+
+    Raises:
+        ValueError: not a results directory, or the sweep kept no trajectories.
+    """
+    out = _require_sweep(Path(out))
+    folder = out / TRAJECTORIES
+    files = sorted(folder.glob("*.parquet")) if folder.is_dir() else []
+    if not files:
+        raise ValueError(f"{str(out)!r} holds no trajectories: set [output] trajectories = true "
+                         "or best = N in the spec")
+    df = pa.concat_tables(pq.read_table(f) for f in files).to_pandas()
+    df = df.drop_duplicates(["design_id", "t"])
+    return df.sort_values(["design_id", "t"], kind="stable").reset_index(drop=True)
+
+
+def failure_counts(out: str | Path) -> dict[str, Any]:
+    """Counts over the finished chunks, from their metadata (no row is read).
+
+    Returns:
+        ``{"chunks", "rows", "invalid", "invalid_by": {rule: n},
+        "failures": {label: n}}``.
+    """
+    total: dict[str, Any] = {"chunks": 0, "rows": 0, "invalid": 0, "invalid_by": {},
+                             "failures": dict.fromkeys(_LABELS, 0)}
+    for f in _chunk_files(Path(out)):
+        meta = chunk_meta(f)
+        total["chunks"] += 1
+        total["rows"] += int(meta.get("rows", 0))
+        total["invalid"] += int(meta.get("invalid", 0))
+        for key, n in meta.get("invalid_by", {}).items():
+            total["invalid_by"][key] = total["invalid_by"].get(key, 0) + int(n)
+        for key, n in meta.get("failures", {}).items():
+            total["failures"][key] = total["failures"].get(key, 0) + int(n)
+    return total
+
+
+def _codes(column: pa.ChunkedArray) -> np.ndarray:
+    arr = column.combine_chunks()
+    lookup = np.array([int(Failure.from_label(x)) for x in arr.dictionary.to_pylist()])
+    return lookup[np.asarray(arr.indices)]
+
+
+def top_designs(out: str | Path, n: int = 10, by: str = "cost", ascending: bool = True,
+                ok_only: bool = True) -> pd.DataFrame:
+    """The ``n`` best rows by ``by``, streaming over the chunk files (two columns at a time).
+
+    Args:
+        out: the results directory.
+        n: how many rows.
+        by: the metric (or parameter) to rank by.
+        ascending: smallest first (True, the default, fits ``cost``).
+        ok_only: only designs whose step succeeded (``failure == "ok"``).
+
+    Returns:
+        Full rows as in :func:`load`, best first; NaN values never rank.
+
+    Raises:
+        ValueError: not a results directory, ``n < 1`` or an unknown column.
+    """
+    out = _require_sweep(Path(out))
+    if n < 1:
+        raise ValueError(f"n = {n} is invalid; allowed: integer >= 1")
+    if by not in (*METRIC_NAMES, *PARAM_NAMES):
+        raise ValueError(f"unknown column {by!r} to rank by; metrics: {', '.join(METRIC_NAMES)}")
+    sign = 1.0 if ascending else -1.0
+    keys, ids, files = [], [], []
+    for k, f in enumerate(_chunk_files(out)):
+        t = pq.read_table(f, columns=["design_id", by, "failure"])
+        value = sign * t.column(by).to_numpy().astype(np.float64)
+        keep = np.isfinite(value)
+        if ok_only:
+            keep &= _codes(t.column("failure")) == int(Failure.OK)
+        idx = np.flatnonzero(keep)
+        if len(idx) > n:
+            idx = idx[np.argpartition(value[idx], n - 1)[:n]]
+        keys.append(value[idx])
+        ids.append(t.column("design_id").to_numpy()[idx])
+        files.append(np.full(len(idx), k))
+    if not keys or not sum(len(k) for k in keys):
+        return load(out).iloc[:0]
+    key, id_, file = np.concatenate(keys), np.concatenate(ids), np.concatenate(files)
+    order = np.lexsort((id_, key))[:n]
+    chunk_files = _chunk_files(out)
+    parts = []
+    for k in np.unique(file[order]):
+        wanted = id_[order][file[order] == k].tolist()
+        parts.append(pq.read_table(chunk_files[k], filters=[("design_id", "in", wanted)]))
+    df = table_frame(pa.concat_tables(parts))
+    rank = {int(d): r for r, d in enumerate(id_[order])}
+    df = df.iloc[np.argsort([rank[int(d)] for d in df["design_id"]], kind="stable")]
+    return df.reset_index(drop=True)
+
+
+def runs(out: str | Path) -> list[dict[str, Any]]:
+    """The run records of a results directory, oldest first."""
+    folder = Path(out) / RUNS
+    if not folder.is_dir():
+        return []
+    records = [json.loads(f.read_text()) for f in sorted(folder.glob("*.json"))]
+    return sorted(records, key=lambda r: r.get("started", ""))
+
+
+def wipe(out: Path, names: Iterable[str] = (MANIFEST, SPEC_FILE, CHUNKS, TRAJECTORIES,
+                                             RUNS)) -> None:
+    """Delete a sweep's own files and folders from ``out`` (nothing else)."""
+    for name in names:
+        path = Path(out) / name
+        if path.is_dir():
+            shutil.rmtree(path)
+        elif path.exists():
+            path.unlink()

@@ -1,0 +1,322 @@
+"""Sweep spec files (TOML): parsed and validated before anything compiles or runs.
+
+A spec::
+
+    name = "paper_grid"                  # optional (default: the file name)
+    description = "the paper's grid"     # optional
+
+    [settings]                           # fixed values of any design parameter or of the
+    m4 = 1.3                             # static settings dt, t_max, contact,
+    precision = "f64"                    # control_hold, precision
+
+    [axes]                               # crossed axes (Cartesian product), in this order
+    l3 = { start = 0.5, stop = 1.5, num = 11 }             # linspace (scale = "log")
+    k = { values = [1.0, 5.0, 10.0] }                       # explicit values (or a list)
+    c4 = { random = "uniform", low = 0.0, high = 0.75, n = 20, seed = 1 }
+
+    [sample]                             # optional: n points drawn jointly, crossed
+    method = "sobol"                     # with the axes: "random" | "sobol" | "lhs"
+    n = 4096
+    seed = 0
+    [sample.params]
+    m4 = [0.5, 2.0]                      # [low, high], uniform
+    kp = { low = 50.0, high = 500.0, scale = "log" }
+
+    [run]
+    chunk = "auto"                       # designs per chunk, or "auto" (device memory)
+    invalid = "error"                    # or "skip": leave out designs with c_i > l_i
+    block_size = 50                      # RK4 steps between all-done checks
+
+    [output]
+    trajectories = false                 # true: keep every design's trajectory
+    best = 0                             # keep the trajectories of the best N by cost
+
+Design ids and the meaning of each axis kind: :mod:`strider_jax.sweep.axes`.
+
+Validity is settled on the host before the run: every value of an axis and every sampled
+range must lie in its parameter's allowed range (:data:`~strider_jax.design.PARAMS`);
+the fixed design must be valid. Only the CG-inside-link rule ``c_i <= l_i`` couples two
+parameters: if no combination of the swept ranges satisfies it the spec is refused; if
+some do not, the spec is refused unless ``[run] invalid = "skip"``, which leaves those
+designs out of the results (their ids are missing, their count is in the manifest).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from strider_jax.config import Config, Precision
+from strider_jax.design import PARAMS, Design, make_design
+from strider_jax.settings import CONFIG_KEYS, split_settings
+from strider_jax.sweep._checks import SpecError, boolean, check_keys, choice, integer, number
+from strider_jax.sweep.axes import DesignSpace, GridAxis, SampleBlock, parse_axis, parse_sample
+
+__all__ = ["SweepSpec", "SpecError", "load_spec", "parse_spec", "MAX_TRAJECTORY_DESIGNS"]
+
+MAX_DESIGNS = 10**12
+MAX_TRAJECTORY_DESIGNS = 10_000
+MAX_BEST = 1_000
+_TOP_KEYS = ("name", "description", "settings", "axes", "sample", "run", "output")
+_STRING_SETTINGS = ("contact", "control_hold", "precision")
+
+
+@dataclass(frozen=True, eq=False)
+class SweepSpec:
+    """A validated sweep.
+
+    Attributes:
+        name: sweep name.
+        description: free text.
+        settings: fixed flat settings (design parameters and static settings).
+        axes: crossed axes in design-id order.
+        sample: the sampled block, or None.
+        chunk: designs per chunk, or None for automatic.
+        invalid: ``"error"`` or ``"skip"`` (see the module docstring).
+        block_size: RK4 steps per block of the early-exit loop.
+        trajectories: keep every design's trajectory.
+        best: keep the trajectories of the best ``best`` designs by cost.
+        text: the spec as given (copied into the results directory).
+        source: where it came from (a path, or ``"<string>"``).
+    """
+
+    name: str
+    description: str
+    settings: dict[str, Any]
+    axes: tuple[GridAxis, ...]
+    sample: SampleBlock | None
+    chunk: int | None
+    invalid: str
+    block_size: int
+    trajectories: bool
+    best: int
+    text: str = ""
+    source: str = "<string>"
+    _space: list[DesignSpace] = field(default_factory=list, repr=False)
+
+    @property
+    def space(self) -> DesignSpace:
+        """The :class:`~strider_jax.sweep.axes.DesignSpace` of this spec (built once)."""
+        if not self._space:
+            self._space.append(DesignSpace(self.axes, self.sample))
+        return self._space[0]
+
+    @property
+    def n_designs(self) -> int:
+        """Number of designs (before leaving out invalid ones)."""
+        return self.space.n
+
+    @property
+    def axis_names(self) -> tuple[str, ...]:
+        """Swept parameter names (sampled ones first, then the axes)."""
+        return self.space.names
+
+    @property
+    def design_settings(self) -> dict[str, Any]:
+        """Fixed design-parameter overrides."""
+        return split_settings(self.settings)[0]
+
+    def precision(self, override: str | None = None) -> Precision:
+        """The effective precision: ``override``, else the spec's, else the Config default."""
+        value = override or self.settings.get("precision") or Config().precision.value
+        try:
+            return Precision(value)
+        except ValueError:
+            raise ValueError(f"precision = {value!r} is invalid; allowed: f32 | f64") from None
+
+    def config(self, precision: str | None = None) -> Config:
+        """The :class:`Config` of every design of the sweep."""
+        over = split_settings(self.settings)[1]
+        over["precision"] = self.precision(precision)
+        return Config(block_size=self.block_size, **over)
+
+    def base_design(self, precision: str | None = None) -> Design:
+        """The fixed design every swept value is put into (validated)."""
+        return make_design(self.design_settings, dtype=self.config(precision).dtype)
+
+    def normalized(self) -> dict[str, Any]:
+        """Everything that decides the results, as JSON types (hashed for resume)."""
+        return {
+            "settings": {k: self.settings[k] for k in sorted(self.settings)},
+            "axes": [{"name": a.name, **a.table} for a in self.axes],
+            "sample": self.sample.table if self.sample else None,
+            "invalid": self.invalid,
+            "block_size": self.block_size,
+            "trajectories": self.trajectories,
+            "best": self.best,
+        }
+
+    def hash(self, precision: str | None = None) -> str:
+        """SHA-256 of :meth:`normalized` and the effective precision (hex)."""
+        data = {**self.normalized(), "precision": self.precision(precision).value}
+        blob = json.dumps(data, sort_keys=True, allow_nan=True).encode()
+        return hashlib.sha256(blob).hexdigest()
+
+
+def load_spec(path: str | Path) -> SweepSpec:
+    """Read and validate a spec file.
+
+    Raises:
+        SpecError: the file is missing, not TOML, or invalid (the message names the key).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise SpecError(f"spec file {str(path)!r} does not exist")
+    return parse_spec(path.read_text(), source=str(path), default_name=path.stem)
+
+
+def parse_spec(text: str | Mapping[str, Any], source: str = "<string>",
+               default_name: str = "sweep") -> SweepSpec:
+    """Parse and validate a spec from TOML text or an already-parsed mapping.
+
+    Raises:
+        SpecError: an unknown key or parameter, an inverted or empty range, ``num < 1``, a
+            non-integer seed, a parameter set twice, a combination that makes every design
+            invalid (or some, without ``invalid = "skip"``), bad settings or bad output keys.
+    """
+    if isinstance(text, str):
+        try:
+            raw = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as err:
+            raise SpecError(f"{source}: not valid TOML: {err}") from None
+        given = text
+    else:
+        raw, given = dict(text), ""
+    try:
+        return _parse(raw, given, source, default_name)
+    except SpecError as err:
+        raise SpecError(f"{source}: {err}") from None
+
+
+def _parse(raw: dict[str, Any], text: str, source: str, default_name: str) -> SweepSpec:
+    check_keys(raw, "spec", _TOP_KEYS)
+    name = raw.get("name", default_name)
+    description = raw.get("description", "")
+    for key, value in (("name", name), ("description", description)):
+        if not isinstance(value, str):
+            raise SpecError(f"{key} = {value!r} is invalid; expected a string")
+
+    settings = _parse_settings(raw.get("settings", {}))
+    axes = _parse_axes(raw.get("axes", {}), settings)
+    sample = parse_sample(raw["sample"]) if "sample" in raw else None
+    swept = [a.name for a in axes] + ([p.name for p in sample.params] if sample else [])
+    for pname in (p.name for p in sample.params) if sample else ():
+        _check_param(pname, "sample.params", settings)
+    for pname in swept:
+        if swept.count(pname) > 1:
+            raise SpecError(f"parameter {pname!r} is swept twice (in [axes] and [sample])")
+    if not swept:
+        raise SpecError("nothing is swept: add at least one entry to [axes] or a [sample]")
+
+    run = check_keys(raw.get("run", {}), "run", ("chunk", "invalid", "block_size"))
+    chunk_raw = run.get("chunk", "auto")
+    chunk = None if chunk_raw == "auto" else integer(chunk_raw, "run.chunk", 1, 2**31 - 1)
+    invalid = choice(run.get("invalid", "error"), "run.invalid", ("error", "skip"))
+    block_size = integer(run.get("block_size", Config().block_size), "run.block_size", 1, 10_000)
+
+    output = check_keys(raw.get("output", {}), "output", ("trajectories", "best"))
+    trajectories = boolean(output.get("trajectories", False), "output.trajectories")
+    best = integer(output.get("best", 0), "output.best", 0, MAX_BEST)
+
+    spec = SweepSpec(name=name, description=description, settings=settings, axes=axes,
+                     sample=sample, chunk=chunk, invalid=invalid, block_size=block_size,
+                     trajectories=trajectories, best=best, text=text, source=source)
+    if spec.n_designs > MAX_DESIGNS:
+        raise SpecError(f"the spec has {spec.n_designs:.3g} designs; at most {MAX_DESIGNS:.0e}")
+    if trajectories and spec.n_designs > MAX_TRAJECTORY_DESIGNS:
+        raise SpecError(
+            f"output.trajectories = true keeps every design's trajectory, but the spec has "
+            f"{spec.n_designs} designs (at most {MAX_TRAJECTORY_DESIGNS}); use output.best = N"
+        )
+    try:
+        spec.config()
+        spec.base_design()
+    except ValueError as err:
+        raise SpecError(f"settings: {err}") from None
+    _check_ranges(spec)
+    return spec
+
+
+def _parse_settings(raw: Any) -> dict[str, Any]:
+    check_keys(raw, "settings", list(raw) if isinstance(raw, Mapping) else ())
+    try:
+        split_settings(raw)
+    except ValueError as err:
+        raise SpecError(f"settings: {err}") from None
+    out: dict[str, Any] = {}
+    for key, value in raw.items():
+        where = f"settings.{key}"
+        if key in _STRING_SETTINGS:
+            if not isinstance(value, str):
+                raise SpecError(f"{where} = {value!r} is invalid; expected a string")
+            out[key] = value
+        else:
+            out[key] = number(value, where, allow_inf=key.startswith("tau_max"))
+    return out
+
+
+def _check_param(name: str, table: str, settings: Mapping[str, Any]) -> None:
+    if name in CONFIG_KEYS:
+        raise SpecError(f"{table}.{name}: {name!r} is a static setting and cannot be swept "
+                        f"(it would recompile per value); set it in [settings]")
+    if name not in PARAMS:
+        raise SpecError(f"{table}.{name}: unknown design parameter {name!r}; known: "
+                        f"{', '.join(PARAMS)}")
+    if name in settings:
+        raise SpecError(f"{table}.{name}: {name!r} is both swept and fixed in [settings]")
+
+
+def _parse_axes(raw: Any, settings: Mapping[str, Any]) -> tuple[GridAxis, ...]:
+    check_keys(raw, "axes", list(raw) if isinstance(raw, Mapping) else ())
+    axes = []
+    for name, table in raw.items():
+        _check_param(name, "axes", settings)
+        axes.append(parse_axis(name, table, f"axes.{name}", allow_inf=name.startswith("tau_max")))
+    return tuple(axes)
+
+
+def _bounds(spec: SweepSpec) -> dict[str, tuple[float, float, str]]:
+    """``{name: (min, max, where)}`` of every swept parameter."""
+    out = {a.name: (float(a.values.min()), float(a.values.max()), f"axes.{a.name}")
+           for a in spec.axes}
+    if spec.sample:
+        for p in spec.sample.params:
+            out[p.name] = (p.low, p.high, f"sample.params.{p.name}")
+    return out
+
+
+def _check_ranges(spec: SweepSpec) -> None:
+    bounds = _bounds(spec)
+    for name, (low, high, where) in bounds.items():
+        p = PARAMS[name]
+        below = low <= p.low if p.low_open else low < p.low
+        if below or high > p.high:
+            lo = "(" if p.low_open else "["
+            bad = low if below else high
+            raise SpecError(f"{where}: value {bad:g} is outside the allowed range of {name} "
+                            f"({p.doc}): {lo}{p.low:g}, {p.high:g}] {p.unit}")
+    base = spec.base_design()
+    fixed = lambda n: (float(base.get(n)), float(base.get(n)), f"settings.{n}")  # noqa: E731
+    for i in range(1, 5):
+        c, length = f"c{i}", f"l{i}"
+        if c not in bounds and length not in bounds:
+            continue
+        c_lo, c_hi, c_where = bounds.get(c) or fixed(c)
+        l_lo, l_hi, l_where = bounds.get(length) or fixed(length)
+        rule = f"the CG must lie on its link, {c} <= {length}"
+        if c_lo > l_hi:
+            raise SpecError(
+                f"every design is invalid: {c} >= {c_lo:g} m ({c_where}) but {length} <= "
+                f"{l_hi:g} m ({l_where}); {rule}"
+            )
+        if c_hi > l_lo and spec.invalid == "error":
+            raise SpecError(
+                f"some designs are invalid: {c} reaches {c_hi:g} m ({c_where}) while {length} "
+                f"goes down to {l_lo:g} m ({l_where}); {rule}. Narrow the ranges, or set "
+                f"[run] invalid = \"skip\" to leave those designs out"
+            )
