@@ -606,7 +606,8 @@ def _axis_range(name: str, axis: Any) -> tuple[float, float, bool]:
     for lo_key, hi_key in (("start", "stop"), ("low", "high"), ("min", "max")):
         if lo_key in axis and hi_key in axis:
             lo, hi = float(axis[lo_key]), float(axis[hi_key])
-            kind = str(axis.get("dist", axis.get("distribution", axis.get("kind", ""))))
+            kind = " ".join(str(axis.get(k, "")) for k in ("random", "dist", "distribution",
+                                                           "kind", "type", "scale"))
             lg = bool(axis.get("log", False)) or "log" in kind
             return min(lo, hi), max(lo, hi), lg
     raise ValueError(f"axes.{name}: no range found (expected linspace/values/start-stop/"

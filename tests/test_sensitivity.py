@@ -1,0 +1,270 @@
+"""Local (autodiff) and global (Sobol) sensitivity."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from strider_jax import Config, make_design, simulate, stack_designs
+from strider_jax.cli import main
+from strider_jax.metrics import METRIC_NAMES
+from strider_jax.plots.sensitivity import elasticity_figure, sobol_figure
+from strider_jax.sensitivity import (
+    Box,
+    box_from_spec,
+    local_sensitivity,
+    sobol_analysis,
+    sobol_indices,
+    sobol_sample,
+)
+
+PARAMS = ("l3", "l4", "c4", "k", "m4", "I4", "phi0")
+FD_METRICS = ("step_time", "stride", "max_clearance", "impact_vy", "cost")
+
+
+@pytest.fixture(scope="module")
+def local():
+    return local_sensitivity(make_design(), params=PARAMS)
+
+
+def test_local_jacobian_matches_central_differences(local):
+    h = 1e-6
+    base = local.design
+    designs = [make_design(**{p: base[p] + s * h}) for p in PARAMS for s in (1, -1)]
+    res = simulate(stack_designs(designs)).result
+    for i, p in enumerate(PARAMS):
+        for m in FD_METRICS:
+            v = np.asarray(getattr(res, m))
+            fd = (v[2 * i] - v[2 * i + 1]) / (2 * h)
+            jac = local.table("jacobian").loc[m, p]
+            assert jac == pytest.approx(fd, rel=1e-4, abs=1e-6), (m, p)
+
+
+def test_local_elasticity_definition(local):
+    j = local.table("jacobian")
+    e = local.table()
+    for m in FD_METRICS:
+        value = local.values[local.metrics.index(m)]
+        for p in PARAMS:
+            if p == "phi0":
+                assert np.isnan(e.loc[m, p])  # p = 0: undefined
+            else:
+                assert e.loc[m, p] == pytest.approx(j.loc[m, p] * local.design[p] / value)
+    # the cost is linear in w2 with coefficient cost_velocity: elasticity is their ratio
+    assert local.values[local.metrics.index("cost")] > 0
+    assert local.failure.label == "ok"
+    assert local.metrics == METRIC_NAMES
+
+
+def test_inertia_derivatives_follow_the_rod_formula(local):
+    """d/d m4 includes the rod inertia's change: d/dm4|rod = d/dm4|I + dI4/dm4 d/dI4."""
+    d = make_design()
+    fixed = local_sensitivity(d.set("I4", float(d.link_inertias()[3])), params=PARAMS)
+    j, jf = local.table("jacobian"), fixed.table("jacobian")
+    dI_dm = float(d.inertia_scale) * 1.3**2 / 12.0
+    for m in FD_METRICS:
+        assert j.loc[m, "m4"] == pytest.approx(jf.loc[m, "m4"] + dI_dm * jf.loc[m, "I4"],
+                                               rel=1e-8, abs=1e-10)
+        assert j.loc[m, "I4"] == pytest.approx(jf.loc[m, "I4"], rel=1e-10)
+
+
+@pytest.mark.slow
+def test_local_reverse_equals_forward(local):
+    rev = local_sensitivity(make_design(), params=PARAMS, mode="rev")
+    np.testing.assert_allclose(rev.jacobian, local.jacobian, rtol=1e-8, atol=1e-10)
+
+
+def test_local_bad_input():
+    d = make_design()
+    with pytest.raises(ValueError, match="mode = 'sideways'"):
+        local_sensitivity(d, mode="sideways")
+    with pytest.raises(ValueError, match="unknown design parameter 'zz'"):
+        local_sensitivity(d, params=("zz",))
+    with pytest.raises(ValueError, match="tau_max_rotator = inf is not finite"):
+        local_sensitivity(d, params=("tau_max_rotator",))
+    with pytest.raises(ValueError, match="one design"):
+        local_sensitivity(stack_designs([d, d]))
+
+
+def test_cli_local_json_and_chart(local, tmp_path, capsys):
+    out = tmp_path / "elas.png"
+    assert main(["sensitivity", "local", "--params", ",".join(PARAMS), "--json",
+                 "--out", str(out)]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert list(data) == ["design", "jacobian", "elasticity"]
+    assert set(data["jacobian"]) == set(METRIC_NAMES)
+    assert set(data["jacobian"]["cost"]) == set(PARAMS)
+    assert data["design"]["l3"] == 0.5
+    assert data["jacobian"]["step_time"]["l3"] == pytest.approx(
+        local.table("jacobian").loc["step_time", "l3"], rel=1e-12)
+    assert data["elasticity"]["cost"]["phi0"] is None
+    assert out.stat().st_size > 1000
+
+
+def test_cli_local_table_and_failed_design(local, capsys):
+    assert main(["sensitivity", "local", "--params", ",".join(PARAMS)]) == 0
+    text = capsys.readouterr().out
+    lines = {ln.split()[0]: ln.split() for ln in text.splitlines()[2:] if ln.strip()}
+    assert set(PARAMS) <= set(lines)
+    assert float(lines["l3"][2]) == pytest.approx(local.table().loc["cost", "l3"], abs=1e-3)
+    assert main(["sensitivity", "local", "--set", "l4=1.0", "--params",
+                 ",".join(PARAMS)]) == 2
+    assert "infeasible_start" in capsys.readouterr().err
+    assert main(["sensitivity", "local", "--metrics", "cost,nope"]) == 2
+    assert "unknown metric 'nope'" in capsys.readouterr().err
+
+
+def test_elasticity_figure_bars(local):
+    fig = elasticity_figure(local.table(), ("cost", "step_time"), top=4)
+    for ax, m in zip(fig.axes, ("cost", "step_time"), strict=True):
+        bars = [p for p in ax.patches if p.get_gid() == f"elasticity-{m}"]
+        e = local.table().loc[m].dropna()
+        top = e.abs().sort_values(ascending=False).iloc[:4]
+        assert sorted(abs(b.get_width()) for b in bars) == pytest.approx(sorted(top))
+
+
+# ------------------------------------------------------------------------------ Sobol
+
+LINEAR_BOX = Box(("l3", "c4", "k"), (0.5, 0.1, 1.0), (1.5, 0.7, 10.0))
+
+
+def _fake_evaluate(fail_above: float | None = None):
+    """An analytic stand-in for the engine: every metric is ``4 x1 + 2 x2`` with the box
+    mapped to the unit cube; designs with ``x1 > fail_above`` fail (cost = penalty)."""
+    def evaluate(columns, base_settings, config, chunk):
+        x1 = (columns["l3"] - 0.5) / 1.0
+        x2 = (columns["c4"] - 0.1) / 0.6
+        x3 = (columns["k"] - 1.0) / 9.0
+        y = 4.0 * x1 + 2.0 * x2 + 0.0 * x3
+        failed = np.zeros(len(y), bool) if fail_above is None else x1 > fail_above
+        data = {"design_id": np.arange(len(y)), **columns}
+        for m in METRIC_NAMES:
+            data[m] = y
+        data["cost"] = np.where(failed, config.failure_penalty, y)
+        labels = np.where(failed, "fell", "ok")
+        from strider_jax.table import FAILURE_DTYPE
+
+        data["failure"] = pd.Categorical(labels, dtype=FAILURE_DTYPE)
+        return pd.DataFrame(data)
+
+    return evaluate
+
+
+def test_sobol_linear_model_analytic():
+    """y = 4 x1 + 2 x2 with x uniform on [0, 1]: S1 = ST = (0.8, 0.2, 0)."""
+    res, frame = sobol_analysis(LINEAR_BOX, 1024, outputs=["cost", "stride"],
+                                evaluate=_fake_evaluate(), num_resamples=50)
+    assert len(frame) == 1024 * 5 and res.n_failed == 0
+    for out in ("cost", "stride"):
+        ind = res.indices[out]
+        np.testing.assert_allclose(ind.S1, [0.8, 0.2, 0.0], atol=0.03)
+        np.testing.assert_allclose(ind.ST, [0.8, 0.2, 0.0], atol=0.03)
+        assert np.all(ind.S1_conf[:2] > 0) and np.all(ind.S1_conf < 0.1)
+    assert "failed" in res.skipped  # no failures: the indicator does not vary
+
+
+def test_sobol_failed_designs_are_explicit():
+    ev = _fake_evaluate(fail_above=0.75)
+    res, frame = sobol_analysis(LINEAR_BOX, 256, outputs=["cost", "stride"], evaluate=ev,
+                                num_resamples=50)
+    failed = (frame["failure"] != "ok").to_numpy()
+    assert res.n_failed == failed.sum() > 0
+    complete = ~failed.reshape(256, 5).any(axis=1)
+    # auto: the cost keeps every block (failure penalty), other metrics drop failed blocks
+    assert res.indices["cost"].policy == "penalty"
+    assert res.indices["cost"].blocks_used == 256
+    assert res.indices["stride"].policy == "drop-blocks"
+    assert res.indices["stride"].blocks_used == complete.sum() < 256
+    # failure is driven by l3 alone
+    ind = res.indices["failed"]
+    assert ind.ST[0] > 0.8 and abs(ind.ST[1]) < 0.05 and abs(ind.ST[2]) < 0.05
+    pen, _ = sobol_analysis(LINEAR_BOX, 256, outputs=["stride"], failed="penalty",
+                            evaluate=ev, num_resamples=50)
+    assert pen.indices["stride"].blocks_used == 256
+    with pytest.raises(ValueError, match="designs failed and failed='error'"):
+        sobol_analysis(LINEAR_BOX, 256, failed="error", evaluate=ev)
+
+
+def test_sobol_input_validation():
+    with pytest.raises(ValueError, match="power of two"):
+        sobol_sample(LINEAR_BOX, 100)
+    with pytest.raises(ValueError, match="seed"):
+        sobol_sample(LINEAR_BOX, 8, seed=1.5)
+    with pytest.raises(ValueError, match="empty or inverted"):
+        Box(("l3",), (1.0,), (0.5,))
+    with pytest.raises(ValueError, match="unknown design parameter 'zz'"):
+        Box(("zz",), (0.0,), (1.0,))
+    with pytest.raises(ValueError, match="log-uniform range needs low > 0"):
+        Box(("k",), (0.0,), (1.0,), (True,))
+    frame = _fake_evaluate()(LINEAR_BOX.to_params(sobol_sample(LINEAR_BOX, 8)), {},
+                             Config(), 40)
+    with pytest.raises(ValueError, match="do not match n = 16"):
+        sobol_indices(LINEAR_BOX, frame, 16)
+    with pytest.raises(ValueError, match="failed = 'ignore' is invalid"):
+        sobol_indices(LINEAR_BOX, frame, 8, failed="ignore")
+
+
+def test_sobol_log_axis_samples_log_uniform():
+    box = Box(("k",), (0.1,), (10.0,), (True,))
+    cols = box.to_params(sobol_sample(box, 256))
+    assert cols["k"].min() >= 0.1 and cols["k"].max() <= 10.0
+    assert np.median(cols["k"]) == pytest.approx(1.0, rel=0.1)
+
+
+def test_box_from_spec(tmp_path):
+    spec = tmp_path / "s.toml"
+    spec.write_text('precision = "f64"\ndt = 0.002\n[axes]\nl3 = { linspace = [0.5, 1.5, 5] }\n'
+                    'c4 = { values = [0.3, 0.1, 0.7] }\n'
+                    'k = { random = "log-uniform", low = 1.0, high = 10.0, n = 8, seed = 0 }\n'
+                    'l4 = { values = [1.3] }\n[fixed]\nm4 = 1.5\n')
+    box, fixed, config = box_from_spec(spec)
+    assert box.names == ("l3", "c4", "k")
+    assert box.low == (0.5, 0.1, 1.0) and box.high == (1.5, 0.7, 10.0)
+    assert box.log == (False, False, True)
+    assert fixed == {"l4": 1.3, "m4": 1.5}
+    assert config == {"precision": "f64", "dt": 0.002}
+    with pytest.raises(ValueError, match="does not exist"):
+        box_from_spec(tmp_path / "none.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[axes]\nl3 = { num = 3 }\n")
+    with pytest.raises(ValueError, match="axes.l3: no range found"):
+        box_from_spec(bad)
+
+
+def test_sobol_through_the_engine_and_cli(tmp_path, capsys):
+    """n = 8 over (l3, c4): 32 designs through the batched engine, then the CLI."""
+    box = Box(("l3", "c4"), (0.5, 0.2), (0.7, 0.5))
+    res, frame = sobol_analysis(box, 8, outputs=["cost", "step_time"], chunk=32)
+    assert len(frame) == 32 and list(frame["design_id"]) == list(range(32))
+    x = box.to_params(sobol_sample(box, 8))
+    np.testing.assert_allclose(frame["l3"], x["l3"])
+    np.testing.assert_allclose(frame["c4"], x["c4"])
+    assert set(res.indices) >= {"cost"} and res.indices["cost"].S1.shape == (2,)
+    spec = tmp_path / "box.toml"
+    spec.write_text("[axes]\nl3 = { linspace = [0.5, 0.7, 3] }\nc4 = { values = [0.2, 0.5] }\n")
+    out, csv = tmp_path / "sobol.png", tmp_path / "sobol.csv"
+    assert main(["sensitivity", "sobol", str(spec), "--n", "8", "--metrics",
+                 "cost,step_time", "--json", "--out", str(out), "--csv", str(csv)]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["n_designs"] == 32
+    assert data["indices"]["cost"]["S1"]["l3"] == pytest.approx(res.indices["cost"].S1[0])
+    table = pd.read_csv(csv)
+    assert set(table["output"]) == set(res.indices)
+    assert out.stat().st_size > 1000
+    assert main(["sensitivity", "sobol", str(spec), "--n", "12"]) == 2
+    assert "power of two" in capsys.readouterr().err
+
+
+def test_sobol_figure_bars():
+    res, _ = sobol_analysis(LINEAR_BOX, 64, outputs=["cost"], evaluate=_fake_evaluate(),
+                            num_resamples=20)
+    table = res.table()
+    fig = sobol_figure(table)
+    (ax,) = fig.axes
+    s1 = [p.get_height() for p in ax.patches if p.get_gid() == "S1-cost"]
+    st = [p.get_height() for p in ax.patches if p.get_gid() == "ST-cost"]
+    np.testing.assert_allclose(s1, res.indices["cost"].S1)
+    np.testing.assert_allclose(st, res.indices["cost"].ST)
