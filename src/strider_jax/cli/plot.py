@@ -92,15 +92,6 @@ def load_trajectories(directory: str) -> Any | None:
     return traj if traj is not None and len(traj) else None
 
 
-def config_from_manifest(manifest: dict[str, Any]) -> Any:
-    """The :class:`~strider_jax.Config` recorded in a manifest (defaults where absent)."""
-    from strider_jax.config import Config
-    from strider_jax.settings import CONFIG_KEYS
-
-    source = manifest.get("config") if isinstance(manifest.get("config"), dict) else manifest
-    return Config(**{k: source[k] for k in CONFIG_KEYS if k in source})
-
-
 def simulate_rows(rows: Any, config: Any) -> Any:
     """Simulate table rows again with trajectories, in the sweep's long format.
 
@@ -172,7 +163,9 @@ def _oat(args: argparse.Namespace, frame: Any, manifest: dict[str, Any], axes: l
         ids = curve_ids(rows, rows[["design_id"]], args.curves)
         picked = rows[rows["design_id"].isin(ids)]
         print(f"no stored trajectories for this study: simulating {len(picked)} designs again")
-        traj = simulate_rows(picked, config_from_manifest(manifest))
+        from strider_jax.report import sweep_config
+
+        traj = simulate_rows(picked, sweep_config(manifest))
     return oat_figure(frame, args.param, traj, at, args.curves, axes=axes)
 
 

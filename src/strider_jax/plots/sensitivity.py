@@ -79,6 +79,9 @@ def sobol_figure(table: pd.DataFrame, outputs: Sequence[str] | None = None,
         outputs: outputs shown, one panel each (default: all in the table).
         conf_level: confidence level of the ``*_conf`` half-widths (for the label).
 
+    The value axis spans the estimates (within [-1, 2]); wider intervals are cut at the
+    frame.
+
     Returns:
         The figure; the S1 and ST bars of an output have ``gid="S1-<output>"`` and
         ``gid="ST-<output>"``.
@@ -105,6 +108,9 @@ def sobol_figure(table: pd.DataFrame, outputs: Sequence[str] | None = None,
         for bar in bt:
             bar.set_gid(f"ST-{out}")
         ax.set_xticks(x, list(part["param"]))
+        hi = float(np.nanmax(np.r_[part["S1"], part["ST"], 1.0]))
+        lo = float(np.nanmin(np.r_[part["S1"], part["ST"], 0.0]))
+        ax.set_ylim(max(lo - 0.15, -1.0), min(hi + 0.15, 2.0))
         ax.axhline(0.0, color="k", lw=0.8)
         ax.set_ylabel("Sobol index [-]")
         policy = part["policy"].iloc[0] if "policy" in part else ""

@@ -1,0 +1,45 @@
+"""``strider report DIR --out report.html``: one self-contained HTML page of a sweep.
+
+The page embeds (base64 PNG) the sweep summary, cost heatmaps, the pairs figure, the best
+designs, Sobol indices over the sweep's box and the paper-comparison table.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers: Any) -> None:
+    """Register ``strider report``."""
+    parser = subparsers.add_parser("report", help="one-page HTML report of a sweep",
+                                   description=__doc__)
+    parser.add_argument("dir", metavar="DIR", help="sweep results directory")
+    parser.add_argument("--out", required=True, metavar="F.html", help="HTML file to write")
+    parser.add_argument("--sobol-n", type=int, default=128,
+                        help="Sobol base samples over the sweep's box, a power of two "
+                             "(default 128; 0 skips)")
+    parser.add_argument("--paper-n", type=int, default=21,
+                        help="designs per paper one-at-a-time study (default 21; 0 skips)")
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Write the report."""
+    from strider_jax.cli._common import enable_x64
+
+    enable_x64()
+    if args.sobol_n < 0:
+        raise ValueError(f"--sobol-n = {args.sobol_n} is invalid; allowed: 0 or a power of two")
+    if args.paper_n != 0 and args.paper_n < 3:
+        raise ValueError(f"--paper-n = {args.paper_n} is invalid; allowed: 0 or >= 3")
+    from strider_jax.cli.plot import load_sweep
+    from strider_jax.report import build_report
+
+    frame, manifest = load_sweep(args.dir)
+    path = build_report(args.dir, args.out, args.sobol_n, args.paper_n, frame=frame,
+                        manifest=manifest)
+    print(f"wrote {path}")
+    return 0
