@@ -22,8 +22,9 @@ from strider_jax.table import results_frame
 L3 = (0.5, 1.0, 1.5)
 L4 = (1.1, 1.3, 1.5)
 C4 = (0.05, 0.42)
-# Every step of these tests ends before 1 s; the scan path runs all of t_max.
-TRAJ_CONFIG = Config(save_trajectory=True, t_max=1.0)
+# Shared by every trajectory test (and the CLI's, which reads the default Config), so a
+# whole-suite run compiles each batch shape once.
+TRAJ_CONFIG = Config(save_trajectory=True)
 
 
 @pytest.fixture(scope="module")

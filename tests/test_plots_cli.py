@@ -1,86 +1,56 @@
-"""``strider plot ...`` end to end on a results directory in the sweep engine's layout.
-
-The directory is read through ``strider_jax.sweep.load``/``load_manifest``/
-``load_trajectories``; here a stand-in module with those three functions serves a table
-made by ``results_frame`` over a ``simulate`` batch, so these tests exercise the CLI's
-wiring whether or not the sweep engine is installed.
-"""
+"""``strider plot ...`` end to end on results directories written by the sweep engine."""
 
 from __future__ import annotations
 
-import itertools
-import json
-import sys
-import types
 from pathlib import Path
 
-import numpy as np
-import pandas as pd
 import pytest
 
-from strider_jax import Config, design_from_columns, simulate
 from strider_jax.cli import main
-from strider_jax.plots.step import trajectory_frame
-from strider_jax.table import results_frame
+from strider_jax.sweep import load, load_trajectories, run_sweep
+
+# Default settings and chunk 20 over (l3, l4, c4): the kernel tests/test_sensitivity.py's
+# Sobol run uses too, so a whole-suite run compiles it once.
+GRID_SPEC = """
+[axes]
+l3 = { values = [0.5, 1.0, 1.5] }
+l4 = { values = [1.2, 1.3, 1.5] }
+c4 = { values = [0.2, 0.42] }
+[run]
+chunk = 20
+"""
+
+OAT_SPEC = """
+[axes]
+c4 = { start = 0.1, stop = 0.7, num = 4 }
+[run]
+chunk = 4
+[output]
+trajectories = true
+"""
 
 
-def _write_dir(path: Path, frame: pd.DataFrame, axes: list[str],
-               traj: pd.DataFrame | None) -> Path:
-    path.mkdir()
-    frame.to_parquet(path / "results.parquet")
-    (path / "manifest.json").write_text(json.dumps({"axes": axes, "t_max": 1.0}))
-    if traj is not None:
-        traj.to_parquet(path / "trajectories.parquet")
-    return path
-
-
-def _fake_sweep() -> types.ModuleType:
-    mod = types.ModuleType("strider_jax.sweep")
-
-    def load(d):
-        return pd.read_parquet(Path(d) / "results.parquet")
-
-    def load_manifest(d):
-        return json.loads((Path(d) / "manifest.json").read_text())
-
-    def load_trajectories(d):
-        p = Path(d) / "trajectories.parquet"
-        if not p.exists():
-            raise FileNotFoundError(p)
-        return pd.read_parquet(p)
-
-    mod.load, mod.load_manifest, mod.load_trajectories = load, load_manifest, load_trajectories
-    return mod
-
-
-@pytest.fixture()
-def fake_sweep(monkeypatch):
-    monkeypatch.setitem(sys.modules, "strider_jax.sweep", _fake_sweep())
-    import strider_jax
-
-    monkeypatch.setattr(strider_jax, "sweep", sys.modules["strider_jax.sweep"], raising=False)
+def _sweep(tmp_path_factory, name: str, text: str) -> Path:
+    root = tmp_path_factory.mktemp(name)
+    spec = root / f"{name}.toml"
+    spec.write_text(text)
+    run_sweep(spec, root / "out", quiet=True)
+    return root / "out"
 
 
 @pytest.fixture(scope="module")
 def grid_dir(tmp_path_factory) -> Path:
-    # Same batch shapes as tests/test_plots.py, so a whole-suite run compiles once.
-    g = np.array(list(itertools.product((0.5, 1.0, 1.5), (1.2, 1.3, 1.5), (0.2, 0.42)))).T
-    design = design_from_columns({"l3": g[0], "l4": g[1], "c4": g[2]}, g.shape[1])
-    frame = results_frame(design, simulate(design).result)
-    return _write_dir(tmp_path_factory.mktemp("sweeps") / "grid", frame, ["l3", "l4", "c4"],
-                      None)
+    return _sweep(tmp_path_factory, "grid", GRID_SPEC)
 
 
 @pytest.fixture(scope="module")
 def oat_dir(tmp_path_factory) -> Path:
-    values = np.linspace(0.1, 0.7, 4)
-    design = design_from_columns({"c4": values}, len(values))
-    sol = simulate(design, Config(save_trajectory=True, t_max=1.0))
-    return _write_dir(tmp_path_factory.mktemp("sweeps") / "oat_c4",
-                      results_frame(design, sol.result), ["c4"], trajectory_frame(design, sol))
+    out = _sweep(tmp_path_factory, "oat_c4", OAT_SPEC)
+    assert len(load_trajectories(out)) > 0 and len(load(out)) == 4
+    return out
 
 
-def test_plot_heatmap_and_pairs(fake_sweep, grid_dir, tmp_path, capsys):
+def test_plot_heatmap_and_pairs(grid_dir, tmp_path, capsys):
     out = tmp_path / "figs" / "hm.png"
     assert main(["plot", "heatmap", str(grid_dir), "--x", "l3", "--y", "l4", "--metric",
                  "max_clearance", "--reduce", "at:c4=0.42", "--out", str(out)]) == 0
@@ -91,14 +61,27 @@ def test_plot_heatmap_and_pairs(fake_sweep, grid_dir, tmp_path, capsys):
     assert "wrote" in capsys.readouterr().out
 
 
-def test_plot_oat_uses_stored_trajectories(fake_sweep, oat_dir, tmp_path, capsys):
+def test_heatmap_of_a_sweep_table_equals_the_table(grid_dir):
+    from strider_jax.plots.heatmap import heatmap_figure
+
+    frame = load(grid_dir)
+    fig = heatmap_figure(frame, "l3", "c4", "step_time", "mean")
+    (mesh,) = [c for c in fig.axes[0].collections if c.get_gid() == "heatmap-values"]
+    ok = frame[frame["failure"] == "ok"]
+    exp = ok.groupby(["c4", "l3"])["step_time"].mean().unstack("l3")
+    exp = exp.reindex(index=[0.2, 0.42], columns=[0.5, 1.0, 1.5]).to_numpy()
+    shown = mesh.get_array().filled(float("nan")).reshape(2, 3)
+    assert shown == pytest.approx(exp, rel=1e-12, nan_ok=True)
+
+
+def test_plot_oat_uses_stored_trajectories(oat_dir, tmp_path, capsys):
     out = tmp_path / "oat.png"
     assert main(["plot", "oat", str(oat_dir), "--param", "c4", "--out", str(out)]) == 0
     assert out.stat().st_size > 1000
     assert "simulating" not in capsys.readouterr().out
 
 
-def test_plot_oat_simulates_missing_trajectories(fake_sweep, grid_dir, tmp_path, capsys):
+def test_plot_oat_simulates_missing_trajectories(grid_dir, tmp_path, capsys):
     out = tmp_path / "oat.png"
     assert main(["plot", "oat", str(grid_dir), "--param", "l4", "--at", "c4=0.2",
                  "--curves", "3", "--out", str(out)]) == 0
@@ -108,8 +91,7 @@ def test_plot_oat_simulates_missing_trajectories(fake_sweep, grid_dir, tmp_path,
 
 def test_plot_step_png_and_gif(tmp_path):
     out, gif = tmp_path / "step.png", tmp_path / "step.gif"
-    assert main(["plot", "step", "--set", "c4=0.3", "--set", "t_max=1", "--out", str(out),
-                 "--gif", str(gif)]) == 0
+    assert main(["plot", "step", "--set", "c4=0.3", "--out", str(out), "--gif", str(gif)]) == 0
     assert out.stat().st_size > 1000 and gif.stat().st_size > 1000
 
 
@@ -117,10 +99,12 @@ def test_plot_step_png_and_gif(tmp_path):
     (["heatmap", "{dir}", "--x", "l3", "--y", "l4", "--metric", "nope"], "metric 'nope'"),
     (["heatmap", "{dir}", "--x", "l3", "--y", "k"], "axis 'k' is not swept"),
     (["heatmap", "/no/such/dir", "--x", "l3", "--y", "l4"], "does not exist"),
+    (["heatmap", "{dir}", "--x", "l3", "--y", "c4", "--reduce", "at:l4=1.25"],
+     "l4 = 1.25 is not a swept value"),
     (["oat", "{dir}", "--param", "l3", "--at", "l4=9"], "l4 = 9 is not a swept value"),
     (["step", "--set", "l4=-1"], "l4 = -1.0 is invalid"),
 ])
-def test_plot_errors_exit_2(fake_sweep, grid_dir, tmp_path, capsys, argv, match):
+def test_plot_errors_exit_2(grid_dir, tmp_path, capsys, argv, match):
     argv = [a.replace("{dir}", str(grid_dir)) for a in argv]
     assert main(["plot", *argv, "--out", str(tmp_path / "x.png")]) == 2
     assert match in capsys.readouterr().err

@@ -34,6 +34,8 @@ def test_local_jacobian_matches_central_differences(local):
     h = 1e-6
     base = local.design
     designs = [make_design(**{p: base[p] + s * h}) for p in PARAMS for s in (1, -1)]
+    # padded to the batch shape of tests/test_plots.py's grid: one compile per suite
+    designs += [make_design()] * (18 - len(designs))
     res = simulate(stack_designs(designs)).result
     for i, p in enumerate(PARAMS):
         for m in FD_METRICS:
@@ -216,40 +218,44 @@ def test_sobol_log_axis_samples_log_uniform():
 
 def test_box_from_spec(tmp_path):
     spec = tmp_path / "s.toml"
-    spec.write_text('precision = "f64"\ndt = 0.002\n[axes]\nl3 = { linspace = [0.5, 1.5, 5] }\n'
+    spec.write_text('[settings]\nprecision = "f64"\ndt = 0.002\nm4 = 1.5\n[axes]\n'
+                    'l3 = { start = 0.5, stop = 1.5, num = 5 }\n'
                     'c4 = { values = [0.3, 0.1, 0.7] }\n'
                     'k = { random = "log-uniform", low = 1.0, high = 10.0, n = 8, seed = 0 }\n'
-                    'l4 = { values = [1.3] }\n[fixed]\nm4 = 1.5\n')
+                    'l4 = { values = [1.3] }\n'
+                    '[sample]\nmethod = "sobol"\nn = 8\n[sample.params]\n'
+                    'kp = { low = 50.0, high = 500.0, scale = "log" }\n')
     box, fixed, config = box_from_spec(spec)
-    assert box.names == ("l3", "c4", "k")
-    assert box.low == (0.5, 0.1, 1.0) and box.high == (1.5, 0.7, 10.0)
-    assert box.log == (False, False, True)
+    assert box.names == ("kp", "l3", "c4", "k")
+    assert box.low == (50.0, 0.5, 0.1, 1.0) and box.high == (500.0, 1.5, 0.7, 10.0)
+    assert box.log == (True, False, False, True)
     assert fixed == {"l4": 1.3, "m4": 1.5}
-    assert config == {"precision": "f64", "dt": 0.002}
+    assert config.dt == 0.002 and config.precision.value == "f64"
     with pytest.raises(ValueError, match="does not exist"):
         box_from_spec(tmp_path / "none.toml")
     bad = tmp_path / "bad.toml"
-    bad.write_text("[axes]\nl3 = { num = 3 }\n")
-    with pytest.raises(ValueError, match="axes.l3: no range found"):
+    bad.write_text("[axes]\nl3 = { start = 1.5, stop = 0.5, num = 3 }\n")
+    with pytest.raises(ValueError, match="axes.l3: inverted range"):
         box_from_spec(bad)
 
 
 def test_sobol_through_the_engine_and_cli(tmp_path, capsys):
-    """n = 8 over (l3, c4): 32 designs through the batched engine, then the CLI."""
-    box = Box(("l3", "c4"), (0.5, 0.2), (0.7, 0.5))
-    res, frame = sobol_analysis(box, 8, outputs=["cost", "step_time"], chunk=32)
-    assert len(frame) == 32 and list(frame["design_id"]) == list(range(32))
-    x = box.to_params(sobol_sample(box, 8))
-    np.testing.assert_allclose(frame["l3"], x["l3"])
-    np.testing.assert_allclose(frame["c4"], x["c4"])
-    assert set(res.indices) >= {"cost"} and res.indices["cost"].S1.shape == (2,)
+    """n = 4 over (l3, l4, c4): 20 designs through the sweep engine, then the CLI."""
+    box = Box(("l3", "l4", "c4"), (0.5, 1.25, 0.2), (0.7, 1.5, 0.5))
+    res, frame = sobol_analysis(box, 4, outputs=["cost", "step_time"], chunk=20)
+    assert len(frame) == 20 and list(frame["design_id"]) == list(range(20))
+    x = box.to_params(sobol_sample(box, 4))
+    for name in box.names:
+        np.testing.assert_allclose(frame[name], x[name])
+    assert "cost" in res.indices and res.indices["cost"].S1.shape == (3,)
     spec = tmp_path / "box.toml"
-    spec.write_text("[axes]\nl3 = { linspace = [0.5, 0.7, 3] }\nc4 = { values = [0.2, 0.5] }\n")
+    spec.write_text("[axes]\nl3 = { start = 0.5, stop = 0.7, num = 3 }\n"
+                    "l4 = { values = [1.25, 1.5] }\nc4 = { values = [0.2, 0.5] }\n")
     out, csv = tmp_path / "sobol.png", tmp_path / "sobol.csv"
-    assert main(["sensitivity", "sobol", str(spec), "--n", "8", "--metrics",
+    assert main(["sensitivity", "sobol", str(spec), "--n", "4", "--chunk", "20", "--metrics",
                  "cost,step_time", "--json", "--out", str(out), "--csv", str(csv)]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert data["n_designs"] == 32
+    assert data["n_designs"] == 20
     assert data["indices"]["cost"]["S1"]["l3"] == pytest.approx(res.indices["cost"].S1[0])
     table = pd.read_csv(csv)
     assert set(table["output"]) == set(res.indices)

@@ -92,12 +92,15 @@ class Claim:
 # --------------------------------------------------------------------------- helpers
 
 
-def sweep_config(manifest: Mapping[str, Any]) -> Config:
-    """The :class:`Config` a manifest records (top level or under ``"config"``)."""
-    from strider_jax.settings import CONFIG_KEYS
+_MANIFEST_CONFIG = ("dt", "t_max", "contact", "control_hold", "precision", "block_size",
+                    "failure_penalty")
 
-    source = manifest.get("config") if isinstance(manifest.get("config"), dict) else manifest
-    return Config(**{k: source[k] for k in CONFIG_KEYS if k in source})
+
+def sweep_config(manifest: Mapping[str, Any]) -> Config:
+    """The :class:`Config` a sweep manifest records (its top level and ``"config"``)."""
+    nested = manifest.get("config") if isinstance(manifest.get("config"), dict) else {}
+    source = {**manifest, **nested}
+    return Config(**{k: source[k] for k in _MANIFEST_CONFIG if k in source})
 
 
 def fixed_settings(frame: pd.DataFrame, axes: Sequence[str]) -> dict[str, float]:

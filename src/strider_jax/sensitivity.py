@@ -25,7 +25,6 @@ dropped (see :data:`FAILED_POLICIES` and :func:`sobol_indices`).
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import partial
@@ -541,74 +540,43 @@ def sobol_analysis(box: Box, n: int, base_settings: Mapping[str, Any] | None = N
 # --------------------------------------------------------------------------- spec files
 
 
-def box_from_spec(path: str | Path) -> tuple[Box, dict[str, Any], dict[str, Any]]:
-    """The parameter box, fixed settings and config settings of a sweep spec (TOML).
+def box_from_spec(path: str | Path) -> tuple[Box, dict[str, Any], Config]:
+    """The parameter box, fixed design settings and Config of a sweep spec (TOML).
 
-    Each axis contributes its range: ``[start, stop]`` of a ``linspace``, the smallest and
-    largest of explicit ``values``, or ``[low, high]`` of a sampled axis (log-uniform when
-    the axis says so). Axes with a single value become fixed settings.
+    The spec is read and validated by :func:`strider_jax.sweep.load_spec`. Each crossed
+    axis contributes its range: ``[start, stop]`` of a linspace (log-uniform with
+    ``scale = "log"``), the smallest and largest of explicit ``values``, ``[low, high]``
+    of a random axis (log-uniform for ``"log-uniform"``); each parameter of a
+    ``[sample]`` block its ``[low, high]`` and scale. An axis with a single value is a
+    fixed setting. Sobol sampling treats every range as independent and uniform (in
+    ``ln p`` on log ranges), whatever the spec's own sampler.
 
     Returns:
-        ``(box, fixed design settings, config settings)``.
+        ``(box, fixed design settings, config)``.
 
     Raises:
-        ValueError: a missing file, invalid TOML, no ``axes`` table, or an axis
-            without a usable range.
+        ValueError: an invalid spec (the sweep's message, naming the key).
     """
-    from strider_jax.settings import CONFIG_KEYS
+    from strider_jax.sweep import load_spec
 
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"spec file {str(path)!r} does not exist")
-    try:
-        spec = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise ValueError(f"spec file {str(path)!r} is not valid TOML: {err}") from None
-    axes = spec.get("axes")
-    if not isinstance(axes, dict) or not axes:
-        raise ValueError(f"spec file {str(path)!r} has no [axes] table")
-    names, low, high, log = [], [], [], []
-    fixed: dict[str, Any] = {}
-    for name, axis in axes.items():
-        lo, hi, lg = _axis_range(name, axis)
+    spec = load_spec(path)
+    ranges: dict[str, tuple[float, float, bool]] = {}
+    fixed = dict(spec.design_settings)
+    for param in spec.sample.params if spec.sample else ():
+        ranges[param.name] = (param.low, param.high, param.scale == "log")
+    for axis in spec.axes:
+        t = axis.table
+        if axis.kind == "linspace":
+            lo, hi, lg = t["start"], t["stop"], t.get("scale") == "log"
+        elif axis.kind == "random":
+            lo, hi, lg = t["low"], t["high"], t["random"] == "log-uniform"
+        else:
+            lo, hi, lg = float(np.min(axis.values)), float(np.max(axis.values)), False
         if lo == hi:
-            fixed[name] = lo
-            continue
-        names.append(name)
-        low.append(lo)
-        high.append(hi)
-        log.append(lg)
-    sections = [spec] + [spec[k] for k in ("fixed", "settings", "config", "run", "sim")
-                         if isinstance(spec.get(k), dict)]
-    config: dict[str, Any] = {}
-    for section in sections:
-        for key, value in section.items():
-            if key in CONFIG_KEYS:
-                config[key] = value
-            elif section is not spec and key in PARAMS:
-                fixed[key] = value
-    return Box(tuple(names), tuple(low), tuple(high), tuple(log)), fixed, config
-
-
-def _axis_range(name: str, axis: Any) -> tuple[float, float, bool]:
-    if isinstance(axis, list):
-        values = [float(v) for v in axis]
-        if not values:
-            raise ValueError(f"axes.{name}: empty list of values")
-        return min(values), max(values), False
-    if not isinstance(axis, dict):
-        raise ValueError(f"axes.{name}: expected a table or a list of values")
-    if "values" in axis:
-        return _axis_range(name, list(axis["values"]))
-    if "linspace" in axis and isinstance(axis["linspace"], list):
-        start, stop = axis["linspace"][:2]
-        return min(start, stop), max(start, stop), False
-    for lo_key, hi_key in (("start", "stop"), ("low", "high"), ("min", "max")):
-        if lo_key in axis and hi_key in axis:
-            lo, hi = float(axis[lo_key]), float(axis[hi_key])
-            kind = " ".join(str(axis.get(k, "")) for k in ("random", "dist", "distribution",
-                                                           "kind", "type", "scale"))
-            lg = bool(axis.get("log", False)) or "log" in kind
-            return min(lo, hi), max(lo, hi), lg
-    raise ValueError(f"axes.{name}: no range found (expected linspace/values/start-stop/"
-                     "low-high)")
+            fixed[axis.name] = float(lo)
+        else:
+            ranges[axis.name] = (float(lo), float(hi), bool(lg))
+    names = tuple(ranges)
+    box = Box(names, tuple(ranges[n][0] for n in names), tuple(ranges[n][1] for n in names),
+              tuple(ranges[n][2] for n in names))
+    return box, fixed, spec.config()

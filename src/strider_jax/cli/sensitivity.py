@@ -126,10 +126,8 @@ def _local(args: argparse.Namespace) -> int:
 def _sobol(args: argparse.Namespace) -> int:
     from strider_jax.metrics import METRIC_NAMES
     from strider_jax.sensitivity import box_from_spec, sobol_analysis
-    from strider_jax.settings import design_and_config
 
-    box, fixed, config_settings = box_from_spec(args.spec)
-    _, config = design_and_config({**fixed, **config_settings})
+    box, fixed, config = box_from_spec(args.spec)
     outputs = _names(args.metrics, METRIC_NAMES, "metric")
     if args.chunk < 1:
         raise ValueError(f"--chunk = {args.chunk} is invalid; allowed: >= 1")

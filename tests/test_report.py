@@ -1,0 +1,198 @@
+"""The HTML report and its paper-comparison decisions."""
+
+from __future__ import annotations
+
+import base64
+import itertools
+import re
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from strider_jax import design_from_columns, simulate
+from strider_jax.cli import main
+from strider_jax.report import (
+    PAPER_RANGES,
+    build_report,
+    fixed_settings,
+    paper_claims,
+    paper_studies,
+    sweep_config,
+)
+from strider_jax.table import FAILURE_DTYPE, results_frame
+
+AXES = ["l3", "l4", "c4"]
+
+
+def _study(param: str, values, metrics: dict, failed=None) -> pd.DataFrame:
+    values = np.asarray(values, float)
+    failed = np.zeros(len(values), bool) if failed is None else np.asarray(failed)
+    data = {"design_id": np.arange(len(values)), param: values,
+            "initial_penetration": np.full(len(values), 0.05)}
+    data.update({m: np.asarray(v, float) for m, v in metrics.items()})
+    labels = np.where(failed, "infeasible_start", "ok")
+    data["failure"] = pd.Categorical(labels, dtype=FAILURE_DTYPE)
+    return pd.DataFrame(data)
+
+
+def _paper_like(sign: int = 1) -> dict:
+    """Synthetic studies behaving as the paper says (sign=1) or the opposite (-1)."""
+    x3 = np.linspace(0.5, 1.5, 21)
+    vy3 = np.where(x3 <= 0.9, -(2.0 - x3), -(1.1 - 0.1 * (x3 - 0.9)))
+    l3 = _study("l3", x3, {"max_clearance": 0.3 - sign * 0.1 * x3,
+                           "clearance_peak_time": 0.6 - sign * 0.1 * x3,
+                           "impact_vy": vy3 if sign > 0 else -(0.5 + x3)})
+    x4 = np.linspace(0.5, 1.5, 21)
+    l4 = _study("l4", x4, {"max_clearance": 0.3 - sign * 0.1 * x4,
+                           "clearance_peak_time": 0.45 + (0.0 if sign > 0 else 2 * (x4 - 1)),
+                           "impact_vy": -1.2 - (0.0 if sign > 0 else 5 * (x4 - 1))},
+                failed=x4 < 1.1 - 1e-9 if sign > 0 else x4 > 1.3)
+    x5 = np.linspace(0.0, 0.75, 21)
+    c4 = _study("c4", x5, {"max_clearance": 0.1 + sign * 0.1 * x5,
+                           "clearance_peak_time": 0.5 + 0 * x5,
+                           "impact_vy": -(1.0 + sign * x5)},
+                failed=x5 < 0.15 - 1e-9 if sign > 0 else np.zeros(21, bool))
+    studies = {"l3/lenient": (l3, None), "l4/lenient": (l4, None), "c4/lenient": (c4, None)}
+    for p, f in (("l3", l3), ("l4", l4), ("c4", c4)):
+        studies[f"{p}/strict"] = (f, None)
+    return studies
+
+
+def test_paper_claims_reproduced_by_paper_like_data():
+    claims = paper_claims(_paper_like(+1))
+    assert len(claims) == 13
+    assert all(c.reproduced is True for c in claims), [c for c in claims if not c.reproduced]
+    assert {c.contact for c in claims} == {"lenient", "strict"}
+    c = claims[0]
+    assert c.source == "Fig. 8" and "rho = -1.00" in c.evidence and "0.05 m below" in c.evidence
+
+
+def test_paper_claims_refuted_by_opposite_data():
+    claims = paper_claims(_paper_like(-1))
+    assert all(c.reproduced is False for c in claims), [c for c in claims if c.reproduced]
+    by = {(c.source, c.contact, c.claim[:30]): c for c in claims}
+    l4_fail = [c for k, c in by.items() if k[0] == "Sec. l4"][0]
+    assert "failures at l4 in [1.35, 1.5] m" in l4_fail.evidence
+    c4_fail = [c for k, c in by.items() if k[0] == "Sec. c4"][0]
+    assert "no design fails" in c4_fail.evidence
+
+
+def test_paper_claims_undecided_without_successes():
+    studies = _paper_like(+1)
+    f = studies["l3/lenient"][0].copy()
+    f["failure"] = pd.Categorical(["fell"] * len(f), dtype=FAILURE_DTYPE)
+    studies["l3/lenient"] = (f, None)
+    claims = paper_claims(studies)
+    l3 = [c for c in claims if c.source in ("Fig. 8", "Fig. 9")]
+    assert len(l3) == 4 and all(c.reproduced is None for c in l3)
+
+
+def test_threshold_one_grid_step():
+    studies = _paper_like(+1)
+    f = studies["l4/lenient"][0].copy()
+    f["failure"] = pd.Categorical(np.where(f["l4"] < 1.25 - 1e-9, "infeasible_start", "ok"),
+                                  dtype=FAILURE_DTYPE)
+    studies["l4/lenient"] = (f, None)
+    (c,) = [c for c in paper_claims(studies) if c.source == "Sec. l4" and c.contact == "lenient"]
+    assert c.reproduced is False and "all succeed from l4 = 1.25 m" in c.evidence
+    f["failure"] = pd.Categorical(np.where(f["l4"] < 1.15 - 1e-9, "infeasible_start", "ok"),
+                                  dtype=FAILURE_DTYPE)
+    (c,) = [c for c in paper_claims(studies) if c.source == "Sec. l4" and c.contact == "lenient"]
+    assert c.reproduced is True
+
+
+def test_sweep_config_and_fixed_settings():
+    cfg = sweep_config({"precision": "f64", "config": {"dt": 0.002, "t_max": 1.5,
+                                                       "contact": "strict"}})
+    assert (cfg.dt, cfg.t_max, cfg.contact.value) == (0.002, 1.5, "strict")
+    frame = pd.DataFrame({"l3": [0.5, 0.6], "m4": [1.5, 1.5], "k": [5.0, 5.0],
+                          "inertia_scale": [1.0, 1.0], "l4": [1.3, 1.3], "I4": [0.3, 0.3]})
+    assert fixed_settings(frame, ["l3"]) == {"m4": 1.5, "I4": 0.3}
+
+
+@pytest.fixture(scope="module")
+def grid_frame() -> pd.DataFrame:
+    # the batch shape of tests/test_plots.py's grid (one compile per suite)
+    g = np.array(list(itertools.product((0.5, 1.0, 1.5), (1.1, 1.3, 1.5), (0.05, 0.42)))).T
+    design = design_from_columns(dict(zip(AXES, g, strict=True)), g.shape[1])
+    return results_frame(design, simulate(design).result)
+
+
+@pytest.fixture(scope="module")
+def studies():
+    return paper_studies(n=6)
+
+
+def test_paper_studies_are_one_at_a_time(studies):
+    assert set(studies) == {f"{p}/{c}" for p in PAPER_RANGES for c in ("lenient", "strict")}
+    for p, (lo, hi) in PAPER_RANGES.items():
+        frame, traj = studies[f"{p}/lenient"]
+        np.testing.assert_allclose(frame[p], np.linspace(lo, hi, 6))
+        for q in PAPER_RANGES:
+            if q != p:
+                assert frame[q].nunique() == 1
+        assert set(traj["design_id"]) == set(frame["design_id"])
+        assert studies[f"{p}/strict"][1] is None
+    strict = studies["c4/strict"][0]
+    assert (strict["failure"] == "immediate_contact").all()  # the foot dips at release
+
+
+def _fake_evaluate(columns, base_settings, config, chunk):
+    n = len(next(iter(columns.values())))
+    y = sum(np.asarray(v) for v in columns.values())
+    data = {"design_id": np.arange(n), **columns}
+    from strider_jax.metrics import METRIC_NAMES
+
+    data.update({m: y for m in METRIC_NAMES})
+    data["failure"] = pd.Categorical(["ok"] * n, dtype=FAILURE_DTYPE)
+    return pd.DataFrame(data)
+
+
+def test_build_report_is_self_contained(grid_frame, studies, tmp_path, monkeypatch):
+    import strider_jax.report as report
+
+    monkeypatch.setattr(report, "paper_studies", lambda config, n: studies)
+    out = build_report("demo", tmp_path / "r" / "report.html", sobol_n=8, paper_n=6,
+                       frame=grid_frame, manifest={"axes": AXES, "precision": "f64"},
+                       evaluate=_fake_evaluate)
+    text = out.read_text()
+    assert text.startswith("<!DOCTYPE html>")
+    for section in ("Sweep summary", "Heatmaps", "Every pair of swept axes", "Best designs",
+                    "Sobol indices", "Paper comparison"):
+        assert f"<h2>{section}</h2>" in text
+    imgs = re.findall(r'<img alt="figure" src="data:image/png;base64,([A-Za-z0-9+/=]+)"', text)
+    assert len(imgs) == 3 + 1 + 1 + 1 + 3  # heatmaps, clearance, pairs, Sobol, three OATs
+    assert all(base64.b64decode(b)[:4] == b"\x89PNG" for b in imgs)
+    assert not re.search(r'(src|href)="(?!data:)', text)  # nothing outside the page
+    ok = grid_frame[grid_frame["failure"] == "ok"]
+    best = ok.loc[ok["cost"].idxmin()]
+    best_table = text[text.index("<h2>Best designs</h2>"):text.index("<h2>Sobol indices</h2>")]
+    first_row = re.search(r"<tbody>\s*<tr>\s*<td>(\d+)</td>", best_table)
+    assert int(first_row.group(1)) == int(best["design_id"])
+    paper = text[text.index("<h2>Paper comparison</h2>"):]
+    decisions = re.findall(r"<td class=(yes|no|na)>", paper)
+    assert len(decisions) == 13
+    counts = grid_frame["failure"].astype(str).value_counts()
+    for label, n in counts.items():
+        if n:
+            assert f"<td class=l>{label}</td><td>{n}</td>" in text
+
+
+def test_cli_report_on_a_sweep(studies, tmp_path, capsys, monkeypatch):
+    import strider_jax.report as report
+    from strider_jax.sweep import run_sweep
+
+    spec = tmp_path / "grid.toml"
+    spec.write_text("[axes]\nl3 = { values = [0.5, 1.0, 1.5] }\nl4 = { values = [1.2, 1.3, 1.5] }"
+                    "\nc4 = { values = [0.2, 0.42] }\n[run]\nchunk = 20\n")
+    run_sweep(spec, tmp_path / "out", quiet=True)
+    monkeypatch.setattr(report, "paper_studies", lambda config, n: studies)
+    html = tmp_path / "report.html"
+    assert main(["report", str(tmp_path / "out"), "--out", str(html), "--sobol-n", "4",
+                 "--paper-n", "6"]) == 0
+    assert "wrote" in capsys.readouterr().out
+    text = html.read_text()
+    assert "20 designs sampled (Saltelli, n = 4)" in text and "18 designs" in text
+    assert main(["report", str(tmp_path / "out"), "--out", str(html), "--paper-n", "2"]) == 2
+    assert "--paper-n = 2 is invalid" in capsys.readouterr().err
