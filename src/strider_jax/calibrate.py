@@ -1,0 +1,267 @@
+"""Calibration: fit unknown model parameters to measured or published step metrics.
+
+Weighted least squares over the free parameters ``theta`` (a :class:`~strider_jax.refine.Box`),
+
+$$F(\\theta) = \\tfrac12 \\sum_k r_k^2,\\qquad r_k = \\frac{m_k(\\theta) - t_k}{\\sigma_k},$$
+
+with ``m_k`` a step metric (:data:`~strider_jax.metrics.METRIC_NAMES`), ``t_k`` its target
+and ``sigma_k`` its uncertainty, minimised by the refinement machinery
+(:func:`strider_jax.refine.minimize`: several starts in one vmapped optax loop, box by
+projection, only ``ok`` steps accepted). The uncertainty of the fit comes from the
+Jacobian ``J_kj = dm_k / dtheta_j`` at the fit (reverse mode, one row per target):
+
+$$\\mathrm{Cov}(\\theta) = (J^T W J)^{-1},\\quad W = \\mathrm{diag}(\\sigma_k^{-2}),\\qquad
+\\mathrm{stderr}_j = \\sqrt{\\mathrm{Cov}_{jj}},$$
+
+the linearised propagation of the target uncertainties (not rescaled by the residuals;
+``chi2`` and ``dof`` are reported beside it). A parameter at a bound of its box is
+reported in ``at_bound``: its standard error then describes the unconstrained model.
+
+By default ``sigma_k`` is half a unit in the last digit of the target as written
+(:func:`rounding_sigma`: ``0.733`` -> ``0.0005``), the rounding uncertainty of a
+published number.
+"""
+
+from __future__ import annotations
+
+import decimal
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from strider_jax.config import Config
+from strider_jax.design import Design, default_design, stack_designs, validate_design
+from strider_jax.failure import Failure
+from strider_jax.metrics import METRIC_NAMES
+from strider_jax.refine import (
+    Box,
+    Objective,
+    RefineSettings,
+    Run,
+    default_chunk,
+    evaluate,
+    gradient_config,
+    make_box,
+    minimize,
+)
+
+__all__ = ["Calibration", "calibrate", "parse_targets", "rounding_sigma"]
+
+_COND_LIMIT = 1e12
+
+
+def rounding_sigma(value: str | float) -> float:
+    """Half a unit in the last digit of ``value`` as written (floats: their shortest repr).
+
+    ``"0.733"`` -> 5e-4, ``"2"`` -> 0.5, ``"1.5e-3"`` -> 5e-5.
+
+    Raises:
+        ValueError: not a finite number.
+    """
+    text = value if isinstance(value, str) else repr(float(value))
+    try:
+        number = decimal.Decimal(text.strip())
+    except decimal.InvalidOperation:
+        raise ValueError(f"{text!r} is not a number") from None
+    if not number.is_finite():
+        raise ValueError(f"{text!r} is not a finite number")
+    return 0.5 * 10.0 ** number.as_tuple().exponent
+
+
+def parse_targets(items: Sequence[str]) -> tuple[dict[str, float], dict[str, float]]:
+    """``["step_time=0.733"]`` -> targets ``{"step_time": 0.733}`` and their rounding sigmas.
+
+    Raises:
+        ValueError: a malformed item, an unknown metric or a non-numeric value.
+    """
+    targets, sigma = {}, {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise ValueError(f"--target {item!r}: expected METRIC=VALUE")
+        if name not in METRIC_NAMES:
+            raise ValueError(f"--target {item!r}: unknown metric {name!r}; known metrics: "
+                             f"{', '.join(METRIC_NAMES)}")
+        try:
+            value = float(text)
+        except ValueError:
+            raise ValueError(f"--target {item!r}: {text!r} is not a number") from None
+        if not math.isfinite(value):
+            raise ValueError(f"--target {item!r}: the value must be finite")
+        targets[name], sigma[name] = value, rounding_sigma(text)
+    return targets, sigma
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The fit of :func:`calibrate`.
+
+    Attributes:
+        fitted: ``{parameter: value}`` of the best ok start.
+        targets, sigma: ``{metric: value}`` as given.
+        achieved: ``{metric: value}`` of the fitted design.
+        residuals: ``achieved - target`` per metric.
+        stderr: ``{parameter: standard error}`` (inf where not identifiable).
+        covariance: ``(J^T W J)^{-1}``, (P, P) [parameter units^2].
+        jacobian: ``dm_k / dtheta_j``, (M, P).
+        chi2: ``sum_k r_k^2`` at the fit; ``dof``: M - P.
+        failure: label of the fitted design's outcome (``ok`` unless no start was ok).
+        at_bound: free parameters at a bound of the box.
+        box: the free parameters and bounds.
+        run: the optimiser run over every start.
+        best: index of the winning start, or None.
+    """
+
+    fitted: dict[str, float]
+    targets: dict[str, float]
+    sigma: dict[str, float]
+    achieved: dict[str, float]
+    residuals: dict[str, float]
+    stderr: dict[str, float]
+    covariance: np.ndarray
+    jacobian: np.ndarray
+    chi2: float
+    dof: int
+    failure: str
+    at_bound: tuple[str, ...]
+    box: Box
+    run: Run
+    best: int | None
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON summary: fitted, targets, achieved, stderr, failure and diagnostics."""
+        return {
+            "fitted": self.fitted,
+            "targets": self.targets,
+            "achieved": self.achieved,
+            "stderr": self.stderr,
+            "failure": self.failure,
+            "residuals": self.residuals,
+            "sigma": self.sigma,
+            "chi2": self.chi2,
+            "dof": self.dof,
+            "at_bound": list(self.at_bound),
+            "bounds": {n: [lo, hi] for n, lo, hi in zip(self.box.names, self.box.low,
+                                                         self.box.high, strict=True)},
+            "correlation": _correlation(self.covariance).tolist(),
+            "starts": len(self.run.value),
+            "ok_starts": int(np.sum(np.asarray(self.run.result.failure) == int(Failure.OK))),
+            "iterations": int(self.run.iterations[self.best]) if self.best is not None else 0,
+        }
+
+
+def _correlation(cov: np.ndarray) -> np.ndarray:
+    d = np.sqrt(np.abs(np.diag(cov)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        corr = cov / np.outer(d, d)
+    return np.where(np.isfinite(corr), corr, np.nan)
+
+
+def _start_points(box: Box, base: Design, n: int, seed: int) -> np.ndarray:
+    """Row 0: the base design projected into the box; then a Latin hypercube."""
+    from scipy.stats import qmc
+
+    first = np.clip(box.to_unit(box.values(base)), 0.0, 1.0)[None]
+    if n == 1:
+        return first
+    rest = qmc.LatinHypercube(d=box.size, seed=seed).random(n - 1)
+    return np.concatenate([first, rest])
+
+
+def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | None = None,
+              bounds: Mapping[str, tuple[float, float]] | None = None,
+              sigma: Mapping[str, float] | None = None, config: Config | None = None,
+              settings: RefineSettings | None = None, starts: int = 8, seed: int = 0,
+              log: Callable[[str], None] | None = None) -> Calibration:
+    """Fit the ``free`` parameters of ``base`` so that its step metrics match ``targets``.
+
+    Args:
+        targets: ``{metric: value}``, e.g. ``{"step_time": 0.733, "stride": 0.539}``.
+        free: parameters to fit, e.g. ``("inertia_scale", "shank_angle0_deg")``.
+        base: single design holding every other parameter (default: the paper's).
+        bounds: ``{name: (lo, hi)}``; defaults from :func:`strider_jax.refine.default_bounds`.
+        sigma: ``{metric: uncertainty}``; default :func:`rounding_sigma` of each target.
+        config: simulation settings.
+        settings: optimiser settings (default L-BFGS, 100 steps, ``gtol`` 1e-9).
+        starts: number of starts: the base design, then a Latin hypercube over the box.
+        seed: seed of the Latin hypercube.
+        log: progress callback.
+
+    Returns:
+        A :class:`Calibration`.
+
+    Raises:
+        ValueError: no targets, an unknown metric or parameter, bad bounds or sigma.
+    """
+    if not targets:
+        raise ValueError("no targets: give at least one METRIC=VALUE")
+    if not (isinstance(starts, int) and starts >= 1):
+        raise ValueError(f"starts = {starts!r} is invalid; allowed: int >= 1")
+    targets = {k: float(v) for k, v in targets.items()}
+    sigma = {k: float(sigma[k]) if sigma and k in sigma else rounding_sigma(v)
+             for k, v in targets.items()}
+    extra = sorted(set(sigma) - set(targets))
+    if extra:
+        raise ValueError(f"sigma given for {', '.join(extra)}, which are not targets")
+    config = gradient_config(config)
+    dtype = config.dtype
+    base = default_design(dtype) if base is None else base.astype(dtype)
+    if base.batch_shape:
+        raise ValueError("calibrate takes a single base design (no batch axis)")
+    validate_design(base)
+    objective = Objective.least_squares(targets, sigma)
+    box = make_box(tuple(free), bounds, base)
+    settings = settings or RefineSettings(optimizer="lbfgs", steps=100, gtol=1e-9, ftol=1e-12)
+    if settings.chunk is None:
+        settings = settings.replace(chunk=default_chunk(max(starts, len(targets))))
+    u0 = _start_points(box, base, starts, seed)
+    bases = stack_designs([base] * starts)
+    run = minimize(bases, objective, box, u0, config, settings, log)
+
+    ok = np.asarray(run.result.failure) == int(Failure.OK)
+    value = np.where(ok, run.value, np.inf)
+    best = int(np.argmin(value)) if np.any(ok) else None
+    pick = best if best is not None else 0
+    u = run.u[pick]
+    theta = np.asarray(box.from_unit(u))
+    fitted_design = box.apply(base, jnp.asarray(u, dtype))
+    names = list(targets)
+    rows = stack_designs([fitted_design] * len(names))
+    rows_obj = jax.tree.map(lambda *xs: jnp.stack(xs),
+                            *[Objective.metric(n, dtype) for n in names])
+    jac_eval = evaluate(rows, rows_obj, config, settings.chunk)
+    jacobian = np.stack([jac_eval.grad(p) for p in box.names], axis=-1)
+    achieved = {n: float(getattr(run.result, n)[pick]) for n in names}
+    w = np.array([1.0 / sigma[n] ** 2 for n in names])
+    info = jacobian.T @ (w[:, None] * jacobian)
+    cov = _inverse(info)
+    stderr = np.sqrt(np.where(np.diag(cov) >= 0.0, np.diag(cov), np.inf))
+    residuals = {n: achieved[n] - targets[n] for n in names}
+    chi2 = float(sum((residuals[n] / sigma[n]) ** 2 for n in names))
+    tol = 1e-9
+    at_bound = tuple(p for p, uj in zip(box.names, u, strict=True) if uj <= tol or uj >= 1 - tol)
+    return Calibration(
+        fitted={p: float(t) for p, t in zip(box.names, theta, strict=True)},
+        targets=targets, sigma=sigma, achieved=achieved, residuals=residuals,
+        stderr={p: float(s) for p, s in zip(box.names, stderr, strict=True)},
+        covariance=cov, jacobian=jacobian, chi2=chi2, dof=len(names) - box.size,
+        failure=Failure(int(run.result.failure[pick])).label, at_bound=at_bound, box=box,
+        run=run, best=best,
+    )
+
+
+def _inverse(info: np.ndarray) -> np.ndarray:
+    """``info^{-1}``, or inf on the diagonal where ``info`` is (near) singular."""
+    p = info.shape[0]
+    if not np.all(np.isfinite(info)):
+        return np.full((p, p), np.inf)
+    eig = np.linalg.eigvalsh(info)
+    if eig[0] <= eig[-1] / _COND_LIMIT or eig[-1] <= 0.0:
+        return np.diag(np.full(p, np.inf))
+    return np.linalg.inv(info)

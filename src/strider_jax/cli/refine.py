@@ -1,0 +1,246 @@
+"""``strider refine``: gradient refinement of many starts at once (:mod:`strider_jax.refine`).
+
+Starts come from a sweep results directory (``--from DIR``, the ``--top`` N ok designs by
+cost, simulated with the sweep's dt, t_max, contact, control_hold and precision unless
+``--set`` overrides them) or from ``--set``/``--design`` (one start, plus
+``--starts N - 1`` random points of the box). Writes ``refine.parquet`` (one row per
+start), ``convergence.parquet`` (the log) and ``convergence.png`` to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from strider_jax.cli._common import add_design_arguments
+
+__all__ = ["add_parser", "run", "load_starts"]
+
+
+def add_parser(subparsers: Any) -> None:
+    """Register ``strider refine``."""
+    parser = subparsers.add_parser(
+        "refine", help="refine designs by gradients (many starts at once)",
+        description="Lower the Table 1 cost of many start designs at once by gradients "
+        "through the simulation (box constraints by projection, per-start early stopping).",
+    )
+    parser.add_argument("--from", dest="source", metavar="DIR",
+                        help="sweep results directory; starts are its best ok designs")
+    parser.add_argument("--top", type=int, default=64, metavar="N",
+                        help="with --from: how many of the best ok designs (default 64)")
+    parser.add_argument("--starts", type=int, default=1, metavar="N",
+                        help="without --from: the --set design plus N-1 random box points")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random starts")
+    add_design_arguments(parser)
+    parser.add_argument("--params", default="l3,l4,c4,k", metavar="A,B,...",
+                        help="free parameters (default l3,l4,c4,k)")
+    parser.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI",
+                        help="box of a free parameter (repeatable; defaults documented in "
+                        "strider_jax.refine.default_bounds)")
+    parser.add_argument("--steps", type=int, default=100, metavar="S",
+                        help="evaluations per start at most (default 100)")
+    parser.add_argument("--optimizer", choices=("adam", "lbfgs"), default="lbfgs")
+    parser.add_argument("--lr", type=float, default=0.02,
+                        help="Adam step as a fraction of the box width (default 0.02)")
+    parser.add_argument("--patience", type=int, default=15,
+                        help="stop a start after this many steps without improvement")
+    parser.add_argument("--chunk", type=int, default=None, metavar="B",
+                        help="designs per compiled call (default: starts rounded up to 2^k)")
+    parser.add_argument("--out", default="refine", metavar="DIR",
+                        help="output directory (default ./refine)")
+    parser.add_argument("--json", action="store_true", help="print a JSON summary")
+    parser.set_defaults(run=run)
+
+
+def load_starts(source: str, top: int, base: Any) -> tuple[Any, Any, dict[str, Any]]:
+    """The ``top`` ok designs by cost of a sweep directory.
+
+    Read with :func:`strider_jax.sweep.top_designs` (and the simulation settings from
+    :func:`strider_jax.sweep.load_manifest`); without the sweep package, every Parquet file
+    of the directory is read as a table with the same columns. Columns are the flat
+    parameter names. An ``I_i`` column is taken as a given inertia only where it differs
+    from the rod formula ``inertia_scale m_i l_i^2 / 12`` (so ``inertia_scale`` stays
+    meaningful).
+
+    Returns:
+        ``(Design (N,), design_id (N,), {config key: value} of the sweep)``.
+
+    Raises:
+        ValueError: the directory cannot be read, or holds no ok design.
+    """
+    import jax.numpy as jnp
+    import numpy as np
+
+    from strider_jax.design import PARAM_NAMES, design_from_columns
+
+    if top < 1:
+        raise ValueError(f"--top = {top} is invalid; allowed: int >= 1")
+    frame, sweep_config = _read_top(source, top)
+    n = len(frame)
+    cols = {name: frame[name].to_numpy(float) for name in PARAM_NAMES
+            if name in frame and not name.startswith("I")}
+    design = design_from_columns(cols, n, base=base)
+    inertia = np.array(design.inertia, dtype=float)
+    given = np.array(design.inertia_given, dtype=bool)
+    rod = np.asarray(design.inertia_scale)[:, None] * np.asarray(design.mass) \
+        * np.asarray(design.length) ** 2 / 12.0
+    for i in range(4):
+        name = f"I{i + 1}"
+        if name in frame:
+            value = frame[name].to_numpy(float)
+            differs = ~given[:, i] & ~np.isclose(value, rod[:, i], rtol=1e-9, atol=0.0)
+            inertia[:, i] = np.where(differs | given[:, i], value, inertia[:, i])
+            given[:, i] |= differs
+    design = design.replace(inertia=jnp.asarray(inertia, design.length.dtype),
+                            inertia_given=jnp.asarray(given))
+    ids = frame["design_id"].to_numpy() if "design_id" in frame else np.arange(n)
+    return design, ids, sweep_config
+
+
+def _read_top(source: str, top: int) -> tuple[Any, dict[str, Any]]:
+    path = Path(source)
+    if not path.exists():
+        raise ValueError(f"--from {source!r}: no such directory")
+    try:
+        from strider_jax.sweep import load_manifest, top_designs
+    except ImportError:
+        top_designs = None
+    if top_designs is not None:
+        frame = top_designs(path, top, by="cost", ok_only=True)
+        manifest = load_manifest(path)
+        keys = ("dt", "t_max", "contact", "control_hold")
+        config = {k: manifest["config"][k] for k in keys if k in manifest.get("config", {})}
+        if "precision" in manifest:
+            config["precision"] = manifest["precision"]
+    else:
+        import pandas as pd
+
+        files = sorted(path.glob("*.parquet")) if path.is_dir() else [path]
+        if not files:
+            raise ValueError(f"--from {source!r}: no Parquet results in the directory")
+        frame = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
+        if "failure" not in frame or "cost" not in frame:
+            raise ValueError(f"--from {source!r}: the table has no 'failure'/'cost' columns")
+        frame = frame[frame["failure"].astype(str) == "ok"]
+        frame = frame.sort_values("cost", kind="stable").head(top)
+        config = {}
+    if len(frame) == 0:
+        raise ValueError(f"--from {source!r}: no design with failure 'ok' to refine")
+    return frame.reset_index(drop=True), config
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``strider refine``."""
+    from strider_jax.cli._common import enable_x64, print_json, settings_from_args
+
+    enable_x64()
+    import time
+
+    import jax.numpy as jnp
+    import numpy as np
+
+    from strider_jax.design import stack_designs
+    from strider_jax.failure import Failure
+    from strider_jax.refine import (
+        COST_TERMS,
+        RefineSettings,
+        convergence_figure,
+        convergence_frame,
+        make_box,
+        parse_bounds,
+        parse_names,
+        refine,
+        refinement_table,
+    )
+    from strider_jax.settings import design_and_config
+
+    t0 = time.perf_counter()
+    names = parse_names(args.params)
+    bounds = parse_bounds(args.bounds)
+    flat = settings_from_args(args)
+    settings = RefineSettings(optimizer=args.optimizer, steps=args.steps,
+                              learning_rate=args.lr, patience=args.patience, chunk=args.chunk)
+    if args.source:
+        if args.starts != 1:
+            raise ValueError("--starts is for --set starts; with --from use --top")
+        base, _ = design_and_config(flat)
+        starts, design_id, sweep_config = load_starts(args.source, args.top, base)
+        _, config = design_and_config({**sweep_config, **flat})
+        starts = starts.astype(config.dtype)
+    else:
+        base, config = design_and_config(flat)
+        if args.starts < 1:
+            raise ValueError(f"--starts = {args.starts} is invalid; allowed: int >= 1")
+        box = make_box(names, bounds, base)
+        rng = np.random.default_rng(args.seed)
+        u = rng.uniform(size=(args.starts - 1, box.size))
+        extra = [box.apply(base, jnp.asarray(row, config.dtype)) for row in u]
+        starts = stack_designs([base, *extra])
+        design_id = np.arange(args.starts)
+    log = (lambda msg: print(msg, file=sys.stderr)) if args.json else print
+    log(f"refining {len(design_id)} start(s) over {', '.join(names)} with {args.optimizer}")
+    ref = refine(starts, names, bounds, config, settings, log=log)
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    table = refinement_table(ref, design_id)
+    table.to_parquet(out / "refine.parquet")
+    frame = convergence_frame(ref.run)
+    frame.to_parquet(out / "convergence.parquet")
+    best = ref.best
+    fig = convergence_figure(frame, best, title=f"refine ({args.optimizer})")
+    fig.savefig(out / "convergence.png", dpi=120)
+
+    summary: dict[str, Any] = {
+        "optimizer": args.optimizer,
+        "params": list(names),
+        "bounds": {n: [lo, hi] for n, lo, hi in zip(ref.run.box.names, ref.run.box.low,
+                                                     ref.run.box.high, strict=True)},
+        "starts": int(len(table)),
+        "ok_starts": int((table["start_failure"] == "ok").sum()),
+        "improved": int(table["improved"].sum()),
+        "table": str(out / "refine.parquet"),
+        "log": str(out / "convergence.parquet"),
+        "plot": str(out / "convergence.png"),
+        "wall_s": time.perf_counter() - t0,
+        "best": None,
+    }
+    if best is not None:
+        row = table.iloc[best]
+        summary["best"] = {
+            "start_id": int(row["start_id"]),
+            "design_id": int(row["design_id"]),
+            "cost": float(row["final_cost"]),
+            "start_cost": float(row["start_cost"]),
+            "terms": {t: float(row[f"final_{t}"]) for t in COST_TERMS[1:]},
+            "design": {n: float(row[f"final_{n}"]) for n in names},
+            "start_design": {n: float(row[f"start_{n}"]) for n in names},
+            "iterations": int(row["iterations"]),
+            "pg_norm": float(row["pg_norm"]),
+            "stop": str(row["stop"]),
+            "failure": Failure.OK.label,
+        }
+    if args.json:
+        print_json(summary)
+    else:
+        _print_summary(summary)
+    return 0 if best is not None else 1
+
+
+def _print_summary(summary: dict[str, Any]) -> None:
+    print(f"starts: {summary['starts']} ({summary['ok_starts']} ok), improved: "
+          f"{summary['improved']}, wall {summary['wall_s']:.1f} s")
+    best = summary["best"]
+    if best is None:
+        print("no ok design: nothing can win")
+    else:
+        print(f"best: start {best['start_id']} (design {best['design_id']}), cost "
+              f"{best['start_cost']:.6g} -> {best['cost']:.6g} in {best['iterations']} steps "
+              f"({best['stop']})")
+        for name, value in best["design"].items():
+            print(f"  {name:>18s} = {value:.6g}   (start {best['start_design'][name]:.6g})")
+        for name, value in best["terms"].items():
+            print(f"  {name:>18s} = {value:.6g}")
+    print(f"wrote {summary['table']}, {summary['log']}, {summary['plot']}")
