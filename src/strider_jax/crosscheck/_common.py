@@ -1,0 +1,243 @@
+"""Host-side helpers shared by the MuJoCo cross-checks: design values, MJCF numbers,
+link inertias, MJX precision scoping and batching of per-design MJX models.
+
+Nothing here is traced; mujoco and MJX are imported inside the functions that need them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import jax
+import numpy as np
+
+from strider_jax.config import Precision
+from strider_jax.design import Design, validate_design
+
+if TYPE_CHECKING:
+    import mujoco
+    from mujoco import mjx
+
+__all__ = [
+    "DesignValues",
+    "design_values",
+    "num",
+    "vec",
+    "tube_inertia",
+    "mjx_precision",
+    "BatchedModels",
+    "batch_models",
+    "model_axes",
+    "split_designs",
+]
+
+TUBE_RADIUS = 0.02
+"""Radius [m] of the thin tube every link is modelled as: axial inertia ``m r^2``."""
+
+
+@dataclass(frozen=True)
+class DesignValues:
+    """One design's parameters as host float64 NumPy values.
+
+    Attributes:
+        length: link lengths ``l_i``, (4,) [m].
+        cg: CG distances ``c_i``, (4,) [m].
+        mass: masses ``m_i``, (4,) [kg].
+        inertia: resolved inertias about each CG, (4,) [kg m^2].
+        design: the validated single :class:`Design` (host arrays, float64 where x64 is on).
+    """
+
+    length: np.ndarray
+    cg: np.ndarray
+    mass: np.ndarray
+    inertia: np.ndarray
+    design: Design
+
+    def scalar(self, name: str) -> float:
+        """A flat scalar parameter (``"k"``, ``"g"``, ...) as a Python float."""
+        return float(np.asarray(self.design.get(name), dtype=np.float64))
+
+
+def design_values(design: Design) -> DesignValues:
+    """Validate one design on the host and return its values in float64.
+
+    Raises:
+        ValueError: a batched design (give one design), or any invalid parameter
+            (named, with its allowed range), before any MJCF is generated.
+    """
+    if design.batch_shape:
+        raise ValueError(
+            f"MJCF generation needs a single design, got a batch of shape {design.batch_shape}; "
+            "index the batch first (jax.tree.map(lambda x: x[i], design))"
+        )
+    validate_design(design)
+    host = jax.tree.map(np.asarray, design)
+    as64 = lambda x: np.asarray(x, dtype=np.float64)  # noqa: E731
+    return DesignValues(
+        length=as64(host.length), cg=as64(host.cg), mass=as64(host.mass),
+        inertia=as64(host.link_inertias()), design=host,
+    )
+
+
+def split_designs(design: Design) -> list[Design]:
+    """The single designs of a design with at most one leading batch axis, as a list."""
+    shape = design.batch_shape
+    if not shape:
+        return [design]
+    if len(shape) != 1:
+        raise ValueError(f"expected one design or a batch (B,), got batch shape {shape}")
+    host = jax.tree.map(np.asarray, design)
+    return [jax.tree.map(lambda x, i=i: x[i], host) for i in range(shape[0])]
+
+
+def num(x: float) -> str:
+    """A float as the shortest text that reads back to the same float64 (MJCF attribute)."""
+    return repr(float(x))
+
+
+def vec(xs: Sequence[float] | np.ndarray) -> str:
+    """A vector as an MJCF attribute: space-separated :func:`num` values."""
+    return " ".join(num(x) for x in np.ravel(np.asarray(xs, dtype=np.float64)))
+
+
+def tube_inertia(i_perp: float, mass: float, axis: np.ndarray,
+                 lateral: float | None = None) -> np.ndarray:
+    """Inertia tensor about the CG of a thin tube along ``axis``, (3, 3) [kg m^2].
+
+    $$I = I_\\perp (E - u u^T) + I_a u u^T,\\quad I_a = \\min(m r^2, I_\\perp),$$
+
+    with ``r`` = :data:`TUBE_RADIUS` and ``u`` the unit axis. If ``lateral`` is given,
+    ``I_perp`` is chosen instead so that the inertia about the world y axis (the sagittal
+    hinge axis) equals ``lateral``:
+    ``I_yy = I_perp (1 - u_y^2) + I_a u_y^2``. ``I_perp`` is the Design's inertia for
+    links that lie in the sagittal plane (``u_y = 0``), where both rules agree.
+
+    Args:
+        i_perp: inertia about any axis through the CG perpendicular to the tube [kg m^2].
+        mass: tube mass [kg].
+        axis: tube direction, (3,) (normalised here).
+        lateral: required ``I_yy`` [kg m^2], or None.
+    """
+    u = np.asarray(axis, dtype=np.float64)
+    u = u / np.linalg.norm(u)
+    i_axial = mass * TUBE_RADIUS**2
+    if lateral is not None:
+        i_axial = min(i_axial, lateral)
+        i_perp = (lateral - i_axial * u[1] ** 2) / (1.0 - u[1] ** 2)
+    else:
+        i_axial = min(i_axial, i_perp)
+    outer = np.outer(u, u)
+    return i_perp * (np.eye(3) - outer) + i_axial * outer
+
+
+@contextlib.contextmanager
+def mjx_precision(precision: Precision) -> Iterator[Any]:
+    """Run MJX in ``precision``: yields the NumPy float dtype to feed it.
+
+    MJX follows JAX's ``jax_enable_x64`` flag (its model arrays are float64 only when
+    the flag is on). ``f64`` therefore needs the flag on (the strider CLI and the tests
+    turn it on). ``f32`` under an x64 process would still promote parts of MJX's RK4 to
+    float64 (its tableau is a float64 NumPy constant), so the f32 run is scoped with
+    ``jax.enable_x64(False)``: a true single-precision run. JAX caches some internal
+    jitted helpers across that switch, so the caches are cleared on entry and exit.
+
+    Raises:
+        ValueError: ``f64`` while ``jax_enable_x64`` is off.
+    """
+    want64 = precision is Precision.F64
+    have64 = bool(jax.config.read("jax_enable_x64"))
+    if want64 and not have64:
+        raise ValueError(
+            "MJX precision 'f64' needs 64-bit JAX: call "
+            "jax.config.update('jax_enable_x64', True) first (the strider CLI does this), "
+            "or use precision 'f32'"
+        )
+    dtype = np.float64 if want64 else np.float32
+    if want64 == have64:
+        yield dtype
+        return
+    jax.clear_caches()
+    try:
+        with jax.enable_x64(False):
+            yield dtype
+    finally:
+        jax.clear_caches()
+
+
+@dataclass(frozen=True)
+class BatchedModels:
+    """Per-design MJX models prepared for ``vmap``, grouped by static structure.
+
+    MJX keeps a model's integer and structural fields static; designs whose compiled
+    models differ there (e.g. a CG exactly at a joint changes MuJoCo's ``sameframe``
+    flags) cannot share one batch, so they form separate groups. Within a group only the
+    array fields that differ between designs are stacked (``in_axes`` 0); the rest stay
+    shared (``in_axes`` None), which keeps the vmapped program (and its compile time)
+    close to a single model's.
+
+    Attributes:
+        groups: ``(indices (G,), model, axes)`` per group; ``axes`` holds 0 / None per
+            model leaf (``jax.tree.leaves`` order), see :func:`model_axes`.
+    """
+
+    groups: tuple[tuple[np.ndarray, mjx.Model, tuple[int | None, ...]], ...]
+
+
+def model_axes(model: Any, axes: tuple[int | None, ...]) -> Any:
+    """The ``vmap`` ``in_axes`` pytree of a batched model from its per-leaf axes."""
+    return jax.tree.unflatten(jax.tree.structure(model), axes)
+
+
+def _share_hfield_bounds(model: Any, reference: Any) -> Any:
+    """Give a model without height fields the reference's static ``geom_rbound_hfield``.
+
+    MJX keeps a static copy of the geoms' bounding radii that only sizes height-field
+    collision grids; without height fields it is unused, but as static data it would
+    split designs of different sizes into separate compiled groups.
+    """
+    impl = model._impl
+    if model.nhfield or not hasattr(impl, "geom_rbound_hfield"):
+        return model
+    return model.replace(_impl=impl.replace(
+        geom_rbound_hfield=reference._impl.geom_rbound_hfield))
+
+
+def batch_models(models: Sequence[mujoco.MjModel], dtype: Any) -> BatchedModels:
+    """Put each compiled model on the device (MJX JAX backend) and batch them.
+
+    Args:
+        models: one compiled ``mujoco.MjModel`` per design, same MJCF template.
+        dtype: floating dtype of the result (inside :func:`mjx_precision`).
+    """
+    import jax.numpy as jnp
+    from mujoco import mjx
+
+    def cast(x: Any) -> Any:
+        if isinstance(x, jax.Array) and jnp.issubdtype(x.dtype, jnp.floating):
+            return x.astype(dtype)
+        return x
+
+    puts = [jax.tree.map(cast, mjx.put_model(m, impl="jax")) for m in models]
+    puts = [_share_hfield_bounds(mx, puts[0]) for mx in puts]
+    by_structure: dict[Any, list[int]] = {}
+    for i, mx in enumerate(puts):
+        by_structure.setdefault(jax.tree.structure(mx), []).append(i)
+    groups = []
+    for idx in by_structure.values():
+        members = [puts[i] for i in idx]
+        treedef = jax.tree.structure(members[0])
+        columns = zip(*[jax.tree.leaves(m) for m in members], strict=True)
+        leaves, axes = [], []
+        for column in columns:
+            first = np.asarray(column[0])
+            if all(np.array_equal(first, np.asarray(x)) for x in column[1:]):
+                leaves.append(column[0])
+                axes.append(None)
+            else:
+                leaves.append(jnp.stack(column))
+                axes.append(0)
+        groups.append((np.asarray(idx), jax.tree.unflatten(treedef, leaves), tuple(axes)))
+    return BatchedModels(groups=tuple(groups))
