@@ -24,7 +24,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--devices", type=int, metavar="N",
                         help="use the first N local devices (default: all)")
     parser.add_argument("--force-new", action="store_true",
-                        help="discard DIR's results if they come from a different spec")
+                        help="discard DIR's results and start over (needed when DIR holds "
+                        "another spec's results)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary text")
     group = parser.add_argument_group(

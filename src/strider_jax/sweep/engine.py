@@ -38,7 +38,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from strider_jax.config import Config
-from strider_jax.design import PARAM_NAMES, PARAMS, Design, make_design, validate_design
+from strider_jax.design import PARAM_NAMES, PARAMS, Design, make_design
 from strider_jax.failure import Failure
 from strider_jax.metrics import METRIC_NAMES
 from strider_jax.model import foot_position
@@ -105,6 +105,15 @@ def auto_chunk(devices: Sequence[Any], config: Config, trajectories: bool = Fals
     return per_dev * n_dev
 
 
+def numpy_design(design: Design, dtype: Any) -> Design:
+    """``design`` with NumPy leaves, floats cast to ``dtype`` (no device work)."""
+    def cast(x: Any) -> np.ndarray:
+        x = np.asarray(x)
+        return x if x.dtype == np.bool_ else x.astype(dtype)
+
+    return jax.tree.map(cast, design)
+
+
 def _one(values: jax.Array, base: Design, names: tuple[str, ...], config: Config,
          trajectories: bool) -> dict[str, Any]:
     design = base
@@ -162,7 +171,7 @@ class Kernel:
 
     def put_base(self, base: Design) -> Design:
         """The fixed design on every device."""
-        return jax.device_put(base.astype(self.config.dtype), self._replicated)
+        return jax.device_put(numpy_design(base, self.config.dtype), self._replicated)
 
     def __call__(self, base: Design, values: np.ndarray) -> dict[str, Any]:
         """Dispatch one batch (asynchronous).
@@ -218,6 +227,16 @@ def invalid_mask(columns: Mapping[str, np.ndarray], base: Design
     return bad, reasons
 
 
+def _raise_invalid(columns: Mapping[str, np.ndarray], bad: np.ndarray, ids: np.ndarray,
+                   base: Design) -> None:
+    """Raise for the first invalid design, naming its violated rule and its values."""
+    first = int(np.flatnonzero(bad)[0])
+    row = {k: np.asarray(v)[first:first + 1] for k, v in columns.items()}
+    rule = next(iter(invalid_mask(row, base)[1]))
+    detail = ", ".join(f"{k} = {v[0]:g}" for k, v in row.items())
+    raise ValueError(f"design {int(ids[first])} is invalid ({rule}): {detail}")
+
+
 def _values(columns: Mapping[str, np.ndarray], names: Sequence[str], rows: np.ndarray,
             batch: int, dtype: Any) -> np.ndarray:
     """The (batch, K) value array of ``rows``, padded with copies of the first row."""
@@ -227,28 +246,6 @@ def _values(columns: Mapping[str, np.ndarray], names: Sequence[str], rows: np.nd
         out[:len(rows), j] = col
         out[len(rows):, j] = col[0] if len(rows) else 0.0
     return out
-
-
-def _check_designs(values: np.ndarray, names: Sequence[str], base: Design) -> None:
-    """``validate_design`` on the rows (host numpy design; raises naming the parameter)."""
-    if not len(values):
-        return
-    fields = {}
-    for fname in base.__dataclass_fields__:
-        v = np.asarray(getattr(base, fname))
-        fields[fname] = np.broadcast_to(v, (len(values), *v.shape))
-    touched: dict[str, np.ndarray] = {}
-    for j, name in enumerate(names):
-        p = PARAMS[name]
-        arr = touched.setdefault(p.field, fields[p.field].copy())
-        if p.index is None:
-            arr[...] = values[:, j]
-        else:
-            arr[:, p.index] = values[:, j]
-        if p.field == "inertia":
-            given = touched.setdefault("inertia_given", fields["inertia_given"].copy())
-            given[:, p.index] = True
-    validate_design(Design(**{**fields, **touched}))
 
 
 @dataclass
@@ -270,12 +267,11 @@ class _Pipeline:
 
     def __init__(self, kernel: Kernel, base: Design, invalid: str = "error") -> None:
         self.kernel = kernel
-        self.base = base
-        self.base_dev = kernel.put_base(base)
         self.dtype = np.dtype(kernel.config.dtype)
+        self.base = numpy_design(base, self.dtype)
+        self.base_dev = kernel.put_base(self.base)
         self.invalid = invalid
-        self.const = {name: np.asarray(base.astype(kernel.config.dtype).get(name))
-                      for name in PARAM_NAMES}
+        self.const = {name: self.base.get(name) for name in PARAM_NAMES}
 
     def dispatch(self, index: int, start: int, ids: np.ndarray,
                  columns: Mapping[str, np.ndarray]) -> _Batch:
@@ -284,15 +280,11 @@ class _Pipeline:
         cols = {n: np.asarray(columns[n]) for n in names}
         bad, reasons = invalid_mask(cols, self.base)
         if bad.any() and self.invalid == "error":
-            first = int(np.flatnonzero(bad)[0])
-            rule = next(iter(reasons))
-            detail = ", ".join(f"{n} = {cols[n][first]:g}" for n in names)
-            raise ValueError(f"design {int(ids[first])} is invalid ({rule}): {detail}")
+            _raise_invalid(cols, bad, ids, self.base)
         rows = np.flatnonzero(~bad)
         if len(rows) > self.kernel.batch:
             raise ValueError(f"{len(rows)} designs exceed the kernel batch {self.kernel.batch}")
         values = _values(cols, names, rows, self.kernel.batch, self.dtype)
-        _check_designs(values[:len(rows)], names, self.base)
         out = self.kernel(self.base_dev, values) if len(rows) else None
         stop = start + len(ids)
         return _Batch(index, start, stop, ids[rows], values[:len(rows)], int(bad.sum()),
@@ -322,9 +314,9 @@ class _Pipeline:
             if name in names:
                 params[name] = batch.values[:, names.index(name)]
             elif p.field == "inertia":
-                params[name] = data["inertia"][:, p.index] if r else np.empty(0)
+                params[name] = data["inertia"][:, p.index] if r else self.const[name]
             else:
-                params[name] = np.full(r, self.const[name], dtype=self.dtype)
+                params[name] = self.const[name]
         failure = data.get("failure", np.empty(0, np.int32))
         metrics = data.get("metrics", {m: np.empty(0) for m in METRIC_NAMES})
         counts = np.bincount(np.asarray(failure, dtype=np.int64), minlength=len(_LABELS))
@@ -385,15 +377,14 @@ def _prepare(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: 
     manifest_path = out / results.MANIFEST
     if manifest_path.is_file():
         manifest = results.load_manifest(out)
-        if manifest.get("spec_hash") != spec_hash:
-            if not force_new:
-                raise ValueError(
-                    f"{str(out)!r} holds results of a different sweep ({manifest.get('name')!r}, "
-                    f"{manifest.get('precision')}, spec hash {manifest.get('spec_hash', '?')[:12]}"
-                    f" != {spec_hash[:12]}); pass --force-new to discard them, or choose "
-                    f"another --out"
-                )
+        if force_new:
             results.wipe(out)
+        elif manifest.get("spec_hash") != spec_hash:
+            raise ValueError(
+                f"{str(out)!r} holds results of a different sweep ({manifest.get('name')!r}, "
+                f"{manifest.get('precision')}, spec hash {manifest.get('spec_hash', '?')[:12]} "
+                f"!= {spec_hash[:12]}); pass --force-new to discard them, or choose another --out"
+            )
         else:
             removed = results.remove_stale_temporaries(out)
             if chunk is not None and chunk != manifest["chunk"] and not quiet:
@@ -461,7 +452,8 @@ def _best_trajectories(out: Path, spec: SweepSpec, config: Config, base: Design,
     if top.empty:
         return
     names = tuple(spec.axis_names)
-    kernel = Kernel(config, names, devices, len(top), trajectories=True)
+    batch = max(8, 2 ** math.ceil(math.log2(len(top))))  # few distinct shapes to compile
+    kernel = Kernel(config, names, devices, batch, trajectories=True)
     pipe = _Pipeline(kernel, base, spec.invalid)
     ids = top["design_id"].to_numpy()
     order = np.argsort(ids)
@@ -502,7 +494,7 @@ def run_sweep(spec_or_path: SweepSpec | str | Path, out_dir: str | Path, *,
             :func:`auto_chunk`); a resumed directory keeps its own.
         devices: local devices to shard over (None: all; N: the first N).
         quiet: no progress bar and no messages.
-        force_new: discard the results of a different spec found in ``out_dir``.
+        force_new: discard any results in ``out_dir`` and start over.
         writers: Parquet writer threads.
 
     Returns:
@@ -547,7 +539,7 @@ def run_sweep(spec_or_path: SweepSpec | str | Path, out_dir: str | Path, *,
         if spec.trajectories and data["rows"]:
             results.write_table(pipe.trajectory_table(batch, data),
                                 results.chunk_path(out, batch.index, results.TRAJECTORIES))
-        results.write_table(pipe.table(batch, data, meta), results.chunk_path(out, batch.index))
+        results.write_chunk(pipe.table(batch, data, meta), results.chunk_path(out, batch.index))
 
     def drain(limit: int) -> None:
         nonlocal computed_chunks, computed_designs, first_chunk_s
@@ -650,12 +642,9 @@ def evaluate_iter(columns: Mapping[str, Any], base_settings: Mapping[str, Any] |
         raise ValueError(f"design_id has shape {ids.shape}; expected ({n},)")
     devs = select_devices(devices)
     if invalid == "error":
-        bad, reasons = invalid_mask(cols, base)
+        bad, _ = invalid_mask(cols, base)
         if bad.any():
-            first = int(np.flatnonzero(bad)[0])
-            detail = ", ".join(f"{k} = {v[first]:g}" for k, v in cols.items())
-            raise ValueError(f"design {int(ids[first])} is invalid ({next(iter(reasons))}): "
-                             f"{detail}")
+            _raise_invalid(cols, bad, ids, base)
     chunk = chunk or auto_chunk(devs, config, trajectories)
     names = tuple(cols)
     kernel = Kernel(config, names, devs, min(chunk, n), trajectories=trajectories)
@@ -665,7 +654,8 @@ def evaluate_iter(columns: Mapping[str, Any], base_settings: Mapping[str, Any] |
 
     def emit(batch: _Batch) -> tuple[pd.DataFrame, Any]:
         data = pipe.collect(batch)
-        frame = results.table_frame(pipe.table(batch, data, {}), sort=False)
+        frame = results.table_frame(results.restore_constants(pipe.table(batch, data, {})),
+                                     sort=False)
         traj = None
         if trajectories and data["rows"]:
             traj = pipe.trajectory_table(batch, data).to_pandas()

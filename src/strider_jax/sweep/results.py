@@ -15,10 +15,12 @@ A chunk file exists exactly when its chunk is done; a chunk's trajectory file is
 into place before its results file.
 
 Chunk files hold ``design_id`` (int64), every parameter of
-:data:`~strider_jax.design.PARAM_NAMES` (inertias resolved), every metric of
-:data:`~strider_jax.metrics.METRIC_NAMES` (float32 for ``f32`` sweeps, float64 for ``f64``)
-and ``failure`` (dictionary-encoded labels). Their Parquet metadata key ``strider`` holds the
-chunk's bookkeeping (id range, row and failure counts, designs left out as invalid).
+:data:`~strider_jax.design.PARAM_NAMES` that varies within the chunk (inertias resolved),
+every metric of :data:`~strider_jax.metrics.METRIC_NAMES` (float32 for ``f32`` sweeps,
+float64 for ``f64``) and ``failure`` (dictionary-encoded labels). Their Parquet metadata key
+``strider`` holds the chunk's bookkeeping (id range, row and failure counts, designs left
+out as invalid) and the values of the parameters constant in the chunk; read chunk files
+with :func:`load` or :func:`read_chunk`, which restore those columns.
 
 Host-only code (pyarrow, pandas); nothing here is traced.
 """
@@ -57,6 +59,9 @@ __all__ = [
     "chunk_path",
     "done_chunks",
     "chunk_table",
+    "read_chunk",
+    "restore_constants",
+    "write_chunk",
     "trajectory_table",
     "table_frame",
     "write_table",
@@ -75,6 +80,7 @@ TRAJECTORY_COLUMNS = ("design_id", "t", "q1", "q2", "q3", "q4", "qd1", "qd2", "q
                       "foot_x", "foot_y")
 _CHUNK_RE = re.compile(r"^chunk-(\d{8})\.parquet$")
 _LABELS = [m.label for m in Failure]
+_COLUMNS = ("design_id", *PARAM_NAMES, *METRIC_NAMES, "failure")
 
 
 def now() -> str:
@@ -92,12 +98,15 @@ def _tmp_name(path: Path) -> Path:
     return path.with_name(f".{path.stem}.{token}.parquet.tmp")
 
 
-def write_table(table: pa.Table, path: Path) -> None:
-    """Write ``table`` to ``path`` atomically (temporary file in the same folder, rename)."""
+def write_table(table: pa.Table, path: Path, **options: Any) -> None:
+    """Write ``table`` to ``path`` atomically (temporary file in the same folder, rename).
+
+    ``options`` go to ``pyarrow.parquet.write_table``.
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = _tmp_name(path)
     try:
-        pq.write_table(table, tmp)
+        pq.write_table(table, tmp, **options)
         os.replace(tmp, path)
     finally:
         with contextlib.suppress(FileNotFoundError):
@@ -152,22 +161,81 @@ def chunk_table(design_id: np.ndarray, params: Mapping[str, np.ndarray],
                 meta: Mapping[str, Any], dtype: Any) -> pa.Table:
     """One chunk's results as an Arrow table (columns as in the module docstring).
 
+    A parameter that has one value in the whole chunk is stored once, in the metadata
+    (``constants``), not as a column; :func:`read_chunk` restores it.
+
     Args:
         design_id: ids, (R,) int.
-        params: ``{name: (R,)}`` for every name in ``PARAM_NAMES``.
+        params: ``{name: (R,) or ()}`` for every name in ``PARAM_NAMES``; a scalar is a
+            constant.
         metrics: ``{name: (R,)}`` for every name in ``METRIC_NAMES``.
         failure: failure codes, (R,) int.
         meta: bookkeeping stored under the ``strider`` metadata key.
         dtype: float dtype of the parameter and metric columns.
     """
+    n = len(design_id)
     cols: dict[str, Any] = {"design_id": pa.array(np.asarray(design_id, dtype=np.int64))}
+    constants: dict[str, float] = {}
     for name in PARAM_NAMES:
-        cols[name] = pa.array(np.asarray(params[name], dtype=dtype))
+        value = np.asarray(params[name], dtype=dtype)
+        if value.ndim == 0:
+            constants[name] = float(value)
+        elif n and np.all(value == value[0]):
+            constants[name] = float(value[0])
+        else:
+            cols[name] = pa.array(np.broadcast_to(value, (n,)))
     for name in METRIC_NAMES:
         cols[name] = pa.array(np.asarray(metrics[name], dtype=dtype))
     cols["failure"] = _failure_array(failure)
     table = pa.table(cols)
-    return table.replace_schema_metadata({META_KEY: json.dumps(dict(meta)).encode()})
+    meta = {**meta, "constants": constants, "dtype": np.dtype(dtype).name}
+    return table.replace_schema_metadata({META_KEY: json.dumps(meta).encode()})
+
+
+def write_chunk(table: pa.Table, path: Path) -> None:
+    """Write a chunk table atomically (dictionary encoding only for ``failure``)."""
+    write_table(table, path, use_dictionary=["failure"], write_statistics=["design_id"])
+
+
+def read_chunk(path: Path, columns: Sequence[str] | None = None,
+               design_ids: Sequence[int] | None = None) -> pa.Table:
+    """One chunk file with its constant parameters restored, columns in canonical order.
+
+    Args:
+        path: the chunk file.
+        columns: only these columns (default all).
+        design_ids: only these rows.
+    """
+    stored = set(pq.read_schema(path).names)
+    wanted = list(columns) if columns is not None else list(_COLUMNS)
+    filters = [("design_id", "in", list(design_ids))] if design_ids is not None else None
+    table = pq.read_table(path, columns=[c for c in wanted if c in stored], filters=filters)
+    return restore_constants(table, chunk_meta(path), wanted)
+
+
+def restore_constants(table: pa.Table, meta: Mapping[str, Any] | None = None,
+                      columns: Sequence[str] | None = None) -> pa.Table:
+    """``table`` with the parameters stored as chunk constants made columns again.
+
+    Args:
+        table: a chunk table (as read, or from :func:`chunk_table`).
+        meta: its bookkeeping (default: from the table's own metadata).
+        columns: the columns wanted, in order (default all).
+    """
+    if meta is None:
+        raw = (table.schema.metadata or {}).get(META_KEY)
+        meta = json.loads(raw) if raw else {}
+    constants = meta.get("constants", {})
+    dtype = np.dtype(meta.get("dtype", "float64"))
+    out = {}
+    for name in columns if columns is not None else _COLUMNS:
+        if name in table.column_names:
+            out[name] = table.column(name)
+        elif name in constants:
+            out[name] = pa.array(np.full(table.num_rows, constants[name], dtype=dtype))
+        else:
+            raise ValueError(f"results table has no column {name!r}")
+    return pa.table(out)
 
 
 def trajectory_table(design_id: np.ndarray, t: np.ndarray, q: np.ndarray, qd: np.ndarray,
@@ -245,21 +313,20 @@ def load(out: str | Path, columns: Sequence[str] | None = None) -> pd.DataFrame:
         ValueError: ``out`` is not a results directory, or an unknown column.
     """
     out = _require_sweep(Path(out))
-    known = ("design_id", *PARAM_NAMES, *METRIC_NAMES, "failure")
     if columns is not None:
-        unknown = [c for c in columns if c not in known]
+        unknown = [c for c in columns if c not in _COLUMNS]
         if unknown:
-            raise ValueError(f"unknown column(s) {', '.join(unknown)}; known: {', '.join(known)}")
+            raise ValueError(f"unknown column(s) {', '.join(unknown)}; known: "
+                             f"{', '.join(_COLUMNS)}")
         columns = ["design_id", *[c for c in columns if c != "design_id"]]
     files = _chunk_files(out)
     if not files:
-        empty = {c: pd.Series(dtype=np.float64) for c in columns or known}
+        empty = {c: pd.Series(dtype=np.float64) for c in columns or _COLUMNS}
         empty["design_id"] = pd.Series(dtype=np.int64)
         if "failure" in empty:
             empty["failure"] = pd.Series(dtype=FAILURE_DTYPE)
         return pd.DataFrame(empty)
-    table = pa.concat_tables(pq.read_table(f, columns=columns) for f in files)
-    return table_frame(table)
+    return table_frame(pa.concat_tables(read_chunk(f, columns) for f in files))
 
 
 def load_trajectories(out: str | Path) -> pd.DataFrame:
@@ -335,7 +402,7 @@ def top_designs(out: str | Path, n: int = 10, by: str = "cost", ascending: bool 
     sign = 1.0 if ascending else -1.0
     keys, ids, files = [], [], []
     for k, f in enumerate(_chunk_files(out)):
-        t = pq.read_table(f, columns=["design_id", by, "failure"])
+        t = read_chunk(f, ["design_id", by, "failure"])
         value = sign * t.column(by).to_numpy().astype(np.float64)
         keep = np.isfinite(value)
         if ok_only:
@@ -354,7 +421,7 @@ def top_designs(out: str | Path, n: int = 10, by: str = "cost", ascending: bool 
     parts = []
     for k in np.unique(file[order]):
         wanted = id_[order][file[order] == k].tolist()
-        parts.append(pq.read_table(chunk_files[k], filters=[("design_id", "in", wanted)]))
+        parts.append(read_chunk(chunk_files[k], design_ids=wanted))
     df = table_frame(pa.concat_tables(parts))
     rank = {int(d): r for r, d in enumerate(id_[order])}
     df = df.iloc[np.argsort([rank[int(d)] for d in df["design_id"]], kind="stable")]

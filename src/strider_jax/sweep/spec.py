@@ -235,7 +235,7 @@ def _parse(raw: dict[str, Any], text: str, source: str, default_name: str) -> Sw
         )
     try:
         spec.config()
-        spec.base_design()
+        make_design(spec.design_settings)
     except ValueError as err:
         raise SpecError(f"settings: {err}") from None
     _check_ranges(spec)
@@ -300,7 +300,7 @@ def _check_ranges(spec: SweepSpec) -> None:
             bad = low if below else high
             raise SpecError(f"{where}: value {bad:g} is outside the allowed range of {name} "
                             f"({p.doc}): {lo}{p.low:g}, {p.high:g}] {p.unit}")
-    base = spec.base_design()
+    base = make_design(spec.design_settings)
     fixed = lambda n: (float(base.get(n)), float(base.get(n)), f"settings.{n}")  # noqa: E731
     for i in range(1, 5):
         c, length = f"c{i}", f"l{i}"
