@@ -80,7 +80,7 @@ SENSOR_SITES: tuple[str, ...] = ("H", "P", "K", "F", "SL", "SR")
 
 _PART = {"pelvis": 0.1, "thigh": 0.2, "shank": 0.7}  # mass split of a locked stance leg
 _HUB_PART = 0.9  # share of m2 on the hub; the rest on the locked swing hip link
-_VIS = 0.012  # m, radius of the visual capsules
+_VIS = 0.022  # m, radius of the visual capsules
 
 
 class InfeasibleStart(ValueError):
@@ -219,6 +219,17 @@ def _foot(name: str, pos: np.ndarray, r: float, mu: float, solref: str, rgba: st
             f'<site name="{name}" pos="{vec(pos)}" size="{num(1.5 * r)}" rgba="0 0 0 0"/>')
 
 
+def _camera(name: str, pos: np.ndarray, target: np.ndarray, extra: str = "") -> str:
+    """A camera at ``pos`` looking at ``target`` (world up stays up in the image)."""
+    back = np.asarray(pos, float) - np.asarray(target, float)
+    back = back / np.linalg.norm(back)
+    right = np.cross([0.0, 0.0, 1.0], back)
+    right = right / np.linalg.norm(right)
+    up = np.cross(back, right)
+    return (f'<camera name="{name}" pos="{vec(pos)}" xyaxes="{vec(np.round(right, 6))} '
+            f'{vec(np.round(up, 6))}" {extra}/>')
+
+
 def _hinge(name: str, axis: np.ndarray) -> str:
     return f'<joint name="{name}" type="hinge" pos="0 0 0" axis="{vec(axis)}"/>'
 
@@ -299,14 +310,16 @@ def tripod_mjcf(design: Design, options: TripodOptions | None = None,
         f'{_foot("F", g.F - g.K, r, mu, solref, "0.9 0.3 0.1 1", options.swing_contact)}'
         "</body></body></body>"
     )
+    track = _camera("track", np.array([0.0, -4.0, -0.3]), np.array([0.0, 0.0, -0.5]),
+                    extra='mode="trackcom"')
     hub = (
         f'<body name="hub" pos="{vec(g.H)}">'
         '<freejoint name="hub"/>'
         f"{_inertial(hub_cg, _HUB_PART * m[1], _HUB_PART * hub_tensor)}"
-        '<geom type="sphere" size="0.05" rgba="0.2 0.25 0.3 1" contype="0" conaffinity="0" '
+        '<geom type="sphere" size="0.07" rgba="0.2 0.25 0.3 1" contype="0" conaffinity="0" '
         'group="1"/>'
         '<site name="H" pos="0 0 0" size="0.015"/>'
-        '<camera name="track" mode="trackcom" pos="0.4 -3.5 0.2" xyaxes="1 0 0 0 0 1"/>'
+        f"{track}"
         f"{stance_leg(0, 'L')}{stance_leg(1, 'R')}{swing}"
         "</body>"
     )
@@ -331,7 +344,9 @@ def tripod_mjcf(design: Design, options: TripodOptions | None = None,
         'ls_iterations="20" tolerance="1e-10"/>'
         '<visual><headlight ambient="0.4 0.4 0.4" diffuse="0.6 0.6 0.6"/>'
         '<global offwidth="1280" offheight="720"/></visual>'
-        '<asset><texture name="grid" type="2d" builtin="checker" rgb1="0.85 0.85 0.85" '
+        '<asset><texture type="skybox" builtin="gradient" rgb1="0.75 0.82 0.9" '
+        'rgb2="0.98 0.98 1" width="256" height="256"/>'
+        '<texture name="grid" type="2d" builtin="checker" rgb1="0.85 0.85 0.85" '
         'rgb2="0.7 0.7 0.72" width="256" height="256"/>'
         '<material name="grid" texture="grid" texrepeat="16 16"/></asset>'
         "<worldbody>"
@@ -339,8 +354,8 @@ def tripod_mjcf(design: Design, options: TripodOptions | None = None,
         f'<geom name="floor" type="plane" pos="0 0 {num(-r)}" size="10 10 0.1" '
         f'material="grid" contype="1" conaffinity="2" condim="3" friction="{num(mu)} 0.005 '
         f'0.0001" solref="{solref}"/>'
-        '<camera name="side" pos="0.2 -4.5 1.0" xyaxes="1 0 0 0 0.2 1"/>'
-        '<camera name="iso" pos="2.8 -3.2 2.2" xyaxes="0.75 0.66 0 -0.3 0.34 0.89"/>'
+        f'{_camera("side", np.array([0.0, -4.2, 1.0]), np.array([0.0, 0.0, 0.9]))}'
+        f'{_camera("iso", np.array([2.6, -2.9, 1.9]), np.array([0.0, 0.0, 0.8]))}'
         f"{hub}</worldbody>"
         f"<equality>{locks}</equality>"
         f"<actuator>{motors}</actuator>"

@@ -1,0 +1,211 @@
+"""``strider crosscheck``: the planar JAX model against MuJoCo (planar chain in MuJoCo C and
+MJX) or against the 3D tripod with ground contact, as a table, JSON and overlay plots."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from typing import Any
+
+from strider_jax.cli._common import add_design_arguments, enable_x64, print_json, settings_from_args
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers: Any) -> None:
+    """Register the ``crosscheck`` subcommand."""
+    parser = subparsers.add_parser(
+        "crosscheck", help="cross-check the planar model with MuJoCo / MJX",
+        description=(
+            "planar: the JAX model (zero-order hold) against the same chain in MuJoCo C "
+            "(f64) and vmapped MJX (f64, f32). 3d: the whole tripod with sphere feet on a "
+            "floor, released by the same start rule, against the planar model."),
+    )
+    add_design_arguments(parser)
+    parser.add_argument("--model", choices=("planar", "3d"), default="planar")
+    parser.add_argument("--n", type=int, default=1, metavar="N",
+                        help="number of designs: the --set design, then N-1 more (--sample)")
+    parser.add_argument("--sample", choices=("perturb", "random", "grid"), default=None,
+                        help="extra designs: perturb (+-20%% lengths, CGs, masses, gains; "
+                        "planar default), random / grid over the paper's l3, l4, c4 box "
+                        "(3d default: random; grid gives round(N^(1/3))^3 designs)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the extra designs")
+    parser.add_argument("--engines", default="c,mjx64,mjx32", metavar="LIST",
+                        help="planar: comma list of c, mjx64, mjx32 (default all)")
+    parser.add_argument("--engine", choices=("auto", "c", "mjx64", "mjx32"), default="auto",
+                        help="3d: MuJoCo C (f64) or MJX; auto = mjx64 on a GPU, else c")
+    parser.add_argument("--dt-study", action="store_true",
+                        help="planar: also report zoh-vs-continuous difference against dt")
+    parser.add_argument("--t-max-3d", type=float, default=2.0, metavar="S",
+                        help="3d: simulated window [s]")
+    parser.add_argument("--dt-3d", type=float, default=5e-4, metavar="S",
+                        help="3d: MuJoCo timestep [s]")
+    parser.add_argument("--foot-radius", type=float, default=0.02, metavar="M")
+    parser.add_argument("--friction", type=float, default=1.0, metavar="MU")
+    parser.add_argument("--stance-half-width", type=float, default=None, metavar="M",
+                        help="3d: lateral stance-foot offset (default: equilateral triangle)")
+    parser.add_argument("--no-swing-contact", action="store_true",
+                        help="3d: the swing foot passes through the floor (planar assumption)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--plot", metavar="FILE.png", help="overlay plots of design 0")
+    parser.set_defaults(run=run)
+
+
+def _designs(args: argparse.Namespace, base: Any, dtype: Any) -> Any:
+    import jax
+
+    from strider_jax.crosscheck.designs import paper_box_designs, perturbed_designs
+    from strider_jax.design import stack_designs
+
+    if not (isinstance(args.n, int) and args.n >= 1):
+        raise ValueError(f"--n {args.n!r} is invalid; allowed: int >= 1")
+    sample = args.sample or ("perturb" if args.model == "planar" else "random")
+    if args.n == 1:
+        return stack_designs([base])
+    if sample == "grid":
+        return paper_box_designs(args.n, sample="grid", base=base, dtype=dtype)
+    if sample == "random":
+        extra = paper_box_designs(args.n - 1, seed=args.seed, base=base, dtype=dtype)
+    else:
+        extra = perturbed_designs(args.n - 1, seed=args.seed, base=base, dtype=dtype)
+    singles = [base] + [jax.tree.map(lambda x, i=i: x[i], extra) for i in range(args.n - 1)]
+    return stack_designs(singles)
+
+
+def _device() -> dict[str, Any]:
+    import importlib.metadata as md
+
+    import jax
+
+    dev = jax.devices()[0]
+    versions = {}
+    for pkg in ("jax", "mujoco", "mujoco-mjx"):
+        try:
+            versions[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            versions[pkg] = None
+    return {"platform": dev.platform, "device_kind": getattr(dev, "device_kind", ""),
+            "versions": versions}
+
+
+def _f(x: Any, spec: str = ".3g") -> str:
+    x = float(x)
+    return "-" if not math.isfinite(x) else format(x, spec)
+
+
+def _planar_table(js: dict[str, Any]) -> str:
+    engines = list(js["total"]["engines"])
+    head = ["id", "jax", "T_jax[s]"] + [f"|dq| {e}" for e in engines] + \
+        [f"dT {e}" for e in engines]
+    rows = [head]
+    for d in js["designs"]:
+        rows.append([str(d["design_id"]), d["failure"], _f(d["step_time"], ".5f")]
+                    + [_f(d["engines"][e]["max_angle_error_rad"], ".2e") for e in engines]
+                    + [_f(d["engines"][e]["touchdown_time_error_s"], ".1e") for e in engines])
+    rows.append(["max", "", ""]
+                + [_f(js["total"]["engines"][e]["max_angle_error_rad"], ".2e") for e in engines]
+                + [_f(js["total"]["engines"][e]["touchdown_time_error_s"], ".1e")
+                   for e in engines])
+    return _format(rows)
+
+
+def _tripod_table(js: dict[str, Any]) -> str:
+    head = ["id", "planar", "3d", "T2d[s]", "T3d[s]", "stride2d", "stride3d", "slip[mm]",
+            "ground[s]", "drag[mm]", "cost2d", "cost3d"]
+    rows = [head]
+    for d in js["designs"]:
+        p = d["planar"]
+        rows.append([str(d["design_id"]), p["failure"], d["failure"], _f(p["step_time"], ".4f"),
+                     _f(d["step_time"], ".4f"), _f(p["stride"], ".3f"), _f(d["stride"], ".3f"),
+                     _f(1e3 * d["stance_slip"], ".2f"), _f(d["swing_foot_ground_time"], ".3f"),
+                     _f(1e3 * d["swing_foot_drag"], ".2f"), _f(p["cost"]), _f(d["cost"])])
+    return _format(rows)
+
+
+def _format(rows: list[list[str]]) -> str:
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    return "\n".join("  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) for r in rows)
+
+
+def _run_planar(args: argparse.Namespace, design: Any, config: Any) -> dict[str, Any]:
+    from strider_jax.crosscheck.planar import crosscheck_planar
+
+    engines = [e.strip() for e in args.engines.split(",") if e.strip()]
+    report = crosscheck_planar(design, config, engines=engines)
+    js = report.to_json()
+    if args.dt_study:
+        import jax
+
+        from strider_jax.crosscheck.planar import control_hold_study
+
+        single = jax.tree.map(lambda x: x[0], design)
+        js["zoh_vs_continuous"] = control_hold_study(single, config=config)
+    if args.plot:
+        from strider_jax.crosscheck.plots import planar_figure
+
+        planar_figure(report).savefig(args.plot, dpi=120)
+    return js
+
+
+def _run_tripod(args: argparse.Namespace, design: Any, config: Any) -> dict[str, Any]:
+    import jax
+
+    from strider_jax.crosscheck.mjcf_tripod import TripodOptions
+    from strider_jax.crosscheck.tripod import crosscheck_tripod
+
+    options = TripodOptions(dt=args.dt_3d, t_max=args.t_max_3d, foot_radius=args.foot_radius,
+                            friction=args.friction, stance_half_width=args.stance_half_width,
+                            swing_contact=not args.no_swing_contact)
+    engine = args.engine
+    if engine == "auto":
+        engine = "mjx64" if jax.devices()[0].platform == "gpu" else "c"
+    report = crosscheck_tripod(design, options, engine=engine, planar_config=config)
+    if args.plot:
+        from strider_jax.crosscheck.plots import tripod_figure
+
+        tripod_figure(report).savefig(args.plot, dpi=120)
+    return report.to_json()
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the subcommand."""
+    enable_x64()
+    import time
+
+    from strider_jax.settings import design_and_config
+
+    settings = settings_from_args(args)
+    base, config = design_and_config(settings)
+    design = _designs(args, base, config.dtype)
+    start = time.perf_counter()
+    if args.model == "planar":
+        js = _run_planar(args, design, config)
+    else:
+        js = _run_tripod(args, design, config)
+    js["wall_s"] = time.perf_counter() - start
+    js["device"] = _device()
+    if args.json:
+        print_json(js)
+        return 0
+    print(_planar_table(js) if args.model == "planar" else _tripod_table(js))
+    total = js["total"]
+    if args.model == "planar":
+        for name, t in total["engines"].items():
+            print(f"{name}: max |dq| = {_f(t['max_angle_error_rad'], '.2e')} rad, "
+                  f"max |dT| = {_f(t['touchdown_time_error_s'], '.2e')} s, "
+                  f"outcome mismatches {t['outcome_mismatches']}")
+        if "zoh_vs_continuous" in js:
+            study = js["zoh_vs_continuous"]
+            for row in study["rows"]:
+                print(f"dt = {row['dt']:.1e} s: zoh vs continuous max |dq| = "
+                      f"{row['max_angle_diff_rad']:.2e} rad, dT = {row['step_time_diff_s']:.2e} s")
+            print(f"order in dt: {study['order']:.2f}")
+    else:
+        rank = total["cost_rank_correlation"]
+        print(f"stepped in 3D: {total['stepped']}/{total['designs']}, planar ok: "
+              f"{total['planar_ok']}, both: {total['both_ok']}; outcome disagreements: "
+              f"{total['outcome_disagreements']}")
+        print(f"Spearman(cost 3D, cost planar): all {rank['all']}, both stepped "
+              f"{rank['both_stepped']}")
+    print(f"[{js['device']['platform']} {js['device']['device_kind']}, {js['wall_s']:.1f} s]")
+    return 0
