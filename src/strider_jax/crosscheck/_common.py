@@ -27,6 +27,7 @@ __all__ = [
     "num",
     "vec",
     "tube_inertia",
+    "hermite_root",
     "mjx_precision",
     "BatchedModels",
     "batch_models",
@@ -131,6 +132,23 @@ def tube_inertia(i_perp: float, mass: float, axis: np.ndarray,
         i_axial = min(i_axial, i_perp)
     outer = np.outer(u, u)
     return i_perp * (np.eye(3) - outer) + i_axial * outer
+
+
+def hermite_root(p0: float, v0: float, p1: float, v1: float, h: float) -> float:
+    """Step fraction ``s`` in [0, 1] where the cubic Hermite of a height crosses zero.
+
+    The cubic of :mod:`strider_jax.touchdown` through ``(p0, v0)`` and ``(p1, v1)`` over a
+    step ``h`` [s], solved exactly (``numpy.roots``); the root nearest the linear guess
+    ``p0 / (p0 - p1)`` is taken.
+    """
+    m0, m1 = h * v0, h * v1
+    c = (p0, m0, 3.0 * (p1 - p0) - 2.0 * m0 - m1, 2.0 * (p0 - p1) + m0 + m1)
+    guess = p0 / (p0 - p1) if p0 != p1 else 1.0
+    roots = np.roots([c[3], c[2], c[1], c[0]]) if any(c[1:]) else np.array([])
+    real = [r.real for r in roots if abs(r.imag) < 1e-12 and -1e-12 <= r.real <= 1.0 + 1e-12]
+    if not real:
+        return float(np.clip(guess, 0.0, 1.0))
+    return float(np.clip(min(real, key=lambda r: abs(r - guess)), 0.0, 1.0))
 
 
 @contextlib.contextmanager

@@ -65,8 +65,10 @@ def perturbed_designs(n: int, seed: int = 0, spread: float = 0.2,
                       base: Design | None = None, dtype: Any = None) -> Design:
     """``n`` designs with lengths, CGs, masses and gains scaled by ``U(1-s, 1+s)``.
 
-    The stance link (``l1``, ``c1``) and the start rule stay at ``base``; each ``c_i``
-    is kept inside its link. Used to test agreement away from the nominal design.
+    The shank length is only lengthened, ``U(1, 1+s)``: a shorter shank soon leaves no
+    release pose with the foot on the ground (``infeasible_start``). The stance link
+    (``l1``, ``c1``) and the start rule stay at ``base``; each ``c_i`` is kept inside its
+    link. Used to test agreement away from the nominal design.
 
     Raises:
         ValueError: ``n < 1`` or ``spread`` not in [0, 0.9].
@@ -77,7 +79,8 @@ def perturbed_designs(n: int, seed: int = 0, spread: float = 0.2,
         raise ValueError(f"spread = {spread!r} is invalid; allowed range [0, 0.9]")
     base = base if base is not None else default_design(dtype)
     rng = np.random.default_rng(seed)
-    cols = {name: float(np.asarray(base.get(name))) * rng.uniform(1 - spread, 1 + spread, n)
+    cols = {name: float(np.asarray(base.get(name)))
+            * rng.uniform(1.0 if name == "l4" else 1.0 - spread, 1.0 + spread, n)
             for name in _PERTURB}
     for i in (2, 3, 4):
         cols[f"c{i}"] = np.minimum(cols[f"c{i}"], cols[f"l{i}"])

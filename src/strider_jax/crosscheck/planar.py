@@ -35,6 +35,7 @@ from strider_jax.crosscheck._common import (
     DesignValues,
     batch_models,
     design_values,
+    hermite_root,
     mjx_precision,
     model_axes,
     split_designs,
@@ -253,18 +254,6 @@ def _foot(v: DesignValues, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, .
     return x, y, vy
 
 
-def _hermite_root(p0: float, v0: float, p1: float, v1: float, h: float) -> float:
-    """Step fraction in [0, 1] where the cubic Hermite of the foot height crosses zero."""
-    m0, m1 = h * v0, h * v1
-    c = (p0, m0, 3.0 * (p1 - p0) - 2.0 * m0 - m1, 2.0 * (p0 - p1) + m0 + m1)
-    guess = p0 / (p0 - p1) if p0 != p1 else 1.0
-    roots = np.roots([c[3], c[2], c[1], c[0]]) if any(c[1:]) else np.array([])
-    real = [r.real for r in roots if abs(r.imag) < 1e-12 and -1e-12 <= r.real <= 1.0 + 1e-12]
-    if not real:
-        return float(np.clip(guess, 0.0, 1.0))
-    return float(np.clip(min(real, key=lambda r: abs(r - guess)), 0.0, 1.0))
-
-
 def detect_events(v: DesignValues, rollout: Rollout, config: Config) -> Events:
     """End of a rollout by the JAX model's rule (:mod:`strider_jax.integrate`).
 
@@ -290,7 +279,7 @@ def detect_events(v: DesignValues, rollout: Rollout, config: Config) -> Events:
         if not finite[k]:
             return Events(int(Failure.DIVERGED), k, (k - 1) * dt)
         if armed and p[k] < 0.0:
-            s = _hermite_root(p[k - 1], vy[k - 1], p[k], vy[k], dt)
+            s = hermite_root(p[k - 1], vy[k - 1], p[k], vy[k], dt)
             x_end = (1.0 - s) * x[k - 1] + s * x[k]
             code = Failure.LANDED_BEHIND if x_end <= 0.0 else Failure.OK
             return Events(int(code), k, (k - 1 + s) * dt)

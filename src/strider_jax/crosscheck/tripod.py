@@ -42,6 +42,7 @@ from strider_jax.cost import cost_terms
 from strider_jax.crosscheck._common import (
     batch_models,
     design_values,
+    hermite_root,
     mjx_precision,
     model_axes,
     split_designs,
@@ -52,7 +53,7 @@ from strider_jax.crosscheck.mjcf_tripod import (
     TripodOptions,
     tripod_model,
 )
-from strider_jax.crosscheck.planar import _hermite_root, start_angles, torques_np
+from strider_jax.crosscheck.planar import start_angles, torques_np
 from strider_jax.design import Design, stack_designs, validate_design
 from strider_jax.failure import Failure
 
@@ -362,7 +363,7 @@ def tripod_step(design: Design, roll: TripodRollout | None,
             failure, k_end = int(Failure.DIVERGED), k - 1
             break
         if k > k_arm and z[k] <= 0.0:
-            s = _hermite_root(z[k - 1], v_foot[k - 1, 2], z[k], v_foot[k, 2], dt)
+            s = hermite_root(z[k - 1], v_foot[k - 1, 2], z[k], v_foot[k, 2], dt)
             failure, k_end = int(Failure.OK), k
             break
         if hip[k, 2] <= 0.0:
