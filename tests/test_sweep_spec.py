@@ -282,3 +282,20 @@ def test_results_frame_dtypes_match_load(fake_dir: Path) -> None:
     assert df["design_id"].dtype == np.int64
     assert all(df[c].dtype == np.float64 for c in METRIC_NAMES)
     assert isinstance(df, pd.DataFrame)
+
+
+def test_invalid_mask_agrees_with_validate_design() -> None:
+    rng = np.random.default_rng(0)
+    n = 60
+    cols = {"l3": rng.uniform(-0.2, 1.5, n), "c3": rng.uniform(0.0, 0.8, n),
+            "I4": rng.uniform(-0.05, 0.2, n), "tau_max_rotator": rng.choice([np.inf, 2.0, -1], n),
+            "phi0": rng.uniform(-4.0, 4.0, n)}
+    bad, _ = invalid_mask(cols, make_design())
+    for i in range(n):
+        try:
+            make_design({k: float(v[i]) for k, v in cols.items()})
+            valid = True
+        except ValueError:
+            valid = False
+        assert bad[i] == (not valid), {k: v[i] for k, v in cols.items()}
+    assert 0 < bad.sum() < n

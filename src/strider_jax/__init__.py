@@ -21,3 +21,4 @@ from strider_jax.simulate import simulate as simulate
 from strider_jax.simulate import simulate_step as simulate_step
 
 __version__ = "0.1.0"
+from strider_jax.sweep import load as load  # noqa: E402

@@ -16,6 +16,7 @@ metrics into Parquet files, so neither disk nor value generation stalls the devi
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import os
@@ -187,7 +188,15 @@ class Kernel:
         if values.shape != (self.batch, len(self.names)):
             raise ValueError(f"values of shape {values.shape}; expected "
                              f"({self.batch}, {len(self.names)})")
-        return self._fn(base, jax.device_put(values, self._rows))
+        return self.apply(base, self.put_values(values))
+
+    def put_values(self, values: np.ndarray) -> jax.Array:
+        """Swept values (batch, K), sharded over the devices along the batch."""
+        return jax.device_put(values, self._rows)
+
+    def apply(self, base: Design, values: jax.Array) -> dict[str, Any]:
+        """The compiled step on device-resident ``base`` and ``values`` (asynchronous)."""
+        return self._fn(base, values)
 
 
 def invalid_mask(columns: Mapping[str, np.ndarray], base: Design
@@ -237,7 +246,7 @@ def _raise_invalid(columns: Mapping[str, np.ndarray], bad: np.ndarray, ids: np.n
     raise ValueError(f"design {int(ids[first])} is invalid ({rule}): {detail}")
 
 
-def _values(columns: Mapping[str, np.ndarray], names: Sequence[str], rows: np.ndarray,
+def padded_values(columns: Mapping[str, np.ndarray], names: Sequence[str], rows: np.ndarray,
             batch: int, dtype: Any) -> np.ndarray:
     """The (batch, K) value array of ``rows``, padded with copies of the first row."""
     out = np.empty((batch, len(names)), dtype=dtype)
@@ -284,7 +293,7 @@ class _Pipeline:
         rows = np.flatnonzero(~bad)
         if len(rows) > self.kernel.batch:
             raise ValueError(f"{len(rows)} designs exceed the kernel batch {self.kernel.batch}")
-        values = _values(cols, names, rows, self.kernel.batch, self.dtype)
+        values = padded_values(cols, names, rows, self.kernel.batch, self.dtype)
         out = self.kernel(self.base_dev, values) if len(rows) else None
         stop = start + len(ids)
         return _Batch(index, start, stop, ids[rows], values[:len(rows)], int(bad.sum()),
@@ -406,9 +415,8 @@ def _prepare(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: 
         "source": spec.source, "spec_hash": spec_hash, "axes": list(spec.axis_names),
         "n_designs": spec.n_designs, "chunk": chunk, "n_chunks": n_chunks,
         "precision": config.precision.value,
-        "config": {"dt": config.dt, "t_max": config.t_max, "contact": config.contact.value,
-                   "control_hold": config.control_hold.value, "block_size": config.block_size,
-                   "failure_penalty": config.failure_penalty},
+        "config": {f.name: getattr(getattr(config, f.name), "value", getattr(config, f.name))
+                   for f in dataclasses.fields(config)},
         "invalid": spec.invalid, "trajectories": spec.trajectories, "best": spec.best,
         "spec": spec.normalized(), "versions": _versions(),
         "created_on": {**distributed.describe(info, devices), "host": socket.gethostname()},
@@ -428,7 +436,7 @@ def _plan(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: int
         try:
             c, n = _prepare(out, spec, config, spec_hash, chunk, devices, info, force_new, quiet)
             header[:] = (0, c, n)
-        except ValueError as err:
+        except Exception as err:  # tell the other processes before raising
             error, header[0] = err, 1
     header = distributed.broadcast(header, info)
     if header[0]:
