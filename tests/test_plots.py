@@ -38,12 +38,17 @@ def grid_frame() -> pd.DataFrame:
 
 
 @pytest.fixture(scope="module")
-def oat_study() -> tuple[pd.DataFrame, pd.DataFrame]:
-    """One-at-a-time study of l4 with trajectories (failures below 1.2 m)."""
-    values = np.array([1.0, 1.2, 1.3, 1.5])
-    design = design_from_columns({"l4": values}, len(values))
-    sol = simulate(design, TRAJ_CONFIG)
-    return results_frame(design, sol.result), trajectory_frame(design, sol)
+def oat_study(tmp_path_factory) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """One-at-a-time sweep of l4 with trajectories (failures below 1.2 m), run by the
+    engine with the spec of tests/test_plots_cli.py (one kernel compile a suite)."""
+    from strider_jax.sweep import load, load_trajectories, run_sweep
+
+    root = tmp_path_factory.mktemp("oat")
+    (root / "oat.toml").write_text(
+        '[axes]\nl4 = { values = [1.0, 1.2, 1.3, 1.5] }\n[run]\nchunk = 4\n'
+        '[output]\ntrajectories = true\n')
+    run_sweep(root / "oat.toml", root / "out", quiet=True)
+    return load(root / "out"), load_trajectories(root / "out")
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +66,7 @@ def _mesh(ax) -> QuadMesh:
 def test_metric_units_cover_every_metric():
     from strider_jax.metrics import METRIC_NAMES
 
-    assert set(METRIC_UNITS) == set(METRIC_NAMES)
+    assert set(METRIC_NAMES) <= set(METRIC_UNITS)
 
 
 def test_swept_axes_ignores_rod_inertias(grid_frame):
@@ -238,15 +243,31 @@ def test_oat_without_trajectories(grid_frame):
     assert any("no trajectories" in t.get_text() for t in fig.axes[0].texts)
 
 
-def test_trajectory_frame_matches_kinematics(oat_study):
-    frame, traj = oat_study
-    row = frame.iloc[-1]
-    part = traj[traj["design_id"] == row["design_id"]]
-    design = make_design(l4=float(row["l4"]))
-    q = part[["q1", "q2", "q3", "q4"]].to_numpy()
+def test_trajectory_frame_matches_kinematics_and_sweep_layout(one_step):
+    import jax
+
+    from strider_jax.sweep import TRAJECTORY_COLUMNS
+
+    design, sol = one_step
+    batch = jax.tree.map(lambda x: x[None], (design, sol))
+    traj = trajectory_frame(*batch, design_id=[7])
+    assert tuple(traj.columns) == tuple(TRAJECTORY_COLUMNS)
+    assert (traj["design_id"] == 7).all()
+    n = int(np.asarray(sol.trajectory.valid).sum())
+    assert len(traj) == n
+    q = traj[["q1", "q2", "q3", "q4"]].to_numpy()
     pts = np.stack([np.asarray(joint_positions(design, qi)) for qi in q[::50]])
-    np.testing.assert_allclose(part[["foot_x", "foot_y"]].to_numpy()[::50], pts[:, 4], atol=1e-12)
-    assert part["t"].iloc[-1] == pytest.approx(row["step_time"], abs=1e-12)
+    np.testing.assert_allclose(traj[["foot_x", "foot_y"]].to_numpy()[::50], pts[:, 4],
+                               atol=1e-12)
+    assert traj["t"].iloc[-1] == pytest.approx(float(sol.result.step_time), abs=1e-12)
+
+
+def test_sweep_trajectories_end_at_touchdown(oat_study):
+    frame, traj = oat_study
+    for _, row in frame[frame["failure"] == "ok"].iterrows():
+        part = traj[traj["design_id"] == row["design_id"]]
+        assert part["t"].iloc[-1] == pytest.approx(row["step_time"], abs=1e-12)
+        assert abs(part["foot_y"].iloc[-1]) < 1e-9
 
 
 def test_step_figure_data(one_step, tmp_path):

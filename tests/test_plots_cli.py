@@ -22,7 +22,7 @@ chunk = 20
 
 OAT_SPEC = """
 [axes]
-c4 = { start = 0.1, stop = 0.7, num = 4 }
+l4 = { values = [1.0, 1.2, 1.3, 1.5] }
 [run]
 chunk = 4
 [output]
@@ -45,7 +45,7 @@ def grid_dir(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def oat_dir(tmp_path_factory) -> Path:
-    out = _sweep(tmp_path_factory, "oat_c4", OAT_SPEC)
+    out = _sweep(tmp_path_factory, "oat_l4", OAT_SPEC)
     assert len(load_trajectories(out)) > 0 and len(load(out)) == 4
     return out
 
@@ -76,11 +76,12 @@ def test_heatmap_of_a_sweep_table_equals_the_table(grid_dir):
 
 def test_plot_oat_uses_stored_trajectories(oat_dir, tmp_path, capsys):
     out = tmp_path / "oat.png"
-    assert main(["plot", "oat", str(oat_dir), "--param", "c4", "--out", str(out)]) == 0
+    assert main(["plot", "oat", str(oat_dir), "--param", "l4", "--out", str(out)]) == 0
     assert out.stat().st_size > 1000
     assert "simulating" not in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_plot_oat_simulates_missing_trajectories(grid_dir, tmp_path, capsys):
     out = tmp_path / "oat.png"
     assert main(["plot", "oat", str(grid_dir), "--param", "l4", "--at", "c4=0.2",
@@ -91,7 +92,8 @@ def test_plot_oat_simulates_missing_trajectories(grid_dir, tmp_path, capsys):
 
 def test_plot_step_png_and_gif(tmp_path):
     out, gif = tmp_path / "step.png", tmp_path / "step.gif"
-    assert main(["plot", "step", "--set", "c4=0.3", "--out", str(out), "--gif", str(gif)]) == 0
+    assert main(["plot", "step", "--set", "c4=0.3", "--out", str(out), "--gif", str(gif),
+                 "--frame-dt", "0.1", "--fps", "5"]) == 0
     assert out.stat().st_size > 1000 and gif.stat().st_size > 1000
 
 
@@ -103,6 +105,7 @@ def test_plot_step_png_and_gif(tmp_path):
      "l4 = 1.25 is not a swept value"),
     (["oat", "{dir}", "--param", "l3", "--at", "l4=9"], "l4 = 9 is not a swept value"),
     (["step", "--set", "l4=-1"], "l4 = -1.0 is invalid"),
+    (["step", "--gif", "x.gif", "--fps", "0"], "fps = 0 is invalid"),
 ])
 def test_plot_errors_exit_2(grid_dir, tmp_path, capsys, argv, match):
     argv = [a.replace("{dir}", str(grid_dir)) for a in argv]

@@ -121,21 +121,34 @@ def grid_frame() -> pd.DataFrame:
 
 @pytest.fixture(scope="module")
 def studies():
-    return paper_studies(n=6)
+    # lenient without trajectories: the grid's batch shape and Config (one compile a suite)
+    return paper_studies(n=6, trajectories=False, contacts=("lenient",))
 
 
 def test_paper_studies_are_one_at_a_time(studies):
-    assert set(studies) == {f"{p}/{c}" for p in PAPER_RANGES for c in ("lenient", "strict")}
+    assert set(studies) == {f"{p}/lenient" for p in PAPER_RANGES}
     for p, (lo, hi) in PAPER_RANGES.items():
         frame, traj = studies[f"{p}/lenient"]
         np.testing.assert_allclose(frame[p], np.linspace(lo, hi, 6))
         for q in PAPER_RANGES:
             if q != p:
                 assert frame[q].nunique() == 1
-        assert set(traj["design_id"]) == set(frame["design_id"])
-        assert studies[f"{p}/strict"][1] is None
+        assert traj is None
+    nominal = studies["l3/lenient"][0].iloc[0]  # l3 = 0.5: Table 2 itself
+    assert nominal["step_time"] == pytest.approx(0.6176, abs=1e-4)
+
+
+@pytest.mark.slow
+def test_paper_studies_strict_and_trajectories():
+    studies = paper_studies(n=4)
+    assert set(studies) == {f"{p}/{c}" for p in PAPER_RANGES for c in ("lenient", "strict")}
     strict = studies["c4/strict"][0]
     assert (strict["failure"] == "immediate_contact").all()  # the foot dips at release
+    frame, traj = studies["l4/lenient"]
+    assert set(traj["design_id"]) == set(frame["design_id"])
+    assert studies["l4/strict"][1] is None
+    claims = paper_claims(studies)
+    assert len(claims) == 13
 
 
 def _fake_evaluate(columns, base_settings, config, chunk):
@@ -172,27 +185,28 @@ def test_build_report_is_self_contained(grid_frame, studies, tmp_path, monkeypat
     assert int(first_row.group(1)) == int(best["design_id"])
     paper = text[text.index("<h2>Paper comparison</h2>"):]
     decisions = re.findall(r"<td class=(yes|no|na)>", paper)
-    assert len(decisions) == 13
+    assert len(decisions) == 11  # the lenient claims (strict studies not run here)
     counts = grid_frame["failure"].astype(str).value_counts()
     for label, n in counts.items():
         if n:
             assert f"<td class=l>{label}</td><td>{n}</td>" in text
 
 
-def test_cli_report_on_a_sweep(studies, tmp_path, capsys, monkeypatch):
-    import strider_jax.report as report
+def test_cli_report_on_a_sweep(tmp_path, capsys):
     from strider_jax.sweep import run_sweep
 
     spec = tmp_path / "grid.toml"
     spec.write_text("[axes]\nl3 = { values = [0.5, 1.0, 1.5] }\nl4 = { values = [1.2, 1.3, 1.5] }"
                     "\nc4 = { values = [0.2, 0.42] }\n[run]\nchunk = 20\n")
     run_sweep(spec, tmp_path / "out", quiet=True)
-    monkeypatch.setattr(report, "paper_studies", lambda config, n: studies)
     html = tmp_path / "report.html"
     assert main(["report", str(tmp_path / "out"), "--out", str(html), "--sobol-n", "4",
-                 "--paper-n", "6"]) == 0
+                 "--paper-n", "0"]) == 0
     assert "wrote" in capsys.readouterr().out
     text = html.read_text()
     assert "20 designs sampled (Saltelli, n = 4)" in text and "18 designs" in text
+    assert text.count("data:image/png;base64,") == 3 + 1 + 1 + 1
     assert main(["report", str(tmp_path / "out"), "--out", str(html), "--paper-n", "2"]) == 2
     assert "--paper-n = 2 is invalid" in capsys.readouterr().err
+    assert main(["report", str(tmp_path / "none"), "--out", str(html)]) == 2
+    assert "does not exist" in capsys.readouterr().err

@@ -148,14 +148,16 @@ def _fmt_points(x: np.ndarray, y: np.ndarray, name: str, metric: str, unit: str)
 # --------------------------------------------------------------------------- paper
 
 
-def paper_studies(config: Config | None = None, n: int = 21,
-                  trajectories: bool = True) -> dict[str, tuple[pd.DataFrame, Any]]:
-    """Run the paper's one-at-a-time studies around Table 2, in both contact modes.
+def paper_studies(config: Config | None = None, n: int = 21, trajectories: bool = True,
+                  contacts: Sequence[str] = ("lenient", "strict"),
+                  ) -> dict[str, tuple[pd.DataFrame, Any]]:
+    """Run the paper's one-at-a-time studies around Table 2, in each contact mode.
 
     Args:
         config: settings (dt, t_max, precision); contact is set per study.
         n: designs per study (evenly spaced over :data:`PAPER_RANGES`), >= 3.
         trajectories: keep the lenient studies' trajectories (for the figures).
+        contacts: contact modes to run (:class:`~strider_jax.config.Contact` values).
 
     Returns:
         ``{"<param>/<contact>": (results table, long trajectories or None)}``.
@@ -175,7 +177,7 @@ def paper_studies(config: Config | None = None, n: int = 21,
     design = design_from_columns(cols, n * len(params), dtype=config.dtype)
     ids = np.arange(n * len(params))
     out: dict[str, tuple[pd.DataFrame, Any]] = {}
-    for contact in ("lenient", "strict"):
+    for contact in contacts:
         keep = trajectories and contact == "lenient"
         cfg = config.replace(contact=contact, save_trajectory=keep)
         sol = simulate(design, cfg)

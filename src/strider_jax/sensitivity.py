@@ -127,13 +127,13 @@ def _with_params(base: Design, names: tuple[str, ...], theta: jax.Array) -> Desi
 @partial(jax.jit, static_argnames=("names", "config", "mode"))
 def _local_jit(base: Design, theta: jax.Array, names: tuple[str, ...], config: Config,
                mode: str) -> tuple[jax.Array, jax.Array, jax.Array]:
-    def metrics(th: jax.Array) -> tuple[jax.Array, jax.Array]:
+    def metrics(th: jax.Array) -> tuple[jax.Array, tuple[jax.Array, jax.Array]]:
         res = simulate_step(_with_params(base, names, th), config).result
-        return jnp.stack([getattr(res, m) for m in METRIC_NAMES]), res.failure
+        values = jnp.stack([getattr(res, m) for m in METRIC_NAMES])
+        return values, (values, res.failure)
 
     jac_fn = jax.jacfwd if mode == "fwd" else jax.jacrev
-    jac = jac_fn(lambda th: metrics(th)[0])(theta)
-    values, failure = metrics(theta)
+    jac, (values, failure) = jac_fn(metrics, has_aux=True)(theta)
     return values, jac, failure
 
 

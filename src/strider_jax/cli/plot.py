@@ -5,6 +5,7 @@
     strider plot pairs DIR [--metric cost] [--reduce min] --out F.png
     strider plot oat DIR --param l3 [--at NAME=VALUE ...] [--curves 6] --out F.png
     strider plot step [--set NAME=VALUE ...] [--design F.toml] --out F.png [--gif F.gif]
+                      [--interval 0.1] [--frame-dt 0.02] [--fps 25]
 """
 
 from __future__ import annotations
@@ -54,6 +55,9 @@ def add_parser(subparsers: Any) -> None:
     add_design_arguments(step)
     step.add_argument("--gif", metavar="F.gif", help="also write an animation")
     step.add_argument("--interval", type=float, default=0.1, help="strobe spacing [s]")
+    step.add_argument("--frame-dt", type=float, default=0.02,
+                      help="simulated time between GIF frames [s] (default 0.02)")
+    step.add_argument("--fps", type=int, default=25, help="GIF frames per second (default 25)")
     parser.set_defaults(run=run)
 
 
@@ -179,5 +183,5 @@ def _run_step(args: argparse.Namespace) -> int:
     _save(step_figure(design, sol, args.interval), args.out, args.dpi)
     if args.gif:
         Path(args.gif).parent.mkdir(parents=True, exist_ok=True)
-        print(f"wrote {step_animation(design, sol, args.gif)}")
+        print(f"wrote {step_animation(design, sol, args.gif, args.frame_dt, args.fps)}")
     return 0

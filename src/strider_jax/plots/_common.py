@@ -58,6 +58,8 @@ METRIC_UNITS: dict[str, str] = {
     "cost_velocity": "-",
     "cost_cg": "-",
     "cost_stride": "-",
+    "liftoff_time": "s",
+    "slide_distance": "m",
 }
 """SI unit of every metric of :data:`strider_jax.METRIC_NAMES` (``-``: dimensionless)."""
 
