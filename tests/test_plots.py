@@ -236,6 +236,8 @@ def test_oat_rows_holds_other_axes(grid_frame):
     assert (rows["l3"] == best["l3"]).all() and (rows["l4"] == best["l4"]).all()
     with pytest.raises(ValueError, match="not a swept value"):
         oat_rows(grid_frame, "l3", at={"l4": 1.2})
+    with pytest.raises(ValueError, match="k is not a swept axis of this study besides l3"):
+        oat_rows(grid_frame, "l3", at={"k": 5.0})
 
 
 def test_oat_without_trajectories(grid_frame):

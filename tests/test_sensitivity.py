@@ -190,6 +190,33 @@ def test_sobol_failed_designs_are_explicit():
         sobol_analysis(LINEAR_BOX, 256, failed="error", evaluate=ev)
 
 
+def test_sobol_invalid_samples_are_not_simulated():
+    """c4 > l4 breaks a design rule: such samples count as failed, with the penalty cost."""
+    box = Box(("l4", "c4"), (0.3, 0.1), (0.9, 0.8))
+    seen = []
+
+    def evaluate(columns, base_settings, config, chunk):
+        assert np.all(columns["c4"] <= columns["l4"])
+        seen.append(len(columns["l4"]))
+        ev = _fake_evaluate()
+        cols = {"l3": np.full(len(columns["l4"]), 1.0), "c4": columns["c4"],
+                "k": np.full(len(columns["l4"]), 5.0)}
+        frame = ev(cols, base_settings, config, chunk).drop(columns=["l3", "k"])
+        frame["l4"] = columns["l4"]
+        return frame
+
+    res, frame = sobol_analysis(box, 64, outputs=["cost", "stride"], evaluate=evaluate,
+                                num_resamples=20)
+    invalid = (frame["c4"] > frame["l4"]).to_numpy()
+    assert invalid.any() and seen == [int((~invalid).sum())]
+    np.testing.assert_array_equal(frame["invalid"], invalid)
+    assert res.failure_counts["invalid"] == invalid.sum() == res.n_failed
+    assert (frame.loc[invalid, "cost"] == Config().failure_penalty).all()
+    assert frame.loc[invalid, "stride"].isna().all()
+    assert res.indices["stride"].blocks_used == (~invalid.reshape(64, 4).any(axis=1)).sum()
+    assert res.indices["failed"].ST[1] > 0.1  # c4 drives invalidity as much as l4
+
+
 def test_sobol_input_validation():
     with pytest.raises(ValueError, match="power of two"):
         sobol_sample(LINEAR_BOX, 100)
@@ -201,6 +228,8 @@ def test_sobol_input_validation():
         Box(("zz",), (0.0,), (1.0,))
     with pytest.raises(ValueError, match="log-uniform range needs low > 0"):
         Box(("k",), (0.0,), (1.0,), (True,))
+    with pytest.raises(ValueError, match=r"m4: the range \[-1, 1\] leaves the allowed range"):
+        Box(("m4",), (-1.0,), (1.0,))
     frame = _fake_evaluate()(LINEAR_BOX.to_params(sobol_sample(LINEAR_BOX, 8)), {},
                              Config(), 40)
     with pytest.raises(ValueError, match="do not match n = 16"):

@@ -232,6 +232,12 @@ class Box:
                                  "Sobol indices need low < high")
             if lg and lo <= 0.0:
                 raise ValueError(f"{name}: a log-uniform range needs low > 0, got {lo:g}")
+            spec = PARAMS[name]
+            below = lo <= spec.low if spec.low_open else lo < spec.low
+            if below or hi > spec.high:
+                bracket = "(" if spec.low_open else "["
+                raise ValueError(f"{name}: the range [{lo:g}, {hi:g}] leaves the allowed range "
+                                 f"{bracket}{spec.low:g}, {spec.high:g}] {spec.unit}")
 
     def problem(self) -> dict[str, Any]:
         """The SALib problem (in ``ln p`` for log-uniform axes)."""
@@ -301,7 +307,8 @@ class SobolResult:
         conf_level: confidence level of the intervals.
         n_designs: designs evaluated.
         n_failed: failed designs among them.
-        failure_counts: ``{label: count}`` over all designs.
+        failure_counts: ``{label: count}`` over all designs (``invalid``: samples that
+            break a design rule and were not simulated).
         indices: ``{output: SobolIndices}``; outputs that could not be estimated (no
             complete block, or zero variance) are listed in ``skipped`` instead.
         skipped: ``{output: reason}``.
@@ -410,7 +417,10 @@ def sobol_indices(box: Box, frame: pd.DataFrame, n: int, outputs: Sequence[str] 
     for out in outputs:
         if out not in METRIC_NAMES:
             raise ValueError(f"unknown metric {out!r}; known: {', '.join(METRIC_NAMES)}")
-    labels = frame["failure"].astype(str).to_numpy()
+    labels = frame["failure"].astype(object).to_numpy()
+    if "invalid" in frame:
+        labels = np.where(frame["invalid"].to_numpy(bool), "invalid", labels)
+    labels = labels.astype(str)
     is_failed = labels != Failure.OK.label
     n_failed = int(is_failed.sum())
     if failed == "error" and n_failed:
@@ -457,44 +467,6 @@ def sobol_indices(box: Box, frame: pd.DataFrame, n: int, outputs: Sequence[str] 
 Evaluate = Callable[[dict[str, np.ndarray], dict[str, Any], Config, int], pd.DataFrame]
 
 
-def _local_evaluate(columns: dict[str, np.ndarray], base_settings: dict[str, Any],
-                    config: Config, chunk: int) -> pd.DataFrame:
-    """Fallback evaluator with the signature of ``strider_jax.sweep.evaluate``."""
-    from strider_jax.design import design_from_columns, make_design
-    from strider_jax.simulate import simulate
-    from strider_jax.table import results_frame
-
-    base = make_design(base_settings, dtype=config.dtype)
-    n = len(next(iter(columns.values())))
-    frames = []
-    for start in range(0, n, chunk):
-        stop = min(start + chunk, n)
-        part = {k: np.asarray(v)[start:stop] for k, v in columns.items()}
-        size = stop - start
-        pad = chunk - size
-        if pad:
-            part = {k: np.concatenate([v, np.repeat(v[-1:], pad)]) for k, v in part.items()}
-        design = design_from_columns(part, chunk, base=base, dtype=config.dtype)
-        trim = partial(_head, size=size)
-        result = jax.tree.map(trim, simulate(design, config).result)
-        frames.append(results_frame(jax.tree.map(trim, design), result,
-                                    design_id=np.arange(start, stop)))
-    return pd.concat(frames, ignore_index=True)
-
-
-def _head(x: Any, size: int) -> Any:
-    return x[:size]
-
-
-def default_evaluate() -> Evaluate:
-    """``strider_jax.sweep.evaluate`` if the sweep engine is installed, else a local one."""
-    try:
-        from strider_jax.sweep import evaluate
-    except ImportError:
-        return _local_evaluate
-    return evaluate
-
-
 def sobol_analysis(box: Box, n: int, base_settings: Mapping[str, Any] | None = None,
                    config: Config | None = None, outputs: Sequence[str] | None = None,
                    failed: str = "auto", second_order: bool = False, seed: int = 0,
@@ -515,23 +487,48 @@ def sobol_analysis(box: Box, n: int, base_settings: Mapping[str, Any] | None = N
         conf_level: confidence level.
         num_resamples: bootstrap resamples.
         evaluate: ``evaluate(columns, base_settings, config, chunk) -> DataFrame``
-            (default :func:`default_evaluate`).
+            (default :func:`strider_jax.sweep.evaluate`, the batched sweep engine).
 
     Returns:
-        ``(result, frame)``: the indices and the table of every evaluated design.
+        ``(result, frame)``: the indices and the table of every sample, in sample order.
+        Samples that break a design rule (``c_i > l_i``; :func:`strider_jax.sweep.
+        invalid_mask`) are not simulated: their row has ``invalid = True``, no failure
+        label, NaN metrics and the failure penalty as cost, and they count as failed
+        designs in every policy (:data:`FAILED_POLICIES`).
     """
     config = config or Config()
     config.check_runtime()
     if not (isinstance(chunk, int) and chunk >= 1):
         raise ValueError(f"chunk = {chunk!r} is invalid; allowed: int >= 1")
+    from strider_jax.design import make_design
+    from strider_jax.sweep import evaluate as sweep_evaluate
+    from strider_jax.sweep import invalid_mask
+    from strider_jax.table import FAILURE_DTYPE
+
     x = sobol_sample(box, n, seed, second_order)
     columns = box.to_params(x)
     base_settings = dict(base_settings or {})
     overlap = set(base_settings) & set(box.names)
     if overlap:
         raise ValueError(f"{', '.join(sorted(overlap))} both fixed and sampled")
-    frame = (evaluate or default_evaluate())(columns, base_settings, config,
-                                             min(chunk, len(x)))
+    invalid, _ = invalid_mask(columns, make_design(base_settings))
+    valid = np.flatnonzero(~invalid)
+    if valid.size == 0:
+        raise ValueError("every sampled design is invalid (e.g. c_i > l_i everywhere in the "
+                         "box); narrow the box")
+    run = evaluate or sweep_evaluate
+    part = run({k: v[valid] for k, v in columns.items()}, base_settings, config,
+               min(chunk, valid.size))
+    frame = pd.DataFrame({"design_id": np.arange(len(x)), **columns})
+    for col in part.columns:
+        if col not in frame.columns:
+            frame[col] = pd.Series(np.nan, index=frame.index, dtype=part[col].dtype
+                                   if col != "failure" else FAILURE_DTYPE)
+    for col in part.columns:
+        if col != "design_id":
+            frame.loc[valid, col] = part[col].to_numpy()
+    frame.loc[invalid, "cost"] = config.failure_penalty
+    frame["invalid"] = invalid
     result = sobol_indices(box, frame, n, outputs, failed, second_order, conf_level,
                            num_resamples, seed)
     return result, frame

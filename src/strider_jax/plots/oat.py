@@ -47,11 +47,16 @@ def oat_rows(frame: pd.DataFrame, param: str, at: Mapping[str, float] | None = N
     lowest-cost successful design (else the first row).
 
     Raises:
-        ValueError: an unknown column, or an ``at`` value that is not a swept value.
+        ValueError: an unknown column, an ``at`` name that is not another swept axis, or
+            an ``at`` value that is not a swept value.
     """
     check_column(frame, param, "parameter")
     at = dict(at or {})
     axes = [a for a in (swept_axes(frame) if axes is None else axes) if a != param]
+    for name in at:
+        if name not in axes:
+            raise ValueError(f"{name} is not a swept axis of this study besides {param}; "
+                             f"the others are: {', '.join(axes) or 'none'}")
     ok = ok_mask(frame)
     anchor = frame.loc[frame.loc[ok, "cost"].idxmin()] if ok.any() else frame.iloc[0]
     rows = frame
