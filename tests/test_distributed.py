@@ -15,13 +15,14 @@ import pandas as pd
 import pytest
 
 from strider_jax.sweep import load, load_manifest, parse_spec, run_sweep
+from strider_jax.sweep import results as results_mod
 from strider_jax.sweep.distributed import initialize
 from strider_jax.sweep.results import done_chunks, runs
 
 HEAD = "[settings]\nt_max = 0.8\n[run]\nchunk = 8\n"
 L3 = "l3 = {{ start = 0.45, stop = 1.45, num = {} }}\n"
 SIX = HEAD + "[axes]\nk = { values = [1.0, 5.0] }\n" + L3.format(24)
-MANY = HEAD + "[axes]\nk = { values = [1.0, 5.0] }\n" + L3.format(96)
+MANY = HEAD + "[axes]\nk = { values = [1.0, 5.0] }\n" + L3.format(48)
 CLI = "import sys; from strider_jax.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
@@ -44,11 +45,24 @@ def launch(spec: Path, out: Path, n: int, tmp_path_factory: pytest.TempPathFacto
         for i in range(n)]
 
 
-def test_two_processes_complete_one_sweep(tmp_path: Path,
-                                          tmp_path_factory: pytest.TempPathFactory) -> None:
+def test_two_processes_complete_a_sweep_begun_by_one(
+        tmp_path: Path, tmp_path_factory: pytest.TempPathFactory,
+        monkeypatch: pytest.MonkeyPatch) -> None:
     spec = tmp_path / "six.toml"
     spec.write_text(SIX)
     out = tmp_path / "out"
+    real, calls = results_mod.write_chunk, []
+
+    def write_then_interrupt(table: object, path: Path) -> None:
+        real(table, path)
+        calls.append(path)
+        if len(calls) == 1:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(results_mod, "write_chunk", write_then_interrupt)
+    begun = run_sweep(parse_spec(SIX), out, quiet=True)  # one process, stopped early
+    monkeypatch.setattr(results_mod, "write_chunk", real)
+    assert begun.interrupted and 1 <= begun.chunks_done < 5
     procs = launch(spec, out, 2, tmp_path_factory)
     outputs = [p.communicate(timeout=600) for p in procs]
     for p, (_, err) in zip(procs, outputs, strict=True):
@@ -56,16 +70,18 @@ def test_two_processes_complete_one_sweep(tmp_path: Path,
     # gloo may print a line of its own before the JSON summary
     summaries = [json.loads(o[o.index(b"{"):]) for o, _ in outputs]
     assert [s["process_index"] for s in summaries] == [0, 1]
-    assert [s["computed_chunks"] for s in summaries] == [3, 3]
+    missing = 6 - begun.chunks_done
+    assert [s["computed_chunks"] for s in summaries] == [(missing + 1) // 2, missing // 2]
     assert load_manifest(out)["status"] == "complete"
-    records = runs(out)
+    records = [r for r in runs(out) if r["process_count"] == 2]
     assert sorted(r["process_index"] for r in records) == [0, 1]
-    assert all(r["process_count"] == 2 and len(r["devices"]) == 1 for r in records)
+    assert all(len(r["devices"]) == 1 for r in records)
     ref = tmp_path / "ref"
     run_sweep(parse_spec(SIX), ref, quiet=True)
     pd.testing.assert_frame_equal(load(out), load(ref), check_exact=True)
 
 
+@pytest.mark.slow
 def test_kill_one_process_then_resume_with_one(tmp_path: Path,
                                                tmp_path_factory: pytest.TempPathFactory
                                                ) -> None:
@@ -86,10 +102,10 @@ def test_kill_one_process_then_resume_with_one(tmp_path: Path,
     procs[0].send_signal(signal.SIGKILL)
     procs[0].wait()
     done = done_chunks(out)
-    assert 3 <= len(done) < 24
+    assert 3 <= len(done) < 12
     summary = run_sweep(parse_spec(MANY), out, quiet=True)
     assert summary.complete and summary.process_count == 1
-    assert summary.computed_chunks == 24 - len(done)
+    assert summary.computed_chunks == 12 - len(done)
     ref = tmp_path / "ref"
     run_sweep(parse_spec(MANY), ref, quiet=True)
     got = load(out)

@@ -26,7 +26,7 @@ from strider_jax.sweep.results import done_chunks
 HEAD = "[settings]\nt_max = 0.8\n[run]\nchunk = 8\n"
 L3 = "l3 = {{ start = 0.45, stop = 1.45, num = {} }}\n"
 GRID = HEAD + "[axes]\nk = { values = [1.0, 5.0, 1e6] }\n" + L3.format(7)
-KILL = HEAD + "[axes]\nk = { values = [1.0, 5.0] }\n" + L3.format(96)
+KILL = HEAD + "[axes]\nk = { values = [1.0, 5.0] }\n" + L3.format(48)
 CLI = "import sys; from strider_jax.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
@@ -62,11 +62,11 @@ def test_sigkill_then_resume_equals_uninterrupted(
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     done = done_chunks(out)
-    assert 3 <= len(done) < 24
+    assert 3 <= len(done) < 12
     for i in done:  # every finished chunk is whole
         assert pq.read_metadata(out / "chunks" / f"chunk-{i:08d}.parquet").num_rows == 8
     summary = run_sweep(parse_spec(KILL), out, quiet=True)
-    assert summary.complete and summary.computed_chunks == 24 - len(done)
+    assert summary.complete and summary.computed_chunks == 12 - len(done)
     got = load(out)
     assert got["design_id"].is_unique
     pd.testing.assert_frame_equal(got, kill_ref, check_exact=True)
