@@ -1,6 +1,29 @@
 """Figures of single steps and of sweep results (matplotlib, Agg backend, never shown).
 
 ``step`` draws one simulated step (it uses the model's JAX kinematics); ``heatmap``,
-``pairs`` and ``oat`` read result tables only and import no JAX. Every function returns
-a :class:`matplotlib.figure.Figure`.
+``pairs``, ``oat`` and ``sensitivity`` read result tables only and compute nothing with
+JAX. Every figure function returns a :class:`matplotlib.figure.Figure`; artists carry
+``gid`` tags so tests can compare the plotted data with the tables.
 """
+
+from strider_jax.plots.heatmap import heatmap_figure as heatmap_figure
+from strider_jax.plots.heatmap import reduce_grid as reduce_grid
+from strider_jax.plots.oat import oat_figure as oat_figure
+from strider_jax.plots.pairs import pairs_figure as pairs_figure
+from strider_jax.plots.sensitivity import elasticity_figure as elasticity_figure
+from strider_jax.plots.sensitivity import sobol_figure as sobol_figure
+from strider_jax.plots.step import step_animation as step_animation
+from strider_jax.plots.step import step_figure as step_figure
+from strider_jax.plots.step import trajectory_frame as trajectory_frame
+
+__all__ = [
+    "elasticity_figure",
+    "heatmap_figure",
+    "oat_figure",
+    "pairs_figure",
+    "reduce_grid",
+    "sobol_figure",
+    "step_animation",
+    "step_figure",
+    "trajectory_frame",
+]
