@@ -80,13 +80,16 @@ def select_devices(devices: int | Sequence[Any] | None = None) -> tuple[Any, ...
     return tuple(devices)
 
 
-def auto_chunk(devices: Sequence[Any], config: Config, trajectories: bool = False) -> int:
+def auto_chunk(devices: Sequence[Any], config: Config, trajectories: bool = False,
+               n_designs: int | None = None) -> int:
     """A chunk size for ``devices``: a multiple of the device count sized from memory.
 
-    CPU: :data:`_CPU_CHUNK_PER_DEVICE` per device. Accelerators: at most a quarter of
-    device memory at :data:`_BYTES_PER_DESIGN` per design, capped at
-    :data:`_GPU_CHUNK_PER_DEVICE`, as a power of two. Kept trajectories cost
-    ``n_samples * 11 * itemsize`` more per design.
+    The cap per device is :data:`_CPU_CHUNK_PER_DEVICE` on CPU; on accelerators a quarter
+    of device memory at :data:`_BYTES_PER_DESIGN` per design, at most
+    :data:`_GPU_CHUNK_PER_DEVICE` (powers of two). Kept trajectories cost
+    ``3 * n_samples * 11 * itemsize`` more per design. With ``n_designs`` the chunks are
+    evened out (the fewest chunks under the cap, all about the same size), so the padded
+    last chunk wastes little.
     """
     n_dev = len(devices)
     itemsize = np.dtype(config.dtype).itemsize
@@ -102,8 +105,11 @@ def auto_chunk(devices: Sequence[Any], config: Config, trajectories: bool = Fals
         budget = int(stats.get("bytes_limit", 16 * 2**30)) // 4
         cap = _GPU_CHUNK_PER_DEVICE
     per_dev = max(1, min(cap, budget // per_design))
-    per_dev = 2 ** int(math.log2(per_dev))
-    return per_dev * n_dev
+    limit = 2 ** int(math.log2(per_dev)) * n_dev
+    if not n_designs:
+        return limit
+    even = -(-n_designs // -(-n_designs // limit))
+    return -(-even // n_dev) * n_dev
 
 
 def numpy_design(design: Design, dtype: Any) -> Design:
@@ -405,7 +411,8 @@ def _prepare(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: 
     elif out.exists() and any(out.iterdir()):
         raise ValueError(f"{str(out)!r} exists and is not a sweep results directory (no "
                          f"{results.MANIFEST}); choose another --out")
-    chunk = chunk or spec.chunk or auto_chunk(devices, config, spec.trajectories)
+    chunk = chunk or spec.chunk or auto_chunk(devices, config, spec.trajectories,
+                                              spec.n_designs)
     n_chunks = -(-spec.n_designs // chunk)
     out.mkdir(parents=True, exist_ok=True)
     if spec.text:
@@ -653,7 +660,7 @@ def evaluate_iter(columns: Mapping[str, Any], base_settings: Mapping[str, Any] |
         bad, _ = invalid_mask(cols, base)
         if bad.any():
             _raise_invalid(cols, bad, ids, base)
-    chunk = chunk or auto_chunk(devs, config, trajectories)
+    chunk = chunk or auto_chunk(devs, config, trajectories, n)
     names = tuple(cols)
     kernel = Kernel(config, names, devs, min(chunk, n), trajectories=trajectories)
     pipe = _Pipeline(kernel, base, invalid)
