@@ -132,6 +132,18 @@ def test_heatmap_failure_codes_are_the_modes(grid_frame):
             assert Failure(int(code)).label in labels[labels == labels.max()].index
 
 
+def test_heatmap_marks_cells_without_designs(grid_frame):
+    frame = grid_frame[~((grid_frame["l3"] == 1.0) & (grid_frame["l4"] == 1.5))]
+    fig = heatmap_figure(frame, "l3", "l4")
+    (empty,) = [c for c in fig.axes[0].collections if c.get_gid() == "empty-cells"]
+    assert len(empty.get_paths()) == 1
+    np.testing.assert_allclose(empty.get_paths()[0].vertices.min(axis=0), (0.75, 1.4))
+    g = reduce_grid(frame, "l3", "l4")
+    assert g.n_total[2, 1] == 0 and np.isnan(g.value[2, 1]) and not g.failed[2, 1]
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert "no designs in cell" in labels
+
+
 def test_heatmap_bins_sampled_axes():
     rng = np.random.default_rng(0)
     n = 400

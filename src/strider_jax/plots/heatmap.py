@@ -12,8 +12,9 @@ over the successful designs only:
   of NAME's swept values), then ``min`` over whatever axes remain.
 
 A cell without any ok design is *failed*; it shows its most frequent failure code (grey
-shade and hatch, with a legend) instead of a value. The best design (lowest cost among
-the ok designs of the selection) is marked with a star.
+shade and hatch, with a legend) instead of a value. A cell holding no design at all (left
+out of the sweep, e.g. as invalid) is white with a light cross-hatch. The best design
+(lowest cost among the ok designs of the selection) is marked with a star.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from matplotlib.collections import PatchCollection
 from matplotlib.colors import LogNorm, Normalize
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import Rectangle
+from matplotlib.patches import Patch, Rectangle
 
 from strider_jax.failure import Failure
 from strider_jax.plots._common import (
@@ -57,6 +58,9 @@ __all__ = [
     "draw_grid",
     "heatmap_figure",
 ]
+
+EMPTY_STYLE = {"facecolor": "white", "edgecolor": "0.75", "hatch": "xxxx", "linewidth": 0.0}
+"""Style of cells that hold no design (e.g. left out of the sweep as invalid)."""
 
 REDUCERS: tuple[str, ...] = ("min", "max", "mean", "median", "best")
 """Reductions over the non-plotted axes (besides ``at:NAME=VALUE``)."""
@@ -276,6 +280,11 @@ def reduce_grid(frame: pd.DataFrame, x: str, y: str | None, metric: str = "cost"
                 n_total=n_total.reshape(shape), best=best)
 
 
+def empty_patch() -> Patch:
+    """Legend entry of cells without designs."""
+    return Patch(label="no designs in cell", **EMPTY_STYLE)
+
+
 def default_log(metric: str, values: np.ndarray) -> bool:
     """Log colour scale for cost columns whose shown values are all positive."""
     finite = values[np.isfinite(values)]
@@ -329,6 +338,12 @@ def draw_grid(ax: Axes, grid: Grid, norm: Normalize, cmap: str = "viridis",
                                hatch=style["hatch"], linewidth=0.0)
         coll.set_gid(f"failed-{Failure(int(code)).label}")
         ax.add_collection(coll)
+    iy, ix = np.nonzero(grid.n_total == 0)
+    if len(ix):
+        xe, ye = grid.x.edges, grid.y.edges
+        rects = [Rectangle((xe[i], ye[j]), xe[i + 1] - xe[i], ye[j + 1] - ye[j])
+                 for j, i in zip(iy, ix, strict=True)]
+        ax.add_collection(PatchCollection(rects, gid="empty-cells", **EMPTY_STYLE))
     if mark_best and grid.best is not None:
         ax.plot([grid.best.x], [grid.best.y], marker="*", ms=14, color="red", mec="white",
                 mew=1.0, ls="none", gid="best-design")
@@ -371,6 +386,8 @@ def heatmap_figure(frame: pd.DataFrame, x: str, y: str, metric: str = "cost",
     ax.set_ylabel(label_of(y) + ("" if grid.y.levels else " (binned)"))
     ax.set_title(f"{metric}, {reduce_label(grid, others)}")
     handles = failure_legend(grid.failure[grid.failed])
+    if np.any(grid.n_total == 0):
+        handles.append(empty_patch())
     if grid.best is not None:
         b = grid.best
         handles.append(Line2D([], [], marker="*", ms=12, color="red", ls="none",

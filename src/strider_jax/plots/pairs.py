@@ -26,6 +26,7 @@ from strider_jax.plots.heatmap import (
     Grid,
     default_log,
     draw_grid,
+    empty_patch,
     make_norm,
     reduce_grid,
     reduce_label,
@@ -87,6 +88,7 @@ def pairs_figure(frame: pd.DataFrame, axes: Sequence[str] | None = None,
     panels = fig.subplots(n, n, squeeze=False)
     mesh = None
     codes: list[int] = []
+    empty = False
     for i, yname in enumerate(axes):
         for j, xname in enumerate(axes):
             ax = panels[i, j]
@@ -100,6 +102,7 @@ def pairs_figure(frame: pd.DataFrame, axes: Sequence[str] | None = None,
             else:
                 grid = grids[(xname, yname)]
                 mesh = draw_grid(ax, grid, norm)
+                empty = empty or bool(np.any(grid.n_total == 0))
                 if j == 0:
                     ax.set_ylabel(label_of(yname))
             codes.extend(grid.failure[grid.failed].tolist())
@@ -112,6 +115,8 @@ def pairs_figure(frame: pd.DataFrame, axes: Sequence[str] | None = None,
     others = grids[(axes[0], None)]
     fig.suptitle(f"{metric} over every pair of swept axes ({reduce_label(others, ['the rest'])})")
     handles = failure_legend(codes)
+    if empty:
+        handles.append(empty_patch())
     handles.append(Line2D([], [], marker="*", ms=10, color="red", ls="none",
                           label="lowest-cost design"))
     fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize=8, frameon=False)
