@@ -25,10 +25,16 @@ class Contact(enum.Enum):
         ``arm_height`` is ignored (its dip is reported as ``initial_penetration``).
     STRICT: any penetration deeper than ``Config.penetration_tol`` before arming is the
         failure ``immediate_contact``.
+    LIFTOFF: physically consistent release (``docs/model-liftoff.md``): the swing foot is
+        held by a unilateral ground contact with Coulomb friction ``Design.mu`` (sticking
+        or sliding) until its normal force reaches zero; then it flies freely. A return to
+        the ground deeper than ``Config.penetration_tol`` before arming is
+        ``immediate_contact``; a foot still on the ground at ``t_max`` is ``no_liftoff``.
     """
 
     LENIENT = "lenient"
     STRICT = "strict"
+    LIFTOFF = "liftoff"
 
 
 class ControlHold(enum.Enum):
@@ -71,7 +77,13 @@ class Config:
         checkpoint: with ``early_exit=False``, rematerialise each block in the backward
             pass (``jax.checkpoint``): memory per design ~ one state per block.
         save_trajectory: also return the state at every step (forces ``early_exit=False``).
-        penetration_tol: strict-mode penetration tolerance [m].
+        penetration_tol: strict-mode penetration tolerance; in liftoff mode the depth of a
+            return to the ground before arming that counts as ``immediate_contact`` [m].
+        baumgarte: natural frequency ``omega`` of the critically damped Baumgarte drift
+            control of the liftoff contact, ``a_F = a_F^* - 2 omega v_F - omega^2 e_F``
+            [1/s], in [0, 0.2/dt] (0 = off).
+        switch_steps: spare RK4 steps in liftoff mode; a step that meets a contact switch
+            ends at the switch, so a few more steps than ``t_max / dt`` may be needed.
         max_speed: any joint speed above this is ``diverged`` [rad/s].
         failure_penalty: cost of a failed design [-].
     """
@@ -86,6 +98,8 @@ class Config:
     checkpoint: bool = True
     save_trajectory: bool = False
     penetration_tol: float = 1e-6
+    baumgarte: float = 20.0
+    switch_steps: int = 20
     max_speed: float = 1e3
     failure_penalty: float = 100.0
 
@@ -108,13 +122,19 @@ class Config:
                 f"block_size = {self.block_size!r} is invalid; allowed: int in [1, 10000]"
             )
         _check_range("penetration_tol", self.penetration_tol, 0.0, 1.0, "m")
+        _check_range("baumgarte", self.baumgarte, 0.0, 0.2 / self.dt, "1/s")
+        if not (isinstance(self.switch_steps, int) and 0 <= self.switch_steps <= 10_000):
+            raise ValueError(
+                f"switch_steps = {self.switch_steps!r} is invalid; allowed: int in [0, 10000]"
+            )
         _check_range("max_speed", self.max_speed, 0.0, math.inf, "rad/s", low_open=True)
         _check_range("failure_penalty", self.failure_penalty, 0.0, 1e12, "-")
 
     @property
     def n_steps(self) -> int:
-        """Number of RK4 steps in ``[0, t_max]``."""
-        return max(1, round(self.t_max / self.dt))
+        """Number of RK4 steps in ``[0, t_max]`` (plus ``switch_steps`` in liftoff mode)."""
+        spare = self.switch_steps if self.contact is Contact.LIFTOFF else 0
+        return max(1, round(self.t_max / self.dt)) + spare
 
     @property
     def n_blocks(self) -> int:

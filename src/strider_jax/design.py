@@ -61,6 +61,8 @@ class Design:
         arm_height: foot height that arms the touchdown event, () [m].
         gravity: gravitational acceleration along -y, () [m/s^2].
         cost_weights: weights ``w1..w4`` of the Table 1 cost terms, (4,) [-].
+        mu: Coulomb friction coefficient of the swing foot on the ground, used by
+            ``contact="liftoff"`` only, () [-].
     """
 
     length: jax.Array
@@ -81,6 +83,7 @@ class Design:
     arm_height: jax.Array
     gravity: jax.Array
     cost_weights: jax.Array
+    mu: jax.Array
 
     def replace(self, **changes: Any) -> Design:
         """Return a copy with the given fields replaced."""
@@ -189,6 +192,8 @@ PARAMS: dict[str, Param] = {
         Param("g", "gravity", None, "m/s^2", 0.0, _INF, True, "gravitational acceleration"),
         *[Param(f"w{n}", "cost_weights", n - 1, "-", 0.0, _INF, False,
                 f"weight of cost term {n}") for n in range(1, 5)],
+        Param("mu", "mu", None, "-", 0.0, _INF, False,
+              "swing-foot Coulomb friction coefficient (contact=liftoff)"),
     ]
 }
 PARAM_NAMES: tuple[str, ...] = tuple(PARAMS)
@@ -212,6 +217,7 @@ _DEFAULTS: dict[str, Any] = {
     "arm_height": 0.01,
     "gravity": 9.81,
     "cost_weights": (1.0, 1.0, 1.0, 1.0),
+    "mu": 0.8,
 }
 
 

@@ -20,6 +20,7 @@ class Failure(enum.IntEnum):
     FELL = 4
     LANDED_BEHIND = 5
     DIVERGED = 6
+    NO_LIFTOFF = 7
 
     @property
     def label(self) -> str:
@@ -51,4 +52,6 @@ _MESSAGES = {
     Failure.FELL: "the stance link passed the horizontal before touchdown",
     Failure.LANDED_BEHIND: "the swing foot touched down behind (or on) the stance pin",
     Failure.DIVERGED: "the state became non-finite or exceeded the speed bound",
+    Failure.NO_LIFTOFF: "liftoff contact: the swing foot was still held by the ground (its "
+    "normal force never reached zero) at t_max",
 }

@@ -10,17 +10,27 @@ across blocks either a ``lax.while_loop`` that stops once every design has ended
 (``early_exit``; under ``vmap`` it runs until the whole batch is done) or a ``lax.scan``
 (reverse-mode differentiable, each block optionally ``jax.checkpoint``-ed). Once a design's
 step has ended its state is frozen, so it neither changes nor poisons its neighbours.
+
+``contact="liftoff"`` (``docs/model-liftoff.md``) takes its own step function, chosen in
+Python from the static config, so the other modes compile exactly as before. Its state is
+``y = (q, qd, W_act, W_contact)`` (10,): the actuator and contact work are integrated with
+the same RK4 for the energy balance. Each RK4 step keeps one contact phase
+(:class:`~strider_jax.contact.Phase`); a switch inside a step (lift-off, stick -> slide,
+end of a slide) is located on cubic Hermites of the switch functions, whose end rates come
+from ``jax.jvp`` along the flow, and the step ends there: the next one starts at the switch
+in the new phase.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from strider_jax.config import Config, Contact, ControlHold
+from strider_jax.contact import Phase, contact_dynamics, slide_direction
 from strider_jax.control import generalized_forces, joint_torques
 from strider_jax.design import Design
 from strider_jax.failure import Failure
@@ -34,9 +44,32 @@ from strider_jax.touchdown import (
     hermite_value,
 )
 
-__all__ = ["State", "Trajectory", "integrate", "initial_state", "dynamics"]
+__all__ = ["State", "ContactState", "Trajectory", "integrate", "initial_state", "dynamics"]
 
 RUNNING = -1
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class ContactState:
+    """Bookkeeping of the swing foot's ground contact (``contact="liftoff"`` only).
+
+    Attributes:
+        phase: :class:`~strider_jax.contact.Phase` code, () int32.
+        anchor: x of the sticking point (valid in STICK), () [m].
+        signals: ``(lambda_t, lambda_n, v_x)`` at ``y`` in ``phase``, (3,) [N, N, m/s].
+        rates: their time derivatives along the flow, (3,) [N/s, N/s, m/s^2].
+        liftoff_time: time the normal force reached zero; while the foot is on the
+            ground, the time reached so far, () [s].
+        slide_distance: path length the foot slid along the ground, () [m].
+    """
+
+    phase: jax.Array
+    anchor: jax.Array
+    signals: jax.Array
+    rates: jax.Array
+    liftoff_time: jax.Array
+    slide_distance: jax.Array
 
 
 @jax.tree_util.register_dataclass
@@ -57,6 +90,9 @@ class State:
         clearance_time: time of ``clearance``, () [s].
         peaks: max |value| so far of the stance, rotator, flexure and knee joint speeds
             [rad/s] and the rotator and flexure torques [N m], (6,).
+        contact: the liftoff contact's :class:`ContactState`, None in the other modes
+            (where ``y`` is (8,); in liftoff mode ``y`` also holds the actuator and contact
+            work ``(W_act, W_contact)`` [J] and is (10,)).
     """
 
     # evolving state
@@ -73,6 +109,8 @@ class State:
     clearance: jax.Array
     clearance_time: jax.Array
     peaks: jax.Array
+    # liftoff contact (None in the other modes)
+    contact: ContactState | None = None
 
     @property
     def done(self) -> jax.Array:
@@ -90,12 +128,21 @@ class Trajectory:
         q: absolute link angles, (N, 4) [rad].
         qd: angular velocities, (N, 4) [rad/s].
         valid: True up to and including the (interpolated) end sample, (N,) bool.
+        contact_force: ground force on the swing foot ``(tangential F_x, normal F_y)``,
+            (N, 2) [N]; zero once the foot is in the air (always zero outside liftoff mode).
+        contact_phase: :class:`~strider_jax.contact.Phase` code of each sample, (N,) int32
+            (always FREE outside liftoff mode).
+        work: work done since release by the actuators and by the ground contact
+            (friction), ``(W_act, W_contact)``, (N, 2) [J]; liftoff mode only, else None.
     """
 
     t: jax.Array
     q: jax.Array
     qd: jax.Array
     valid: jax.Array
+    contact_force: jax.Array | None = None
+    contact_phase: jax.Array | None = None
+    work: jax.Array | None = None
 
 
 def dynamics(design: Design, consts: ChainConstants, y: jax.Array,
@@ -236,6 +283,214 @@ def _step(design: Design, consts: ChainConstants, state: State, config: Config) 
     return jax.tree.map(lambda old, nw: jnp.where(done, old, nw), state, new)
 
 
+# --------------------------------------------------------------------------- liftoff contact
+
+
+class _Eval(NamedTuple):
+    """One evaluation of the liftoff dynamics at a state ``y`` (10,)."""
+
+    f: jax.Array  # dy/dt = (qd, qdd, Q . qd, lambda . v_F), (10,)
+    signals: jax.Array  # (lambda_t [N], lambda_n [N], v_x [m/s]), (3,)
+    a_x: jax.Array  # foot acceleration along x [m/s^2], ()
+    stick_force: jax.Array  # the force that would hold the foot at rest [N], (2,)
+    phase: jax.Array  # the phase used, () int32
+    consistent: jax.Array  # False for an impossible slide (Painleve), () bool
+
+
+def _liftoff_eval(design: Design, consts: ChainConstants, config: Config, y: jax.Array,
+                  phase: jax.Array, anchor: jax.Array, Q: jax.Array | None = None,
+                  redecide: jax.Array | bool = False, slip: jax.Array | bool = False) -> _Eval:
+    """The liftoff dynamics at ``y`` in ``phase`` (or a phase decided there).
+
+    ``dy/dt = (qd, qdd, Q . qd, lambda . v_F)``: the last two are the actuator and contact
+    power [W]. ``Q`` (4,) held, or the controller's if None; ``redecide`` and ``slip`` as
+    in :func:`~strider_jax.contact.contact_dynamics`.
+    """
+    q, qd = y[:4], y[4:8]
+    if Q is None:
+        Q = generalized_forces(joint_torques(design, q, qd))
+    cd = contact_dynamics(design, consts, q, qd, Q, phase, anchor, config.baumgarte, redecide,
+                          slip)
+    power = jnp.stack([Q @ qd, cd.force @ cd.foot_velocity])
+    return _Eval(f=jnp.concatenate([qd, cd.qdd, power]),
+                 signals=jnp.concatenate([cd.force, cd.foot_velocity[:1]]),
+                 a_x=cd.foot_acceleration[0], stick_force=cd.stick_force, phase=cd.phase,
+                 consistent=cd.consistent)
+
+
+def _liftoff_eval_rates(design: Design, consts: ChainConstants, config: Config, y: jax.Array,
+                        phase: jax.Array, anchor: jax.Array, redecide: jax.Array | bool,
+                        slip: jax.Array | bool = False) -> tuple[_Eval, jax.Array]:
+    """:func:`_liftoff_eval` (controller live) and the signals' rates ``f . d/dy`` (3,).
+
+    One linearisation: the primal once, then its tangent along the flow ``f`` itself.
+    """
+    def fn(z: jax.Array) -> tuple[tuple[jax.Array, jax.Array], _Eval]:
+        ev = _liftoff_eval(design, consts, config, z, phase, anchor, redecide=redecide,
+                           slip=slip)
+        return (ev.f, ev.signals), ev
+
+    (f, _), linear, ev = jax.linearize(fn, y, has_aux=True)
+    return ev, linear(f)[1]
+
+
+def _initial_state_liftoff(design: Design, consts: ChainConstants, config: Config) -> State:
+    """The release state of liftoff mode: the start pose at rest, foot on the ground."""
+    dtype = config.dtype
+    pose = start_pose(design)
+    y0 = jnp.concatenate([pose.q, jnp.zeros(6, dtype)])
+    anchor = foot_position(design, pose.q)[0]
+    ev, rates = _liftoff_eval_rates(design, consts, config, y0, jnp.asarray(int(Phase.STICK)),
+                                    anchor, True)
+    foot = _foot_height_rate(design, y0[:8])
+    values, _ = _channels(design, y0[:8], ev.f[:8])
+    failure = jnp.select([~pose.feasible, ~ev.consistent],
+                         [int(Failure.INFEASIBLE_START), int(Failure.NO_LIFTOFF)], RUNNING)
+    zero = jnp.zeros((), dtype)
+    contact = ContactState(phase=ev.phase, anchor=anchor, signals=ev.signals, rates=rates,
+                           liftoff_time=zero, slide_distance=zero)
+    return State(
+        y=y0, f=ev.f, t=zero, step=jnp.zeros((), jnp.int32), foot=foot,
+        armed=jnp.zeros((), bool), failure=failure.astype(jnp.int32),
+        lowest_unarmed=foot[0], clearance=foot[0], clearance_time=zero,
+        peaks=_saturate(design, jnp.abs(values)), contact=contact,
+    )
+
+
+@jax.named_scope("rk4_step_liftoff")
+def _step_liftoff(design: Design, consts: ChainConstants, state: State,
+                  config: Config) -> State:
+    """One RK4 step of liftoff mode in the current contact phase, ending at a switch.
+
+    Switch functions, each falling through zero: ``lambda_n`` (lift-off) and
+    ``mu lambda_n - |lambda_t|`` (slip) on the quadratic through their start value and
+    rate and their end value (the accelerations are continuous at these switches, so the
+    state error is second order in the time error); the slip velocity ``s v_x`` (a slide
+    stops), the foot height (touchdown once armed) and ``y_F + penetration_tol`` (a return
+    to the ground before arming) on exact cubic Hermites.
+    """
+    dtype = config.dtype
+    dt = jnp.asarray(config.dt, dtype)
+    h = jnp.minimum(dt, jnp.asarray(config.t_max, dtype) - state.t)
+    c = state.contact
+    y0, f0 = state.y, state.f
+    held = None
+    if config.control_hold is ControlHold.ZOH:
+        held = generalized_forces(joint_torques(design, y0[:4], y0[4:8]))
+
+    def stage(y: jax.Array) -> _Eval:
+        return _liftoff_eval(design, consts, config, y, c.phase, c.anchor, held)
+
+    e2 = stage(y0 + 0.5 * h * f0)
+    e3 = stage(y0 + 0.5 * h * e2.f)
+    e4 = stage(y0 + h * e3.f)
+    y1 = y0 + (h / 6.0) * (f0 + 2.0 * e2.f + 2.0 * e3.f + e4.f)
+    e1 = _liftoff_eval(design, consts, config, y1, c.phase, c.anchor)
+    consistent = e2.consistent & e3.consistent & e4.consistent & e1.consistent
+    finite = (jnp.all(jnp.isfinite(y1)) & jnp.all(jnp.isfinite(e1.f)) & consistent
+              & jnp.all(jnp.abs(y1[4:8]) <= config.max_speed))
+    y1 = jnp.where(finite, y1, y0)
+    f1 = jnp.where(finite, e1.f, f0)
+    sig0, rate0, sig1 = c.signals, c.rates, jnp.where(finite, e1.signals, c.signals)
+
+    in_contact = c.phase != int(Phase.FREE)
+    sliding = c.phase >= int(Phase.SLIDE_FORWARD)
+    s_dir = slide_direction(c.phase)
+    mu = design.mu
+    (p0, v0), (p1, v1) = state.foot, _foot_height_rate(design, y1[:8])
+    tol = config.penetration_tol
+
+    # switch functions g (start value, start rate, end value, end rate), one row each:
+    # lift-off, slip, end of slide, touchdown, return to the ground before arming
+    def quadratic_end_rate(g0: jax.Array, dg0: jax.Array, g1: jax.Array) -> jax.Array:
+        return 2.0 * (g1 - g0) / jnp.where(h > 0.0, h, 1.0) - dg0  # cubic term zero
+
+    m0 = mu * sig0[1] - jnp.abs(sig0[0])
+    dm0 = mu * rate0[1] - jnp.where(sig0[0] >= 0.0, rate0[0], -rate0[0])
+    m1 = mu * sig1[1] - jnp.abs(sig1[0])
+    g0 = jnp.stack([sig0[1], m0, s_dir * sig0[2], p0, p0 + tol])
+    dg0 = jnp.stack([rate0[1], dm0, s_dir * rate0[2], v0, v0])
+    g1 = jnp.stack([sig1[1], m1, s_dir * sig1[2], p1, p1 + tol])
+    dg1 = jnp.stack([quadratic_end_rate(sig0[1], rate0[1], sig1[1]),
+                     quadratic_end_rate(m0, dm0, m1), s_dir * e1.a_x, v1, v1])
+    active = finite & jnp.stack([in_contact, c.phase == int(Phase.STICK), sliding,
+                                 ~in_contact & state.armed, ~in_contact & ~state.armed])
+    hit = active & (g1 < 0.0)
+    # the phase in force was chosen with g >= 0, so the start value is clipped (rounding)
+    frac = crossing_fraction(jnp.maximum(g0, 0.0), dg0, g1, dg1, h, hit)
+    s_end = jnp.min(frac)
+    first = hit & (frac <= s_end) & (jnp.cumsum(hit & (frac <= s_end)) == 1)
+    lift, slip, stop, touch, back = first
+    switch = lift | slip | stop
+    y_end = jnp.where(jnp.any(first), hermite_interpolate(y0, f0, y1, f1, s_end, h), y1)
+    t_end = state.t + s_end * h
+
+    # the phase after the step and the derivatives there (first-same-as-last)
+    x_end = foot_position(design, y_end[:4])[0]
+    hint = jnp.where(lift, int(Phase.FREE), c.phase)
+    anchor = jnp.where(switch, x_end, c.anchor)
+    e_end, rate_end = _liftoff_eval_rates(design, consts, config, y_end, hint, anchor, stop,
+                                          slip)
+    jam = switch & ~e_end.consistent
+
+    # running statistics on the cubics of this step, up to s_end
+    foot = hermite_coefficients(p0, v0, p1, v1, h)
+    foot_end = _foot_height_rate(design, y_end[:8])
+    rising = (v0 > 0.0) & (v1 <= 0.0)
+    s_peak = extremum_fraction(p0, v0, p1, v1, h, rising)
+    in_step = rising & (s_peak <= s_end)
+    peak = jnp.where(in_step, hermite_value(foot, s_peak), foot_end[0])
+    peak_time = state.t + jnp.where(in_step, s_peak, s_end) * h
+    higher = peak > state.clearance
+    falling = (v0 < 0.0) & (v1 >= 0.0)
+    s_low = extremum_fraction(p0, v0, p1, v1, h, falling)
+    low = jnp.where(falling & (s_low <= s_end), hermite_value(foot, s_low), foot_end[0])
+    lowest_unarmed = jnp.where(state.armed, state.lowest_unarmed,
+                               jnp.minimum(state.lowest_unarmed, low))
+    c0, r0 = _channels(design, y0[:8], f0[:8])
+    c1, r1 = _channels(design, y1[:8], f1[:8])
+    turning = r0 * r1 < 0.0
+    s_turn = extremum_fraction(c0, r0, c1, r1, h, turning)
+    cubic = hermite_coefficients(c0, r0, c1, r1, h)
+    turn = jnp.where(turning & (s_turn <= s_end), hermite_value(cubic, s_turn), 0.0)
+    peaks = _saturate(design, jnp.maximum(jnp.abs(turn), jnp.abs(hermite_value(cubic, s_end))))
+    x0 = foot_position(design, y0[:4])[0]
+    slid = jnp.where(sliding & finite, s_dir * (x_end - x0), 0.0)
+
+    # outcome, by priority; a slide that has no solution (Painleve) jams the foot
+    hip_height = -jnp.cos(y_end[0])
+    last = (t_end >= config.t_max - 1e-3 * config.dt) | (state.step + 1 >= config.n_steps)
+    lifted = e_end.phase == int(Phase.FREE)
+    failure = jnp.select(
+        [sliding & ~consistent, ~finite, touch & (x_end <= 0.0), touch, hip_height <= 0.0,
+         back, jam, last & ~lifted, last],
+        [int(Failure.NO_LIFTOFF), int(Failure.DIVERGED), int(Failure.LANDED_BEHIND),
+         int(Failure.OK), int(Failure.FELL), int(Failure.IMMEDIATE_CONTACT),
+         int(Failure.NO_LIFTOFF), int(Failure.NO_LIFTOFF), int(Failure.NO_TOUCHDOWN)],
+        RUNNING,
+    ).astype(jnp.int32)
+
+    # a jammed foot is reported at rest with the force that would hold it there
+    jammed = jnp.concatenate([e_end.stick_force, e_end.signals[2:]])
+    contact = ContactState(
+        phase=jnp.where(jam, int(Phase.STICK), e_end.phase), anchor=anchor,
+        signals=jnp.where(jam, jammed, e_end.signals), rates=jnp.where(jam, rate0, rate_end),
+        liftoff_time=jnp.where(in_contact & finite, t_end, c.liftoff_time),
+        slide_distance=c.slide_distance + slid,
+    )
+    new = State(
+        y=y_end, f=jnp.where(jam, f1, e_end.f), t=jnp.where(finite, t_end, state.t),
+        step=state.step + 1,
+        foot=foot_end, armed=state.armed | (~in_contact & (foot_end[0] > design.arm_height)),
+        failure=failure, lowest_unarmed=lowest_unarmed,
+        clearance=jnp.where(higher, peak, state.clearance),
+        clearance_time=jnp.where(higher, peak_time, state.clearance_time),
+        peaks=jnp.maximum(state.peaks, peaks), contact=contact,
+    )
+    done = state.done
+    return jax.tree.map(lambda old, nw: jnp.where(done, old, nw), state, new)
+
+
 def integrate(design: Design, config: Config) -> tuple[State, State, Trajectory | None]:
     """Integrate one design's step from release to its end (or ``t_max``).
 
@@ -249,16 +504,23 @@ def integrate(design: Design, config: Config) -> tuple[State, State, Trajectory 
         ``1 + n_blocks * block_size`` samples, else None.
     """
     consts = chain_constants(design)
-    state0 = initial_state(design, consts, config)
-    step = lambda s, _: (_step(design, consts, s, config), None)  # noqa: E731
+    liftoff = config.contact is Contact.LIFTOFF
+    if liftoff:
+        state0 = _initial_state_liftoff(design, consts, config)
+        step_fn = _step_liftoff
+    else:
+        state0 = initial_state(design, consts, config)
+        step_fn = _step
+    step = lambda s, _: (step_fn(design, consts, s, config), None)  # noqa: E731
 
     def block(state: State, _: Any) -> tuple[State, Any]:
         if not config.save_trajectory:
             return jax.lax.scan(step, state, None, length=config.block_size)[0], None
 
         def sample(s: State, _: Any) -> tuple[State, tuple[jax.Array, ...]]:
-            s = _step(design, consts, s, config)
-            return s, (s.t, s.y, s.step)
+            s = step_fn(design, consts, s, config)
+            extra = (s.contact.phase, s.contact.signals[:2]) if liftoff else ()
+            return s, (s.t, s.y, s.step, *extra)
 
         return jax.lax.scan(sample, state, None, length=config.block_size)
 
@@ -278,9 +540,19 @@ def integrate(design: Design, config: Config) -> tuple[State, State, Trajectory 
     final, samples = jax.lax.scan(blk, state0, None, length=config.n_blocks)
     if samples is None:
         return state0, final, None
-    t, y, _ = (x.reshape(-1, *x.shape[2:]) for x in samples)
+    samples = [x.reshape(-1, *x.shape[2:]) for x in samples]
+    t, y = samples[0], samples[1]
     t = jnp.concatenate([state0.t[None], t])
     y = jnp.concatenate([state0.y[None], y])
     end_index = jnp.argmax(t >= final.t)
     valid = jnp.arange(t.shape[0]) <= end_index
-    return state0, final, Trajectory(t=t, q=y[:, :4], qd=y[:, 4:], valid=valid)
+    if liftoff:
+        phase = jnp.concatenate([state0.contact.phase[None], samples[3]])
+        force = jnp.concatenate([state0.contact.signals[None, :2], samples[4]])
+        return state0, final, Trajectory(t=t, q=y[:, :4], qd=y[:, 4:8], valid=valid,
+                                         contact_force=force, contact_phase=phase,
+                                         work=y[:, 8:])
+    n = t.shape[0]
+    return state0, final, Trajectory(t=t, q=y[:, :4], qd=y[:, 4:], valid=valid,
+                                     contact_force=jnp.zeros((n, 2), y.dtype),
+                                     contact_phase=jnp.zeros(n, jnp.int32))

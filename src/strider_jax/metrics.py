@@ -57,6 +57,11 @@ class StepResult:
         cost_velocity: ``w2 |v_F(T)|^2`` [-].
         cost_cg: ``w3 cg_height_change^2`` [-].
         cost_stride: ``w4 (stride - 2 start_spacing)^2`` [-].
+        liftoff_time: time the swing foot's normal force reached zero (liftoff mode; the
+            end time if it never did; 0 in the other modes, where the foot is free from
+            release) [s].
+        slide_distance: path length the swing foot slid along the ground before lift-off
+            (liftoff mode; 0 in the other modes) [m].
     """
 
     failure: jax.Array
@@ -86,6 +91,8 @@ class StepResult:
     cost_velocity: jax.Array
     cost_cg: jax.Array
     cost_stride: jax.Array
+    liftoff_time: jax.Array
+    slide_distance: jax.Array
 
     def to_dict(self) -> dict[str, jax.Array]:
         """``{field: value}`` in declaration order."""
@@ -100,7 +107,7 @@ METRIC_NAMES: tuple[str, ...] = tuple(
 @jax.named_scope("step_result")
 def step_result(design: Design, start: State, final: State, config: Config) -> StepResult:
     """Metrics and cost of one design from its release and final states."""
-    q0, q1, qd1 = start.y[:4], final.y[:4], final.y[4:]
+    q0, q1, qd1 = start.y[:4], final.y[:4], final.y[4:8]
     foot0 = foot_position(design, q0)
     foot1 = foot_position(design, q1)
     v_foot = foot_velocity(design, q1, qd1)
@@ -116,6 +123,10 @@ def step_result(design: Design, start: State, final: State, config: Config) -> S
     terms = cost_terms(design.cost_weights, start_ratio, end_ratio, v_foot[0], v_foot[1],
                        cg_change, stride, start_spacing)
     ok = final.failure == int(Failure.OK)
+    if final.contact is None:
+        liftoff_time = slide_distance = jnp.zeros_like(step_time)
+    else:
+        liftoff_time, slide_distance = final.contact.liftoff_time, final.contact.slide_distance
     return StepResult(
         failure=final.failure,
         step_time=step_time,
@@ -144,4 +155,6 @@ def step_result(design: Design, start: State, final: State, config: Config) -> S
         cost_velocity=terms.velocity,
         cost_cg=terms.cg,
         cost_stride=terms.stride,
+        liftoff_time=liftoff_time,
+        slide_distance=slide_distance,
     )

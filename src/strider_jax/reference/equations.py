@@ -87,6 +87,7 @@ DEFAULT_PARAMS: Mapping[str, float | str | None] = MappingProxyType(
         "w2": 1.0,
         "w3": 1.0,
         "w4": 1.0,
+        "mu": 0.8,
         "contact": "lenient",
     }
 )
@@ -101,7 +102,7 @@ PHYSICAL_PARAM_NAMES: tuple[str, ...] = (
 )  # fmt: skip
 """Order of the parameter vector consumed by the lambdified dynamics."""
 
-_CONTACT_MODES = ("lenient", "strict")
+_CONTACT_MODES = ("lenient", "strict", "liftoff")
 
 
 def _as_real(name: str, value: Any) -> float:
@@ -141,7 +142,7 @@ def resolve_params(params: Mapping[str, float | str | None] | None = None) -> di
     out: dict[str, Any] = {}
 
     contact = raw["contact"]
-    _check("contact", contact, contact in _CONTACT_MODES, "one of 'lenient', 'strict'")
+    _check("contact", contact, contact in _CONTACT_MODES, "one of 'lenient', 'strict', 'liftoff'")
     out["contact"] = contact
 
     for key, value in raw.items():
@@ -177,7 +178,7 @@ def resolve_params(params: Mapping[str, float | str | None] | None = None) -> di
         abs(out["shank_angle0_deg"]) < 90,
         "a finite number in (-90, 90) (deg)",
     )
-    for key in ("w1", "w2", "w3", "w4"):
+    for key in ("w1", "w2", "w3", "w4", "mu"):
         _check(key, out[key], out[key] >= 0, "a finite number >= 0")
     return out
 

@@ -10,6 +10,13 @@ Control (generalized forces ``Q = (0, tau_r, tau_f, tau_k)``, N m):
     tau_r = clip(-k theta_sh, +-tau_max_rotator),        theta_sh = q1 + q2 + q3 + q4
     tau_f = clip(-kp (phi - phi0) - kd dphi/dt, +-tau_max_flexure),   phi = q3
     tau_k = -b_knee dq4/dt
+
+Liftoff contact (``contact="liftoff"``, DOP853 only): the swing foot starts on the ground in
+the phase :func:`.contact.decide_phase` gives; each phase is integrated with terminal SciPy
+events for its switches (normal force to zero -> free; ``|lambda_t| = mu lambda_n`` while
+sticking -> slide; slip velocity to zero while sliding -> decided again; a slide with no
+solution -> jammed, ``no_liftoff``); in the air, the lenient arm/touchdown phases follow, and a
+return below ``-1e-6`` m before arming is ``immediate_contact``.
 """
 
 from __future__ import annotations
@@ -23,6 +30,12 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq, minimize_scalar
 
+from strider_jax.reference.contact import (
+    decide_phase,
+    foot_kinematics_functions,
+    slide_sign,
+    solve_contact,
+)
 from strider_jax.reference.equations import (
     dynamics_functions,
     foot_position,
@@ -63,11 +76,14 @@ METRIC_KEYS: tuple[str, ...] = (
     "cost_velocity",
     "cost_cg",
     "cost_stride",
+    "liftoff_time",
+    "slide_distance",
 )
 """Keys of :attr:`ReferenceResult.metrics` (SI units, angles in deg, speeds in RPM)."""
 
 FAILURE_PENALTY = 100.0
 STRICT_PENETRATION = 1e-6  # m
+MAX_SWITCHES = 200  # contact phase changes before a liftoff run is called diverged
 RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
 _MAX_GRID_DT = 5e-4  # s, sampling of the dense output used for maxima (plus solver nodes)
 
@@ -78,7 +94,7 @@ class ReferenceResult:
 
     Attributes:
         failure: ``"ok"``, ``"infeasible_start"``, ``"immediate_contact"``, ``"no_touchdown"``,
-            ``"fell"``, ``"landed_behind"`` or ``"diverged"``.
+            ``"fell"``, ``"landed_behind"``, ``"diverged"`` or ``"no_liftoff"``.
         metrics: Dict over :data:`METRIC_KEYS` (NaN where undefined; ``cost`` never NaN).
         t: Sample times (N,), every ``t_eval_dt`` from 0 up to and including the end time, s.
         q: Absolute link angles (N, 4), counter-clockwise from the downward vertical, rad;
@@ -180,6 +196,7 @@ class _Model:
         self.pvec = tuple(physical_vector(p))
         self.dyn = dynamics_functions().dyn
         self.lengths = (p["l1"], p["l2"], p["l3"], p["l4"])
+        self.foot_kin = foot_kinematics_functions()
 
     def torques(self, y: np.ndarray) -> np.ndarray:
         """Generalized forces ``Q = (0, tau_r, tau_f, tau_k)`` (4,), N m, for state ``y``."""
@@ -199,6 +216,23 @@ class _Model:
     def rhs(self, _t: float, y: np.ndarray) -> np.ndarray:
         """Closed-loop right-hand side ``dy/dt`` (8,)."""
         return self.rhs_with(y, self.torques(y))
+
+    def contact(self, y: np.ndarray, phase: str, anchor: float) -> Any:
+        """The :class:`.contact.ContactSolution` at state ``y`` in ``phase``."""
+        mass, vel, grav = self.dyn(*y, *self.pvec)
+        rhs = self.torques(y) - np.ravel(vel) - np.ravel(grav)
+        foot, jac, jdot_u = self.foot_kin(*y, *self.lengths)
+        return solve_contact(np.asarray(mass, dtype=float), rhs, np.asarray(jac, dtype=float),
+                             np.ravel(jdot_u), np.ravel(foot), y[4:], phase, anchor,
+                             self.p["mu"])
+
+    def contact_rhs(self, y: np.ndarray, phase: str, anchor: float) -> np.ndarray:
+        """Right-hand side ``dy/dt`` (8,) with the foot held in ``phase``."""
+        return np.concatenate([y[4:], self.contact(y, phase, anchor).acc])
+
+    def foot_x(self, y: np.ndarray) -> float:
+        """Swing-foot ``x_F = sum_i l_i sin(theta_i)``, m."""
+        return float(np.sum(np.asarray(self.lengths) * np.sin(np.cumsum(y[:4]))))
 
     def foot_y(self, y: np.ndarray) -> float:
         """Swing-foot height ``y_F = -sum_i l_i cos(theta_i)``, m."""
@@ -298,10 +332,13 @@ def _hermite_scalar(t0: float, t1: float, f0: float, f1: float, d0: float, d1: f
 class _Run:
     """Raw integration outcome before metrics."""
 
-    status: str  # "touchdown", "fell", "no_touchdown", "immediate_contact", "diverged"
+    status: str  # "touchdown", "fell", "no_touchdown", "immediate_contact", "diverged",
+    # "no_liftoff"
     traj: _Trajectory | None
     t_end: float
     t_arm: float | None  # arming time (None if never armed)
+    liftoff_time: float = 0.0  # s; the end time if the foot never left the ground
+    slide_distance: float = 0.0  # m, path length slid before lift-off
 
 
 def _integrate_dop853(model: _Model, y0: np.ndarray, rtol: float, atol: float) -> _Run:
@@ -385,6 +422,128 @@ def _integrate_dop853(model: _Model, y0: np.ndarray, rtol: float, atol: float) -
         return finish(status, float(sol2.t[-1]) if sol2 is not None else t1, t1)
     t2 = float(sol2.t_events[out2[1]][0])
     return finish("touchdown" if out2[1] == 0 else "fell", t2, t1)
+
+
+def _integrate_liftoff(model: _Model, y0: np.ndarray, rtol: float, atol: float) -> _Run:
+    """DOP853 over the contact phases, then the free flight, with terminal events."""
+    p = model.p
+    t_max = p["t_max"]
+    arm_h = p["arm_height"]
+    mu = p["mu"]
+    pieces: list[tuple[float, float, Callable]] = []
+    nodes: list[np.ndarray] = []
+
+    def terminal(fn: Callable) -> Callable:
+        fn.terminal = True
+        fn.direction = -1
+        return fn
+
+    ev_fell = terminal(lambda _t, y: -math.cos(y[0]))
+
+    def run(t0: float, y_start: np.ndarray, rhs: Callable, events: list[Callable]) -> Any:
+        """One phase; returns (None, sol) at t_max, (index, sol) at an event, or None."""
+        try:
+            sol = solve_ivp(rhs, (t0, t_max), y_start, method="DOP853", rtol=rtol, atol=atol,
+                            events=events, dense_output=True)
+        except (np.linalg.LinAlgError, ValueError, FloatingPointError):
+            return None
+        if sol.status == -1 or not np.all(np.isfinite(sol.y)):
+            return None
+        pieces.append((t0, float(sol.t[-1]), sol.sol))
+        nodes.append(sol.t)
+        if sol.status == 0:
+            return None, sol
+        return [i for i, te in enumerate(sol.t_events) if len(te) > 0][0], sol
+
+    def finish(status: str, t_end: float, t_arm: float | None, t_lift: float | None,
+               slid: float) -> _Run:
+        if not pieces:
+            return _Run("diverged", None, t_end, t_arm)
+        traj = _Trajectory(pieces)
+        traj.nodes = np.unique(np.concatenate(nodes))
+        lift = t_end if t_lift is None else t_lift
+        return _Run(status, traj, t_end, t_arm, liftoff_time=lift, slide_distance=slid)
+
+    t, y, slid = 0.0, np.asarray(y0, dtype=float), 0.0
+    anchor = model.foot_x(y)
+    phase = decide_phase(model.contact(y, "stick", anchor).stick_force, mu)
+    for _ in range(MAX_SWITCHES):
+        if phase == "free":
+            break
+        if phase != "stick":
+            start = model.contact(y, phase, anchor)
+            if start.slide_denominator <= 0.0:
+                return finish("no_liftoff", t, None, None, slid)  # Painleve: the foot jams
+            if start.force[1] <= 0.0:
+                break  # the slide would pull on the ground: the foot lifts right away
+
+        def rhs(_t: float, z: np.ndarray, ph: str = phase, a: float = anchor) -> np.ndarray:
+            return model.contact_rhs(z, ph, a)
+
+        def ev_lift(_t: float, z: np.ndarray, ph: str = phase, a: float = anchor) -> float:
+            return float(model.contact(z, ph, a).force[1])
+
+        if phase == "stick":
+            def ev_switch(_t: float, z: np.ndarray, a: float = anchor) -> float:
+                lam = model.contact(z, "stick", a).force
+                return float(mu * lam[1] - abs(lam[0]))
+        else:
+            def ev_switch(_t: float, z: np.ndarray, ph: str = phase) -> float:
+                return slide_sign(ph) * float(model.contact(z, ph, 0.0).foot_velocity[0])
+
+        def ev_jam(_t: float, z: np.ndarray, ph: str = phase) -> float:
+            den = model.contact(z, ph, 0.0).slide_denominator
+            return 1.0 if math.isinf(den) else den
+
+        out = run(t, y, rhs, [terminal(ev_lift), terminal(ev_switch), terminal(ev_jam), ev_fell])
+        if out is None:
+            return finish("diverged", t, None, None, slid)
+        which, sol = out
+        t_new = float(sol.t[-1]) if which is None else float(sol.t_events[which][0])
+        y_new = sol.y[:, -1] if which is None else sol.y_events[which][0]
+        if phase != "stick":
+            slid += abs(model.foot_x(y_new) - model.foot_x(y))
+        t, y = t_new, y_new
+        if which is None:
+            return finish("no_liftoff", t, None, None, slid)
+        if which == 3:
+            return finish("fell", t, None, None, slid)
+        if which == 2:
+            return finish("no_liftoff", t, None, None, slid)
+        if which == 0:
+            phase = "free"
+        elif phase == "stick":
+            lam_t = model.contact(y, "stick", anchor).force[0]
+            phase = "slide_backward" if lam_t > 0.0 else "slide_forward"
+        else:
+            anchor = model.foot_x(y)
+            phase = decide_phase(model.contact(y, "stick", anchor).stick_force, mu)
+    else:
+        return finish("diverged", t, None, None, slid)
+    t_lift = t
+
+    ev_arm = lambda _t, z: model.foot_y(z) - arm_h  # noqa: E731
+    ev_arm.terminal, ev_arm.direction = True, 1
+    ev_back = terminal(lambda _t, z: model.foot_y(z) + STRICT_PENETRATION)
+    out = run(t, y, model.rhs, [ev_arm, ev_back, ev_fell])
+    if out is None:
+        return finish("diverged", t, None, t_lift, slid)
+    which, sol = out
+    if which is None:
+        return finish("no_touchdown", float(sol.t[-1]), None, t_lift, slid)
+    t_arm = float(sol.t_events[which][0])
+    if which > 0:
+        status = "immediate_contact" if which == 1 else "fell"
+        return finish(status, t_arm, None, t_lift, slid)
+    ev_touch = terminal(lambda _t, z: model.foot_y(z))
+    out = run(t_arm, sol.y_events[0][0], model.rhs, [ev_touch, ev_fell])
+    if out is None:
+        return finish("diverged", t_arm, t_arm, t_lift, slid)
+    which, sol = out
+    if which is None:
+        return finish("no_touchdown", float(sol.t[-1]), t_arm, t_lift, slid)
+    status = "touchdown" if which == 0 else "fell"
+    return finish(status, float(sol.t_events[which][0]), t_arm, t_lift, slid)
 
 
 def _integrate_rk4(model: _Model, y0: np.ndarray, dt: float, zoh: bool) -> _Run:
@@ -539,6 +698,8 @@ def _compute_metrics(model: _Model, run: _Run, ok_end: bool) -> dict[str, float]
     for key, fn in signals.items():
         met[key] = _refined_max(traj, fn, 0.0, t_end)[0]
     met["max_clearance"], met["clearance_peak_time"] = _refined_max(traj, foot_y, 0.0, t_end)
+    met["liftoff_time"] = run.liftoff_time
+    met["slide_distance"] = run.slide_distance
 
     if ok_end:
         y_t = traj(np.array([t_end]))[:, 0]
@@ -584,7 +745,13 @@ def _samples(traj: _Trajectory, t_end: float, t_eval_dt: float) -> tuple[np.ndar
 
 
 def _validate_options(
-    integrator: str, rtol: float, atol: float, dt: float, control_hold: str, t_eval_dt: float
+    integrator: str,
+    rtol: float,
+    atol: float,
+    dt: float,
+    control_hold: str,
+    t_eval_dt: float,
+    contact: str,
 ) -> None:
     if integrator not in ("dop853", "rk4"):
         raise ValueError(f"integrator must be one of 'dop853', 'rk4', got {integrator!r}")
@@ -592,6 +759,8 @@ def _validate_options(
         raise ValueError(f"control_hold must be one of 'continuous', 'zoh', got {control_hold!r}")
     if control_hold == "zoh" and integrator != "rk4":
         raise ValueError("control_hold='zoh' requires integrator='rk4'")
+    if contact == "liftoff" and integrator != "dop853":
+        raise ValueError("contact='liftoff' requires integrator='dop853'")
     for name, value in (("rtol", rtol), ("atol", atol), ("dt", dt), ("t_eval_dt", t_eval_dt)):
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
             raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
@@ -620,7 +789,9 @@ def simulate_reference(
 
     Phases (lenient contact): integrate until the foot first rises to ``y_F = arm_height``,
     then until the first downward crossing of ``y_F = 0``. Strict contact additionally fails
-    with ``immediate_contact`` if ``y_F < -1e-6`` m before arming.
+    with ``immediate_contact`` if ``y_F < -1e-6`` m before arming. Liftoff contact first
+    integrates the foot's ground-contact phases until its normal force reaches zero (see the
+    module docstring), then flies as lenient.
 
     Args:
         params: Design/simulation parameters (see :data:`DEFAULT_PARAMS`); missing = default.
@@ -638,7 +809,7 @@ def simulate_reference(
         ValueError: Invalid parameter or option (the message names it).
     """
     p = resolve_params(params)
-    _validate_options(integrator, rtol, atol, dt, control_hold, t_eval_dt)
+    _validate_options(integrator, rtol, atol, dt, control_hold, t_eval_dt, p["contact"])
     model = _Model(p)
     empty4 = np.empty((0, 4))
 
@@ -648,7 +819,9 @@ def simulate_reference(
     y0 = np.concatenate([theta0 - np.concatenate([[0.0], theta0[:3]]), np.zeros(4)])
 
     with np.errstate(all="ignore"):
-        if integrator == "dop853":
+        if p["contact"] == "liftoff":
+            run = _integrate_liftoff(model, y0, rtol, atol)
+        elif integrator == "dop853":
             run = _integrate_dop853(model, y0, rtol, atol)
         else:
             run = _integrate_rk4(model, y0, dt, zoh=control_hold == "zoh")

@@ -1,0 +1,205 @@
+"""Unilateral Coulomb contact of the swing foot with the ground (``contact="liftoff"``).
+
+While the foot ``F(q) = sum_i l_i e_i`` is on the ground the ground pushes on it with the
+force ``lambda = (lambda_t, lambda_n)`` [N] (tangential along +x, normal along +y), whose
+generalised force on the absolute link angles is ``J(q)^T lambda`` with the foot Jacobian
+
+$$J(q) = \\partial F / \\partial q,\\quad J_{:,i} = l_i (\\cos q_i, \\sin q_i),\\qquad
+\\ddot F = J \\ddot q + \\dot J \\dot q,\\quad
+\\dot J \\dot q = \\sum_i l_i \\dot q_i^2 (-\\sin q_i, \\cos q_i).$$
+
+The constrained equations of motion are
+
+$$M \\ddot q = b + J^T \\lambda,\\quad b = Q - h(q, \\dot q) - G(q),$$
+
+and with ``a_0 = M^{-1} b`` (the free acceleration), ``W = M^{-1} J^T`` (4, 2) and the
+Delassus matrix ``D = J W`` (2, 2, symmetric positive definite) the multipliers follow from
+the foot's prescribed acceleration ``a^*`` (Baumgarte drift control, critically damped with
+natural frequency ``omega`` [1/s], ``e_F`` the foot's distance from its contact point):
+
+$$a^* = -2\\omega \\dot F - \\omega^2 e_F,\\qquad r = a^* - J a_0 - \\dot J \\dot q.$$
+
+- STICK (foot held at the anchor ``(x_a, 0)``): ``D lambda = r``.
+- SLIDE in direction ``s = +-1``: ``lambda_t = -mu s lambda_n`` and only the normal row holds,
+  ``lambda_n = r_n / (D_nn - mu s D_nt)``; the denominator must be positive: where it is not,
+  the slide has no solution (Painleve's paradox), the foot jams and the step is the failure
+  ``no_liftoff``.
+- FREE: ``lambda = 0``.
+
+Then ``qdd = a_0 + W lambda``. Switches (:mod:`strider_jax.integrate`): STICK -> SLIDE when
+``|lambda_t| = mu lambda_n``; SLIDE -> (decided again) when the slip velocity ``s v_x`` reaches
+zero; STICK or SLIDE -> FREE when ``lambda_n`` reaches zero. The decision at rest
+(:func:`decide_phase`): STICK if ``lambda_n > 0`` and ``|lambda_t| <= mu lambda_n`` for the
+sticking forces, else SLIDE opposite to the required friction if ``lambda_n > 0``, else FREE.
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from strider_jax.design import Design
+from strider_jax.model import (
+    ChainConstants,
+    bias_forces,
+    foot_position,
+    gravity_forces,
+    mass_matrix,
+    solve_spd4,
+)
+
+__all__ = [
+    "Phase",
+    "ContactDynamics",
+    "foot_jacobian",
+    "foot_bias_acceleration",
+    "contact_dynamics",
+    "decide_phase",
+    "slide_direction",
+]
+
+
+class Phase(enum.IntEnum):
+    """Contact phase of the swing foot (stored as int32 per design).
+
+    FREE: in the air (or, outside liftoff mode, never modelled as in contact).
+    STICK: on the ground at rest at the anchor point.
+    SLIDE_FORWARD: on the ground sliding along +x (friction along -x).
+    SLIDE_BACKWARD: on the ground sliding along -x (friction along +x).
+    """
+
+    FREE = 0
+    STICK = 1
+    SLIDE_FORWARD = 2
+    SLIDE_BACKWARD = 3
+
+
+class ContactDynamics(NamedTuple):
+    """Constrained accelerations and contact forces at one state.
+
+    Attributes:
+        phase: the :class:`Phase` used (given, or decided here), () int32.
+        qdd: link angular accelerations in that phase, (4,) [rad/s^2].
+        force: ground force on the foot ``(lambda_t, lambda_n)`` in that phase, (2,) [N].
+        stick_force: the force that would hold the foot at rest (any phase), (2,) [N].
+        foot_velocity: ``dF/dt``, (2,) [m/s].
+        foot_acceleration: ``d^2F/dt^2`` in that phase, (2,) [m/s^2].
+        consistent: False where a sliding phase has no solution (Painleve), () bool.
+    """
+
+    phase: jax.Array
+    qdd: jax.Array
+    force: jax.Array
+    stick_force: jax.Array
+    foot_velocity: jax.Array
+    foot_acceleration: jax.Array
+    consistent: jax.Array
+
+
+def foot_jacobian(design: Design, q: jax.Array) -> jax.Array:
+    """``J = dF/dq``, rows (x, y), ``J_{:,i} = l_i (cos q_i, sin q_i)``, (2, 4) [m]."""
+    return design.length * jnp.stack([jnp.cos(q), jnp.sin(q)])
+
+
+def foot_bias_acceleration(design: Design, q: jax.Array, qd: jax.Array) -> jax.Array:
+    """``Jdot qd = sum_i l_i qd_i^2 (-sin q_i, cos q_i)``, (2,) [m/s^2]."""
+    w = design.length * qd * qd
+    return jnp.stack([-(w @ jnp.sin(q)), w @ jnp.cos(q)])
+
+
+def slide_direction(phase: jax.Array) -> jax.Array:
+    """``s = +1`` for SLIDE_FORWARD, ``-1`` otherwise, () [-]."""
+    return jnp.where(phase == int(Phase.SLIDE_FORWARD), 1.0, -1.0)
+
+
+def _safe_div(num: jax.Array, den: jax.Array, ok: jax.Array) -> jax.Array:
+    """``num / den`` where ``ok``, else NaN, with no NaN in the gradient of either branch."""
+    return jnp.where(ok, num / jnp.where(ok, den, 1.0), jnp.nan)
+
+
+def _solve2(D: jax.Array, r: jax.Array) -> jax.Array:
+    """Solve the 2x2 system ``D x = r`` by Cramer's rule (NaN if ``D`` is singular)."""
+    det = D[0, 0] * D[1, 1] - D[0, 1] * D[1, 0]
+    ok = jnp.abs(det) > 0.0
+    return jnp.stack([_safe_div(D[1, 1] * r[0] - D[0, 1] * r[1], det, ok),
+                      _safe_div(D[0, 0] * r[1] - D[1, 0] * r[0], det, ok)])
+
+
+@jax.named_scope("contact_dynamics")
+def contact_dynamics(design: Design, consts: ChainConstants, q: jax.Array, qd: jax.Array,
+                     Q: jax.Array, phase: jax.Array, anchor: jax.Array, omega: float,
+                     redecide: jax.Array | bool = False,
+                     slip: jax.Array | bool = False) -> ContactDynamics:
+    """Accelerations and ground force of the foot in a given contact phase.
+
+    Args:
+        design: one design (uses ``length`` and ``mu``).
+        consts: its :class:`~strider_jax.model.ChainConstants`.
+        q: absolute link angles, (4,) [rad].
+        qd: angular velocities, (4,) [rad/s].
+        Q: generalised actuator forces, (4,) [N m].
+        phase: :class:`Phase` code, () int32.
+        anchor: x of the sticking point, () [m] (used in STICK only).
+        omega: Baumgarte natural frequency [1/s] (static).
+        redecide: where True, ignore ``phase`` and decide it here from the sticking force
+            (:func:`decide_phase`), as for a foot at rest on the ground, () bool.
+        slip: where True, ignore ``phase``: the foot starts to slide against the friction
+            that sticking would need here (``s = -sign lambda_t``), () bool. A slide chosen
+            by ``redecide`` or ``slip`` whose normal force is not positive is FREE instead.
+
+    Returns:
+        The :class:`ContactDynamics` at this state.
+    """
+    J = foot_jacobian(design, q)
+    M = mass_matrix(consts, q)
+    b = Q - bias_forces(consts, q, qd) - gravity_forces(consts, q)
+    X = solve_spd4(M, jnp.stack([b, J[0], J[1]], axis=1))
+    a0, W = X[:, 0], X[:, 1:]
+    D = J @ W
+    jb = foot_bias_acceleration(design, q, qd)
+    v = J @ qd
+    pos = foot_position(design, q)
+    error = pos - jnp.stack([anchor, jnp.zeros_like(anchor)])
+    r = -2.0 * omega * v - omega**2 * error - J @ a0 - jb
+    stick = _solve2(D, r)
+    slipping = jnp.where(stick[0] > 0.0, int(Phase.SLIDE_BACKWARD), int(Phase.SLIDE_FORWARD))
+    phase = jnp.where(slip, slipping, phase)
+    phase = jnp.where(redecide, decide_phase(design, stick), phase).astype(jnp.int32)
+    s = slide_direction(phase)
+    den = D[1, 1] - design.mu * s * D[1, 0]
+    in_slide = phase >= int(Phase.SLIDE_FORWARD)
+    consistent = ~in_slide | (den > 0.0)
+    normal = _safe_div(r[1], den, den > 0.0)
+    slide = jnp.stack([-design.mu * s * normal, normal])
+    # a slide chosen here that would pull on the ground lifts the foot at once
+    chosen = jnp.asarray(redecide) | jnp.asarray(slip)
+    phase = jnp.where(chosen & in_slide & consistent & (normal <= 0.0), int(Phase.FREE), phase)
+    in_slide = phase >= int(Phase.SLIDE_FORWARD)
+    force = jnp.where(phase == int(Phase.STICK), stick,
+                      jnp.where(in_slide, slide, jnp.zeros_like(stick)))
+    qdd = a0 + W @ force
+    return ContactDynamics(phase=phase, qdd=qdd, force=force, stick_force=stick,
+                           foot_velocity=v, foot_acceleration=J @ qdd + jb,
+                           consistent=consistent)
+
+
+def decide_phase(design: Design, stick_force: jax.Array) -> jax.Array:
+    """Phase of a foot on the ground at rest, from the force that would hold it.
+
+    STICK if ``lambda_n > 0`` and ``|lambda_t| <= mu lambda_n``; else, if ``lambda_n > 0``,
+    SLIDE opposite to the required friction (``s = -sign lambda_t``); else FREE.
+
+    Args:
+        design: one design (uses ``mu``).
+        stick_force: ``(lambda_t, lambda_n)`` of :attr:`ContactDynamics.stick_force`, (2,) [N].
+
+    Returns:
+        The :class:`Phase` code, () int32.
+    """
+    t, n = stick_force[0], stick_force[1]
+    slide = jnp.where(t > 0.0, int(Phase.SLIDE_BACKWARD), int(Phase.SLIDE_FORWARD))
+    phase = jnp.where(jnp.abs(t) <= design.mu * n, int(Phase.STICK), slide)
+    return jnp.where(n > 0.0, phase, int(Phase.FREE)).astype(jnp.int32)

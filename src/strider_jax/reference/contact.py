@@ -1,0 +1,156 @@
+"""Unilateral Coulomb contact of the swing foot for the reference (``contact="liftoff"``).
+
+Derived here from its own sympy kinematics, in the RELATIVE coordinates ``q`` of
+:mod:`.equations` (``theta_i = q_1 + ... + q_i``, ``u = dq/dt``). The foot ``F(q)`` has the
+Jacobian ``J = dF/dq`` (2, 4) and the velocity-product term ``(dJ/dt) u = d(J u)/dq u``; the
+ground force ``lambda = (lambda_t, lambda_n)`` (N, along +x and +y) enters as ``J^T lambda``:
+
+    M(q) u' + h(q, u) + G(q) = Q + J^T lambda.
+
+Each phase is one linear (KKT) solve for accelerations and multipliers together:
+
+    stick:  [[M, -J^T], [J, 0]] (u', lambda) = (Q - h - G, a* - Jdot u),
+    slide:  [[M, -(J_n - mu s J_t)^T], [J_n, 0]] (u', lambda_n) = (Q - h - G, a*_n - Jdot_n u),
+            lambda_t = -mu s lambda_n   (s = +1 sliding forward, -1 backward),
+    free:   M u' = Q - h - G,
+
+with Baumgarte drift control ``a* = -2 w dF/dt - w^2 (F - F_anchor)`` (w = :data:`BAUMGARTE`,
+1/s; only the normal row while sliding). A slide is consistent when
+``J_n M^-1 (J_n - mu s J_t)^T > 0``; otherwise (Painleve) it has no solution and the foot jams.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+import sympy as sp
+
+__all__ = [
+    "BAUMGARTE",
+    "PHASES",
+    "ContactSolution",
+    "decide_phase",
+    "foot_kinematics_functions",
+    "slide_sign",
+    "solve_contact",
+]
+
+BAUMGARTE = 20.0
+"""Natural frequency of the reference's critically damped constraint stabilisation, 1/s."""
+
+PHASES = ("free", "stick", "slide_forward", "slide_backward")
+"""Contact phases of the swing foot."""
+
+
+@lru_cache(maxsize=1)
+def foot_kinematics_functions() -> Callable:
+    """Lambdified ``(q1..q4, u1..u4, l1..l4) -> (F (2, 1), J (2, 4), Jdot_u (2, 1))``."""
+    q = sp.symbols("q1:5")
+    u = sp.symbols("u1:5")
+    lengths = sp.symbols("l1:5", positive=True)
+    theta = [sum(q[: i + 1]) for i in range(4)]
+    foot = sp.Matrix([
+        sum(lengths[i] * sp.sin(theta[i]) for i in range(4)),
+        -sum(lengths[i] * sp.cos(theta[i]) for i in range(4)),
+    ])
+    qvec, uvec = sp.Matrix(q), sp.Matrix(u)
+    jac = foot.jacobian(qvec)
+    jdot_u = (jac * uvec).jacobian(qvec) * uvec
+    return sp.lambdify((*q, *u, *lengths), (foot, jac, jdot_u), modules="numpy", cse=True)
+
+
+@dataclass(frozen=True)
+class ContactSolution:
+    """Accelerations and ground force in one contact phase.
+
+    Attributes:
+        acc: relative accelerations ``u'`` (4,), rad/s^2.
+        force: ``(lambda_t, lambda_n)`` in that phase (2,), N.
+        stick_force: the force that would hold the foot at rest (2,), N.
+        foot_velocity: ``dF/dt`` (2,), m/s.
+        slide_denominator: ``J_n M^-1 (J_n - mu s J_t)^T`` of that phase's slide, 1/kg
+            (``inf`` outside a slide); <= 0 means the slide has no solution.
+    """
+
+    acc: np.ndarray
+    force: np.ndarray
+    stick_force: np.ndarray
+    foot_velocity: np.ndarray
+    slide_denominator: float
+
+
+def slide_sign(phase: str) -> float:
+    """``s = +1`` for ``"slide_forward"``, ``-1`` for ``"slide_backward"``."""
+    return 1.0 if phase == "slide_forward" else -1.0
+
+
+def solve_contact(
+    mass: np.ndarray,
+    rhs: np.ndarray,
+    jac: np.ndarray,
+    jdot_u: np.ndarray,
+    foot: np.ndarray,
+    u: np.ndarray,
+    phase: str,
+    anchor: float,
+    mu: float,
+) -> ContactSolution:
+    """Solve the constrained dynamics of one phase (see the module docstring).
+
+    Args:
+        mass: ``M`` (4, 4), relative coordinates.
+        rhs: ``Q - h - G`` (4,), N m.
+        jac: foot Jacobian ``J`` (2, 4), m.
+        jdot_u: ``(dJ/dt) u`` (2,), m/s^2.
+        foot: foot position (2,), m.
+        u: relative rates (4,), rad/s.
+        phase: one of :data:`PHASES`.
+        anchor: x of the sticking point, m.
+        mu: friction coefficient.
+
+    Returns:
+        The :class:`ContactSolution`.
+    """
+    vel = jac @ u
+    target = -2.0 * BAUMGARTE * vel - BAUMGARTE**2 * (foot - np.array([anchor, 0.0]))
+    kkt = np.zeros((6, 6))
+    kkt[:4, :4] = mass
+    kkt[:4, 4:] = -jac.T
+    kkt[4:, :4] = jac
+    sol = np.linalg.solve(kkt, np.concatenate([rhs, target - jdot_u]))
+    stick_force = sol[4:]
+    den = math.inf
+    if phase == "stick":
+        acc, force = sol[:4], stick_force
+    elif phase in ("slide_forward", "slide_backward"):
+        s = slide_sign(phase)
+        direction = jac[1] - mu * s * jac[0]
+        den = float(jac[1] @ np.linalg.solve(mass, direction))
+        kkt5 = np.zeros((5, 5))
+        kkt5[:4, :4] = mass
+        kkt5[:4, 4] = -direction
+        kkt5[4, :4] = jac[1]
+        sol5 = np.linalg.solve(kkt5, np.concatenate([rhs, [target[1] - jdot_u[1]]]))
+        acc, force = sol5[:4], np.array([-mu * s * sol5[4], sol5[4]])
+    else:
+        acc, force = np.linalg.solve(mass, rhs), np.zeros(2)
+    return ContactSolution(acc, force, stick_force, vel, den)
+
+
+def decide_phase(stick_force: np.ndarray, mu: float) -> str:
+    """Phase of a foot at rest on the ground, from the force that would hold it there.
+
+    ``"stick"`` if ``lambda_n > 0`` and ``|lambda_t| <= mu lambda_n``; otherwise, with
+    ``lambda_n > 0``, a slide against the required friction (``s = -sign lambda_t``);
+    otherwise ``"free"``.
+    """
+    lam_t, lam_n = float(stick_force[0]), float(stick_force[1])
+    if lam_n <= 0.0:
+        return "free"
+    if abs(lam_t) <= mu * lam_n:
+        return "stick"
+    return "slide_backward" if lam_t > 0.0 else "slide_forward"

@@ -1,0 +1,307 @@
+"""Liftoff contact (``contact="liftoff"``): the swing foot in unilateral Coulomb contact.
+
+One batch of designs is simulated once with saved trajectories (one compile) and checked
+for: no penetration, a non-negative normal force until lift-off, the energy balance
+``E(t) - E(0) = W_act(t) + W_contact(t)``, fp64 agreement with the independent reference
+(failure code equal, metrics within 1e-4 relative or 1e-6 absolute, as
+``tests/test_agreement.py``) and batch-order independence (vmap). The reference runs in a
+thread while JAX compiles.
+"""
+
+from __future__ import annotations
+
+import math
+from concurrent.futures import ThreadPoolExecutor
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from strider_jax import (
+    METRIC_NAMES,
+    Config,
+    Failure,
+    design_from_columns,
+    make_design,
+    simulate,
+    simulate_step,
+)
+from strider_jax.contact import Phase
+from strider_jax.design import design_to_columns
+from strider_jax.model import (
+    chain_constants,
+    foot_position,
+    foot_velocity,
+    kinetic_energy,
+    potential_energy,
+)
+from strider_jax.reference import simulate_reference
+
+REL, ABS = 1e-4, 1e-6
+CONFIG = Config(contact="liftoff", save_trajectory=True)
+N_RANDOM = 6
+BOX = {"l3": (0.5, 1.5), "l4": (1.2, 1.5), "c4": (0.05, 0.75), "k": (1.0, 10.0),
+       "mu": (0.0, 0.6)}
+# Table 2 (jams), Table 2 on ice, at mu = 0.3, with k = 0 (slips just before lift-off)
+FIXED = {"l3": [0.5] * 4, "l4": [1.3] * 4, "c4": [0.42] * 4, "k": [5.0, 5.0, 5.0, 0.0],
+         "mu": [0.8, 0.0, 0.3, 0.8]}
+N = 4 + N_RANDOM
+
+
+def _columns() -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(7)
+    return {name: np.concatenate([FIXED[name], rng.uniform(lo, hi, N_RANDOM)])
+            for name, (lo, hi) in BOX.items()}
+
+
+def _references(params: dict[str, np.ndarray]) -> list:
+    out = []
+    for i in range(N):
+        p = {name: float(params[name][i]) for name in params if not name.startswith("I")}
+        out.append(simulate_reference({**p, "contact": "liftoff"}))
+    return out
+
+
+@jax.jit
+def _heights_and_energies(design, q, qd):
+    """Foot positions (B, N, 2) and ``(T, T + V)`` (B, N, 2) at every sample."""
+    def one(d, q, qd):
+        consts = chain_constants(d)
+        heights = jax.vmap(lambda qi: foot_position(d, qi))(q)
+        kinetic = jax.vmap(lambda qi, wi: kinetic_energy(consts, qi, wi))(q, qd)
+        return heights, jnp.stack([kinetic, kinetic + jax.vmap(
+            lambda qi: potential_energy(consts, qi))(q)], axis=-1)
+
+    return jax.vmap(one)(design, q, qd)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    design = design_from_columns(_columns(), N)
+    with ThreadPoolExecutor(1) as pool:
+        refs = pool.submit(_references, design_to_columns(design))
+        solution = simulate(design, CONFIG)
+        tr = solution.trajectory
+        feet, energy = _heights_and_energies(design, tr.q, tr.qd)
+        jax.block_until_ready((solution, feet, energy))
+        return design, solution, refs.result(), np.asarray(feet), np.asarray(energy)
+
+
+def _row(tree, i):
+    return jax.tree.map(lambda x: x[i], tree)
+
+
+def _valid(solution, i):
+    tr = solution.trajectory
+    v = np.asarray(tr.valid[i])
+    return {name: np.asarray(getattr(tr, name)[i])[v]
+            for name in ("t", "q", "qd", "contact_force", "contact_phase", "work")}
+
+
+def test_failure_codes_match_reference(runs):
+    _, solution, refs, _, _ = runs
+    labels = [Failure(int(f)).label for f in solution.result.failure]
+    assert labels == [r.failure for r in refs]
+    assert labels[0] == "no_liftoff" and labels[3] == "no_liftoff"
+    assert labels[1] == labels[2] == "ok"
+    assert labels.count("ok") >= 4
+
+
+def test_metrics_agree_with_reference(runs):
+    _, solution, refs, _, _ = runs
+    result = solution.result
+    checked = 0
+    for i, ref in enumerate(refs):
+        if ref.failure != "ok":
+            continue
+        checked += 1
+        for name in METRIC_NAMES:
+            a, b = float(getattr(result, name)[i]), ref.metrics[name]
+            assert math.isfinite(b), name
+            err = abs(a - b)
+            assert err <= REL * abs(b) or err <= ABS, (i, name, a, b)
+    assert checked >= 4
+
+
+def test_table2_does_not_step(runs):
+    """The paper's design: the planted foot holds while the robot tips forward, until
+    sliding it would need a Painleve-inconsistent slide (mu = 0.8): it never lifts."""
+    _, solution, refs, _, _ = runs
+    r = _row(solution.result, 0)
+    assert Failure(int(r.failure)) is Failure.NO_LIFTOFF
+    assert float(r.liftoff_time) == pytest.approx(refs[0].metrics["liftoff_time"], rel=1e-5)
+    assert 1.0 < float(r.liftoff_time) < 1.2
+    assert float(r.max_clearance) < 1e-9 and float(r.slide_distance) == 0.0
+    assert float(r.end_lean_deg) > 15.0  # the robot tipped forward over the planted foot
+
+
+def test_no_penetration(runs):
+    _, solution, _, feet, _ = runs
+    valid = np.asarray(solution.trajectory.valid)
+    assert feet[..., 1][valid].min() >= -1e-9
+    assert np.all(feet[..., 1][valid] <= 1.0)
+
+
+def test_normal_force_is_nonnegative_until_liftoff(runs):
+    _, solution, _, _, _ = runs
+    lifted = 0
+    for i in range(N):
+        s = _valid(solution, i)
+        force, phase = s["contact_force"], s["contact_phase"]
+        on_ground = phase != int(Phase.FREE)
+        assert np.all(force[on_ground, 1] >= 0.0), i
+        free = np.flatnonzero(~on_ground)
+        if free.size:
+            lifted += 1
+            first = free[0]
+            assert np.all(~on_ground[first:]), i  # no return to the ground
+            assert np.all(force[first:] == 0.0), i
+            assert float(solution.result.liftoff_time[i]) == pytest.approx(s["t"][first])
+        slide = (phase == int(Phase.SLIDE_FORWARD)) | (phase == int(Phase.SLIDE_BACKWARD))
+        mu = float(_columns()["mu"][i])
+        # sticking inside the friction cone, sliding on its edge against the motion
+        stick = phase == int(Phase.STICK)
+        if i != 0 and i != 3:  # the jammed end sample of 0 and 3 lies outside the cone
+            assert np.all(np.abs(force[stick, 0]) <= mu * force[stick, 1] + 1e-9), i
+        np.testing.assert_allclose(np.abs(force[slide, 0]), mu * force[slide, 1], rtol=1e-12,
+                                   atol=1e-12)
+    assert lifted >= 6
+
+
+def test_energy_balance(runs):
+    """E(t) - E(0) = W_act(t) + W_contact(t) (fp64, dt = 1 ms), within 1e-6 of the motion's
+    energy scale: the largest of max T, max |E - E(0)| and max |W| (a design with k = 0
+    exchanges almost no energy, while T and V trade several joules)."""
+    _, solution, _, _, energy = runs
+    worst = 0.0
+    for i in range(N):
+        v = np.asarray(solution.trajectory.valid[i])
+        kinetic, total = energy[i][v, 0], energy[i][v, 1]
+        change = total - total[0]
+        work = _valid(solution, i)["work"]
+        scale = max(kinetic.max(), np.abs(change).max(), np.abs(work).max())
+        assert scale > 0.1, i
+        error = np.abs(change - work.sum(axis=1)).max() / scale
+        assert error <= 1e-6, (i, error)
+        worst = max(worst, error)
+        assert np.all(np.diff(work[:, 1]) <= 1e-9 * scale), i  # friction only takes energy
+    assert worst > 0.0
+
+
+def test_slide_distance_is_the_path_slid(runs):
+    _, solution, _, feet, _ = runs
+    s = _valid(solution, 1)  # mu = 0: the foot slides from release to lift-off
+    x = feet[1][np.asarray(solution.trajectory.valid[1]), 0]
+    sliding = s["contact_phase"][:-1] >= int(Phase.SLIDE_FORWARD)
+    path = np.abs(np.diff(x))[sliding].sum()
+    slid = float(solution.result.slide_distance[1])
+    assert slid > 0.1
+    assert slid == pytest.approx(path, rel=1e-12)
+
+
+def test_batch_order_does_not_matter(runs):
+    """vmap: reversing the batch reverses every result (no cross-talk between designs)."""
+    design, solution, _, _, _ = runs
+    flipped = simulate(jax.tree.map(lambda x: x[::-1], design), CONFIG)
+    for name, value in solution.result.to_dict().items():
+        np.testing.assert_array_equal(np.asarray(getattr(flipped.result, name))[::-1],
+                                      np.asarray(value), err_msg=name)
+
+
+def test_lenient_mode_reports_no_contact():
+    r = simulate(make_design()).result
+    assert float(r.liftoff_time) == 0.0 and float(r.slide_distance) == 0.0
+
+
+def test_switch_time_gradient():
+    """jax.grad through a located switch: one RK4 step of a sliding foot that lifts off
+    inside it, d(lift-off time)/dk against central differences (the gradient through a
+    whole step is the slow test below)."""
+    from strider_jax.integrate import (
+        ContactState,
+        State,
+        _foot_height_rate,
+        _liftoff_eval_rates,
+        _step_liftoff,
+    )
+
+    config = Config(contact="liftoff")
+    base = make_design(mu=0.0)
+    # the sliding foot ~0.4 ms before this design lifts off (at 0.4354 s)
+    r = simulate_reference({"mu": 0.0, "contact": "liftoff", "t_max": 0.4350})
+    assert r.failure == "no_liftoff"
+    q0, qd0 = jnp.asarray(r.q[-1]), jnp.asarray(r.qd[-1])
+    forward = float(foot_velocity(base, q0, qd0)[0]) > 0.0
+    phase = jnp.asarray(int(Phase.SLIDE_FORWARD if forward else Phase.SLIDE_BACKWARD))
+
+    @jax.jit
+    def released(y):
+        anchor = foot_position(base, y[:4])[0]
+        ev, rates = _liftoff_eval_rates(base, chain_constants(base), config, y, phase,
+                                        anchor, False)
+        zero = jnp.zeros(())
+        return State(
+            y=y, f=ev.f, t=zero, step=jnp.zeros((), jnp.int32),
+            foot=_foot_height_rate(base, y[:8]), armed=jnp.zeros((), bool),
+            failure=jnp.asarray(-1, jnp.int32), lowest_unarmed=zero, clearance=zero,
+            clearance_time=zero, peaks=jnp.zeros(6),
+            contact=ContactState(phase=ev.phase, anchor=anchor, signals=ev.signals,
+                                 rates=rates, liftoff_time=zero, slide_distance=zero))
+
+    state = released(jnp.concatenate([q0, qd0, jnp.zeros(2)]))
+
+    def step(k):
+        design = base.set("k", k)
+        new = _step_liftoff(design, chain_constants(design), state, config)
+        return new.contact.liftoff_time, new.contact.phase
+
+    k = jnp.asarray(5.0)
+    f = jax.jit(step)
+    t_lift, new_phase = f(k)
+    assert int(new_phase) == int(Phase.FREE) and 0.0 < float(t_lift) < 1e-3
+    grad = float(jax.jit(jax.grad(lambda k: step(k)[0]))(k))
+    h = 1e-4
+    fd = float((f(k + h)[0] - f(k - h)[0]) / (2 * h))
+    assert grad != 0.0 and math.isfinite(grad)
+    assert grad == pytest.approx(fd, rel=1e-5)
+
+
+@pytest.mark.slow
+def test_grad_of_cost_matches_central_differences():
+    """Reverse mode through stick, slide, lift-off and touchdown (compile ~1-2 min)."""
+    config = Config(contact="liftoff", early_exit=False, t_max=1.6)
+    names = ("k", "mu", "c4")
+
+    def cost(x):
+        design = make_design(mu=0.2)
+        for name, value in zip(names, x, strict=True):
+            design = design.set(name, value)
+        return simulate_step(design, config).result.cost
+
+    x = jnp.array([5.0, 0.2, 0.42])
+    grad = np.asarray(jax.jit(jax.grad(cost))(x))
+    assert np.all(np.isfinite(grad))
+    f = jax.jit(cost)
+    for i in range(3):
+        h = 1e-6 * max(1.0, abs(float(x[i])))
+        e = jnp.zeros(3).at[i].set(h)
+        fd = float((f(x + e) - f(x - e)) / (2 * h))
+        assert grad[i] == pytest.approx(fd, rel=1e-4), names[i]
+
+
+@pytest.mark.parametrize(("changes", "name"), [
+    ({"baumgarte": -1.0}, "baumgarte"),
+    ({"baumgarte": 1e6}, "baumgarte"),
+    ({"switch_steps": -1}, "switch_steps"),
+    ({"contact": "sticky"}, "contact"),
+])
+def test_invalid_config_raises(changes, name):
+    with pytest.raises(ValueError, match=name):
+        Config(**changes)
+
+
+@pytest.mark.parametrize("value", [-0.1, float("nan"), float("inf")])
+def test_invalid_mu_raises(value):
+    with pytest.raises(ValueError, match="mu"):
+        make_design(mu=value)
