@@ -180,6 +180,8 @@ def test_sobol_failed_designs_are_explicit():
     assert res.indices["cost"].blocks_used == 256
     assert res.indices["stride"].policy == "drop-blocks"
     assert res.indices["stride"].blocks_used == complete.sum() < 256
+    assert res.indices["stride"].reliable == (complete.sum() >= 64)
+    assert res.indices["cost"].reliable
     # failure is driven by l3 alone
     ind = res.indices["failed"]
     assert ind.ST[0] > 0.8 and abs(ind.ST[1]) < 0.05 and abs(ind.ST[2]) < 0.05

@@ -503,7 +503,9 @@ def _sobol_section(frame: pd.DataFrame, axes: Sequence[str], config: Config, n: 
             f"sweep's box, {result.n_failed} failed. Failed designs: the cost keeps its "
             "failure penalty; every other metric drops each Saltelli block holding a failed "
             "design (blocks used per output below); 'failed' is the failure indicator over "
-            f"every sample. Intervals: {result.conf_level:.0%} bootstrap.</p>")
+            f"every sample. Intervals: {result.conf_level:.0%} bootstrap. Rows with "
+            "reliable = False rest on fewer than a quarter of the blocks (or fewer than "
+            "16): read them as noise.</p>")
     skipped = "".join(f"<li>{html.escape(k)}: {html.escape(v)}</li>"
                       for k, v in result.skipped.items())
     return (note + _png(sobol_figure(table, shown, result.conf_level), dpi=80)

@@ -54,6 +54,7 @@ __all__ = [
     "sobol_sample",
     "sobol_indices",
     "sobol_analysis",
+    "MIN_BLOCKS",
 ]
 
 
@@ -295,6 +296,16 @@ class SobolIndices:
     blocks_total: int
     variance: float
 
+    @property
+    def reliable(self) -> bool:
+        """At least :data:`MIN_BLOCKS` and a quarter of the blocks entered the estimate."""
+        return self.blocks_used >= max(MIN_BLOCKS, self.blocks_total // 4)
+
+
+MIN_BLOCKS = 16
+"""Fewest Saltelli blocks for an estimate to count as reliable (see
+:attr:`SobolIndices.reliable`); with fewer the bootstrap intervals are themselves noisy."""
+
 
 @dataclass(frozen=True)
 class SobolResult:
@@ -325,14 +336,15 @@ class SobolResult:
     skipped: dict[str, str]
 
     def table(self) -> pd.DataFrame:
-        """Long table: output, param, S1, S1_conf, ST, ST_conf, policy, blocks_used."""
+        """Long table: output, param, S1, S1_conf, ST, ST_conf, policy, blocks_used,
+        reliable."""
         rows = []
         for out, ind in self.indices.items():
             for j, name in enumerate(self.box.names):
                 rows.append({"output": out, "param": name, "S1": ind.S1[j],
                              "S1_conf": ind.S1_conf[j], "ST": ind.ST[j],
                              "ST_conf": ind.ST_conf[j], "policy": ind.policy,
-                             "blocks_used": ind.blocks_used})
+                             "blocks_used": ind.blocks_used, "reliable": ind.reliable})
         return pd.DataFrame(rows)
 
     def to_json(self) -> dict[str, Any]:
@@ -346,7 +358,8 @@ class SobolResult:
             "failure_counts": self.failure_counts,
             "indices": {
                 out: {"policy": ind.policy, "blocks_used": ind.blocks_used,
-                      "blocks_total": ind.blocks_total, "variance": ind.variance,
+                      "blocks_total": ind.blocks_total, "reliable": ind.reliable,
+                      "variance": ind.variance,
                       **{key: {n: float(getattr(ind, key)[j])
                                for j, n in enumerate(self.box.names)}
                          for key in ("S1", "S1_conf", "ST", "ST_conf")}}

@@ -155,8 +155,12 @@ def _sobol(args: argparse.Namespace) -> int:
           + ", ".join(f"{k} {v}" for k, v in result.failure_counts.items() if v))
     print(f"{'output':>20} {'param':>16} {'S1':>8} {'+-':>6} {'ST':>8} {'+-':>6}  policy")
     for _, r in table.iterrows():
+        flag = "" if r.reliable else "  UNRELIABLE"
         print(f"{r.output:>20} {r.param:>16} {r.S1:8.3f} {r.S1_conf:6.3f} {r.ST:8.3f} "
-              f"{r.ST_conf:6.3f}  {r.policy} ({r.blocks_used}/{result.n} blocks)")
+              f"{r.ST_conf:6.3f}  {r.policy} ({r.blocks_used}/{result.n} blocks){flag}")
+    if not table["reliable"].all():
+        print("UNRELIABLE: too few complete Saltelli blocks (failed designs); raise --n, "
+              "narrow the box, or use --failed penalty")
     for out, why in result.skipped.items():
         print(f"{out:>20}: not estimated ({why})")
     return 0
