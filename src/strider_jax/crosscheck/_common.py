@@ -28,6 +28,7 @@ __all__ = [
     "vec",
     "tube_inertia",
     "hermite_root",
+    "import_mjx",
     "mjx_precision",
     "BatchedModels",
     "batch_models",
@@ -151,6 +152,26 @@ def hermite_root(p0: float, v0: float, p1: float, v1: float, h: float) -> float:
     return float(np.clip(min(real, key=lambda r: abs(r - guess)), 0.0, 1.0))
 
 
+def import_mjx() -> Any:
+    """``mujoco.mjx``, imported with its import-time notices sent to stderr.
+
+    MJX prints "Failed to import warp ..." on stdout when the optional Warp backend is
+    absent; that would corrupt ``--json`` output, so the first import is redirected.
+    """
+    import io
+    import sys
+
+    if "mujoco.mjx" not in sys.modules:
+        buffer = io.StringIO()
+        with contextlib.redirect_stdout(buffer):
+            import mujoco.mjx  # noqa: F401
+        if buffer.getvalue():
+            sys.stderr.write(buffer.getvalue())
+    from mujoco import mjx
+
+    return mjx
+
+
 @contextlib.contextmanager
 def mjx_precision(precision: Precision) -> Iterator[Any]:
     """Run MJX in ``precision``: yields the NumPy float dtype to feed it.
@@ -231,7 +252,8 @@ def batch_models(models: Sequence[mujoco.MjModel], dtype: Any) -> BatchedModels:
         dtype: floating dtype of the result (inside :func:`mjx_precision`).
     """
     import jax.numpy as jnp
-    from mujoco import mjx
+
+    mjx = import_mjx()
 
     def cast(x: Any) -> Any:
         if isinstance(x, jax.Array) and jnp.issubdtype(x.dtype, jnp.floating):

@@ -8,6 +8,18 @@ RK4 at the same ``dt`` from the same release pose, and differ only by round-off
 (armed once the foot rises above ``arm_height``, first downward crossing of ``y_F = 0``
 after that, cubic Hermite root inside the step), here evaluated on the host in NumPy.
 
+Measured (CPU, mujoco 4.0.1 / mujoco-mjx 3.17.0, dt = 1 ms, the nominal design and 32
+perturbed designs, ``strider crosscheck --n 33``; 31 touch down, 2 fall):
+
+* MuJoCo C (f64): max angle error 2.0e-14 rad over the designs that step, 2.1e-13 rad
+  over the two that fall (their steps last ~2 s); touchdown times within 1.1e-14 s.
+* MJX f64: the same, 1.8e-14 / 1.6e-13 rad. MJX f32 (its floor): median 4.5e-6 rad,
+  max 9.6e-6 rad over the stepping designs, up to 2.4e-4 rad over the falling ones;
+  touchdown within 3.2e-6 s; no outcome differs.
+* zoh against continuous control (JAX model, nominal): 2.19e-3, 1.09e-3, 5.45e-4 and
+  2.72e-4 rad at dt = 4, 2, 1 and 0.5 ms, first order (slope 1.00); the step time moves
+  by -1.44e-4 s at 1 ms.
+
 Example:
     >>> import jax; jax.config.update("jax_enable_x64", True)
     >>> from strider_jax import make_design
@@ -36,6 +48,7 @@ from strider_jax.crosscheck._common import (
     batch_models,
     design_values,
     hermite_root,
+    import_mjx,
     mjx_precision,
     model_axes,
     split_designs,
@@ -58,6 +71,8 @@ __all__ = [
     "detect_events",
     "rollout_c",
     "rollout_mjx",
+    "MjxPlanarBatch",
+    "prepare_mjx_planar",
     "jax_rollouts",
     "crosscheck_planar",
     "control_hold_study",
@@ -362,7 +377,7 @@ def rollout_c(design: Design, config: Config, q0: np.ndarray | None = None,
 def _mjx_rollout(model: Any, data: Any, qpos0: jax.Array, design: Design,
                  n_steps: int) -> tuple[jax.Array, jax.Array]:
     """One design's MJX rollout: ``(qpos, qvel)`` after each step, (n_steps, 4) each."""
-    from mujoco import mjx
+    mjx = import_mjx()
 
     def step(d: Any, _: Any) -> tuple[Any, tuple[jax.Array, jax.Array]]:
         tau = joint_torques(design, jnp.cumsum(d.qpos), jnp.cumsum(d.qvel))
@@ -384,12 +399,65 @@ def _mjx_batch(model: Any, data: Any, qpos0: jax.Array, design: Design, n_steps:
                                                                         design)
 
 
+@dataclass(frozen=True)
+class MjxPlanarBatch:
+    """A batch of designs put on the device for MJX, ready to roll out.
+
+    Build and run it inside :func:`~._common.mjx_precision` (the dtype is fixed there).
+
+    Attributes:
+        size: number of designs B.
+        groups: ``(indices, model, axes, designs, qpos0)`` per static-structure group.
+        data: the shared initial ``mjx.Data`` template.
+    """
+
+    size: int
+    groups: tuple[tuple[np.ndarray, Any, tuple[int | None, ...], Design, jax.Array], ...]
+    data: Any
+
+    def run(self, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(qpos, qvel)`` after each of ``n_steps`` steps, (B, n_steps, 4) each, float64."""
+        qpos = np.zeros((self.size, n_steps, 4))
+        qvel = np.zeros((self.size, n_steps, 4))
+        for idx, model, axes, designs, qpos0 in self.groups:
+            qp, qv = _mjx_batch(model, self.data, qpos0, designs, n_steps=n_steps, axes=axes)
+            qpos[idx], qvel[idx] = np.asarray(qp, np.float64), np.asarray(qv, np.float64)
+        return qpos, qvel
+
+
+def prepare_mjx_planar(design: Design, config: Config, dtype: Any,
+                       q0: np.ndarray) -> MjxPlanarBatch:
+    """Compile each design's MJCF, put and batch the MJX models (inside ``mjx_precision``).
+
+    Args:
+        design: a single design or a batch (B, ...).
+        config: ``dt``.
+        dtype: the dtype yielded by :func:`~._common.mjx_precision`.
+        q0: release angles (B, 4) [rad].
+    """
+    mjx = import_mjx()
+
+    singles = split_designs(design)
+    q0 = np.asarray(q0, dtype=np.float64).reshape(len(singles), 4)
+    models = [planar_model(d, config.dt) for d in singles]
+    batched = batch_models(models, dtype)
+    data = jax.tree.map(
+        lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x,
+        mjx.make_data(mjx.put_model(models[0], impl="jax")),
+    )
+    groups = tuple(
+        (idx, model, axes, stack_designs([singles[i] for i in idx]).astype(dtype),
+         jnp.asarray(_relative(q0[idx]), dtype))
+        for idx, model, axes in batched.groups)
+    return MjxPlanarBatch(size=len(singles), groups=groups, data=data)
+
+
 def rollout_mjx(design: Design, config: Config, precision: Precision | str = "f64",
                 q0: np.ndarray | None = None, n_steps: int | None = None) -> list[Rollout]:
     """Roll a batch of designs out in MJX, ``vmap``-ped, for a fixed number of steps.
 
     Each design gets its own compiled MJCF (:func:`~.mjcf_planar.planar_model`); the MJX
-    models are stacked (:func:`~._common.batch_models`) and one jitted ``lax.scan`` of
+    models are batched (:func:`~._common.batch_models`) and one jitted ``lax.scan`` of
     ``mjx.step`` with the JAX controller runs them all.
 
     Args:
@@ -402,8 +470,6 @@ def rollout_mjx(design: Design, config: Config, precision: Precision | str = "f6
     Returns:
         One :class:`Rollout` of ``n_steps + 1`` samples per design (float64 on the host).
     """
-    from mujoco import mjx
-
     precision = Precision(precision)
     singles = split_designs(design)
     for d in singles:
@@ -412,20 +478,8 @@ def rollout_mjx(design: Design, config: Config, precision: Precision | str = "f6
         q0 = start_angles(design)[0]
     q0 = np.asarray(q0, dtype=np.float64).reshape(len(singles), 4)
     n_steps = config.n_steps if n_steps is None else n_steps
-    models = [planar_model(d, config.dt) for d in singles]
-    qpos = np.zeros((len(singles), n_steps, 4))
-    qvel = np.zeros((len(singles), n_steps, 4))
     with mjx_precision(precision) as dtype:
-        batched = batch_models(models, dtype)
-        data = jax.tree.map(
-            lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x,
-            mjx.make_data(mjx.put_model(models[0], impl="jax")),
-        )
-        for idx, model, axes in batched.groups:
-            designs = stack_designs([singles[i] for i in idx]).astype(dtype)
-            qp, qv = _mjx_batch(model, data, jnp.asarray(_relative(q0[idx]), dtype), designs,
-                                n_steps=n_steps, axes=axes)
-            qpos[idx], qvel[idx] = np.asarray(qp, np.float64), np.asarray(qv, np.float64)
+        qpos, qvel = prepare_mjx_planar(design, config, dtype, q0).run(n_steps)
     t = np.arange(n_steps + 1) * config.dt
     out = []
     for b in range(len(singles)):

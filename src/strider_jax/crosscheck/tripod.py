@@ -43,6 +43,7 @@ from strider_jax.crosscheck._common import (
     batch_models,
     design_values,
     hermite_root,
+    import_mjx,
     mjx_precision,
     model_axes,
     split_designs,
@@ -202,7 +203,7 @@ def _controls_jnp(design: Design, options: TripodOptions, qpos: jax.Array, qvel:
 
 def _mjx_tripod(model: Any, data: Any, design: Design, options: TripodOptions,
                 lay: _Layout) -> tuple[jax.Array, jax.Array]:
-    from mujoco import mjx
+    mjx = import_mjx()
 
     def step(d: Any, _: Any) -> tuple[Any, tuple[jax.Array, jax.Array]]:
         d = mjx.kinematics(model, d)
@@ -232,7 +233,7 @@ def rollout_tripod_mjx(design: Design, options: TripodOptions | None = None,
     Same controller and sensors as :func:`rollout_tripod_c`. Designs without a release
     pose give None.
     """
-    from mujoco import mjx
+    mjx = import_mjx()
 
     options = options or TripodOptions()
     precision = Precision(precision)
