@@ -168,6 +168,27 @@ def test_sobol_linear_model_analytic():
     assert "failed" in res.skipped  # no failures: the indicator does not vary
 
 
+def test_sobol_second_order_interaction():
+    """y = x1 x2 (unit cube): S12 = 1/7 of the variance is the interaction, x3 inert."""
+    def evaluate(columns, base_settings, config, chunk):
+        frame = _fake_evaluate()(columns, base_settings, config, chunk)
+        x1 = (columns["l3"] - 0.5) / 1.0
+        x2 = (columns["c4"] - 0.1) / 0.6
+        frame["cost"] = x1 * x2
+        return frame
+
+    res, frame = sobol_analysis(LINEAR_BOX, 1024, outputs=["cost"], second_order=True,
+                                evaluate=evaluate, num_resamples=20)
+    assert len(frame) == 1024 * 8
+    ind = res.indices["cost"]
+    # Var(x1 x2) = 7/144; first order parts 1/48 each, interaction 1/144
+    np.testing.assert_allclose(ind.S1[:2], [3 / 7, 3 / 7], atol=0.04)
+    assert ind.S2[0, 1] == pytest.approx(1 / 7, abs=0.05)
+    assert abs(ind.S2[0, 2]) < 0.05
+    data = res.to_json()["indices"]["cost"]
+    assert data["S2"]["l3,c4"] == pytest.approx(ind.S2[0, 1])
+
+
 def test_sobol_failed_designs_are_explicit():
     ev = _fake_evaluate(fail_above=0.75)
     res, frame = sobol_analysis(LINEAR_BOX, 256, outputs=["cost", "stride"], evaluate=ev,

@@ -284,6 +284,9 @@ class SobolIndices:
         blocks_used: Saltelli blocks used.
         blocks_total: Saltelli blocks sampled.
         variance: variance of the output over the used samples [unit^2].
+        S2: second-order indices (D, D) (upper triangle; NaN elsewhere), or None when no
+            second-order samples were drawn.
+        S2_conf: half-widths of their intervals, (D, D) or None.
     """
 
     output: str
@@ -295,6 +298,8 @@ class SobolIndices:
     blocks_used: int
     blocks_total: int
     variance: float
+    S2: np.ndarray | None = None
+    S2_conf: np.ndarray | None = None
 
     @property
     def reliable(self) -> bool:
@@ -362,7 +367,12 @@ class SobolResult:
                       "variance": ind.variance,
                       **{key: {n: float(getattr(ind, key)[j])
                                for j, n in enumerate(self.box.names)}
-                         for key in ("S1", "S1_conf", "ST", "ST_conf")}}
+                         for key in ("S1", "S1_conf", "ST", "ST_conf")},
+                      **({} if ind.S2 is None else {
+                          key: {f"{a},{b}": float(getattr(ind, key)[i, j])
+                                for i, a in enumerate(self.box.names)
+                                for j, b in enumerate(self.box.names) if j > i}
+                          for key in ("S2", "S2_conf")})}
                 for out, ind in self.indices.items()},
             "skipped": self.skipped,
         }
@@ -466,10 +476,13 @@ def sobol_indices(box: Box, frame: pd.DataFrame, n: int, outputs: Sequence[str] 
         res = salib_analyze.analyze(problem, y_used, calc_second_order=second_order,
                                     num_resamples=num_resamples, conf_level=conf_level,
                                     seed=seed)
+        s2 = np.asarray(res["S2"]) if second_order else None
+        s2c = np.asarray(res["S2_conf"]) if second_order else None
         indices[out] = SobolIndices(output=out, policy=policy,
                                     S1=np.asarray(res["S1"]), S1_conf=np.asarray(res["S1_conf"]),
                                     ST=np.asarray(res["ST"]), ST_conf=np.asarray(res["ST_conf"]),
-                                    blocks_used=used, blocks_total=n, variance=var)
+                                    blocks_used=used, blocks_total=n, variance=var, S2=s2,
+                                    S2_conf=s2c)
     counts = pd.Series(labels).value_counts()
     return SobolResult(box=box, n=n, second_order=second_order, conf_level=conf_level,
                        n_designs=len(frame), n_failed=n_failed,
