@@ -64,9 +64,9 @@ def bench(batch: int, precision: str, repeats: int, seed: int) -> list[dict[str,
         raise SystemExit(f"seed {seed}: {int((~feasible).sum())} designs without a release "
                          "pose; pick another --seed")
     config = Config(precision=precision)
-    result = simulate(design, config).result
-    n_steps = int(np.ceil(float(np.max(result.step_time)) / config.dt)) + 1
     first, run = _timed(lambda: simulate(design, config).result.step_time, repeats)
+    step_time = simulate(design, config).result.step_time
+    n_steps = int(np.ceil(float(np.max(step_time)) / config.dt)) + 1
     rows = [{"engine": "jax", "precision": precision, "batch": batch, "steps": n_steps,
              "compile_s": first - run, "run_s": run, "prepare_s": 0.0,
              "designs_per_s": batch / run}]
