@@ -69,6 +69,16 @@ def test_metric_units_cover_every_metric():
     assert set(METRIC_NAMES) <= set(METRIC_UNITS)
 
 
+def test_every_failure_code_has_a_distinct_style():
+    from strider_jax import Failure
+    from strider_jax.plots._common import FAILURE_STYLE
+
+    codes = [f for f in Failure if f is not Failure.OK]
+    assert set(codes) <= set(FAILURE_STYLE)
+    styles = {(FAILURE_STYLE[f]["color"], FAILURE_STYLE[f]["hatch"]) for f in codes}
+    assert len(styles) == len(codes)
+
+
 def test_swept_axes_ignores_rod_inertias(grid_frame):
     assert swept_axes(grid_frame) == ["l3", "l4", "c4"]
     assert swept_axes(grid_frame, {"axes": ["c4", "l3"]}) == ["c4", "l3"]

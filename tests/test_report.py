@@ -25,13 +25,14 @@ from strider_jax.table import FAILURE_DTYPE, results_frame
 AXES = ["l3", "l4", "c4"]
 
 
-def _study(param: str, values, metrics: dict, failed=None) -> pd.DataFrame:
+def _study(param: str, values, metrics: dict, failed=None,
+           code: str = "immediate_contact") -> pd.DataFrame:
     values = np.asarray(values, float)
     failed = np.zeros(len(values), bool) if failed is None else np.asarray(failed)
     data = {"design_id": np.arange(len(values)), param: values,
             "initial_penetration": np.full(len(values), 0.05)}
     data.update({m: np.asarray(v, float) for m, v in metrics.items()})
-    labels = np.where(failed, "infeasible_start", "ok")
+    labels = np.where(failed, code, "ok")
     data["failure"] = pd.Categorical(labels, dtype=FAILURE_DTYPE)
     return pd.DataFrame(data)
 
@@ -61,7 +62,7 @@ def _paper_like(sign: int = 1) -> dict:
 
 def test_paper_claims_reproduced_by_paper_like_data():
     claims = paper_claims(_paper_like(+1))
-    assert len(claims) == 13
+    assert len(claims) == 13  # lenient 9 + 2, strict 2
     assert all(c.reproduced is True for c in claims), [c for c in claims if not c.reproduced]
     assert {c.contact for c in claims} == {"lenient", "strict"}
     c = claims[0]
@@ -73,9 +74,9 @@ def test_paper_claims_refuted_by_opposite_data():
     assert all(c.reproduced is False for c in claims), [c for c in claims if c.reproduced]
     by = {(c.source, c.contact, c.claim[:30]): c for c in claims}
     l4_fail = [c for k, c in by.items() if k[0] == "Sec. l4"][0]
-    assert "failures at l4 in [1.35, 1.5] m" in l4_fail.evidence
+    assert "l4 < 1.1 m: 0/12 fail (none); l4 >= 1.1 m: 5/9 succeed" in l4_fail.evidence
     c4_fail = [c for k, c in by.items() if k[0] == "Sec. c4"][0]
-    assert "no design fails" in c4_fail.evidence
+    assert "c4 < 0.15 m: 0/4 fail" in c4_fail.evidence
 
 
 def test_paper_claims_undecided_without_successes():
@@ -88,18 +89,23 @@ def test_paper_claims_undecided_without_successes():
     assert len(l3) == 4 and all(c.reproduced is None for c in l3)
 
 
-def test_threshold_one_grid_step():
+def test_threshold_one_grid_step_and_failure_mode():
     studies = _paper_like(+1)
     f = studies["l4/lenient"][0].copy()
-    f["failure"] = pd.Categorical(np.where(f["l4"] < 1.25 - 1e-9, "infeasible_start", "ok"),
-                                  dtype=FAILURE_DTYPE)
-    studies["l4/lenient"] = (f, None)
-    (c,) = [c for c in paper_claims(studies) if c.source == "Sec. l4" and c.contact == "lenient"]
-    assert c.reproduced is False and "all succeed from l4 = 1.25 m" in c.evidence
-    f["failure"] = pd.Categorical(np.where(f["l4"] < 1.15 - 1e-9, "infeasible_start", "ok"),
-                                  dtype=FAILURE_DTYPE)
-    (c,) = [c for c in paper_claims(studies) if c.source == "Sec. l4" and c.contact == "lenient"]
-    assert c.reproduced is True
+
+    def decide(boundary, code="immediate_contact"):
+        f["failure"] = pd.Categorical(np.where(f["l4"] < boundary - 1e-9, code, "ok"),
+                                      dtype=FAILURE_DTYPE)
+        studies["l4/lenient"] = (f, None)
+        (c,) = [c for c in paper_claims(studies)
+                if c.source == "Sec. l4" and c.contact == "lenient"]
+        return c
+
+    c = decide(1.25)
+    assert c.reproduced is False and "smallest successful l4 = 1.25 m" in c.evidence
+    assert decide(1.15).reproduced is True  # one grid step (0.05 m) above 1.1
+    c = decide(1.1, code="infeasible_start")  # fails below 1.1 m, but not by impact
+    assert c.reproduced is False and "infeasible_start x12" in c.evidence
 
 
 def test_sweep_config_and_fixed_settings():
@@ -141,14 +147,15 @@ def test_paper_studies_are_one_at_a_time(studies):
 @pytest.mark.slow
 def test_paper_studies_strict_and_trajectories():
     studies = paper_studies(n=4)
-    assert set(studies) == {f"{p}/{c}" for p in PAPER_RANGES for c in ("lenient", "strict")}
+    assert set(studies) == {f"{p}/{c}" for p in PAPER_RANGES
+                            for c in ("lenient", "strict", "liftoff")}
     strict = studies["c4/strict"][0]
     assert (strict["failure"] == "immediate_contact").all()  # the foot dips at release
     frame, traj = studies["l4/lenient"]
     assert set(traj["design_id"]) == set(frame["design_id"])
     assert studies["l4/strict"][1] is None
     claims = paper_claims(studies)
-    assert len(claims) == 13
+    assert len(claims) == 11 + 2 + 11
 
 
 def _fake_evaluate(columns, base_settings, config, chunk):

@@ -7,16 +7,19 @@ qualitative claim of the paper's parametric study against this model, with the n
 that decide it. Every figure is embedded as a base64 PNG; the file needs nothing else.
 
 The paper comparison re-runs the paper's one-at-a-time studies (l3 in [0.5, 1.5] m,
-l4 in [0.5, 1.5] m, c4 in [0, 0.75] m, every other parameter at Table 2) in both contact
-modes. Decision rules, over the successful designs of a study (``rho``: Spearman rank
-correlation of the metric with the parameter):
+l4 in [0.5, 1.5] m, c4 in [0, 0.75] m, every other parameter at Table 2) in the three
+contact modes: ``lenient`` (paper-compatible: the foot may pass below the ground before
+touchdown is armed), ``strict`` (any such dip fails) and ``liftoff`` (the foot stays on
+the ground until its normal force vanishes). Decision rules, over the successful designs
+of a study (``rho``: Spearman rank correlation of the metric with the parameter):
 
 - *increases* / *decreases*: ``rho >= RHO`` / ``rho <= -RHO`` (:data:`RHO` = 0.5);
 - *fairly constant* / *insensitive*: relative range ``(max - min) / |mean|`` at most
   :data:`CONSTANT_REL` = 0.15 / :data:`INSENSITIVE_REL` = 0.25;
 - *decreases slightly*: decreases, with a relative range at most :data:`SLIGHT_REL` = 0.5;
-- *fails below X*: every design below X fails and every design at or above X succeeds,
-  up to one grid step of X.
+- *fails below X (the foot immediately impacts the ground)*: every design below X fails
+  with ``immediate_contact`` and the smallest successful value is within one grid step
+  of X (failures above X are listed in the evidence, not held against the claim).
 
 Vertical impact velocity is compared by magnitude, ``|impact_vy|`` (it is negative).
 """
@@ -46,6 +49,7 @@ __all__ = [
     "INSENSITIVE_REL",
     "SLIGHT_REL",
     "PAPER_RANGES",
+    "CONTACTS",
     "Claim",
     "sweep_config",
     "fixed_settings",
@@ -62,6 +66,9 @@ INSENSITIVE_REL = 0.25
 """Largest relative range of an 'insensitive' quantity."""
 SLIGHT_REL = 0.5
 """Largest relative range of a 'slight' decrease."""
+
+CONTACTS: tuple[str, ...] = ("lenient", "strict", "liftoff")
+"""Contact modes of the paper comparison (:class:`~strider_jax.config.Contact`)."""
 
 PAPER_RANGES: dict[str, tuple[float, float]] = {"l3": (0.5, 1.5), "l4": (0.5, 1.5),
                                                  "c4": (0.0, 0.75)}
@@ -149,7 +156,7 @@ def _fmt_points(x: np.ndarray, y: np.ndarray, name: str, metric: str, unit: str)
 
 
 def paper_studies(config: Config | None = None, n: int = 21, trajectories: bool = True,
-                  contacts: Sequence[str] = ("lenient", "strict"),
+                  contacts: Sequence[str] = CONTACTS,
                   ) -> dict[str, tuple[pd.DataFrame, Any]]:
     """Run the paper's one-at-a-time studies around Table 2, in each contact mode.
 
@@ -252,34 +259,32 @@ def _flat(frame: pd.DataFrame, param: str, metric: str, limit: float, source: st
     return Claim(source, claim, contact, bool(rel <= limit), ev, rule)
 
 
+def _codes(labels: np.ndarray) -> str:
+    counts = pd.Series(labels).value_counts()
+    return ", ".join(f"{k} x{v}" for k, v in counts.items()) or "none"
+
+
 def _threshold(frame: pd.DataFrame, param: str, x0: float, source: str, claim: str,
                contact: str) -> Claim:
     x = frame[param].to_numpy(float)
     labels = frame["failure"].astype(str).to_numpy()
     ok = labels == Failure.OK.label
-    step = float(np.min(np.diff(np.unique(x)))) if len(np.unique(x)) > 1 else 0.0
-    rule = (f"every design with {param} < {x0:g} m fails and every one with {param} >= "
-            f"{x0:g} m succeeds (boundary within one grid step, {step:.3g} m)")
-    fail_vals = x[~ok]
-    codes = pd.Series(labels[~ok]).value_counts()
-    code_txt = ", ".join(f"{k} x{v}" for k, v in codes.items()) or "none"
-    if ok.all():
-        return Claim(source, claim, contact, False,
-                     f"no design fails over {param} in [{x.min():g}, {x.max():g}] m", rule)
+    levels = np.unique(x)
+    step = float(np.min(np.diff(levels))) if len(levels) > 1 else 0.0
+    rule = (f"every design with {param} < {x0:g} m fails by immediate_contact, and the "
+            f"smallest successful {param} lies within one grid step ({step:.3g} m) of "
+            f"{x0:g} m")
+    below = x < x0 - 1e-12
+    ev = (f"{param} < {x0:g} m: {int((~ok[below]).sum())}/{int(below.sum())} fail "
+          f"({_codes(labels[below & ~ok])}); {param} >= {x0:g} m: "
+          f"{int(ok[~below].sum())}/{int((~below).sum())} succeed"
+          + (f" (failures: {_codes(labels[~below & ~ok])})" if (~ok[~below]).any() else ""))
     if not ok.any():
-        return Claim(source, claim, contact, False,
-                     f"every design fails ({code_txt})", rule)
-    # boundary: the smallest value from which every larger value succeeds
-    order = np.argsort(x)
-    ok_sorted = ok[order]
-    tail = len(ok_sorted) - np.argmax(~ok_sorted[::-1]) if (~ok_sorted).any() else 0
-    boundary = float(x[order][tail]) if tail < len(x) else float("nan")
-    below_all_fail = bool(np.all(~ok[x < boundary]))
-    reproduced = bool(np.isfinite(boundary) and below_all_fail
-                      and abs(boundary - x0) <= step + 1e-9)
-    ev = (f"failures at {param} in [{fail_vals.min():g}, {fail_vals.max():g}] m ({code_txt}); "
-          f"all succeed from {param} = {boundary:g} m"
-          + ("" if below_all_fail else "; some designs below that succeed"))
+        return Claim(source, claim, contact, False, f"every design fails; {ev}", rule)
+    first_ok = float(x[ok].min())
+    ev += f"; smallest successful {param} = {first_ok:g} m"
+    reproduced = bool(below.any() and np.all(labels[below] == Failure.IMMEDIATE_CONTACT.label)
+                      and abs(first_ok - x0) <= step + 1e-9)
     return Claim(source, claim, contact, reproduced, ev, rule)
 
 
@@ -287,17 +292,19 @@ def paper_claims(studies: Mapping[str, tuple[pd.DataFrame, Any]]) -> list[Claim]
     """Decide each claim of the paper's parametric study (see the module doc).
 
     Args:
-        studies: as returned by :func:`paper_studies` (needs ``l3/lenient``,
-            ``l4/lenient``, ``c4/lenient``; the ``strict`` studies add the failure rows).
+        studies: as returned by :func:`paper_studies`. For each contact mode present
+            (``<param>/<contact>`` for l3, l4 and c4) the failure claims are decided; the
+            trend claims for ``lenient`` and ``liftoff`` (in ``strict`` every step fails
+            at release, see the module doc).
     """
     out: list[Claim] = []
-    for contact in ("lenient", "strict"):
+    for contact in CONTACTS:
         if f"l3/{contact}" not in studies:
             continue
         l3 = studies[f"l3/{contact}"][0]
         l4 = studies[f"l4/{contact}"][0]
         c4 = studies[f"c4/{contact}"][0]
-        if contact == "lenient":
+        if contact != "strict":
             out += [
                 _trend(l3, "l3", "max_clearance", -1, "Fig. 8",
                        "max foot clearance decreases as l3 increases", contact),
@@ -464,9 +471,10 @@ def build_report(directory: str | Path, out: str | Path, sobol_n: int = 128,
         studies = paper_studies(config, paper_n)
         parts.append(
             "<p class=note>The paper's one-at-a-time studies re-run around Table 2 "
-            f"({paper_n} designs each) in the lenient (paper-compatible) and strict contact "
-            "modes. |impact_vy| is the magnitude of the (negative) vertical impact "
-            "velocity.</p>")
+            f"({paper_n} designs each) in the lenient (paper-compatible), strict and "
+            "liftoff contact modes; figures: lenient. |impact_vy| is the magnitude of the "
+            "(negative) vertical impact velocity. Decision rules: see the last column and "
+            "the strider_jax.report module.</p>")
         parts.append(_claims_html(paper_claims(studies)))
         for p in PAPER_RANGES:
             f, t = studies[f"{p}/lenient"]

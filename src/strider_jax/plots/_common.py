@@ -22,6 +22,7 @@ from strider_jax.failure import Failure
 __all__ = [
     "METRIC_UNITS",
     "FAILURE_STYLE",
+    "failure_style",
     "unit_of",
     "label_of",
     "check_column",
@@ -70,8 +71,17 @@ FAILURE_STYLE: dict[Failure, dict[str, Any]] = {
     Failure.FELL: {"color": "0.45", "hatch": "//"},
     Failure.LANDED_BEHIND: {"color": "0.90", "hatch": "--"},
     Failure.DIVERGED: {"color": "0.30", "hatch": "++"},
+    Failure.NO_LIFTOFF: {"color": "0.85", "hatch": "||"},
 }
-"""Grey shade and hatch of each failure code in maps and marker colours in line plots."""
+"""Grey shade and hatch of each failure code in maps and marker colours in line plots
+(codes not listed use :data:`OTHER_FAILURE_STYLE`; see :func:`failure_style`)."""
+
+OTHER_FAILURE_STYLE: dict[str, Any] = {"color": "0.62", "hatch": "oo"}
+
+
+def failure_style(failure: Failure) -> dict[str, Any]:
+    """Grey shade and hatch of a failure code."""
+    return FAILURE_STYLE.get(failure, OTHER_FAILURE_STYLE)
 
 
 def unit_of(name: str) -> str:
@@ -120,7 +130,7 @@ def failure_legend(codes: Sequence[int]) -> list[Patch]:
         f = Failure(code)
         if f is Failure.OK:
             continue
-        style = FAILURE_STYLE[f]
+        style = failure_style(f)
         patches.append(Patch(facecolor=style["color"], hatch=style["hatch"], edgecolor="k",
                              label=f"failed: {f.label}"))
     return patches

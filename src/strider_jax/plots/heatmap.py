@@ -37,10 +37,10 @@ from matplotlib.patches import Patch, Rectangle
 
 from strider_jax.failure import Failure
 from strider_jax.plots._common import (
-    FAILURE_STYLE,
     check_column,
     failure_codes,
     failure_legend,
+    failure_style,
     label_of,
     ok_mask,
     swept_axes,
@@ -329,7 +329,7 @@ def draw_grid(ax: Axes, grid: Grid, norm: Normalize, cmap: str = "viridis",
                          shading="flat")
     mesh.set_gid("heatmap-values")
     for code in np.unique(grid.failure[grid.failed]):
-        style = FAILURE_STYLE[Failure(int(code))]
+        style = failure_style(Failure(int(code)))
         iy, ix = np.nonzero(grid.failed & (grid.failure == code))
         xe, ye = grid.x.edges, grid.y.edges
         rects = [Rectangle((xe[i], ye[j]), xe[i + 1] - xe[i], ye[j + 1] - ye[j])

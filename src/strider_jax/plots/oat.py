@@ -25,9 +25,9 @@ from matplotlib.lines import Line2D
 
 from strider_jax.failure import Failure
 from strider_jax.plots._common import (
-    FAILURE_STYLE,
     check_column,
     failure_codes,
+    failure_style,
     label_of,
     ok_mask,
     swept_axes,
@@ -165,7 +165,7 @@ def oat_figure(frame: pd.DataFrame, param: str, trajectories: pd.DataFrame | Non
             f = Failure(int(code))
             sel = codes == code
             present.add(int(code))
-            ax.plot(pvals[sel], np.zeros(sel.sum()), "X", ms=8, color=FAILURE_STYLE[f]["color"],
+            ax.plot(pvals[sel], np.zeros(sel.sum()), "X", ms=8, color=failure_style(f)["color"],
                     mec="k", ls="none", transform=ax.get_xaxis_transform(), clip_on=False,
                     gid=f"failed-{metric}-{f.label}")
         ax.set_xlabel(label_of(param))
@@ -175,7 +175,7 @@ def oat_figure(frame: pd.DataFrame, param: str, trajectories: pd.DataFrame | Non
         ax.grid(alpha=0.3)
     handles = [Line2D([], [], marker="o", color="tab:blue", label="successful step")]
     handles += [Line2D([], [], marker="X", ls="none", ms=8, mec="k",
-                       color=FAILURE_STYLE[Failure(c)]["color"],
+                       color=failure_style(Failure(c))["color"],
                        label=f"failed: {Failure(c).label}") for c in sorted(present)]
     fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8,
                frameon=False)

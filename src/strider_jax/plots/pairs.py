@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from strider_jax.failure import Failure
-from strider_jax.plots._common import FAILURE_STYLE, failure_legend, label_of, swept_axes
+from strider_jax.plots._common import failure_legend, failure_style, label_of, swept_axes
 from strider_jax.plots.heatmap import (
     Grid,
     default_log,
@@ -133,7 +133,7 @@ def _draw_profile(ax, grid: Grid, log: bool) -> None:
     for code in np.unique(grid.failure[grid.failed]):
         f = Failure(int(code))
         sel = grid.failed & (grid.failure == code)
-        ax.plot(x[sel], np.zeros(sel.sum()), "X", color=FAILURE_STYLE[f]["color"], mec="k",
+        ax.plot(x[sel], np.zeros(sel.sum()), "X", color=failure_style(f)["color"], mec="k",
                 transform=ax.get_xaxis_transform(), clip_on=False, ms=7,
                 gid=f"profile-failed-{f.label}")
     if grid.best is not None:
