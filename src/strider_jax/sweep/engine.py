@@ -173,8 +173,12 @@ class Kernel:
 
     @property
     def compile_count(self) -> int:
-        """How many times the kernel's jitted function has compiled in this process."""
-        return self._fn._cache_size()
+        """How many times the kernel's jitted function has compiled in this process.
+
+        Read from the jitted function's cache size (private JAX API); -1 if unavailable.
+        """
+        size = getattr(self._fn, "_cache_size", None)
+        return int(size()) if callable(size) else -1
 
     def put_base(self, base: Design) -> Design:
         """The fixed design on every device."""
