@@ -219,7 +219,7 @@ def _trend(frame: pd.DataFrame, param: str, metric: str, sign: int, source: str,
                                                    if slight else ""))
     if len(rows) < 3:
         return Claim(source, claim, contact, None,
-                     f"only {len(rows)} successful designs in range", rule)
+                     f"only {len(rows)} successful design(s) in range", rule)
     x = rows[param].to_numpy(float)
     y = rows[metric].to_numpy(float)
     y = np.abs(y) if magnitude else y
@@ -249,7 +249,7 @@ def _flat(frame: pd.DataFrame, param: str, metric: str, limit: float, source: st
     rule = f"relative range (max - min) / |mean| of {name} <= {limit}"
     if len(rows) < 2:
         return Claim(source, claim, contact, None,
-                     f"only {len(rows)} successful designs in range", rule)
+                     f"only {len(rows)} successful design(s) in range", rule)
     y = rows[metric].to_numpy(float)
     y = np.abs(y) if magnitude else y
     rel = _rel_range(y)
