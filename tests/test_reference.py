@@ -257,3 +257,66 @@ def test_unknown_key_and_options_raise() -> None:
     with pytest.raises(ValueError, match="control_hold"):
         simulate_reference(integrator="rk4", control_hold="foh")
     assert set(resolve_params(None)) == set(DEFAULT_PARAMS)
+
+
+# --------------------------------------------------------------------------- liftoff contact
+
+
+def test_liftoff_table2_jams() -> None:
+    """With its foot held by the ground (mu = 0.8) Table 2 never lifts: the slide it needs
+    after ~1.08 s of sticking has no solution (Painleve), so the foot jams."""
+    r = simulate_reference({"contact": "liftoff"})
+    assert r.failure == "no_liftoff"
+    m = r.metrics
+    assert m["liftoff_time"] == pytest.approx(1.075455, abs=2e-6)
+    assert m["slide_distance"] == 0.0 and m["cost"] == 100.0
+    assert m["max_clearance"] < 1e-9 and m["initial_penetration"] < 1e-9
+    assert np.abs(r.foot[:, 1]).max() < 1e-9  # held on the ground throughout
+    assert np.abs(r.foot[:, 0] - r.foot[0, 0]).max() < 1e-9  # and at rest
+
+
+def test_liftoff_on_a_frictionless_floor_steps() -> None:
+    r = simulate_reference({"contact": "liftoff", "mu": 0.0})
+    assert r.failure == "ok"
+    m = r.metrics
+    assert m["liftoff_time"] == pytest.approx(0.4354, abs=1e-4)
+    assert m["slide_distance"] == pytest.approx(0.1557, abs=1e-4)
+    assert m["initial_penetration"] < 1e-9
+    assert r.foot[:, 1].min() >= -1e-9  # never below the ground
+    lifted = r.t > m["liftoff_time"]
+    assert r.foot[~lifted, 1].max() < 1e-9 and m["max_clearance"] > 0.3
+
+
+def test_reference_lenient_reports_no_contact(default_run: ReferenceResult) -> None:
+    assert default_run.metrics["liftoff_time"] == 0.0
+    assert default_run.metrics["slide_distance"] == 0.0
+
+
+def test_reference_foot_kinematics() -> None:
+    """The contact's sympy Jacobian maps rates to the foot velocity of ``equations``, and its
+    velocity-product term is the time derivative of ``J u`` along a motion."""
+    from strider_jax.reference.contact import foot_kinematics_functions
+    from strider_jax.reference.equations import foot_velocity, relative_to_absolute
+
+    p = resolve_params({"l3": 0.8, "l4": 1.1})
+    lengths = [p[f"l{i}"] for i in range(1, 5)]
+    fn = foot_kinematics_functions()
+    rng = np.random.default_rng(3)
+    q, u, a = rng.uniform(-2, 2, 4), rng.normal(size=4), rng.normal(size=4)
+    _, jac, jdot_u = fn(*q, *u, *lengths)
+    jac = np.asarray(jac, dtype=float)
+    expected = foot_velocity(p, relative_to_absolute(q), relative_to_absolute(u))
+    np.testing.assert_allclose(jac @ u, expected, rtol=1e-12, atol=1e-12)
+    # d/dt (J(q) u) with q' = u, u' = a, by central differences in time
+    h = 1e-6
+    jp = np.asarray(fn(*(q + h * u), *(u + h * a), *lengths)[1], dtype=float)
+    jm = np.asarray(fn(*(q - h * u), *(u - h * a), *lengths)[1], dtype=float)
+    numeric = (jp @ (u + h * a) - jm @ (u - h * a)) / (2 * h)
+    np.testing.assert_allclose(jac @ a + np.ravel(jdot_u), numeric, rtol=1e-7, atol=1e-7)
+
+
+def test_liftoff_options_and_mu_are_checked() -> None:
+    with pytest.raises(ValueError, match="contact"):
+        simulate_reference({"contact": "liftoff"}, integrator="rk4")
+    with pytest.raises(ValueError, match="mu"):
+        simulate_reference({"contact": "liftoff", "mu": -0.1})

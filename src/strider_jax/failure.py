@@ -52,6 +52,7 @@ _MESSAGES = {
     Failure.FELL: "the stance link passed the horizontal before touchdown",
     Failure.LANDED_BEHIND: "the swing foot touched down behind (or on) the stance pin",
     Failure.DIVERGED: "the state became non-finite or exceeded the speed bound",
-    Failure.NO_LIFTOFF: "liftoff contact: the swing foot was still held by the ground (its "
-    "normal force never reached zero) at t_max",
+    Failure.NO_LIFTOFF: "liftoff contact: the swing foot never left the ground: its normal "
+    "force was still positive at t_max, or the foot jammed (the slide it had to start has no "
+    "solution with this mu: Painleve's paradox)",
 }
