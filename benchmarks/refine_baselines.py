@@ -63,11 +63,10 @@ def make_starts(n: int, seed: int) -> np.ndarray:
     found: list[np.ndarray] = []
     while len(found) < n:
         u = rng.uniform(size=(512, len(NAMES)))
-        base = make_design()
-        design = box.apply(jax_stack(base, 512), jnp.asarray(u))
-        ok = np.asarray(design.cg[:, 3] <= design.length[:, 3])
-        result = simulate(design, Config()).result
-        ok &= np.asarray(result.failure) == 0
+        theta = _theta(u)
+        u = u[theta[:, 2] <= theta[:, 1]]  # c4 <= l4
+        design = box.apply(jax_stack(make_design(), len(u)), jnp.asarray(u))
+        ok = np.asarray(simulate(design, Config()).result.failure) == 0
         found.extend(u[ok])
     return np.asarray(found[:n])
 

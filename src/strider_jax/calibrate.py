@@ -116,6 +116,8 @@ class Calibration:
         box: the free parameters and bounds.
         run: the optimiser run over every start.
         best: index of the winning start, or None.
+        solutions: every ok start's fit ``{"start", "fitted", "chi2"}``, best first (several
+            distinct fits with chi2 ~ 0 mean the targets do not pin the parameters down).
     """
 
     fitted: dict[str, float]
@@ -133,6 +135,7 @@ class Calibration:
     box: Box
     run: Run
     best: int | None
+    solutions: tuple[dict[str, Any], ...] = ()
 
     def to_json(self) -> dict[str, Any]:
         """The JSON summary: fitted, targets, achieved, stderr, failure and diagnostics."""
@@ -153,6 +156,7 @@ class Calibration:
             "starts": len(self.run.value),
             "ok_starts": int(np.sum(np.asarray(self.run.result.failure) == int(Failure.OK))),
             "iterations": int(self.run.iterations[self.best]) if self.best is not None else 0,
+            "solutions": list(self.solutions),
         }
 
 
@@ -244,6 +248,12 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
     stderr = np.sqrt(np.where(np.diag(cov) >= 0.0, np.diag(cov), np.inf))
     residuals = {n: achieved[n] - targets[n] for n in names}
     chi2 = float(sum((residuals[n] / sigma[n]) ** 2 for n in names))
+    thetas = np.asarray(box.from_unit(run.u))
+    solutions = tuple(
+        {"start": int(i), "chi2": float(2.0 * run.value[i]),
+         "fitted": {p: float(t) for p, t in zip(box.names, thetas[i], strict=True)}}
+        for i in np.flatnonzero(ok)[np.argsort(run.value[ok], kind="stable")]
+    )
     tol = 1e-9
     at_bound = tuple(p for p, uj in zip(box.names, u, strict=True) if uj <= tol or uj >= 1 - tol)
     return Calibration(
@@ -252,7 +262,7 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
         stderr={p: float(s) for p, s in zip(box.names, stderr, strict=True)},
         covariance=cov, jacobian=jacobian, chi2=chi2, dof=len(names) - box.size,
         failure=Failure(int(run.result.failure[pick])).label, at_bound=at_bound, box=box,
-        run=run, best=best,
+        run=run, best=best, solutions=solutions,
     )
 
 

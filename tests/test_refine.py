@@ -1,0 +1,200 @@
+"""Gradient refinement: lower cost, bounds, batch = one at a time, failures, tables, CLI.
+
+Every refinement uses the ``CONFIG`` and ``CHUNK`` of test_gradients.py, so the reverse-mode
+program compiled there (or here, whichever runs first) is reused.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from strider_jax import Config, make_design, stack_designs
+from strider_jax.cli import main
+from strider_jax.failure import Failure
+from strider_jax.refine import (
+    COST_TERMS,
+    Box,
+    RefineSettings,
+    Stop,
+    convergence_figure,
+    convergence_frame,
+    make_box,
+    parse_bounds,
+    parse_names,
+    refine,
+    refinement_table,
+)
+
+CONFIG = Config(t_max=1.0)
+CHUNK = 4
+NAMES = ("l3", "l4", "c4", "k")
+BOUNDS = {"l3": (0.45, 0.7), "l4": (0.5, 1.4), "c4": (0.3, 0.5), "k": (3.0, 7.0)}
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    """The paper's design refined over the default (paper) box."""
+    messages: list[str] = []
+    ref = refine(make_design(), NAMES, config=CONFIG,
+                 settings=RefineSettings(steps=25, chunk=CHUNK), log=messages.append)
+    return ref, messages
+
+
+@pytest.fixture(scope="module")
+def starts():
+    """Two ok starts and one whose start pose does not exist (l4 too short)."""
+    return [make_design(), make_design(l3=0.6, c4=0.35, k=4.0), make_design(l4=0.5)]
+
+
+@pytest.fixture(scope="module")
+def batched(starts):
+    return refine(stack_designs(starts), NAMES, BOUNDS, CONFIG,
+                  RefineSettings(steps=12, chunk=CHUNK))
+
+
+def test_refinement_strictly_lowers_the_nominal_cost(nominal):
+    ref, messages = nominal
+    run = ref.run
+    assert run.result0.failure[0] == int(Failure.OK)
+    assert run.result.failure[0] == int(Failure.OK)
+    assert run.value[0] < run.value0[0] - 1.0  # 12.66 -> about 3.4
+    assert float(run.result.cost[0]) == pytest.approx(run.value[0], rel=1e-12)
+    assert ref.best == 0
+    assert messages and messages[0].startswith("step    1")
+    # the convergence log: the best value never increases
+    best = run.history["best_value"][:, 0]
+    assert np.all(np.diff(best) <= 0.0)
+
+
+def test_bounds_are_respected(nominal, batched):
+    ref, _ = nominal
+    for r in (ref, batched):
+        box = r.run.box
+        for design in (r.start, r.final):
+            theta = box.values(design)
+            assert np.all(theta >= np.asarray(box.low)) and np.all(theta <= np.asarray(box.high))
+    assert batched.run.box.low == tuple(BOUNDS[n][0] for n in NAMES)
+    # parameters that are not free are untouched
+    np.testing.assert_array_equal(np.asarray(batched.final.mass), np.asarray(batched.start.mass))
+
+
+def test_batch_equals_one_at_a_time(starts, batched):
+    for i, start in enumerate(starts):
+        single = refine(start, NAMES, BOUNDS, CONFIG, RefineSettings(steps=12, chunk=CHUNK))
+        np.testing.assert_allclose(single.run.u[0], batched.run.u[i], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(single.run.value[0], batched.run.value[i], rtol=1e-9)
+        assert single.run.iterations[0] == batched.run.iterations[i]
+        assert single.run.stop[0] == batched.run.stop[i]
+        np.testing.assert_allclose(single.run.history["best_value"][:, 0],
+                                   batched.run.history["best_value"][: len(
+                                       single.run.history["best_value"]), i], rtol=1e-9)
+
+
+def test_failed_start_is_reported_not_refined(batched):
+    run = batched.run
+    assert run.result0.failure[2] == int(Failure.INFEASIBLE_START)
+    assert run.stop[2] == int(Stop.FAILED_START)
+    assert run.iterations[2] == 0
+    np.testing.assert_array_equal(run.u[2], run.u0[2])
+    assert batched.best in (0, 1)
+    assert run.value[batched.best] < run.value0[batched.best]
+
+
+def test_tables_and_plot(batched, tmp_path):
+    table = refinement_table(batched, design_id=[10, 11, 12])
+    assert list(table["design_id"]) == [10, 11, 12]
+    for name in ("l3", "m4", "I4", "inertia_scale"):
+        assert f"start_{name}" in table and f"final_{name}" in table
+    for term in COST_TERMS:
+        assert f"start_{term}" in table and f"final_{term}" in table
+    assert list(table["failure"].astype(str)) == ["ok", "ok", "infeasible_start"]
+    assert table["stop"].iloc[2] == "failed_start"
+    assert table["best"].sum() == 1
+    assert table.loc[table["best"], "failure"].astype(str).item() == "ok"
+    assert table["improved"].iloc[:2].all() and not table["improved"].iloc[2]
+    table.to_parquet(tmp_path / "refine.parquet")
+    frame = convergence_frame(batched.run)
+    assert len(frame) == batched.run.history["value"].size
+    assert set(frame.columns) >= {"step", "start_id", "value", "best_value", "pg_norm",
+                                  "alpha", "accepted", "trial_value", "trial_failure"}
+    fig = convergence_figure(frame, best=batched.best)
+    fig.savefig(tmp_path / "convergence.png")
+    assert (tmp_path / "convergence.png").stat().st_size > 0
+
+
+def _sweep_dir(tmp_path):
+    """A results directory of a 4-design sweep (through strider_jax.sweep if present)."""
+    out = tmp_path / "sweep"
+    try:
+        from strider_jax.sweep import run_sweep
+    except ImportError:
+        run_sweep = None
+    if run_sweep is not None:
+        spec = tmp_path / "spec.toml"
+        spec.write_text(
+            "[settings]\nt_max = 1.0\n\n[axes]\nl3 = [0.5, 0.55]\nc4 = [0.40, 0.45]\n"
+        )
+        run_sweep(spec, out, quiet=True)
+        return out
+    from strider_jax import simulate
+    from strider_jax.table import results_frame
+
+    designs = stack_designs([make_design(l3=a, c4=b) for a in (0.5, 0.55) for b in (0.4, 0.45)])
+    out.mkdir()
+    results_frame(designs, simulate(designs, CONFIG).result).to_parquet(out / "chunk.parquet")
+    return out
+
+
+def test_cli_refine_from_sweep(tmp_path, capsys):
+    source = _sweep_dir(tmp_path)
+    out = tmp_path / "refined"
+    code = main(["refine", "--from", str(source), "--top", "2", "--steps", "4",
+                 "--chunk", str(CHUNK), "--set", "t_max=1.0", "--out", str(out), "--json"])
+    assert code == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["starts"] == 2 and summary["ok_starts"] == 2
+    best = summary["best"]
+    assert best["failure"] == "ok" and best["cost"] <= best["start_cost"]
+    assert set(best["design"]) == set(NAMES)
+    import pandas as pd
+
+    table = pd.read_parquet(out / "refine.parquet")
+    assert len(table) == 2
+    assert (out / "convergence.png").is_file() and (out / "convergence.parquet").is_file()
+
+
+def test_bad_input_is_refused_before_compiling(capsys):
+    with pytest.raises(ValueError, match="unknown design parameter 'l9'"):
+        parse_names("l3,l9")
+    with pytest.raises(ValueError, match="expected NAME=LO:HI"):
+        parse_bounds(["l3=0.5"])
+    with pytest.raises(ValueError, match="LO and HI must be numbers"):
+        parse_bounds(["l3=a:b"])
+    with pytest.raises(ValueError, match="need finite LO < HI"):
+        make_box(("l3",), {"l3": (0.8, 0.6)})
+    with pytest.raises(ValueError, match=r"leave its allowed range \(0, inf\]"):
+        make_box(("l3",), {"l3": (-1.0, 0.6)})
+    with pytest.raises(ValueError, match="not free"):
+        make_box(("l3",), {"l4": (1.0, 1.2)})
+    with pytest.raises(ValueError, match="cost weight"):
+        Box(("w1",), (0.0,), (1.0,))
+    with pytest.raises(ValueError, match="optimizer = 'sgd'"):
+        RefineSettings(optimizer="sgd")
+    with pytest.raises(ValueError, match="steps = 0"):
+        RefineSettings(steps=0)
+    assert main(["refine", "--params", "l3,zz", "--out", "unused"]) == 2
+    assert "unknown design parameter 'zz'" in capsys.readouterr().err
+
+
+def test_default_bounds():
+    box = make_box(("l3", "c4", "k", "I4", "shank_angle0_deg"))
+    assert box.low[:2] == (0.5, 0.0) and box.high[:2] == (1.5, 0.75)
+    assert (box.low[2], box.high[2]) == (2.5, 7.5)
+    design = make_design()
+    m4, c4, l4 = (float(np.asarray(x)[3]) for x in (design.mass, design.cg, design.length))
+    assert box.high[3] == pytest.approx(m4 * c4 * (l4 - c4))
+    assert (box.low[4], box.high[4]) == (-30.0, 30.0)
+    assert hash(box) == hash(make_box(("l3", "c4", "k", "I4", "shank_angle0_deg")))
