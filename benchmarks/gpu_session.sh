@@ -14,17 +14,17 @@ fi
 nvidia-smi --query-gpu=name,memory.total,clocks.sm --format=csv,noheader
 python3 -c "import jax; print('jax', jax.__version__, jax.devices())"
 case ",$phases," in *,bench,*)
-  timeout 300 python3 -m benchmarks.run --cases jax,grad --sizes 1000,10000,100000,1000000 \
-    --grad-sizes 1000,10000 --precision f32,f64 --repeat 2 --out "$out/bench.json" \
+  timeout ${BENCH_S:-200} python3 -m benchmarks.run --cases jax,grad --sizes ${SIZES:-1000,100000,1000000} \
+    --grad-sizes ${GRAD_SIZES:-1000,10000} --precision f32,f64 --repeat 2 --out "$out/bench.json" \
     > "$out/bench.log" 2>&1; echo "bench rc=$?"; tail -n 14 "$out/bench.log";;
 esac
 case ",$phases," in *,crosscheck,*)
-  timeout 150 strider crosscheck --model 3d --n 256 --sample random --json \
+  timeout ${CROSS_S:-100} strider crosscheck --model 3d --n 256 --sample random --json \
     > "$out/crosscheck3d.json" 2> "$out/crosscheck3d.err"; echo "crosscheck rc=$?"
   tail -c 1500 "$out/crosscheck3d.json"; tail -n 5 "$out/crosscheck3d.err";;
 esac
 case ",$phases," in *,sweep,*)
-  timeout 200 strider sweep sweeps/gpu_1m.toml --out /tmp/gpu_1m --json --quiet \
+  timeout ${SWEEP_S:-90} strider sweep sweeps/gpu_1m.toml --out /tmp/gpu_1m --json --quiet \
     > "$out/sweep_1m.json" 2> "$out/sweep_1m.err"; echo "sweep rc=$?"
   tail -c 1200 "$out/sweep_1m.json"; tail -n 5 "$out/sweep_1m.err";;
 esac
