@@ -19,12 +19,12 @@ case ",$phases," in *,bench,*)
     > "$out/bench.log" 2>&1; echo "bench rc=$?"; tail -n 14 "$out/bench.log";;
 esac
 case ",$phases," in *,crosscheck,*)
-  timeout ${CROSS_S:-100} strider crosscheck --model 3d --n 256 --sample random --json \
+  timeout ${CROSS_S:-100} python3 -m strider_jax.cli crosscheck --model 3d --n 256 --sample random --json \
     > "$out/crosscheck3d.json" 2> "$out/crosscheck3d.err"; echo "crosscheck rc=$?"
   tail -c 1500 "$out/crosscheck3d.json"; tail -n 5 "$out/crosscheck3d.err";;
 esac
 case ",$phases," in *,sweep,*)
-  timeout ${SWEEP_S:-90} strider sweep sweeps/gpu_1m.toml --out /tmp/gpu_1m --json --quiet \
+  timeout ${SWEEP_S:-90} python3 -m strider_jax.cli sweep sweeps/gpu_1m.toml --out /tmp/gpu_1m --json --quiet \
     > "$out/sweep_1m.json" 2> "$out/sweep_1m.err"; echo "sweep rc=$?"
   tail -c 1200 "$out/sweep_1m.json"; tail -n 5 "$out/sweep_1m.err";;
 esac
