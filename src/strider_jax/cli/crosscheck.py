@@ -41,6 +41,8 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument("--dt-3d", type=float, default=5e-4, metavar="S",
                         help="3d: MuJoCo timestep [s]")
     parser.add_argument("--foot-radius", type=float, default=0.02, metavar="M")
+    parser.add_argument("--max-lean-deg", type=float, default=45.0, metavar="DEG",
+                        help="3d: a touchdown leaning further forward is a fall")
     parser.add_argument("--friction", type=float, default=1.0, metavar="MU")
     parser.add_argument("--stance-half-width", type=float, default=None, metavar="M",
                         help="3d: lateral stance-foot offset (default: equilateral triangle)")
@@ -110,13 +112,14 @@ def _planar_table(js: dict[str, Any]) -> str:
 
 
 def _tripod_table(js: dict[str, Any]) -> str:
-    head = ["id", "planar", "3d", "T2d[s]", "T3d[s]", "stride2d", "stride3d", "slip[mm]",
-            "ground[s]", "drag[mm]", "cost2d", "cost3d"]
+    head = ["id", "planar", "3d", "T2d[s]", "T3d[s]", "stride2d", "stride3d", "lean2d",
+            "lean3d", "slip[mm]", "ground[s]", "drag[mm]", "cost2d", "cost3d"]
     rows = [head]
     for d in js["designs"]:
         p = d["planar"]
         rows.append([str(d["design_id"]), p["failure"], d["failure"], _f(p["step_time"], ".4f"),
                      _f(d["step_time"], ".4f"), _f(p["stride"], ".3f"), _f(d["stride"], ".3f"),
+                     _f(p["end_lean_deg"], ".1f"), _f(d["end_lean_deg"], ".1f"),
                      _f(1e3 * d["stance_slip"], ".2f"), _f(d["swing_foot_ground_time"], ".3f"),
                      _f(1e3 * d["swing_foot_drag"], ".2f"), _f(p["cost"]), _f(d["cost"])])
     return _format(rows)
@@ -155,6 +158,7 @@ def _run_tripod(args: argparse.Namespace, design: Any, config: Any) -> dict[str,
 
     options = TripodOptions(dt=args.dt_3d, t_max=args.t_max_3d, foot_radius=args.foot_radius,
                             friction=args.friction, stance_half_width=args.stance_half_width,
+                            max_lean_deg=args.max_lean_deg,
                             swing_contact=not args.no_swing_contact)
     engine = args.engine
     if engine == "auto":

@@ -102,6 +102,9 @@ class TripodOptions:
             at least ``2 dt``.
         mode: ``step`` (the step controller) or ``hold`` (the actuated joints locked too,
             motors off: the robot holding its tripod pose, as before a step).
+        max_lean_deg: a touchdown with the stance legs leaning forward more than this
+            (sagittal angle from the vertical) is a fall onto the swing foot, not a step
+            (``fell``) [deg], in (0, 90]. The planar model's steps end near 0 deg.
         swing_contact: whether the swing foot touches the floor. False removes it from
             contact (the planar model's assumption: its dip is ignored), which reduces
             the 3D model to the planar one up to the compliance of locks and contacts.
@@ -115,6 +118,7 @@ class TripodOptions:
     stance_half_width: float | None = None
     timeconst: float = 0.004
     mode: str = "step"
+    max_lean_deg: float = 45.0
     swing_contact: bool = True
     solver_iterations: int = 50
 
@@ -130,6 +134,7 @@ class TripodOptions:
                              f"[2 dt, 1] = [{2.0 * self.dt:g}, 1] s")
         if self.mode not in ("step", "hold"):
             raise ValueError(f"mode = {self.mode!r} is invalid; allowed: step|hold")
+        _check("max_lean_deg", self.max_lean_deg, 0.0, 90.0, "deg")
         if not isinstance(self.swing_contact, bool):
             raise ValueError(f"swing_contact = {self.swing_contact!r} is invalid; allowed: "
                              "True|False")

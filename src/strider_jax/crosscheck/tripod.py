@@ -4,7 +4,8 @@ per-design report of the step it takes, set against the planar JAX model.
 What the report measures (every quantity from MuJoCo sensors, host float64):
 
 * ``stepped``: the swing foot left the ground (rose above ``arm_height``) and touched down
-  again ahead of the stance line, with the hip above the ground, within ``t_max``;
+  again ahead of the stance line within ``t_max``, with the stance legs leaning less than
+  ``TripodOptions.max_lean_deg`` (a touchdown of a robot falling flat is ``fell``);
 * ``step_time``, ``stride``, ``max_clearance``, impact velocities: as in the planar model,
   for the swing foot's sphere centre (``impact_vy`` is vertical, ``impact_vlateral`` along
   y); touchdown is the first return of the sphere to the floor after arming, found by the
@@ -72,7 +73,8 @@ __all__ = [
 
 REPORT_KEYS: tuple[str, ...] = (
     "stepped", "step_time", "stride", "max_clearance", "clearance_peak_time", "impact_vx",
-    "impact_vy", "impact_vlateral", "cg_height_change", "start_spacing", "end_spacing",
+    "impact_vy", "impact_vlateral", "cg_height_change", "start_lean_deg", "end_lean_deg",
+    "start_spacing", "end_spacing",
     "start_ratio", "end_ratio", "stance_slip", "stance_slip_path", "swing_foot_ground_time",
     "swing_foot_drag", "swing_foot_max_force", "min_stance_force", "cost",
 )
@@ -307,6 +309,8 @@ class TripodStep:
     impact_vy: float
     impact_vlateral: float
     cg_height_change: float
+    start_lean_deg: float
+    end_lean_deg: float
     start_spacing: float
     end_spacing: float
     start_ratio: float
@@ -378,7 +382,12 @@ def tripod_step(design: Design, roll: TripodRollout | None,
 
     t_end = float(roll.t[k0] + s * dt) if touched else float(roll.t[k_end])
     end_spacing = float(at_end(foot)[0] - at_end(o)[0])
-    if touched and end_spacing <= 0.0:
+    q = sagittal_angles(roll)[: k_end + 1]
+    start_lean = float(np.rad2deg(np.pi - q[0, 0]))
+    end_lean = float(np.rad2deg(np.pi - at_end(q)[0]))
+    if touched and end_lean > roll.options.max_lean_deg:
+        failure = int(Failure.FELL)
+    elif touched and end_spacing <= 0.0:
         failure = int(Failure.LANDED_BEHIND)
     start_spacing = float(o[0, 0] - foot[0, 0])
     hip0 = float(hip[0, 2] - o[0, 2])
@@ -410,13 +419,14 @@ def tripod_step(design: Design, roll: TripodRollout | None,
         failure=failure, stepped=failure == int(Failure.OK), step_time=t_end, stride=stride,
         max_clearance=float(z[upto].max()), clearance_peak_time=float(roll.t[peak]),
         impact_vx=float(v_end[0]), impact_vy=float(v_end[2]), impact_vlateral=float(v_end[1]),
-        cg_height_change=cg_change, start_spacing=start_spacing, end_spacing=end_spacing,
+        cg_height_change=cg_change, start_lean_deg=start_lean, end_lean_deg=end_lean,
+        start_spacing=start_spacing, end_spacing=end_spacing,
         start_ratio=start_ratio, end_ratio=end_ratio, stance_slip=max(slips),
         stance_slip_path=max(paths), swing_foot_ground_time=ground_time, swing_foot_drag=drag,
         swing_foot_max_force=float(touch[: max(k_last + 1, 1)].max()),
         min_stance_force=float(stance_force[1: k_end + 1].min()) if k_end >= 1 else math.nan,
         cost=total if ok else penalty,
-        t=roll.t[upto], q=sagittal_angles(roll)[upto], foot=foot[upto],
+        t=roll.t[upto], q=q, foot=foot[upto],
     )
 
 
@@ -450,7 +460,7 @@ class TripodCrosscheck:
                 "failure": Failure(int(pf[b])).label,
                 **{k: float(np.asarray(getattr(self.planar, k))[b]) for k in
                    ("step_time", "stride", "max_clearance", "impact_vx", "impact_vy",
-                    "initial_penetration", "cost")},
+                    "end_lean_deg", "initial_penetration", "cost")},
             }
             designs.append(row)
         stepped = np.array([s.stepped for s in self.steps])
