@@ -18,6 +18,20 @@ What the report measures (every quantity from MuJoCo sensors, host float64):
   and ``swing_foot_drag``, how far it slides meanwhile [m];
 * the Table 1 cost of the 3D step (sagittal quantities) for the rank comparison.
 
+Measured (CPU, MuJoCo C f64, dt = 0.5 ms, mu = 1, r = 2 cm, ``t_max`` = 2 s):
+
+* Swing foot out of contact (``swing_contact=False``, the planar assumption): the nominal
+  design steps as in the planar model, step time 0.6168 s (planar 0.6176 s), stride
+  0.470 m (0.471 m), sagittal angles within 1.9e-3 rad, stance slip 0.4 mm.
+* Swing foot in contact: the floor holds up the foot that the planar model sinks 4-23 cm
+  below it right after release. It stays on the ground 1.09-1.50 s, pressed with up to
+  ~30 N, and the robot tips forward onto it instead of stepping: the nominal design and
+  30 of 31 perturbed designs (``--n 32 --sample perturb``) touch down leaning 55-90 deg
+  ("fell"; the planar steps end near 0 deg). On the paper's 4^3 (l3, l4, c4) grid 24
+  designs have no release pose, 14 step in the planar model, 3 in 3D, none in both;
+  Spearman of the costs over all 64: -0.08.
+* MJX f64 against MuJoCo C over 0.1 s: sensor positions within 1e-13 m.
+
 Example:
     >>> import jax; jax.config.update("jax_enable_x64", True)
     >>> from strider_jax import make_design
