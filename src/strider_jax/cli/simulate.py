@@ -21,7 +21,8 @@ def add_parser(subparsers: Any) -> None:
                         help="JAX model (default) or the independent SciPy reference")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--plot", metavar="FILE.png",
-                        help="stick-figure strobe every 0.1 s beside angles and foot height")
+                        help="stick-figure strobe every 0.1 s beside angles and foot height; "
+                        "with contact=liftoff also FILE_contact.png, the ground forces")
     parser.add_argument("--animate", metavar="FILE.gif", help="GIF animation of the step")
     parser.set_defaults(run=run)
 
@@ -37,7 +38,8 @@ def _jax_run(settings: dict[str, Any], need_trajectory: bool) -> tuple[dict[str,
               if name != "failure"}
     failure = Failure(int(solution.result.failure))
     values.update(failure=failure.label, message=failure.message, engine="jax",
-                  precision=config.precision.value, dt=config.dt)
+                  precision=config.precision.value, dt=config.dt,
+                  contact=config.contact.value)
     return values, (design, solution)
 
 
@@ -73,6 +75,14 @@ def run(args: argparse.Namespace) -> int:
 
             if args.plot:
                 step_figure(design, solution).savefig(args.plot, dpi=120)
+                if values.get("contact") == "liftoff":
+                    from pathlib import Path
+
+                    from strider_jax.plots.contact import contact_force_figure
+
+                    path = Path(args.plot)
+                    contact_path = path.with_name(f"{path.stem}_contact{path.suffix}")
+                    contact_force_figure(design, solution).savefig(contact_path, dpi=120)
             if args.animate:
                 step_animation(design, solution, args.animate)
     if args.json:
