@@ -9,8 +9,8 @@ allocator's peak (``device.memory_stats()``) is reported too.
 
 Usage::
 
-    python benchmarks/gradients.py [--batch 1,64,256,1024] [--t-max 2.5] [--block 50]
-                                   [--no-plain] [--repeat 3] [--json out.json]
+    python benchmarks/gradients.py [--batch 1,64,256,1024] [--plain-batch 1,64]
+                                   [--t-max 2.5] [--block 50] [--repeat 3] [--json out.json]
 
 A gradient is the full gradient of the cost with respect to every design parameter; the
 per-design memory is (temporaries + arguments + outputs) / B.
@@ -82,8 +82,8 @@ def main() -> None:
     parser.add_argument("--batch", default="1,64,256")
     parser.add_argument("--t-max", type=float, default=2.5)
     parser.add_argument("--block", type=int, default=50)
-    parser.add_argument("--no-plain", action="store_true",
-                        help="skip the runs without jax.checkpoint")
+    parser.add_argument("--plain-batch", default=None,
+                        help="batches without jax.checkpoint (default: --batch; 'none': skip)")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--json", default=None, help="also write the rows to this file")
     args = parser.parse_args()
@@ -95,14 +95,17 @@ def main() -> None:
     print(f"device: {device.device_kind} ({jax.default_backend()}), jax {jax.__version__}")
     print(f"{'B':>5s} {'ckpt':>5s} {'compile s':>9s} {'call s':>8s} {'grad/s':>9s} "
           f"{'MiB/design':>10s} {'total MiB':>9s} {'ok':>5s}")
+    plain = args.batch if args.plain_batch is None else args.plain_batch
+    runs = [(True, int(b)) for b in args.batch.split(",")]
+    if plain != "none":
+        runs += [(False, int(b)) for b in plain.split(",")]
     rows = []
-    for ck in (True, False) if not args.no_plain else (True,):
-        for b in (int(x) for x in args.batch.split(",")):
-            row = measure(b, args.t_max, args.block, ck, args.repeat)
-            rows.append(row)
-            print(f"{b:5d} {str(ck):>5s} {row['compile_s']:9.1f} {row['time_s']:8.3f} "
-                  f"{row['gradients_per_s']:9.1f} {row['bytes_per_design'] / 2**20:10.3f} "
-                  f"{row['total_bytes'] / 2**20:9.1f} {row['ok']:5d}", flush=True)
+    for ck, b in runs:
+        row = measure(b, args.t_max, args.block, ck, args.repeat)
+        rows.append(row)
+        print(f"{b:5d} {str(ck):>5s} {row['compile_s']:9.1f} {row['time_s']:8.3f} "
+              f"{row['gradients_per_s']:9.1f} {row['bytes_per_design'] / 2**20:10.3f} "
+              f"{row['total_bytes'] / 2**20:9.1f} {row['ok']:5d}", flush=True)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"device": device.device_kind, "platform": jax.default_backend(),

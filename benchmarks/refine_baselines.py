@@ -78,8 +78,8 @@ def jax_stack(design: Any, n: int) -> Any:
     return jax.tree.map(lambda x: jnp.broadcast_to(x, (n, *jnp.shape(x))), design)
 
 
-def run_jax(u0: np.ndarray, optimizer: str, steps: int) -> dict[str, Any]:
-    """Refine every start at once; wall times with and without compilation."""
+def run_jax(u0: np.ndarray, optimizer: str, steps: int, warm: bool = True) -> dict[str, Any]:
+    """Refine every start at once; wall times with (cold) and without (warm) compilation."""
     import jax
     import jax.numpy as jnp
 
@@ -91,18 +91,22 @@ def run_jax(u0: np.ndarray, optimizer: str, steps: int) -> dict[str, Any]:
     base = jax_stack(make_design(), n)
     settings = RefineSettings(optimizer=optimizer, steps=steps)
     cold = minimize(base, Objective.cost(), box, jnp.asarray(u0), Config(), settings)
-    warm = minimize(base, Objective.cost(), box, jnp.asarray(u0), Config(), settings)
-    assert np.allclose(cold.u, warm.u)
+    warm_run = cold
+    if warm:
+        warm_run = minimize(base, Objective.cost(), box, jnp.asarray(u0), Config(), settings)
+        assert np.allclose(cold.u, warm_run.u)
     return {
         "method": f"jax_{optimizer}",
+        "indices": list(range(n)),
         "device": str(jax.devices()[0].device_kind),
         "platform": jax.default_backend(),
-        "u": warm.u.tolist(),
-        "cost": np.asarray(warm.result.cost, float).tolist(),
-        "failure": np.asarray(warm.result.failure, int).tolist(),
-        "evaluations": (warm.iterations + 2).tolist(),  # start + steps + final
-        "wall_s": warm.wall_s,
+        "u": warm_run.u.tolist(),
+        "cost": np.asarray(warm_run.result.cost, float).tolist(),
+        "failure": np.asarray(warm_run.result.failure, int).tolist(),
+        "evaluations": (warm_run.iterations + 2).tolist(),  # start + steps + final
+        "wall_s": warm_run.wall_s,
         "wall_cold_s": cold.wall_s,
+        "warm": warm,
     }
 
 
@@ -153,8 +157,11 @@ def _simplex(u0: np.ndarray) -> np.ndarray:
     return np.asarray(pts)
 
 
-def run_scipy(u0: np.ndarray, method: str, budget: int, workers: int) -> dict[str, Any]:
-    jobs = [(i, u, method, budget) for i, u in enumerate(u0)]
+def run_scipy(u0: np.ndarray, method: str, budget: int, workers: int,
+              subset: int | None = None) -> dict[str, Any]:
+    """One SciPy run per start (the first ``subset`` starts if given)."""
+    n = len(u0) if subset is None else min(subset, len(u0))
+    jobs = [(i, u0[i], method, budget) for i in range(n)]
     t0 = time.perf_counter()
     if workers > 1:
         with ProcessPoolExecutor(workers) as pool:
@@ -171,10 +178,12 @@ def run_scipy(u0: np.ndarray, method: str, budget: int, workers: int) -> dict[st
         "method": f"scipy_{method}",
         "device": platform.processor() or platform.machine(),
         "platform": "cpu (1 process)" if workers <= 1 else f"cpu ({workers} processes)",
+        "indices": [r["index"] for r in out],
         "u": [r["u"] for r in out],
         "cost": [r["cost"] for r in out],
         "evaluations": [r["nfev"] for r in out],
         "wall_s": time.perf_counter() - t0,
+        "wall_64_s": (time.perf_counter() - t0) * len(u0) / n,
         "wall_per_start_s": [r["wall_s"] for r in out],
         "budget": budget,
     }
@@ -196,21 +205,31 @@ def cross_costs(data: dict[str, Any]) -> None:
 
 
 def report(data: dict[str, Any]) -> str:
+    """A side-by-side table; costs re-evaluated by the reference, on the common starts."""
     start_cost = np.asarray(data["start_cost"])
-    lines = [f"{len(start_cost)} starts; start cost median {np.median(start_cost):.4g}",
-             f"{'method':>18s} {'device':>24s} {'median J':>9s} {'mean J':>8s} {'min J':>8s} "
-             f"{'#<=others':>9s} {'evals':>7s} {'wall s':>9s}"]
     methods = data["methods"]
-    ref_costs = {k: np.asarray(v.get("cost_reference", v["cost"])) for k, v in methods.items()}
+    common = sorted(set.intersection(*(set(m["indices"]) for m in methods.values())))
+    lines = [f"{len(start_cost)} starts (start cost median {np.median(start_cost):.4g}); "
+             f"compared on the {len(common)} starts every method ran",
+             f"{'method':>20s} {'device':>26s} {'median J':>9s} {'mean J':>8s} {'min J':>8s} "
+             f"{'#best':>6s} {'#fail':>5s} {'evals':>7s} {'wall s':>9s} {'wall s/64':>10s}"]
+    costs = {}
     for key, res in methods.items():
-        c = ref_costs[key]
-        others = [ref_costs[k] for k in methods if k != key]
-        beats = int(np.sum(np.all([c <= o + 1e-9 for o in others], axis=0))) if others else 0
-        lines.append(f"{key:>18s} {res['device'][:24]:>24s} {np.median(c):9.4g} {np.mean(c):8.4g} "
-                     f"{np.min(c):8.4g} {beats:9d} {np.mean(res['evaluations']):7.1f} "
-                     f"{res['wall_s']:9.1f}")
-    lines.append("J: final cost re-evaluated by the scalar reference (rk4, dt = 1e-3); "
-                 "#<=others: starts where this method's final cost is <= every other's")
+        c = np.asarray(res.get("cost_reference", res["cost"]))
+        pos = {i: k for k, i in enumerate(res["indices"])}
+        costs[key] = np.array([c[pos[i]] for i in common])
+    for key, res in methods.items():
+        c = costs[key]
+        others = [costs[k] for k in methods if k != key]
+        best = int(np.sum(np.all([c <= o + 1e-9 for o in others], axis=0))) if others else 0
+        per_64 = res.get("wall_64_s", res["wall_s"])
+        lines.append(f"{key:>20s} {res['device'][:26]:>26s} {np.median(c):9.4g} "
+                     f"{np.mean(c):8.4g} {np.min(c):8.4g} {best:6d} {int(np.sum(c == PENALTY)):5d} "
+                     f"{np.mean(res['evaluations']):7.1f} {res['wall_s']:9.1f} {per_64:10.1f}")
+    lines.append("J: final cost re-evaluated by the scalar reference (rk4, dt = 1e-3); #best: "
+                 "common starts where the method's final cost is <= every other's; #fail: final "
+                 "design fails (cost = penalty 100; an ok design can cost more); wall s/64: "
+                 "the wall time scaled to all 64 starts (SciPy runs one start after another)")
     return "\n".join(lines)
 
 
@@ -227,6 +246,10 @@ def main() -> None:
     parser.add_argument("--methods", default="nelder-mead,l-bfgs-b")
     parser.add_argument("--optimizers", default="lbfgs,adam")
     parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--no-warm", action="store_true",
+                        help="JAX: one run only (its wall time includes compilation)")
+    parser.add_argument("--subset", type=int, default=None,
+                        help="SciPy: only the first N starts (the reference is slow)")
     args = parser.parse_args()
 
     import jax
@@ -249,14 +272,14 @@ def main() -> None:
     u0 = np.asarray(data["u0"])
     if args.part in ("jax", "all"):
         for opt in args.optimizers.split(","):
-            res = run_jax(u0, opt, args.steps)
+            res = run_jax(u0, opt, args.steps, warm=not args.no_warm)
             data["methods"][res["method"]] = res
             save()
             print(f"{res['method']} on {res['device']}: {res['wall_s']:.1f} s warm, "
                   f"{res['wall_cold_s']:.1f} s with compilation")
     if args.part in ("scipy", "all"):
         for method in args.methods.split(","):
-            res = run_scipy(u0, method, args.budget, args.workers)
+            res = run_scipy(u0, method, args.budget, args.workers, args.subset)
             data["methods"][res["method"]] = res
             save()
             print(f"{res['method']}: {res['wall_s']:.1f} s")

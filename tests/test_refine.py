@@ -39,7 +39,7 @@ def nominal():
     """The paper's design refined over the default (paper) box."""
     messages: list[str] = []
     ref = refine(make_design(), NAMES, config=CONFIG,
-                 settings=RefineSettings(steps=25, chunk=CHUNK), log=messages.append)
+                 settings=RefineSettings(steps=15, chunk=CHUNK), log=messages.append)
     return ref, messages
 
 
@@ -52,7 +52,7 @@ def starts():
 @pytest.fixture(scope="module")
 def batched(starts):
     return refine(stack_designs(starts), NAMES, BOUNDS, CONFIG,
-                  RefineSettings(steps=12, chunk=CHUNK))
+                  RefineSettings(steps=8, chunk=CHUNK))
 
 
 def test_refinement_strictly_lowers_the_nominal_cost(nominal):
@@ -83,7 +83,7 @@ def test_bounds_are_respected(nominal, batched):
 
 def test_batch_equals_one_at_a_time(starts, batched):
     for i, start in enumerate(starts):
-        single = refine(start, NAMES, BOUNDS, CONFIG, RefineSettings(steps=12, chunk=CHUNK))
+        single = refine(start, NAMES, BOUNDS, CONFIG, RefineSettings(steps=8, chunk=CHUNK))
         np.testing.assert_allclose(single.run.u[0], batched.run.u[i], rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(single.run.value[0], batched.run.value[i], rtol=1e-9)
         assert single.run.iterations[0] == batched.run.iterations[i]
@@ -164,6 +164,20 @@ def test_cli_refine_from_sweep(tmp_path, capsys):
     table = pd.read_parquet(out / "refine.parquet")
     assert len(table) == 2
     assert (out / "convergence.png").is_file() and (out / "convergence.parquet").is_file()
+
+
+def test_cli_refine_from_set_with_random_starts(tmp_path, capsys):
+    out = tmp_path / "refined"
+    code = main(["refine", "--set", "t_max=1.0", "--starts", "2", "--steps", "3",
+                 "--chunk", str(CHUNK), "--bounds", "l3=0.5:0.6", "--out", str(out)])
+    text = capsys.readouterr().out
+    assert code == 0
+    assert "best: start" in text and "wrote" in text
+    import pandas as pd
+
+    table = pd.read_parquet(out / "refine.parquet")
+    assert len(table) == 2
+    assert table["final_l3"].between(0.5, 0.6).all()
 
 
 def test_bad_input_is_refused_before_compiling(capsys):

@@ -633,7 +633,8 @@ def _accept(loop: _Loop, trial: jax.Array, value: jax.Array, grad: jax.Array,
         accept = ok
         opt_state = loop.opt_state
         alpha = jnp.where(accept, jnp.minimum(1.0, 1.25 * loop.alpha), 0.5 * loop.alpha)
-    # the optimiser state proposed the direction; it is kept only if the step is taken
+    # the optimiser state already holds the accepted point (see _propose): a rejected
+    # trial changes only alpha, and the next proposal retries the same direction
     u = jnp.where(accept[:, None], trial, loop.u)
     new_value = jnp.where(accept, value, loop.value)
     new_grad = jnp.where(accept[:, None], grad, loop.grad)

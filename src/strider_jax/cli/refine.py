@@ -131,6 +131,30 @@ def _read_top(source: str, top: int) -> tuple[Any, dict[str, Any]]:
     return frame.reset_index(drop=True), config
 
 
+def _random_starts(box: Any, base: Any, n: int, seed: int) -> list[Any]:
+    """``n`` uniform random points of the box put into ``base``, each with ``c_i <= l_i``.
+
+    Raises:
+        ValueError: the box holds (almost) no such point.
+    """
+    import jax.numpy as jnp
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    out: list[Any] = []
+    for _ in range(100):
+        if len(out) >= n:
+            break
+        for row in rng.uniform(size=(max(n, 16), box.size)):
+            design = box.apply(base, jnp.asarray(row, base.length.dtype))
+            if len(out) < n and bool(np.all(np.asarray(design.cg) <= np.asarray(design.length))):
+                out.append(design)
+    if len(out) < n:
+        raise ValueError("the box holds almost no design with every CG inside its link "
+                         "(c_i <= l_i): narrow --bounds")
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``strider refine``."""
     from strider_jax.cli._common import enable_x64, print_json, settings_from_args
@@ -138,7 +162,6 @@ def run(args: argparse.Namespace) -> int:
     enable_x64()
     import time
 
-    import jax.numpy as jnp
     import numpy as np
 
     from strider_jax.design import stack_designs
@@ -174,10 +197,7 @@ def run(args: argparse.Namespace) -> int:
         if args.starts < 1:
             raise ValueError(f"--starts = {args.starts} is invalid; allowed: int >= 1")
         box = make_box(names, bounds, base)
-        rng = np.random.default_rng(args.seed)
-        u = rng.uniform(size=(args.starts - 1, box.size))
-        extra = [box.apply(base, jnp.asarray(row, config.dtype)) for row in u]
-        starts = stack_designs([base, *extra])
+        starts = stack_designs([base, *_random_starts(box, base, args.starts - 1, args.seed)])
         design_id = np.arange(args.starts)
     log = (lambda msg: print(msg, file=sys.stderr)) if args.json else print
     log(f"refining {len(design_id)} start(s) over {', '.join(names)} with {args.optimizer}")
