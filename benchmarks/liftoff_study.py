@@ -6,11 +6,12 @@
    the grid of ``sweeps/paper_grid.toml``, simulated with ``contact=lenient`` and
    ``contact=liftoff`` (mu = 0.8, and a low-friction floor, mu = 0.3): which designs still
    step, how the best design moves.
-3. The smallest change of Table 2 that makes it step: one-parameter scans of the start pose
-   (shank angle, CG offset), the rotator gain k, the flexure set point phi0 (a torque at
-   release) and mu, and two-parameter scans of their pairs.
+3. The smallest change of Table 2 that makes it take an upright step (stance within 10 deg
+   of vertical at touchdown): one-parameter scans of the start pose (shank angle, CG
+   offset), the rotator gain k, the flexure set point phi0 (a torque at release) and mu,
+   and two-parameter scans of their pairs.
 
-Usage (fp64; a GPU takes ~3 min, the 2-core CPU ~1 h; ``--quick`` is a coarse check)::
+Usage (fp64; the 2-core CPU takes ~30-60 min; ``--quick`` is a coarse check)::
 
     python benchmarks/liftoff_study.py [--out docs/liftoff.md] [--quick] [--chunk N]
 """
@@ -49,11 +50,14 @@ SCANS = {
 PAIRS = [("shank_angle0_deg", "k"), ("cg_offset", "k"), ("phi0", "k"),
          ("shank_angle0_deg", "cg_offset"), ("phi0", "shank_angle0_deg"),
          ("phi0", "cg_offset")]
-PAIR_RANGES = {"shank_angle0_deg": (-30.0, 30.0), "cg_offset": (-0.05, 0.3), "k": (0.0, 60.0),
-               "phi0": (-0.4, 0.4)}
+PAIR_RANGES = {"shank_angle0_deg": (-20.0, 10.0), "cg_offset": (-0.1, 0.15), "k": (0.0, 40.0),
+               "phi0": (-0.2, 0.4)}
 TABLE2 = {name: float(make_design().get(name)) for name in (*SCANS, "l3", "l4", "c4")}
 REPORT = ["step_time", "stride", "step_speed", "max_clearance", "impact_vx", "impact_vy",
           "cg_height_change", "liftoff_time", "slide_distance", "initial_penetration", "cost"]
+CHANGE_REPORT = ["liftoff_time", "step_time", "stride", "end_lean_deg", "max_clearance",
+                 "cost"]
+UPRIGHT_DEG = 10.0  # an upright step ends with the stance within this of vertical [deg]
 
 
 def _run(columns: dict[str, np.ndarray], contact: str, chunk: int,
@@ -123,9 +127,16 @@ def grid_section(chunk: int, quick: bool) -> tuple[str, dict[str, pd.DataFrame]]
     rows = []
     for name, frame in runs.items():
         c = _counts(frame)
-        rows.append({"model": name, **{lab: c.get(lab, 0) for lab in labels}})
+        rows.append({"model": name, **{lab: c.get(lab, 0) for lab in labels},
+                     "upright": int(_upright(frame).sum()),
+                     "median step_time": frame["step_time"][frame["failure"] == "ok"].median(),
+                     "median liftoff_time": frame["liftoff_time"][frame["failure"] == "ok"]
+                     .median()})
     used = [lab for lab in labels if any(r[lab] for r in rows)]
-    lines += ["Outcomes (number of designs):\n", _table(rows, ["model", *used]), ""]
+    lines += [f"Outcomes (number of designs; *upright*: ok and the stance within "
+              f"{UPRIGHT_DEG:g} deg of vertical at touchdown; medians over the ok ones):\n",
+              _table(rows, ["model", *used, "upright", "median step_time",
+                            "median liftoff_time"]), ""]
     base = runs["lenient"]["failure"] == "ok"
     for name in ("liftoff, mu = 0.8", "liftoff, mu = 0.3"):
         lift = runs[name]["failure"]
@@ -175,8 +186,6 @@ def table2_section(chunk: int) -> tuple[str, pd.DataFrame]:
     rows.append({"model": "liftoff (reference)", "failure": ref.failure,
                  **{c: ref.metrics[c] for c in (*REPORT, "end_lean_deg")}})
     lenient, lift = rows[0], rows[1]
-    jammed = (lift["failure"] == "no_liftoff" and ref.failure == "no_liftoff"
-              and lift["liftoff_time"] < Config().t_max - 0.01)
     text = [
         "## 1. Table 2 with its foot on the ground\n",
         _table(rows, ["model", "failure", *REPORT, "end_lean_deg"]), "",
@@ -185,61 +194,87 @@ def table2_section(chunk: int) -> tuple[str, pd.DataFrame]:
         "undefined (-); `liftoff_time` of a foot that never lifted is the time the run "
         "ended.)\n",
     ]
-    if jammed:
+    agree = lift["failure"] == ref.failure
+    if lift["failure"] == "ok" and agree and lift["liftoff_time"] > 0.5:
         text.append(
-            "**Table 2 does not step when its foot cannot pass through the ground.** Released "
-            "with the foot held by the ground, the swing leg cannot fall: the ground carries "
-            "part of its weight, the shank stays near vertical, so the self-excited rotator "
-            "torque (-k theta_sh) stays near zero and never starts the swing. The robot tips "
-            "forward about the stance pin with the swing foot planted behind it; after "
-            f"{lift['liftoff_time']:.3f} s (stance lean {start_lean:.2f} deg -> "
-            f"{lift['end_lean_deg']:.1f} deg) the friction needed to hold the foot exceeds "
-            "mu lambda_n, and the slide it would start has no solution (Painleve: the leg is "
-            "a strut dragged at a shallow angle, with mu above the critical friction): the "
-            "foot jams, `no_liftoff`, in the JAX model and in the reference alike. The "
-            "paper-compatible step exists only because the unsupported foot first falls "
-            f"{lenient['initial_penetration'] * 100:.1f} cm through the floor.\n")
+            "**Does Table 2 step when its foot cannot pass through the ground? Formally yes, "
+            "but it is not the paper's step.** Released with the foot held by the ground, the "
+            "swing leg cannot fall: the ground carries part of its weight and the shank stays "
+            "near vertical, so the self-excited rotator torque (-k theta_sh) stays near zero "
+            "and does not start the swing. The robot tips forward about the stance pin with "
+            f"the swing foot planted behind it for {lift['liftoff_time']:.3f} s (the foot "
+            f"sticks: slide {lift['slide_distance']:.3g} m), until the friction needed to hold "
+            "the foot reaches mu lambda_n. There a backward slide would be "
+            "Painleve-indeterminate (D_nn + mu D_nt < 0), while the free foot accelerates "
+            "upward, so the foot lifts. The swing then starts with the robot already far "
+            f"forward and ends {lift['step_time']:.3f} s after release with the stance "
+            f"{lift['end_lean_deg']:.1f} deg past vertical (stance lean at release "
+            f"{start_lean:.2f} deg; the paper-compatible step lands at "
+            f"{lenient['end_lean_deg']:.2f} deg after {lenient['step_time']:.3f} s): a fall "
+            "caught late by the swing leg, with a CG drop of "
+            f"{-lift['cg_height_change'] * 100:.0f} cm, not a step the tripod can recover from. "
+            "The paper-compatible step exists only because the unsupported foot first falls "
+            f"{lenient['initial_penetration'] * 100:.1f} cm through the floor. The reference "
+            "gives the same outcome and times.\n")
     else:
         text.append(f"Table 2 in the lift-off model: `{lift['failure']}` (JAX), "
-                    f"`{ref.failure}` (reference).\n")
+                    f"`{ref.failure}` (reference), lift-off at {lift['liftoff_time']:.4f} s.\n")
     return "\n".join(text), pd.DataFrame(rows)
 
 
+def _upright(frame: pd.DataFrame) -> pd.Series:
+    """Steps that end with the stance within UPRIGHT_DEG of vertical."""
+    return (frame["failure"] == "ok") & (frame["end_lean_deg"].abs() <= UPRIGHT_DEG)
+
+
 def _closest(frame: pd.DataFrame, names: tuple[str, ...]) -> pd.Series | None:
-    ok = frame[frame["failure"] == "ok"]
-    if ok.empty:
+    """The upright step nearest Table 2 (distance in the units of SCANS)."""
+    good = frame[_upright(frame)]
+    if good.empty:
         return None
-    dist = np.sqrt(sum(((ok[n] - TABLE2[n]) / SCANS[n][3]) ** 2 for n in names))
-    return ok.assign(distance=dist).nsmallest(1, "distance").iloc[0]
+    dist = np.sqrt(sum(((good[n] - TABLE2[n]) / SCANS[n][3]) ** 2 for n in names))
+    return good.assign(distance=dist).nsmallest(1, "distance").iloc[0]
+
+
+def _span(values: pd.Series) -> str:
+    return "-" if values.empty else f"{values.min():.4g} .. {values.max():.4g}"
 
 
 def change_section(chunk: int, quick: bool) -> str:
-    lines = ["## 3. The smallest change of Table 2 that makes it step (mu = 0.8)\n",
-             "Every other parameter at Table 2. Changes are compared in units of "
-             + ", ".join(f"{n} {SCANS[n][3]:g}" for n in SCANS)
-             + " (the distance below is measured in these units).\n",
-             "One parameter at a time:\n"]
+    lines = [
+        "## 3. The smallest change of Table 2 that makes it step (mu = 0.8)\n",
+        "Table 2 already 'steps' in the lift-off model (section 1), so the question is what "
+        "makes it take a step like the paper's: one that ends with the stance within "
+        f"{UPRIGHT_DEG:g} deg of vertical (an *upright* step; the paper-compatible step ends at "
+        "-0.4 deg). Every other parameter at Table 2. Changes are compared in units of "
+        + ", ".join(f"{n} {SCANS[n][3]:g}" for n in SCANS)
+        + " (the distance below is measured in these units). The controller is a pure state "
+        "feedback, so the *timing* of the torque has no parameter of its own: the start pose "
+        "sets the rotator torque at release (-k theta_sh0) and phi0 puts a flexure torque "
+        "(Kp phi0) on the leg at release.\n",
+        "One parameter at a time:\n"]
     rows = []
     for name, (lo, hi, num, _) in SCANS.items():
         values = np.linspace(lo, hi, max(num // (8 if quick else 1), 9))
         frame = _run({name: values}, "liftoff", chunk)
-        ok = frame[frame["failure"] == "ok"]
+        ok = frame["failure"] == "ok"
+        up = _upright(frame)
         best = _closest(frame, (name,))
         counts = ", ".join(f"{k} {v}" for k, v in _counts(frame).items())
-        row = {"parameter": name, "Table 2": TABLE2[name], "range": f"{lo:g} .. {hi:g}",
-               "stepping values": f"{len(ok)} of {len(frame)}", "outcomes": counts}
+        row = {"parameter": name, "Table 2": TABLE2[name], "scanned": f"{lo:g} .. {hi:g}",
+               "steps": f"{int(ok.sum())} of {len(frame)}, {_span(frame[name][ok])}",
+               "upright": f"{int(up.sum())}, {_span(frame[name][up])}", "outcomes": counts}
         if best is not None:
-            row.update({"closest that steps": best[name],
-                        "change": best[name] - TABLE2[name], "step_time": best["step_time"],
-                        "stride": best["stride"], "cost": best["cost"],
-                        "slide_distance": best["slide_distance"]})
+            row.update({"nearest upright": best[name], "change": best[name] - TABLE2[name],
+                        **{c: best[c] for c in CHANGE_REPORT}})
         rows.append(row)
-    lines += [_table(rows, ["parameter", "Table 2", "range", "stepping values",
-                            "closest that steps", "change", "step_time", "stride",
-                            "slide_distance", "cost", "outcomes"]), ""]
-    lines += ["Two parameters at a time (a 41 x 41 grid each; 11 x 11 with --quick):\n"]
-    rows = []
+    lines += [_table(rows, ["parameter", "Table 2", "scanned", "steps", "upright",
+                            "nearest upright", "change", *CHANGE_REPORT, "outcomes"]), ""]
     num = 11 if quick else 41
+    lines += [f"Two parameters at a time ({num} x {num} grids over "
+              + ", ".join(f"{n} {lo:g} .. {hi:g}" for n, (lo, hi) in PAIR_RANGES.items())
+              + "):\n"]
+    rows = []
     for a, b in PAIRS:
         va = np.linspace(*PAIR_RANGES[a], num)
         vb = np.linspace(*PAIR_RANGES[b], num)
@@ -247,14 +282,14 @@ def change_section(chunk: int, quick: bool) -> str:
         frame = _run({a: ma, b: mb}, "liftoff", chunk)
         best = _closest(frame, (a, b))
         row = {"pair": f"{a}, {b}",
-               "stepping": f"{int((frame['failure'] == 'ok').sum())} of {len(frame)}"}
+               "steps": f"{int((frame['failure'] == 'ok').sum())} of {len(frame)}",
+               "upright": int(_upright(frame).sum())}
         if best is not None:
-            row.update({a_or_b: f"{n} = {best[n]:.4g}" for a_or_b, n in (("a", a), ("b", b))})
-            row.update({"distance": best["distance"], "step_time": best["step_time"],
-                        "stride": best["stride"], "cost": best["cost"]})
+            row.update({"nearest upright": f"{a} = {best[a]:.4g}, {b} = {best[b]:.4g}",
+                        "distance": best["distance"], **{c: best[c] for c in CHANGE_REPORT}})
         rows.append(row)
-    lines += [_table(rows, ["pair", "stepping", "a", "b", "distance", "step_time", "stride",
-                            "cost"]), ""]
+    lines += [_table(rows, ["pair", "steps", "upright", "nearest upright", "distance",
+                            *CHANGE_REPORT]), ""]
     return "\n".join(lines)
 
 
@@ -263,10 +298,10 @@ def main() -> None:
     parser.add_argument("--out", default="docs/liftoff.md")
     parser.add_argument("--quick", action="store_true", help="coarse grids (a CPU check)")
     parser.add_argument("--chunk", type=int, default=None,
-                        help="designs per compiled batch (default 8192 on GPU, 512 on CPU)")
+                        help="designs per compiled batch (default 8192 on GPU, 256 on CPU)")
     args = parser.parse_args()
     gpu = any(d.platform == "gpu" for d in jax.devices())
-    chunk = args.chunk or (8192 if gpu else 512)
+    chunk = args.chunk or (8192 if gpu else 256)
     t0 = time.perf_counter()
     t2_text, _ = table2_section(chunk)
     grid_text, _ = grid_section(chunk, args.quick)

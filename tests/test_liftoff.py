@@ -43,16 +43,19 @@ CONFIG = Config(contact="liftoff", save_trajectory=True)
 N_RANDOM = 6
 BOX = {"l3": (0.5, 1.5), "l4": (1.2, 1.5), "c4": (0.05, 0.75), "k": (1.0, 10.0),
        "mu": (0.0, 0.6)}
-# Table 2 (jams), Table 2 on ice, at mu = 0.3, with k = 0 (slips just before lift-off)
-FIXED = {"l3": [0.5] * 4, "l4": [1.3] * 4, "c4": [0.42] * 4, "k": [5.0, 5.0, 5.0, 0.0],
-         "mu": [0.8, 0.0, 0.3, 0.8]}
+# Table 2 (held 1.08 s, then lifts), on a frictionless floor (slides, lifts), at mu = 0.3
+# (sticks, slips, lifts), with the CG 10 cm behind the stance pin (held until t_max)
+FIXED = {"l3": [0.5] * 4, "l4": [1.3] * 4, "c4": [0.42] * 4, "k": [5.0] * 4,
+         "mu": [0.8, 0.0, 0.3, 0.8], "cg_offset": [0.01, 0.01, 0.01, -0.1]}
 N = 4 + N_RANDOM
 
 
 def _columns() -> dict[str, np.ndarray]:
     rng = np.random.default_rng(7)
-    return {name: np.concatenate([FIXED[name], rng.uniform(lo, hi, N_RANDOM)])
+    cols = {name: np.concatenate([FIXED[name], rng.uniform(lo, hi, N_RANDOM)])
             for name, (lo, hi) in BOX.items()}
+    cols["cg_offset"] = np.concatenate([FIXED["cg_offset"], np.full(N_RANDOM, 0.01)])
+    return cols
 
 
 def _references(params: dict[str, np.ndarray]) -> list:
@@ -103,9 +106,8 @@ def test_failure_codes_match_reference(runs):
     _, solution, refs, _, _ = runs
     labels = [Failure(int(f)).label for f in solution.result.failure]
     assert labels == [r.failure for r in refs]
-    assert labels[0] == "no_liftoff" and labels[3] == "no_liftoff"
-    assert labels[1] == labels[2] == "ok"
-    assert labels.count("ok") >= 4
+    assert labels[:4] == ["ok", "ok", "ok", "no_liftoff"]
+    assert labels.count("ok") >= 5
 
 
 def test_metrics_agree_with_reference(runs):
@@ -121,19 +123,68 @@ def test_metrics_agree_with_reference(runs):
             assert math.isfinite(b), name
             err = abs(a - b)
             assert err <= REL * abs(b) or err <= ABS, (i, name, a, b)
-    assert checked >= 4
+    assert checked >= 5
 
 
-def test_table2_does_not_step(runs):
-    """The paper's design: the planted foot holds while the robot tips forward, until
-    sliding it would need a Painleve-inconsistent slide (mu = 0.8): it never lifts."""
+def test_table2_steps_only_after_tipping_over_its_planted_foot(runs):
+    """The paper's design with its foot held by the ground (mu = 0.8): the foot sticks while
+    the robot tips forward, lifts at 1.075 s, and touches down with the stance past 50 deg
+    (the paper-compatible step: 0.618 s, ending upright)."""
     _, solution, refs, _, _ = runs
     r = _row(solution.result, 0)
-    assert Failure(int(r.failure)) is Failure.NO_LIFTOFF
+    assert Failure(int(r.failure)) is Failure.OK
+    assert float(r.liftoff_time) == pytest.approx(1.075455, abs=2e-6)
     assert float(r.liftoff_time) == pytest.approx(refs[0].metrics["liftoff_time"], rel=1e-5)
-    assert 1.0 < float(r.liftoff_time) < 1.2
-    assert float(r.max_clearance) < 1e-9 and float(r.slide_distance) == 0.0
-    assert float(r.end_lean_deg) > 15.0  # the robot tipped forward over the planted foot
+    assert float(r.slide_distance) == 0.0  # it lifts at the moment it would start to slip
+    assert float(r.step_time) > 1.5 and float(r.end_lean_deg) > 50.0
+    held = _row(solution.result, 3)  # CG behind the pin: held to t_max
+    assert Failure(int(held.failure)) is Failure.NO_LIFTOFF
+    assert float(held.liftoff_time) == pytest.approx(CONFIG.t_max)
+
+
+def test_painleve_slide_and_lift_off_at_the_slip_point(runs):
+    """Where Table 2's foot can no longer stick, sliding backward has a non-positive
+    denominator D_nn + mu D_nt (Painleve), while the free foot accelerates upward (r_n < 0):
+    a foot that cannot stick there lifts."""
+    from strider_jax.contact import contact_dynamics
+    from strider_jax.control import generalized_forces, joint_torques
+
+    design, _, refs, _, _ = runs
+    d = _row(design, 0)
+    ref = refs[0]
+    k = int(np.searchsorted(ref.t, ref.metrics["liftoff_time"])) - 1  # just before the slip
+    q, qd = jnp.asarray(ref.q[k]), jnp.asarray(ref.qd[k])
+    consts = chain_constants(d)
+    Q = generalized_forces(joint_torques(d, q, qd))
+    anchor = foot_position(d, q)[0]
+
+    def solve(phase, **flags):
+        return contact_dynamics(d, consts, q, qd, Q, jnp.asarray(int(phase)), anchor, 20.0,
+                                **flags)
+
+    stick = solve(Phase.STICK)
+    assert stick.consistent and stick.force[1] > 0.0
+    assert abs(float(stick.force[0])) < 0.8 * float(stick.force[1])  # still inside the cone
+    backward = solve(Phase.SLIDE_BACKWARD)
+    assert not backward.consistent and np.all(np.isnan(np.asarray(backward.force)))
+    assert solve(Phase.SLIDE_FORWARD).consistent
+    released = solve(Phase.STICK, slip=True)
+    assert int(released.phase) == int(Phase.FREE) and np.all(np.asarray(released.force) == 0)
+    assert float(released.foot_acceleration[1]) > 0.0  # the free foot rises
+
+
+def test_foot_jacobian_and_bias_term_match_autodiff():
+    from strider_jax.contact import foot_bias_acceleration, foot_jacobian
+
+    d = make_design(l3=0.8, l4=1.1)
+    rng = np.random.default_rng(2)
+    q, qd = jnp.asarray(rng.uniform(-3, 3, 4)), jnp.asarray(rng.normal(size=4))
+    J = foot_jacobian(d, q)
+    np.testing.assert_allclose(J, jax.jacfwd(lambda q: foot_position(d, q))(q), rtol=1e-12)
+    np.testing.assert_allclose(J @ qd, foot_velocity(d, q, qd), rtol=1e-12)
+    jdot_qd = jax.jvp(lambda q: foot_jacobian(d, q) @ qd, (q,), (qd,))[1]
+    np.testing.assert_allclose(foot_bias_acceleration(d, q, qd), jdot_qd, rtol=1e-12,
+                               atol=1e-12)
 
 
 def test_no_penetration(runs):
@@ -160,13 +211,15 @@ def test_normal_force_is_nonnegative_until_liftoff(runs):
             assert float(solution.result.liftoff_time[i]) == pytest.approx(s["t"][first])
         slide = (phase == int(Phase.SLIDE_FORWARD)) | (phase == int(Phase.SLIDE_BACKWARD))
         mu = float(_columns()["mu"][i])
-        # sticking inside the friction cone, sliding on its edge against the motion
+        # sticking inside the friction cone (but where it ended jammed), sliding on its edge
         stick = phase == int(Phase.STICK)
-        if i != 0 and i != 3:  # the jammed end sample of 0 and 3 lies outside the cone
-            assert np.all(np.abs(force[stick, 0]) <= mu * force[stick, 1] + 1e-9), i
+        jammed = (Failure(int(solution.result.failure[i])) is Failure.NO_LIFTOFF
+                  and s["t"][-1] < CONFIG.t_max)
+        stick[-1] &= not jammed
+        assert np.all(np.abs(force[stick, 0]) <= mu * force[stick, 1] + 1e-9), i
         np.testing.assert_allclose(np.abs(force[slide, 0]), mu * force[slide, 1], rtol=1e-12,
                                    atol=1e-12)
-    assert lifted >= 6
+    assert lifted >= 8
 
 
 def test_energy_balance(runs):
@@ -207,6 +260,26 @@ def test_batch_order_does_not_matter(runs):
     for name, value in solution.result.to_dict().items():
         np.testing.assert_array_equal(np.asarray(getattr(flipped.result, name))[::-1],
                                       np.asarray(value), err_msg=name)
+
+
+def test_contact_force_figure(runs):
+    from strider_jax.plots.contact import contact_force_figure
+    from strider_jax.simulate import Solution
+
+    design, solution, _, _, _ = runs
+    i = 1  # slides, lifts off, steps
+    one = Solution(result=_row(solution.result, i), trajectory=_row(solution.trajectory, i))
+    fig = contact_force_figure(_row(design, i), one)
+    forces, foot = fig.axes
+    s = _valid(solution, i)
+    np.testing.assert_array_equal(forces.lines[0].get_ydata(), s["contact_force"][:, 1])
+    np.testing.assert_array_equal(forces.lines[1].get_ydata(), s["contact_force"][:, 0])
+    assert "lift-off" in forces.get_title() and forces.patches  # the slide is shaded
+    assert len(foot.lines) >= 2
+    with pytest.raises(ValueError, match="save_trajectory"):
+        contact_force_figure(_row(design, i), Solution(result=one.result, trajectory=None))
+    with pytest.raises(ValueError, match="one design"):
+        contact_force_figure(design, solution)
 
 
 def test_lenient_mode_reports_no_contact():

@@ -262,17 +262,43 @@ def test_unknown_key_and_options_raise() -> None:
 # --------------------------------------------------------------------------- liftoff contact
 
 
-def test_liftoff_table2_jams() -> None:
-    """With its foot held by the ground (mu = 0.8) Table 2 never lifts: the slide it needs
-    after ~1.08 s of sticking has no solution (Painleve), so the foot jams."""
-    r = simulate_reference({"contact": "liftoff"})
-    assert r.failure == "no_liftoff"
+@pytest.fixture(scope="module")
+def liftoff_run() -> ReferenceResult:
+    return simulate_reference({"contact": "liftoff"})
+
+
+def test_liftoff_table2_steps_late(liftoff_run: ReferenceResult) -> None:
+    """With its foot held by the ground (mu = 0.8) Table 2 sticks while it tips forward,
+    lifts where it can no longer stick (1.0755 s), and lands with the stance past 50 deg."""
+    r = liftoff_run
+    assert r.failure == "ok"
     m = r.metrics
     assert m["liftoff_time"] == pytest.approx(1.075455, abs=2e-6)
-    assert m["slide_distance"] == 0.0 and m["cost"] == 100.0
-    assert m["max_clearance"] < 1e-9 and m["initial_penetration"] < 1e-9
-    assert np.abs(r.foot[:, 1]).max() < 1e-9  # held on the ground throughout
-    assert np.abs(r.foot[:, 0] - r.foot[0, 0]).max() < 1e-9  # and at rest
+    assert m["slide_distance"] == 0.0 and m["initial_penetration"] < 1e-9
+    assert m["step_time"] == pytest.approx(1.530245, abs=1e-5)
+    assert m["end_lean_deg"] > 50.0
+    held = r.t <= m["liftoff_time"]
+    assert np.abs(r.foot[held, 1]).max() < 1e-9  # held on the ground
+    assert np.abs(r.foot[held, 0] - r.foot[0, 0]).max() < 1e-9  # and at rest
+    assert r.foot[:, 1].min() >= -1e-9
+
+
+def test_liftoff_painleve_at_the_slip_point(liftoff_run: ReferenceResult) -> None:
+    """Just before Table 2's foot can no longer stick, sliding backward has a negative
+    denominator (Painleve) and the free foot accelerates upward: it is released to fly."""
+    from strider_jax.reference.contact import release_phase
+    from strider_jax.reference.simulate import _Model
+
+    r = liftoff_run
+    k = int(np.searchsorted(r.t, r.metrics["liftoff_time"])) - 1
+    model = _Model(resolve_params({"contact": "liftoff"}))
+    y = np.concatenate([np.diff(r.q[k], prepend=0.0), np.diff(r.qd[k], prepend=0.0)])
+    anchor = model.foot_x(y)
+    stick = model.contact(y, "stick", anchor)
+    assert 0.0 < abs(stick.force[0]) < 0.8 * stick.force[1]
+    assert model.contact(y, "slide_backward", anchor).slide_denominator < 0.0
+    assert model.contact(y, "slide_forward", anchor).slide_denominator > 0.0
+    assert stick.normal_residual < 0.0 and release_phase(stick) == "free"
 
 
 def test_liftoff_on_a_frictionless_floor_steps() -> None:

@@ -21,16 +21,19 @@ $$a^* = -2\\omega \\dot F - \\omega^2 e_F,\\qquad r = a^* - J a_0 - \\dot J \\do
 
 - STICK (foot held at the anchor ``(x_a, 0)``): ``D lambda = r``.
 - SLIDE in direction ``s = +-1``: ``lambda_t = -mu s lambda_n`` and only the normal row holds,
-  ``lambda_n = r_n / (D_nn - mu s D_nt)``; the denominator must be positive: where it is not,
-  the slide has no solution (Painleve's paradox), the foot jams and the step is the failure
+  ``lambda_n = r_n / (D_nn - mu s D_nt)`` (a slide is entered only with ``r_n > 0``, the
+  foot pressed into the ground); the denominator must be positive: where it is not, the
+  slide has no solution (Painleve's paradox), the foot jams and the step is the failure
   ``no_liftoff``.
 - FREE: ``lambda = 0``.
 
-Then ``qdd = a_0 + W lambda``. Switches (:mod:`strider_jax.integrate`): STICK -> SLIDE when
-``|lambda_t| = mu lambda_n``; SLIDE -> (decided again) when the slip velocity ``s v_x`` reaches
-zero; STICK or SLIDE -> FREE when ``lambda_n`` reaches zero. The decision at rest
-(:func:`decide_phase`): STICK if ``lambda_n > 0`` and ``|lambda_t| <= mu lambda_n`` for the
-sticking forces, else SLIDE opposite to the required friction if ``lambda_n > 0``, else FREE.
+Then ``qdd = a_0 + W lambda``. Switches (:mod:`strider_jax.integrate`): STICK -> (cannot
+stick) when ``|lambda_t| = mu lambda_n``; SLIDE -> (decided at rest) when the slip velocity
+``s v_x`` reaches zero; STICK or SLIDE -> FREE when ``lambda_n`` reaches zero. A foot that
+cannot stick lifts if ``r_n <= 0`` (the free foot's normal acceleration is not below the
+target, so lifting is consistent; this also resolves Painleve's indeterminate case), else
+it slides against the friction sticking would need; at rest (:func:`decide_phase`) it
+sticks if the sticking force is compressive and inside the friction cone.
 """
 
 from __future__ import annotations
@@ -146,9 +149,9 @@ def contact_dynamics(design: Design, consts: ChainConstants, q: jax.Array, qd: j
         omega: Baumgarte natural frequency [1/s] (static).
         redecide: where True, ignore ``phase`` and decide it here from the sticking force
             (:func:`decide_phase`), as for a foot at rest on the ground, () bool.
-        slip: where True, ignore ``phase``: the foot starts to slide against the friction
-            that sticking would need here (``s = -sign lambda_t``), () bool. A slide chosen
-            by ``redecide`` or ``slip`` whose normal force is not positive is FREE instead.
+        slip: where True, ignore ``phase``: the foot can no longer stick here; it lifts if
+            ``r_n <= 0``, else it slides against the friction sticking would need
+            (``s = -sign lambda_t``), () bool.
 
     Returns:
         The :class:`ContactDynamics` at this state.
@@ -165,19 +168,15 @@ def contact_dynamics(design: Design, consts: ChainConstants, q: jax.Array, qd: j
     error = pos - jnp.stack([anchor, jnp.zeros_like(anchor)])
     r = -2.0 * omega * v - omega**2 * error - J @ a0 - jb
     stick = _solve2(D, r)
-    slipping = jnp.where(stick[0] > 0.0, int(Phase.SLIDE_BACKWARD), int(Phase.SLIDE_FORWARD))
-    phase = jnp.where(slip, slipping, phase)
-    phase = jnp.where(redecide, decide_phase(design, stick), phase).astype(jnp.int32)
+    decided, released = _choices(design, stick, r[1])
+    phase = jnp.where(slip, released, phase)
+    phase = jnp.where(redecide, decided, phase).astype(jnp.int32)
     s = slide_direction(phase)
     den = D[1, 1] - design.mu * s * D[1, 0]
     in_slide = phase >= int(Phase.SLIDE_FORWARD)
     consistent = ~in_slide | (den > 0.0)
     normal = _safe_div(r[1], den, den > 0.0)
     slide = jnp.stack([-design.mu * s * normal, normal])
-    # a slide chosen here that would pull on the ground lifts the foot at once
-    chosen = jnp.asarray(redecide) | jnp.asarray(slip)
-    phase = jnp.where(chosen & in_slide & consistent & (normal <= 0.0), int(Phase.FREE), phase)
-    in_slide = phase >= int(Phase.SLIDE_FORWARD)
     force = jnp.where(phase == int(Phase.STICK), stick,
                       jnp.where(in_slide, slide, jnp.zeros_like(stick)))
     qdd = a0 + W @ force
@@ -186,20 +185,34 @@ def contact_dynamics(design: Design, consts: ChainConstants, q: jax.Array, qd: j
                            consistent=consistent)
 
 
-def decide_phase(design: Design, stick_force: jax.Array) -> jax.Array:
-    """Phase of a foot on the ground at rest, from the force that would hold it.
+def _choices(design: Design, stick_force: jax.Array,
+             normal_residual: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The phase decided at rest, and the phase of a foot that cannot stick."""
+    t, n = stick_force[0], stick_force[1]
+    slide = jnp.where(t > 0.0, int(Phase.SLIDE_BACKWARD), int(Phase.SLIDE_FORWARD))
+    released = jnp.where(normal_residual <= 0.0, int(Phase.FREE), slide)
+    sticks = (n > 0.0) & (jnp.abs(t) <= design.mu * n)
+    return jnp.where(sticks, int(Phase.STICK), released), released
 
-    STICK if ``lambda_n > 0`` and ``|lambda_t| <= mu lambda_n``; else, if ``lambda_n > 0``,
-    SLIDE opposite to the required friction (``s = -sign lambda_t``); else FREE.
+
+def decide_phase(design: Design, stick_force: jax.Array,
+                 normal_residual: jax.Array) -> jax.Array:
+    """Phase of a foot at rest on the ground.
+
+    STICK if the force that would hold it there is compressive and inside the friction
+    cone, ``lambda_n > 0`` and ``|lambda_t| <= mu lambda_n``. Otherwise the foot cannot
+    stick: FREE if the free foot's normal acceleration is not below the contact's target,
+    ``r_n <= 0`` (lifting is consistent; it is preferred to a slide, which then either
+    does not exist or, where ``D_nn - mu s D_nt < 0``, is Painleve-indeterminate and
+    unstable), else SLIDE against the friction sticking would need, ``s = -sign lambda_t``
+    (which has no solution where ``D_nn - mu s D_nt <= 0``: the foot jams).
 
     Args:
         design: one design (uses ``mu``).
         stick_force: ``(lambda_t, lambda_n)`` of :attr:`ContactDynamics.stick_force`, (2,) [N].
+        normal_residual: ``r_n = a*_n - (J a_0 + Jdot qd)_n``, () [m/s^2].
 
     Returns:
         The :class:`Phase` code, () int32.
     """
-    t, n = stick_force[0], stick_force[1]
-    slide = jnp.where(t > 0.0, int(Phase.SLIDE_BACKWARD), int(Phase.SLIDE_FORWARD))
-    phase = jnp.where(jnp.abs(t) <= design.mu * n, int(Phase.STICK), slide)
-    return jnp.where(n > 0.0, phase, int(Phase.FREE)).astype(jnp.int32)
+    return _choices(design, stick_force, normal_residual)[0].astype(jnp.int32)

@@ -416,8 +416,16 @@ def _step_liftoff(design: Design, consts: ChainConstants, state: State,
     active = finite & jnp.stack([in_contact, c.phase == int(Phase.STICK), sliding,
                                  ~in_contact & state.armed, ~in_contact & ~state.armed])
     hit = active & (g1 < 0.0)
-    # the phase in force was chosen with g >= 0, so the start value is clipped (rounding)
-    frac = crossing_fraction(jnp.maximum(g0, 0.0), dg0, g1, dg1, h, hit)
+    # the phase in force was chosen with g >= 0, so the start value is clipped (rounding);
+    # a function that starts at zero (a slide from rest: s v_x = 0) crosses where the cubic
+    # divided by s does: p(s) = s q(s), q(s) = c1 + c2 s + c3 s^2, as a Hermite of degree 2
+    g0 = jnp.maximum(g0, 0.0)
+    _, c1, c2, c3 = hermite_coefficients(g0, dg0, g1, dg1, h)
+    at_zero = g0 <= 0.0
+    inv_h = 1.0 / jnp.where(h > 0.0, h, 1.0)
+    frac = crossing_fraction(jnp.where(at_zero, c1, g0), jnp.where(at_zero, c2 * inv_h, dg0),
+                             jnp.where(at_zero, c1 + c2 + c3, g1),
+                             jnp.where(at_zero, (c2 + 2.0 * c3) * inv_h, dg1), h, hit)
     s_end = jnp.min(frac)
     first = hit & (frac <= s_end) & (jnp.cumsum(hit & (frac <= s_end)) == 1)
     lift, slip, stop, touch, back = first

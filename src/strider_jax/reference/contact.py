@@ -15,8 +15,10 @@ Each phase is one linear (KKT) solve for accelerations and multipliers together:
     free:   M u' = Q - h - G,
 
 with Baumgarte drift control ``a* = -2 w dF/dt - w^2 (F - F_anchor)`` (w = :data:`BAUMGARTE`,
-1/s; only the normal row while sliding). A slide is consistent when
-``J_n M^-1 (J_n - mu s J_t)^T > 0``; otherwise (Painleve) it has no solution and the foot jams.
+1/s; only the normal row while sliding). A foot that cannot stick lifts where the free foot's
+normal acceleration reaches the target (``normal_residual <= 0``), else it slides; such a
+slide exists when ``J_n M^-1 (J_n - mu s J_t)^T > 0``; otherwise (Painleve) it has no
+solution and the foot jams.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ __all__ = [
     "ContactSolution",
     "decide_phase",
     "foot_kinematics_functions",
+    "release_phase",
     "slide_sign",
     "solve_contact",
 ]
@@ -74,6 +77,9 @@ class ContactSolution:
         foot_velocity: ``dF/dt`` (2,), m/s.
         slide_denominator: ``J_n M^-1 (J_n - mu s J_t)^T`` of that phase's slide, 1/kg
             (``inf`` outside a slide); <= 0 means the slide has no solution.
+        normal_residual: ``a*_n - (J_n M^-1 (Q - h - G) + (Jdot u)_n)``, m/s^2: the normal
+            acceleration the contact must add to the free foot's (<= 0: lifting is
+            consistent).
     """
 
     acc: np.ndarray
@@ -81,6 +87,7 @@ class ContactSolution:
     stick_force: np.ndarray
     foot_velocity: np.ndarray
     slide_denominator: float
+    normal_residual: float
 
 
 def slide_sign(phase: str) -> float:
@@ -123,6 +130,8 @@ def solve_contact(
     kkt[4:, :4] = jac
     sol = np.linalg.solve(kkt, np.concatenate([rhs, target - jdot_u]))
     stick_force = sol[4:]
+    free_acc = np.linalg.solve(mass, rhs)
+    residual = float(target[1] - (jac[1] @ free_acc + jdot_u[1]))
     den = math.inf
     if phase == "stick":
         acc, force = sol[:4], stick_force
@@ -137,20 +146,26 @@ def solve_contact(
         sol5 = np.linalg.solve(kkt5, np.concatenate([rhs, [target[1] - jdot_u[1]]]))
         acc, force = sol5[:4], np.array([-mu * s * sol5[4], sol5[4]])
     else:
-        acc, force = np.linalg.solve(mass, rhs), np.zeros(2)
-    return ContactSolution(acc, force, stick_force, vel, den)
+        acc, force = free_acc, np.zeros(2)
+    return ContactSolution(acc, force, stick_force, vel, den, residual)
 
 
-def decide_phase(stick_force: np.ndarray, mu: float) -> str:
-    """Phase of a foot at rest on the ground, from the force that would hold it there.
-
-    ``"stick"`` if ``lambda_n > 0`` and ``|lambda_t| <= mu lambda_n``; otherwise, with
-    ``lambda_n > 0``, a slide against the required friction (``s = -sign lambda_t``);
-    otherwise ``"free"``.
-    """
-    lam_t, lam_n = float(stick_force[0]), float(stick_force[1])
-    if lam_n <= 0.0:
+def release_phase(sol: ContactSolution) -> str:
+    """Phase of a foot that cannot stick: ``"free"`` where lifting is consistent (the free
+    foot's normal acceleration is not below the target, ``normal_residual <= 0``), else a
+    slide against the friction that sticking would need (``s = -sign lambda_t``)."""
+    if sol.normal_residual <= 0.0:
         return "free"
-    if abs(lam_t) <= mu * lam_n:
+    return "slide_backward" if sol.stick_force[0] > 0.0 else "slide_forward"
+
+
+def decide_phase(sol: ContactSolution, mu: float) -> str:
+    """Phase of a foot at rest on the ground, from a :class:`ContactSolution` there.
+
+    ``"stick"`` if the force that would hold it is compressive and inside the friction cone
+    (``lambda_n > 0``, ``|lambda_t| <= mu lambda_n``), else :func:`release_phase`.
+    """
+    lam_t, lam_n = float(sol.stick_force[0]), float(sol.stick_force[1])
+    if lam_n > 0.0 and abs(lam_t) <= mu * lam_n:
         return "stick"
-    return "slide_backward" if lam_t > 0.0 else "slide_forward"
+    return release_phase(sol)

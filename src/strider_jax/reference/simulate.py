@@ -14,9 +14,10 @@ Control (generalized forces ``Q = (0, tau_r, tau_f, tau_k)``, N m):
 Liftoff contact (``contact="liftoff"``, DOP853 only): the swing foot starts on the ground in
 the phase :func:`.contact.decide_phase` gives; each phase is integrated with terminal SciPy
 events for its switches (normal force to zero -> free; ``|lambda_t| = mu lambda_n`` while
-sticking -> slide; slip velocity to zero while sliding -> decided again; a slide with no
-solution -> jammed, ``no_liftoff``); in the air, the lenient arm/touchdown phases follow, and a
-return below ``-1e-6`` m before arming is ``immediate_contact``.
+sticking -> :func:`.contact.release_phase`; slip velocity to zero while sliding -> decided
+again; a slide with no solution -> jammed, ``no_liftoff``); in the air, the lenient
+arm/touchdown phases follow, and a return below ``-1e-6`` m before arming is
+``immediate_contact``.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from scipy.optimize import brentq, minimize_scalar
 from strider_jax.reference.contact import (
     decide_phase,
     foot_kinematics_functions,
+    release_phase,
     slide_sign,
     solve_contact,
 )
@@ -84,6 +86,7 @@ METRIC_KEYS: tuple[str, ...] = (
 FAILURE_PENALTY = 100.0
 STRICT_PENETRATION = 1e-6  # m
 MAX_SWITCHES = 200  # contact phase changes before a liftoff run is called diverged
+STOP_VELOCITY = 1e-12  # m/s: a slide has stopped once the foot moves back this fast
 RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
 _MAX_GRID_DT = 5e-4  # s, sampling of the dense output used for maxima (plus solver nodes)
 
@@ -466,16 +469,12 @@ def _integrate_liftoff(model: _Model, y0: np.ndarray, rtol: float, atol: float) 
 
     t, y, slid = 0.0, np.asarray(y0, dtype=float), 0.0
     anchor = model.foot_x(y)
-    phase = decide_phase(model.contact(y, "stick", anchor).stick_force, mu)
+    phase = decide_phase(model.contact(y, "stick", anchor), mu)
     for _ in range(MAX_SWITCHES):
         if phase == "free":
             break
-        if phase != "stick":
-            start = model.contact(y, phase, anchor)
-            if start.slide_denominator <= 0.0:
-                return finish("no_liftoff", t, None, None, slid)  # Painleve: the foot jams
-            if start.force[1] <= 0.0:
-                break  # the slide would pull on the ground: the foot lifts right away
+        if phase != "stick" and model.contact(y, phase, anchor).slide_denominator <= 0.0:
+            return finish("no_liftoff", t, None, None, slid)  # Painleve: the foot jams
 
         def rhs(_t: float, z: np.ndarray, ph: str = phase, a: float = anchor) -> np.ndarray:
             return model.contact_rhs(z, ph, a)
@@ -488,8 +487,11 @@ def _integrate_liftoff(model: _Model, y0: np.ndarray, rtol: float, atol: float) 
                 lam = model.contact(z, "stick", a).force
                 return float(mu * lam[1] - abs(lam[0]))
         else:
+            # a slide from rest starts at s v_x = 0: the event is shifted by STOP_VELOCITY so
+            # that this start is not itself taken for the end of the slide
             def ev_switch(_t: float, z: np.ndarray, ph: str = phase) -> float:
-                return slide_sign(ph) * float(model.contact(z, ph, 0.0).foot_velocity[0])
+                v_x = float(model.contact(z, ph, 0.0).foot_velocity[0])
+                return slide_sign(ph) * v_x + STOP_VELOCITY
 
         def ev_jam(_t: float, z: np.ndarray, ph: str = phase) -> float:
             den = model.contact(z, ph, 0.0).slide_denominator
@@ -513,11 +515,10 @@ def _integrate_liftoff(model: _Model, y0: np.ndarray, rtol: float, atol: float) 
         if which == 0:
             phase = "free"
         elif phase == "stick":
-            lam_t = model.contact(y, "stick", anchor).force[0]
-            phase = "slide_backward" if lam_t > 0.0 else "slide_forward"
+            phase = release_phase(model.contact(y, "stick", anchor))
         else:
             anchor = model.foot_x(y)
-            phase = decide_phase(model.contact(y, "stick", anchor).stick_force, mu)
+            phase = decide_phase(model.contact(y, "stick", anchor), mu)
     else:
         return finish("diverged", t, None, None, slid)
     t_lift = t
