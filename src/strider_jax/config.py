@@ -25,7 +25,7 @@ class Contact(enum.Enum):
         ``arm_height`` is ignored (its dip is reported as ``initial_penetration``).
     STRICT: any penetration deeper than ``Config.penetration_tol`` before arming is the
         failure ``immediate_contact``.
-    LIFTOFF: physically consistent release (``docs/model-liftoff.md``): the swing foot is
+    LIFTOFF: physically consistent release (``docs/model.md``, lift-off section): the swing foot is
         held by a unilateral ground contact with Coulomb friction ``Design.mu`` (sticking
         or sliding) until its normal force reaches zero; then it flies freely. A return to
         the ground deeper than ``Config.penetration_tol`` before arming is
