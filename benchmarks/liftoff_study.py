@@ -262,8 +262,8 @@ def change_section(chunk: int, quick: bool) -> str:
         best = _closest(frame, (name,))
         counts = ", ".join(f"{k} {v}" for k, v in _counts(frame).items())
         row = {"parameter": name, "Table 2": TABLE2[name], "scanned": f"{lo:g} .. {hi:g}",
-               "steps": f"{int(ok.sum())} of {len(frame)}, {_span(frame[name][ok])}",
-               "upright": f"{int(up.sum())}, {_span(frame[name][up])}", "outcomes": counts}
+               "steps": f"{int(ok.sum())} of {len(frame)} (in {_span(frame[name][ok])})",
+               "upright": f"{int(up.sum())} (in {_span(frame[name][up])})", "outcomes": counts}
         if best is not None:
             row.update({"nearest upright": best[name], "change": best[name] - TABLE2[name],
                         **{c: best[c] for c in CHANGE_REPORT}})
@@ -312,7 +312,7 @@ def main() -> None:
         "# The lift-off model against the paper-compatible model\n",
         "*Written by `benchmarks/liftoff_study.py`"
         + (" --quick" if args.quick else "") + "; do not edit by hand. The model: "
-        "`docs/model-liftoff.md`.*\n",
+        "`docs/model.md` (lift-off section).*\n",
         f"Run: {elapsed:.0f} s on {device.device_kind} ({device.platform}), JAX "
         f"{jax.__version__}, Python {platform.python_version()}, fp64, dt = 1 ms, "
         f"t_max = 2.5 s, chunks of {chunk} designs.\n",

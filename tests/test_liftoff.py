@@ -295,7 +295,7 @@ def test_switch_time_gradient():
         ContactState,
         State,
         _foot_height_rate,
-        _liftoff_eval_rates,
+        _liftoff_eval,
         _step_liftoff,
     )
 
@@ -311,8 +311,7 @@ def test_switch_time_gradient():
     @jax.jit
     def released(y):
         anchor = foot_position(base, y[:4])[0]
-        ev, rates = _liftoff_eval_rates(base, chain_constants(base), config, y, phase,
-                                        anchor, False)
+        ev = _liftoff_eval(base, chain_constants(base), config, y, phase, anchor)
         zero = jnp.zeros(())
         return State(
             y=y, f=ev.f, t=zero, step=jnp.zeros((), jnp.int32),
@@ -320,7 +319,7 @@ def test_switch_time_gradient():
             failure=jnp.asarray(-1, jnp.int32), lowest_unarmed=zero, clearance=zero,
             clearance_time=zero, peaks=jnp.zeros(6),
             contact=ContactState(phase=ev.phase, anchor=anchor, signals=ev.signals,
-                                 rates=rates, liftoff_time=zero, slide_distance=zero))
+                                 a_x=ev.a_x, liftoff_time=zero, slide_distance=zero))
 
     state = released(jnp.concatenate([q0, qd0, jnp.zeros(2)]))
 

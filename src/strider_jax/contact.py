@@ -45,14 +45,7 @@ import jax
 import jax.numpy as jnp
 
 from strider_jax.design import Design
-from strider_jax.model import (
-    ChainConstants,
-    bias_forces,
-    foot_position,
-    gravity_forces,
-    mass_matrix,
-    solve_spd4,
-)
+from strider_jax.model import ChainConstants, solve_spd4
 
 __all__ = [
     "Phase",
@@ -156,16 +149,21 @@ def contact_dynamics(design: Design, consts: ChainConstants, q: jax.Array, qd: j
     Returns:
         The :class:`ContactDynamics` at this state.
     """
-    J = foot_jacobian(design, q)
-    M = mass_matrix(consts, q)
-    b = Q - bias_forces(consts, q, qd) - gravity_forces(consts, q)
-    X = solve_spd4(M, jnp.stack([b, J[0], J[1]], axis=1))
+    # one sin/cos per link for M, h, G (as model.py) and the foot's F, J, Jdot qd (as above)
+    cos, sin = jnp.cos(q), jnp.sin(q)
+    cos_d = cos[:, None] * cos[None, :] + sin[:, None] * sin[None, :]
+    sin_d = sin[:, None] * cos[None, :] - cos[:, None] * sin[None, :]
+    qd2 = qd * qd
+    M = consts.A * cos_d
+    b = Q - (consts.A * sin_d) @ qd2 - consts.gravity * consts.B * sin
+    lcos, lsin = design.length * cos, design.length * sin
+    J = jnp.stack([lcos, lsin])
+    X = solve_spd4(M, jnp.stack([b, lcos, lsin], axis=1))
     a0, W = X[:, 0], X[:, 1:]
     D = J @ W
-    jb = foot_bias_acceleration(design, q, qd)
+    jb = jnp.stack([-(lsin @ qd2), lcos @ qd2])
     v = J @ qd
-    pos = foot_position(design, q)
-    error = pos - jnp.stack([anchor, jnp.zeros_like(anchor)])
+    error = jnp.stack([jnp.sum(lsin) - anchor, -jnp.sum(lcos)])
     r = -2.0 * omega * v - omega**2 * error - J @ a0 - jb
     stick = _solve2(D, r)
     decided, released = _choices(design, stick, r[1])

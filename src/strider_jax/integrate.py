@@ -11,14 +11,13 @@ across blocks either a ``lax.while_loop`` that stops once every design has ended
 (reverse-mode differentiable, each block optionally ``jax.checkpoint``-ed). Once a design's
 step has ended its state is frozen, so it neither changes nor poisons its neighbours.
 
-``contact="liftoff"`` (``docs/model-liftoff.md``) takes its own step function, chosen in
+``contact="liftoff"`` (``docs/model.md``, lift-off section) takes its own step function, chosen in
 Python from the static config, so the other modes compile exactly as before. Its state is
 ``y = (q, qd, W_act, W_contact)`` (10,): the actuator and contact work are integrated with
 the same RK4 for the energy balance. Each RK4 step keeps one contact phase
 (:class:`~strider_jax.contact.Phase`); a switch inside a step (lift-off, stick -> slide,
-end of a slide) is located on cubic Hermites of the switch functions, whose end rates come
-from ``jax.jvp`` along the flow, and the step ends there: the next one starts at the switch
-in the new phase.
+end of a slide) is located by interpolating the switch function over the step (as
+touchdown), and the step ends there: the next one starts at the switch in the new phase.
 """
 
 from __future__ import annotations
@@ -58,7 +57,7 @@ class ContactState:
         phase: :class:`~strider_jax.contact.Phase` code, () int32.
         anchor: x of the sticking point (valid in STICK), () [m].
         signals: ``(lambda_t, lambda_n, v_x)`` at ``y`` in ``phase``, (3,) [N, N, m/s].
-        rates: their time derivatives along the flow, (3,) [N/s, N/s, m/s^2].
+        a_x: the foot's acceleration along x at ``y`` in ``phase``, () [m/s^2].
         liftoff_time: time the normal force reached zero; while the foot is on the
             ground, the time reached so far, () [s].
         slide_distance: path length the foot slid along the ground, () [m].
@@ -67,7 +66,7 @@ class ContactState:
     phase: jax.Array
     anchor: jax.Array
     signals: jax.Array
-    rates: jax.Array
+    a_x: jax.Array
     liftoff_time: jax.Array
     slide_distance: jax.Array
 
@@ -318,36 +317,20 @@ def _liftoff_eval(design: Design, consts: ChainConstants, config: Config, y: jax
                  consistent=cd.consistent)
 
 
-def _liftoff_eval_rates(design: Design, consts: ChainConstants, config: Config, y: jax.Array,
-                        phase: jax.Array, anchor: jax.Array, redecide: jax.Array | bool,
-                        slip: jax.Array | bool = False) -> tuple[_Eval, jax.Array]:
-    """:func:`_liftoff_eval` (controller live) and the signals' rates ``f . d/dy`` (3,).
-
-    One linearisation: the primal once, then its tangent along the flow ``f`` itself.
-    """
-    def fn(z: jax.Array) -> tuple[tuple[jax.Array, jax.Array], _Eval]:
-        ev = _liftoff_eval(design, consts, config, z, phase, anchor, redecide=redecide,
-                           slip=slip)
-        return (ev.f, ev.signals), ev
-
-    (f, _), linear, ev = jax.linearize(fn, y, has_aux=True)
-    return ev, linear(f)[1]
-
-
 def _initial_state_liftoff(design: Design, consts: ChainConstants, config: Config) -> State:
     """The release state of liftoff mode: the start pose at rest, foot on the ground."""
     dtype = config.dtype
     pose = start_pose(design)
     y0 = jnp.concatenate([pose.q, jnp.zeros(6, dtype)])
     anchor = foot_position(design, pose.q)[0]
-    ev, rates = _liftoff_eval_rates(design, consts, config, y0, jnp.asarray(int(Phase.STICK)),
-                                    anchor, True)
+    ev = _liftoff_eval(design, consts, config, y0, jnp.asarray(int(Phase.STICK)), anchor,
+                       redecide=True)
     foot = _foot_height_rate(design, y0[:8])
     values, _ = _channels(design, y0[:8], ev.f[:8])
     failure = jnp.select([~pose.feasible, ~ev.consistent],
                          [int(Failure.INFEASIBLE_START), int(Failure.NO_LIFTOFF)], RUNNING)
     zero = jnp.zeros((), dtype)
-    contact = ContactState(phase=ev.phase, anchor=anchor, signals=ev.signals, rates=rates,
+    contact = ContactState(phase=ev.phase, anchor=anchor, signals=ev.signals, a_x=ev.a_x,
                            liftoff_time=zero, slide_distance=zero)
     return State(
         y=y0, f=ev.f, t=zero, step=jnp.zeros((), jnp.int32), foot=foot,
@@ -363,11 +346,12 @@ def _step_liftoff(design: Design, consts: ChainConstants, state: State,
     """One RK4 step of liftoff mode in the current contact phase, ending at a switch.
 
     Switch functions, each falling through zero: ``lambda_n`` (lift-off) and
-    ``mu lambda_n - |lambda_t|`` (slip) on the quadratic through their start value and
-    rate and their end value (the accelerations are continuous at these switches, so the
-    state error is second order in the time error); the slip velocity ``s v_x`` (a slide
-    stops), the foot height (touchdown once armed) and ``y_F + penetration_tol`` (a return
-    to the ground before arming) on exact cubic Hermites.
+    ``mu lambda_n - |lambda_t|`` (slip) on the quadratic through their values at the step's
+    start, middle (at the cubic Hermite of the state, O(h^4)) and end (the accelerations are
+    continuous at these switches, so the state error is second order in the time error);
+    the slip velocity ``s v_x`` (a slide stops), the foot height (touchdown once armed) and
+    ``y_F + penetration_tol`` (a return to the ground before arming) on the cubic Hermites
+    of their values and exact rates (``a_x``, ``v_y``) at both ends.
     """
     dtype = config.dtype
     dt = jnp.asarray(config.dt, dtype)
@@ -391,7 +375,10 @@ def _step_liftoff(design: Design, consts: ChainConstants, state: State,
               & jnp.all(jnp.abs(y1[4:8]) <= config.max_speed))
     y1 = jnp.where(finite, y1, y0)
     f1 = jnp.where(finite, e1.f, f0)
-    sig0, rate0, sig1 = c.signals, c.rates, jnp.where(finite, e1.signals, c.signals)
+    sig0, sig1 = c.signals, jnp.where(finite, e1.signals, c.signals)
+    y_mid = hermite_interpolate(y0, f0, y1, f1, 0.5, h)
+    sig_mid = _liftoff_eval(design, consts, config, y_mid, c.phase, c.anchor, held).signals
+    sig_mid = jnp.where(finite, sig_mid, c.signals)
 
     in_contact = c.phase != int(Phase.FREE)
     sliding = c.phase >= int(Phase.SLIDE_FORWARD)
@@ -402,17 +389,19 @@ def _step_liftoff(design: Design, consts: ChainConstants, state: State,
 
     # switch functions g (start value, start rate, end value, end rate), one row each:
     # lift-off, slip, end of slide, touchdown, return to the ground before arming
-    def quadratic_end_rate(g0: jax.Array, dg0: jax.Array, g1: jax.Array) -> jax.Array:
-        return 2.0 * (g1 - g0) / jnp.where(h > 0.0, h, 1.0) - dg0  # cubic term zero
+    def margin(sig: jax.Array) -> jax.Array:
+        return mu * sig[1] - jnp.abs(sig[0])
 
-    m0 = mu * sig0[1] - jnp.abs(sig0[0])
-    dm0 = mu * rate0[1] - jnp.where(sig0[0] >= 0.0, rate0[0], -rate0[0])
-    m1 = mu * sig1[1] - jnp.abs(sig1[0])
-    g0 = jnp.stack([sig0[1], m0, s_dir * sig0[2], p0, p0 + tol])
-    dg0 = jnp.stack([rate0[1], dm0, s_dir * rate0[2], v0, v0])
-    g1 = jnp.stack([sig1[1], m1, s_dir * sig1[2], p1, p1 + tol])
-    dg1 = jnp.stack([quadratic_end_rate(sig0[1], rate0[1], sig1[1]),
-                     quadratic_end_rate(m0, dm0, m1), s_dir * e1.a_x, v1, v1])
+    inv_h = 1.0 / jnp.where(h > 0.0, h, 1.0)
+    q0 = jnp.stack([sig0[1], margin(sig0)])
+    qm = jnp.stack([sig_mid[1], margin(sig_mid)])
+    q1 = jnp.stack([sig1[1], margin(sig1)])
+    # the quadratic through (0, q0), (1/2, qm), (1, q1) as a Hermite with no cubic term
+    slope0, slope1 = (4.0 * qm - 3.0 * q0 - q1) * inv_h, (q0 - 4.0 * qm + 3.0 * q1) * inv_h
+    g0 = jnp.concatenate([q0, jnp.stack([s_dir * sig0[2], p0, p0 + tol])])
+    dg0 = jnp.concatenate([slope0, jnp.stack([s_dir * c.a_x, v0, v0])])
+    g1 = jnp.concatenate([q1, jnp.stack([s_dir * sig1[2], p1, p1 + tol])])
+    dg1 = jnp.concatenate([slope1, jnp.stack([s_dir * e1.a_x, v1, v1])])
     active = finite & jnp.stack([in_contact, c.phase == int(Phase.STICK), sliding,
                                  ~in_contact & state.armed, ~in_contact & ~state.armed])
     hit = active & (g1 < 0.0)
@@ -422,7 +411,6 @@ def _step_liftoff(design: Design, consts: ChainConstants, state: State,
     g0 = jnp.maximum(g0, 0.0)
     _, c1, c2, c3 = hermite_coefficients(g0, dg0, g1, dg1, h)
     at_zero = g0 <= 0.0
-    inv_h = 1.0 / jnp.where(h > 0.0, h, 1.0)
     frac = crossing_fraction(jnp.where(at_zero, c1, g0), jnp.where(at_zero, c2 * inv_h, dg0),
                              jnp.where(at_zero, c1 + c2 + c3, g1),
                              jnp.where(at_zero, (c2 + 2.0 * c3) * inv_h, dg1), h, hit)
@@ -437,8 +425,7 @@ def _step_liftoff(design: Design, consts: ChainConstants, state: State,
     x_end = foot_position(design, y_end[:4])[0]
     hint = jnp.where(lift, int(Phase.FREE), c.phase)
     anchor = jnp.where(switch, x_end, c.anchor)
-    e_end, rate_end = _liftoff_eval_rates(design, consts, config, y_end, hint, anchor, stop,
-                                          slip)
+    e_end = _liftoff_eval(design, consts, config, y_end, hint, anchor, redecide=stop, slip=slip)
     jam = switch & ~e_end.consistent
 
     # running statistics on the cubics of this step, up to s_end
@@ -482,7 +469,7 @@ def _step_liftoff(design: Design, consts: ChainConstants, state: State,
     jammed = jnp.concatenate([e_end.stick_force, e_end.signals[2:]])
     contact = ContactState(
         phase=jnp.where(jam, int(Phase.STICK), e_end.phase), anchor=anchor,
-        signals=jnp.where(jam, jammed, e_end.signals), rates=jnp.where(jam, rate0, rate_end),
+        signals=jnp.where(jam, jammed, e_end.signals), a_x=jnp.where(jam, e1.a_x, e_end.a_x),
         liftoff_time=jnp.where(in_contact & finite, t_end, c.liftoff_time),
         slide_distance=c.slide_distance + slid,
     )
