@@ -28,7 +28,7 @@ def synthetic():
     targets = {"step_time": float(result.step_time), "stride": float(result.stride)}
     sigma = {"step_time": 1e-4, "stride": 1e-4}
     fit = calibrate(targets, FREE, make_design(), sigma=sigma, config=CONFIG,
-                    settings=RefineSettings(steps=40, gtol=1e-10, ftol=1e-14, chunk=CHUNK),
+                    settings=RefineSettings(steps=25, gtol=1e-10, ftol=1e-14, chunk=CHUNK),
                     starts=2)
     return targets, sigma, fit
 

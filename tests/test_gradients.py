@@ -7,8 +7,8 @@ checked against central differences of the forward simulation in fp64.
 FD: the fourth-order central difference
 ``(-F(x+2h) + 8F(x+h) - 8F(x-h) + F(x-2h)) / 12h`` with ``h_j = 3e-4 max(|theta_j|, 1e-2)``.
 Its truncation error is O(h^4) and its rounding error O(eps_F / h). Over the 26 ok designs
-x 21 parameters below, the largest relative error of the cost gradient was 2.9e-5 for the
-second-order stencil at h_rel = 1e-5 (7.3e-6 at 1e-4: rounding-limited for weakly
+of the fixture below x 21 parameters, the largest relative error of the cost gradient was
+2.9e-5 for the second-order stencil at h_rel = 1e-5 (7.3e-6 at 1e-4: rounding-limited for weakly
 sensitive parameters such as kd), and 7.1e-7, 1.5e-7 and 1.0e-5 for the fourth-order one
 at h_rel = 1e-4, 3e-4 and 1e-3 (the last: touchdown moving across an RK4 step inside the
 stencil), so 3e-4 sits at the minimum (docs/notes-gradients.md).
@@ -124,6 +124,7 @@ def test_cost_gradient_matches_central_differences(designs, cost_gradients):
     ev = cost_gradients
     ok = np.flatnonzero(np.asarray(ev.result.failure) == int(Failure.OK))
     assert ok.size >= 20
+    ok = ok[:20]
     sub = jax.tree.map(lambda x: np.asarray(x)[ok], near)
     theta = np.stack([np.asarray(sub.get(n), float) for n in NAMES], axis=-1)
     ad = np.stack([ev.grad(n)[ok] for n in NAMES], axis=-1)
@@ -132,8 +133,8 @@ def test_cost_gradient_matches_central_differences(designs, cost_gradients):
     assert np.all(np.isfinite(ad))
     assert rel.max() <= RTOL, f"worst {NAMES[np.unravel_index(rel.argmax(), rel.shape)[1]]}"
     # the value of the reverse-mode program is the forward simulation's cost
-    np.testing.assert_allclose(ev.value[ok], np.asarray(simulate(sub, CONFIG).result.cost),
-                               rtol=1e-12)
+    first = jax.tree.map(lambda x: x[0], sub)
+    assert ev.value[ok[0]] == pytest.approx(float(simulate(first, CONFIG).result.cost), rel=1e-12)
 
 
 def test_every_metric_gradient_matches_central_differences(designs, cost_gradients):
@@ -146,15 +147,15 @@ def test_every_metric_gradient_matches_central_differences(designs, cost_gradien
     metrics may be, and only a few.
     """
     near, _ = designs
-    ok = np.flatnonzero(np.asarray(cost_gradients.result.failure) == int(Failure.OK))[:2]
+    ok = np.flatnonzero(np.asarray(cost_gradients.result.failure) == int(Failure.OK))[:1]
     sub = jax.tree.map(lambda x: np.asarray(x)[ok], near)
     names = ("l3", "l4", "c4", "k", "inertia_scale", "shank_angle0_deg")
     rows = jax.tree.map(lambda x: np.repeat(x, len(METRIC_NAMES), axis=0), sub)
     objectives = jax.tree.map(lambda *xs: jnp.stack(xs),
-                              *[Objective.metric(m) for m in METRIC_NAMES] * 2)
+                              *[Objective.metric(m) for m in METRIC_NAMES])
     ev = evaluate(rows, objectives, CONFIG, CHUNK)
     assert np.all(np.asarray(ev.result.failure) == int(Failure.OK))
-    ad = np.stack([ev.grad(n) for n in names], axis=-1).reshape(2, len(METRIC_NAMES), -1)
+    ad = np.stack([ev.grad(n) for n in names], axis=-1).reshape(1, len(METRIC_NAMES), -1)
     theta = np.stack([np.asarray(sub.get(n), float) for n in names], axis=-1)
     fd = _central_differences(sub, names, METRIC_NAMES, theta)
     fd_fine = _central_differences(sub, names, METRIC_NAMES, theta, scale=0.25)

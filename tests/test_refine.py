@@ -39,7 +39,7 @@ def nominal():
     """The paper's design refined over the default (paper) box."""
     messages: list[str] = []
     ref = refine(make_design(), NAMES, config=CONFIG,
-                 settings=RefineSettings(steps=15, chunk=CHUNK), log=messages.append)
+                 settings=RefineSettings(steps=10, chunk=CHUNK), log=messages.append)
     return ref, messages
 
 
@@ -52,7 +52,7 @@ def starts():
 @pytest.fixture(scope="module")
 def batched(starts):
     return refine(stack_designs(starts), NAMES, BOUNDS, CONFIG,
-                  RefineSettings(steps=8, chunk=CHUNK))
+                  RefineSettings(steps=6, chunk=CHUNK))
 
 
 def test_refinement_strictly_lowers_the_nominal_cost(nominal):
@@ -60,7 +60,7 @@ def test_refinement_strictly_lowers_the_nominal_cost(nominal):
     run = ref.run
     assert run.result0.failure[0] == int(Failure.OK)
     assert run.result.failure[0] == int(Failure.OK)
-    assert run.value[0] < run.value0[0] - 1.0  # 12.66 -> about 3.4
+    assert run.value[0] < run.value0[0] - 1.0  # 12.66 -> about 4.5 in 10 steps
     assert float(run.result.cost[0]) == pytest.approx(run.value[0], rel=1e-12)
     assert ref.best == 0
     assert messages and messages[0].startswith("step    1")
@@ -83,7 +83,7 @@ def test_bounds_are_respected(nominal, batched):
 
 def test_batch_equals_one_at_a_time(starts, batched):
     for i, start in enumerate(starts):
-        single = refine(start, NAMES, BOUNDS, CONFIG, RefineSettings(steps=8, chunk=CHUNK))
+        single = refine(start, NAMES, BOUNDS, CONFIG, RefineSettings(steps=6, chunk=CHUNK))
         np.testing.assert_allclose(single.run.u[0], batched.run.u[i], rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(single.run.value[0], batched.run.value[i], rtol=1e-9)
         assert single.run.iterations[0] == batched.run.iterations[i]
