@@ -200,8 +200,12 @@ def cross_costs(data: dict[str, Any]) -> None:
         u = np.asarray(res["u"])
         if "cost_reference" not in res:
             res["cost_reference"] = [_reference_cost(x) for x in u]
-        design = box.apply(jax_stack(make_design(), len(u)), jnp.asarray(u))
-        res["cost_jax"] = np.asarray(simulate(design, Config()).result.cost, float).tolist()
+        theta = _theta(u)
+        valid = theta[:, 2] <= theta[:, 1]  # c4 <= l4, else the design is refused
+        cost = np.full(len(u), PENALTY)
+        design = box.apply(jax_stack(make_design(), int(valid.sum())), jnp.asarray(u[valid]))
+        cost[valid] = np.asarray(simulate(design, Config()).result.cost, float)
+        res["cost_jax"] = cost.tolist()
 
 
 def report(data: dict[str, Any]) -> str:
