@@ -147,6 +147,22 @@ def grid_section(chunk: int, quick: bool) -> tuple[str, dict[str, pd.DataFrame]]
         lines.append(f"- **{name}**: {still} of the {int(base.sum())} designs that step in the "
                      f"paper-compatible model still step; {new} step only here. The others "
                      f"end as: {lost or 'none'}.")
+    t_max = Config().t_max
+    for name in ("liftoff, mu = 0.8", "liftoff, mu = 0.3"):
+        frame = runs[name]
+        held = frame[frame["failure"] == "no_liftoff"]
+        jammed = int((held["liftoff_time"] < t_max - 1e-9).sum())
+        up = runs[name][_upright(runs[name])]
+        lines.append(f"- **{name}**: `no_liftoff` = {len(held) - jammed} held on the ground "
+                     f"until t_max + {jammed} jammed (Painleve-inconsistent slide); upright "
+                     f"steps {len(up)} (lenient: {int(_upright(runs['lenient']).sum())}).")
+    best = {name: _best(frame, 1) for name, frame in runs.items()}
+    if all(not b.empty for b in best.values()):
+        desc = {name: b.iloc[0] for name, b in best.items()}
+        parts = [f"{name}: (l3, l4, c4, k) = ({r['l3']:g}, {r['l4']:g}, {r['c4']:g}, "
+                 f"{r['k']:g}), cost {r['cost']:.3g}, step_time {r['step_time']:.3g} s, "
+                 f"end lean {r['end_lean_deg']:.1f} deg" for name, r in desc.items()]
+        lines.append("- **The best design moves**: " + "; ".join(parts) + ".")
     lines.append("")
     # where they still step: fraction of designs stepping along each axis
     for axis in ("l3", "l4", "c4", "k"):
@@ -164,8 +180,8 @@ def grid_section(chunk: int, quick: bool) -> tuple[str, dict[str, pd.DataFrame]]
     for name, frame in runs.items():
         for _, r in _best(frame, 3).iterrows():
             rows.append({"model": name, **{c: r[c] for c in ("l3", "l4", "c4", "k")},
-                         **{c: r[c] for c in REPORT}})
-    lines += [_table(rows, ["model", "l3", "l4", "c4", "k", *REPORT]), ""]
+                         **{c: r[c] for c in (*REPORT, "end_lean_deg")}})
+    lines += [_table(rows, ["model", "l3", "l4", "c4", "k", *REPORT, "end_lean_deg"]), ""]
     return "\n".join(lines), runs
 
 
@@ -183,6 +199,10 @@ def table2_section(chunk: int) -> tuple[str, pd.DataFrame]:
     t0 = time.perf_counter()
     ref = simulate_reference({"contact": "liftoff"})
     ref_s = time.perf_counter() - t0
+    # the state at lift-off, from the reference's samples (every 1 ms)
+    at_lift = int(np.searchsorted(ref.t, ref.metrics["liftoff_time"]))
+    lean_lift = math.degrees(math.pi - ref.q[at_lift, 0]) if ref.failure == "ok" else math.nan
+    shank_lift = math.degrees(ref.q[at_lift, 3]) if ref.failure == "ok" else math.nan
     rows.append({"model": "liftoff (reference)", "failure": ref.failure,
                  **{c: ref.metrics[c] for c in (*REPORT, "end_lean_deg")}})
     lenient, lift = rows[0], rows[1]
@@ -199,17 +219,18 @@ def table2_section(chunk: int) -> tuple[str, pd.DataFrame]:
         text.append(
             "**Does Table 2 step when its foot cannot pass through the ground? Formally yes, "
             "but it is not the paper's step.** Released with the foot held by the ground, the "
-            "swing leg cannot fall: the ground carries part of its weight and the shank stays "
-            "near vertical, so the self-excited rotator torque (-k theta_sh) stays near zero "
-            "and does not start the swing. The robot tips forward about the stance pin with "
-            f"the swing foot planted behind it for {lift['liftoff_time']:.3f} s (the foot "
-            f"sticks: slide {lift['slide_distance']:.3g} m), until the friction needed to hold "
-            "the foot reaches mu lambda_n. There a backward slide would be "
-            "Painleve-indeterminate (D_nn + mu D_nt < 0), while the free foot accelerates "
-            "upward, so the foot lifts. The swing then starts with the robot already far "
-            f"forward and ends {lift['step_time']:.3f} s after release with the stance "
-            f"{lift['end_lean_deg']:.1f} deg past vertical (stance lean at release "
-            f"{start_lean:.2f} deg; the paper-compatible step lands at "
+            "swing leg cannot fall and cannot swing: the ground carries part of its weight, "
+            "and the shank only turns with the slowly tipping body, so the self-excited "
+            "rotator torque (-k theta_sh) builds up slowly instead of starting the swing. The "
+            "robot tips forward about the stance pin with the swing foot planted behind it "
+            f"for {lift['liftoff_time']:.3f} s (the foot sticks: slide "
+            f"{lift['slide_distance']:.3g} m; stance lean {start_lean:.2f} -> "
+            f"{lean_lift:.1f} deg, shank {shank_lift:.1f} deg at lift-off), until the "
+            "friction needed to hold the foot reaches mu lambda_n. There a backward slide "
+            "would be Painleve-indeterminate (D_nn + mu D_nt < 0) while the free foot "
+            "accelerates upward, so the foot lifts. The swing then starts with the robot "
+            f"already far forward and ends {lift['step_time']:.3f} s after release with the stance "
+            f"{lift['end_lean_deg']:.1f} deg past vertical (the paper-compatible step lands at "
             f"{lenient['end_lean_deg']:.2f} deg after {lenient['step_time']:.3f} s): a fall "
             "caught late by the swing leg, with a CG drop of "
             f"{-lift['cg_height_change'] * 100:.0f} cm, not a step the tripod can recover from. "

@@ -168,7 +168,7 @@ def test_painleve_slide_and_lift_off_at_the_slip_point(runs):
     backward = solve(Phase.SLIDE_BACKWARD)
     assert not backward.consistent and np.all(np.isnan(np.asarray(backward.force)))
     assert solve(Phase.SLIDE_FORWARD).consistent
-    released = solve(Phase.STICK, slip=True)
+    released = solve(Phase.SLIDE_BACKWARD, slip=True)  # leaving the cone backward
     assert int(released.phase) == int(Phase.FREE) and np.all(np.asarray(released.force) == 0)
     assert float(released.foot_acceleration[1]) > 0.0  # the free foot rises
 

@@ -298,7 +298,7 @@ def test_liftoff_painleve_at_the_slip_point(liftoff_run: ReferenceResult) -> Non
     assert 0.0 < abs(stick.force[0]) < 0.8 * stick.force[1]
     assert model.contact(y, "slide_backward", anchor).slide_denominator < 0.0
     assert model.contact(y, "slide_forward", anchor).slide_denominator > 0.0
-    assert stick.normal_residual < 0.0 and release_phase(stick) == "free"
+    assert stick.normal_residual < 0.0 and release_phase(stick, "slide_backward") == "free"
 
 
 def test_liftoff_on_a_frictionless_floor_steps() -> None:

@@ -23,17 +23,21 @@ $$a^* = -2\\omega \\dot F - \\omega^2 e_F,\\qquad r = a^* - J a_0 - \\dot J \\do
 - SLIDE in direction ``s = +-1``: ``lambda_t = -mu s lambda_n`` and only the normal row holds,
   ``lambda_n = r_n / (D_nn - mu s D_nt)`` (a slide is entered only with ``r_n > 0``, the
   foot pressed into the ground); the denominator must be positive: where it is not, the
-  slide has no solution (Painleve's paradox), the foot jams and the step is the failure
-  ``no_liftoff``.
+  slide has no solution (Painleve's paradox), and as it goes to zero the normal force grows
+  without bound; below :data:`JAM_FRACTION` of ``D_nn`` the foot jams and the step is the
+  failure ``no_liftoff``.
 - FREE: ``lambda = 0``.
 
 Then ``qdd = a_0 + W lambda``. Switches (:mod:`strider_jax.integrate`): STICK -> (cannot
-stick) when ``|lambda_t| = mu lambda_n``; SLIDE -> (decided at rest) when the slip velocity
+stick) when the force leaves the friction cone through one of its faces,
+``mu lambda_n - lambda_t = 0`` (the foot would slide backward) or
+``mu lambda_n + lambda_t = 0`` (forward); SLIDE -> (decided at rest) when the slip velocity
 ``s v_x`` reaches zero; STICK or SLIDE -> FREE when ``lambda_n`` reaches zero. A foot that
 cannot stick lifts if ``r_n <= 0`` (the free foot's normal acceleration is not below the
 target, so lifting is consistent; this also resolves Painleve's indeterminate case), else
-it slides against the friction sticking would need; at rest (:func:`decide_phase`) it
-sticks if the sticking force is compressive and inside the friction cone.
+it slides the way that face points; at rest (:func:`decide_phase`) it sticks if the
+sticking force is compressive and inside the friction cone, else it lifts if ``r_n <= 0``,
+else it slides against the friction sticking would need.
 """
 
 from __future__ import annotations
@@ -48,6 +52,7 @@ from strider_jax.design import Design
 from strider_jax.model import ChainConstants, solve_spd4
 
 __all__ = [
+    "JAM_FRACTION",
     "Phase",
     "ContactDynamics",
     "foot_jacobian",
@@ -56,6 +61,12 @@ __all__ = [
     "decide_phase",
     "slide_direction",
 ]
+
+
+JAM_FRACTION = 1e-3
+"""A slide jams once ``D_nn - mu s D_nt`` falls to this fraction of ``D_nn`` [-]: on the way
+to Painleve's singularity (``lambda_n = r_n / (D_nn - mu s D_nt)`` grows without bound as the
+denominator goes to zero with ``r_n > 0``) the normal force has then grown a thousandfold."""
 
 
 class Phase(enum.IntEnum):
@@ -83,7 +94,8 @@ class ContactDynamics(NamedTuple):
         stick_force: the force that would hold the foot at rest (any phase), (2,) [N].
         foot_velocity: ``dF/dt``, (2,) [m/s].
         foot_acceleration: ``d^2F/dt^2`` in that phase, (2,) [m/s^2].
-        consistent: False where a sliding phase has no solution (Painleve), () bool.
+        consistent: False where a sliding phase has no solution or is about to lose it
+            (Painleve: ``D_nn - mu s D_nt <= JAM_FRACTION D_nn``), () bool.
     """
 
     phase: jax.Array
@@ -142,9 +154,9 @@ def contact_dynamics(design: Design, consts: ChainConstants, q: jax.Array, qd: j
         omega: Baumgarte natural frequency [1/s] (static).
         redecide: where True, ignore ``phase`` and decide it here from the sticking force
             (:func:`decide_phase`), as for a foot at rest on the ground, () bool.
-        slip: where True, ignore ``phase``: the foot can no longer stick here; it lifts if
-            ``r_n <= 0``, else it slides against the friction sticking would need
-            (``s = -sign lambda_t``), () bool.
+        slip: where True, the foot can no longer stick here and starts the slide given by
+            ``phase`` (the face of the friction cone it left), unless ``r_n <= 0``: then it
+            lifts (FREE), () bool.
 
     Returns:
         The :class:`ContactDynamics` at this state.
@@ -166,13 +178,13 @@ def contact_dynamics(design: Design, consts: ChainConstants, q: jax.Array, qd: j
     error = jnp.stack([jnp.sum(lsin) - anchor, -jnp.sum(lcos)])
     r = -2.0 * omega * v - omega**2 * error - J @ a0 - jb
     stick = _solve2(D, r)
-    decided, released = _choices(design, stick, r[1])
-    phase = jnp.where(slip, released, phase)
-    phase = jnp.where(redecide, decided, phase).astype(jnp.int32)
+    lifts = r[1] <= 0.0
+    phase = jnp.where(slip & lifts, int(Phase.FREE), phase)
+    phase = jnp.where(redecide, _decide(design, stick, lifts), phase).astype(jnp.int32)
     s = slide_direction(phase)
     den = D[1, 1] - design.mu * s * D[1, 0]
     in_slide = phase >= int(Phase.SLIDE_FORWARD)
-    consistent = ~in_slide | (den > 0.0)
+    consistent = ~in_slide | (den > JAM_FRACTION * D[1, 1])
     normal = _safe_div(r[1], den, den > 0.0)
     slide = jnp.stack([-design.mu * s * normal, normal])
     force = jnp.where(phase == int(Phase.STICK), stick,
@@ -183,14 +195,11 @@ def contact_dynamics(design: Design, consts: ChainConstants, q: jax.Array, qd: j
                            consistent=consistent)
 
 
-def _choices(design: Design, stick_force: jax.Array,
-             normal_residual: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """The phase decided at rest, and the phase of a foot that cannot stick."""
+def _decide(design: Design, stick_force: jax.Array, lifts: jax.Array) -> jax.Array:
     t, n = stick_force[0], stick_force[1]
     slide = jnp.where(t > 0.0, int(Phase.SLIDE_BACKWARD), int(Phase.SLIDE_FORWARD))
-    released = jnp.where(normal_residual <= 0.0, int(Phase.FREE), slide)
     sticks = (n > 0.0) & (jnp.abs(t) <= design.mu * n)
-    return jnp.where(sticks, int(Phase.STICK), released), released
+    return jnp.where(sticks, int(Phase.STICK), jnp.where(lifts, int(Phase.FREE), slide))
 
 
 def decide_phase(design: Design, stick_force: jax.Array,
@@ -213,4 +222,4 @@ def decide_phase(design: Design, stick_force: jax.Array,
     Returns:
         The :class:`Phase` code, () int32.
     """
-    return _choices(design, stick_force, normal_residual)[0].astype(jnp.int32)
+    return _decide(design, stick_force, normal_residual <= 0.0).astype(jnp.int32)

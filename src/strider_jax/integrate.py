@@ -346,7 +346,8 @@ def _step_liftoff(design: Design, consts: ChainConstants, state: State,
     """One RK4 step of liftoff mode in the current contact phase, ending at a switch.
 
     Switch functions, each falling through zero: ``lambda_n`` (lift-off) and
-    ``mu lambda_n - |lambda_t|`` (slip) on the quadratic through their values at the step's
+    ``mu lambda_n -+ lambda_t`` (slip through either face of the friction cone; each face is
+    smooth, their minimum is not) on the quadratic through their values at the step's
     start, middle (at the cubic Hermite of the state, O(h^4)) and end (the accelerations are
     continuous at these switches, so the state error is second order in the time error);
     the slip velocity ``s v_x`` (a slide stops), the foot height (touchdown once armed) and
@@ -388,21 +389,21 @@ def _step_liftoff(design: Design, consts: ChainConstants, state: State,
     tol = config.penetration_tol
 
     # switch functions g (start value, start rate, end value, end rate), one row each:
-    # lift-off, slip, end of slide, touchdown, return to the ground before arming
-    def margin(sig: jax.Array) -> jax.Array:
-        return mu * sig[1] - jnp.abs(sig[0])
+    # lift-off, slip backward and slip forward (the two faces of the friction cone, each
+    # smooth), end of slide, touchdown, return to the ground before arming
+    def forces(sig: jax.Array) -> jax.Array:
+        return jnp.stack([sig[1], mu * sig[1] - sig[0], mu * sig[1] + sig[0]])
 
     inv_h = 1.0 / jnp.where(h > 0.0, h, 1.0)
-    q0 = jnp.stack([sig0[1], margin(sig0)])
-    qm = jnp.stack([sig_mid[1], margin(sig_mid)])
-    q1 = jnp.stack([sig1[1], margin(sig1)])
+    q0, qm, q1 = forces(sig0), forces(sig_mid), forces(sig1)
     # the quadratic through (0, q0), (1/2, qm), (1, q1) as a Hermite with no cubic term
     slope0, slope1 = (4.0 * qm - 3.0 * q0 - q1) * inv_h, (q0 - 4.0 * qm + 3.0 * q1) * inv_h
     g0 = jnp.concatenate([q0, jnp.stack([s_dir * sig0[2], p0, p0 + tol])])
     dg0 = jnp.concatenate([slope0, jnp.stack([s_dir * c.a_x, v0, v0])])
     g1 = jnp.concatenate([q1, jnp.stack([s_dir * sig1[2], p1, p1 + tol])])
     dg1 = jnp.concatenate([slope1, jnp.stack([s_dir * e1.a_x, v1, v1])])
-    active = finite & jnp.stack([in_contact, c.phase == int(Phase.STICK), sliding,
+    sticking = c.phase == int(Phase.STICK)
+    active = finite & jnp.stack([in_contact, sticking, sticking, sliding,
                                  ~in_contact & state.armed, ~in_contact & ~state.armed])
     hit = active & (g1 < 0.0)
     # the phase in force was chosen with g >= 0, so the start value is clipped (rounding);
@@ -416,14 +417,17 @@ def _step_liftoff(design: Design, consts: ChainConstants, state: State,
                              jnp.where(at_zero, (c2 + 2.0 * c3) * inv_h, dg1), h, hit)
     s_end = jnp.min(frac)
     first = hit & (frac <= s_end) & (jnp.cumsum(hit & (frac <= s_end)) == 1)
-    lift, slip, stop, touch, back = first
+    lift, slip_back, slip_fwd, stop, touch, back = first
+    slip = slip_back | slip_fwd
     switch = lift | slip | stop
     y_end = jnp.where(jnp.any(first), hermite_interpolate(y0, f0, y1, f1, s_end, h), y1)
     t_end = state.t + s_end * h
 
     # the phase after the step and the derivatives there (first-same-as-last)
     x_end = foot_position(design, y_end[:4])[0]
-    hint = jnp.where(lift, int(Phase.FREE), c.phase)
+    hint = jnp.select([lift, slip_back, slip_fwd],
+                      [int(Phase.FREE), int(Phase.SLIDE_BACKWARD), int(Phase.SLIDE_FORWARD)],
+                      c.phase)
     anchor = jnp.where(switch, x_end, c.anchor)
     e_end = _liftoff_eval(design, consts, config, y_end, hint, anchor, redecide=stop, slip=slip)
     jam = switch & ~e_end.consistent

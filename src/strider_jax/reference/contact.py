@@ -18,7 +18,8 @@ with Baumgarte drift control ``a* = -2 w dF/dt - w^2 (F - F_anchor)`` (w = :data
 1/s; only the normal row while sliding). A foot that cannot stick lifts where the free foot's
 normal acceleration reaches the target (``normal_residual <= 0``), else it slides; such a
 slide exists when ``J_n M^-1 (J_n - mu s J_t)^T > 0``; otherwise (Painleve) it has no
-solution and the foot jams.
+solution, and as it goes to zero the normal force grows without bound: below
+:data:`JAM_FRACTION` of ``J_n M^-1 J_n^T`` the foot jams.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ import sympy as sp
 
 __all__ = [
     "BAUMGARTE",
+    "JAM_FRACTION",
     "PHASES",
     "ContactSolution",
     "decide_phase",
@@ -44,6 +46,11 @@ __all__ = [
 
 BAUMGARTE = 20.0
 """Natural frequency of the reference's critically damped constraint stabilisation, 1/s."""
+
+JAM_FRACTION = 1e-3
+"""A slide jams once its denominator ``J_n M^-1 (J_n - mu s J_t)^T`` falls to this fraction of
+``J_n M^-1 J_n^T``: its normal force ``~ 1 / denominator`` has grown a thousandfold on the way
+to Painleve's singularity."""
 
 PHASES = ("free", "stick", "slide_forward", "slide_backward")
 """Contact phases of the swing foot."""
@@ -77,6 +84,8 @@ class ContactSolution:
         foot_velocity: ``dF/dt`` (2,), m/s.
         slide_denominator: ``J_n M^-1 (J_n - mu s J_t)^T`` of that phase's slide, 1/kg
             (``inf`` outside a slide); <= 0 means the slide has no solution.
+        jam_margin: ``slide_denominator - JAM_FRACTION J_n M^-1 J_n^T`` (``inf`` outside a
+            slide); <= 0: the slide jams.
         normal_residual: ``a*_n - (J_n M^-1 (Q - h - G) + (Jdot u)_n)``, m/s^2: the normal
             acceleration the contact must add to the free foot's (<= 0: lifting is
             consistent).
@@ -88,6 +97,7 @@ class ContactSolution:
     foot_velocity: np.ndarray
     slide_denominator: float
     normal_residual: float
+    jam_margin: float
 
 
 def slide_sign(phase: str) -> float:
@@ -132,13 +142,14 @@ def solve_contact(
     stick_force = sol[4:]
     free_acc = np.linalg.solve(mass, rhs)
     residual = float(target[1] - (jac[1] @ free_acc + jdot_u[1]))
-    den = math.inf
+    den = margin = math.inf
     if phase == "stick":
         acc, force = sol[:4], stick_force
     elif phase in ("slide_forward", "slide_backward"):
         s = slide_sign(phase)
         direction = jac[1] - mu * s * jac[0]
         den = float(jac[1] @ np.linalg.solve(mass, direction))
+        margin = den - JAM_FRACTION * float(jac[1] @ np.linalg.solve(mass, jac[1]))
         kkt5 = np.zeros((5, 5))
         kkt5[:4, :4] = mass
         kkt5[:4, 4] = -direction
@@ -147,25 +158,25 @@ def solve_contact(
         acc, force = sol5[:4], np.array([-mu * s * sol5[4], sol5[4]])
     else:
         acc, force = free_acc, np.zeros(2)
-    return ContactSolution(acc, force, stick_force, vel, den, residual)
+    return ContactSolution(acc, force, stick_force, vel, den, residual, margin)
 
 
-def release_phase(sol: ContactSolution) -> str:
+def release_phase(sol: ContactSolution, slide: str) -> str:
     """Phase of a foot that cannot stick: ``"free"`` where lifting is consistent (the free
-    foot's normal acceleration is not below the target, ``normal_residual <= 0``), else a
-    slide against the friction that sticking would need (``s = -sign lambda_t``)."""
-    if sol.normal_residual <= 0.0:
-        return "free"
-    return "slide_backward" if sol.stick_force[0] > 0.0 else "slide_forward"
+    foot's normal acceleration is not below the target, ``normal_residual <= 0``), else
+    ``slide`` (``"slide_forward"`` or ``"slide_backward"``: the way the face of the friction
+    cone it left points)."""
+    return "free" if sol.normal_residual <= 0.0 else slide
 
 
 def decide_phase(sol: ContactSolution, mu: float) -> str:
     """Phase of a foot at rest on the ground, from a :class:`ContactSolution` there.
 
     ``"stick"`` if the force that would hold it is compressive and inside the friction cone
-    (``lambda_n > 0``, ``|lambda_t| <= mu lambda_n``), else :func:`release_phase`.
+    (``lambda_n > 0``, ``|lambda_t| <= mu lambda_n``), else :func:`release_phase` with the
+    slide against the friction that sticking would need (``s = -sign lambda_t``).
     """
     lam_t, lam_n = float(sol.stick_force[0]), float(sol.stick_force[1])
     if lam_n > 0.0 and abs(lam_t) <= mu * lam_n:
         return "stick"
-    return release_phase(sol)
+    return release_phase(sol, "slide_backward" if lam_t > 0.0 else "slide_forward")

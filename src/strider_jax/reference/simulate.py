@@ -473,7 +473,7 @@ def _integrate_liftoff(model: _Model, y0: np.ndarray, rtol: float, atol: float) 
     for _ in range(MAX_SWITCHES):
         if phase == "free":
             break
-        if phase != "stick" and model.contact(y, phase, anchor).slide_denominator <= 0.0:
+        if phase != "stick" and model.contact(y, phase, anchor).jam_margin <= 0.0:
             return finish("no_liftoff", t, None, None, slid)  # Painleve: the foot jams
 
         def rhs(_t: float, z: np.ndarray, ph: str = phase, a: float = anchor) -> np.ndarray:
@@ -482,22 +482,31 @@ def _integrate_liftoff(model: _Model, y0: np.ndarray, rtol: float, atol: float) 
         def ev_lift(_t: float, z: np.ndarray, ph: str = phase, a: float = anchor) -> float:
             return float(model.contact(z, ph, a).force[1])
 
+        def ev_jam(_t: float, z: np.ndarray, ph: str = phase) -> float:
+            return model.contact(z, ph, 0.0).jam_margin
+
         if phase == "stick":
-            def ev_switch(_t: float, z: np.ndarray, a: float = anchor) -> float:
+            # the two faces of the friction cone (each smooth): mu lambda_n -+ lambda_t
+            def ev_back(_t: float, z: np.ndarray, a: float = anchor) -> float:
                 lam = model.contact(z, "stick", a).force
-                return float(mu * lam[1] - abs(lam[0]))
+                return float(mu * lam[1] - lam[0])
+
+            def ev_fwd(_t: float, z: np.ndarray, a: float = anchor) -> float:
+                lam = model.contact(z, "stick", a).force
+                return float(mu * lam[1] + lam[0])
+
+            switches = [("slide_backward", ev_back), ("slide_forward", ev_fwd)]
         else:
             # a slide from rest starts at s v_x = 0: the event is shifted by STOP_VELOCITY so
             # that this start is not itself taken for the end of the slide
-            def ev_switch(_t: float, z: np.ndarray, ph: str = phase) -> float:
+            def ev_stop(_t: float, z: np.ndarray, ph: str = phase) -> float:
                 v_x = float(model.contact(z, ph, 0.0).foot_velocity[0])
                 return slide_sign(ph) * v_x + STOP_VELOCITY
 
-        def ev_jam(_t: float, z: np.ndarray, ph: str = phase) -> float:
-            den = model.contact(z, ph, 0.0).slide_denominator
-            return 1.0 if math.isinf(den) else den
+            switches = [("stop", ev_stop), ("jam", ev_jam)]
 
-        out = run(t, y, rhs, [terminal(ev_lift), terminal(ev_switch), terminal(ev_jam), ev_fell])
+        events = [("lift", ev_lift), *switches, ("fell", ev_fell)]
+        out = run(t, y, rhs, [terminal(fn) for _, fn in events])
         if out is None:
             return finish("diverged", t, None, None, slid)
         which, sol = out
@@ -508,17 +517,16 @@ def _integrate_liftoff(model: _Model, y0: np.ndarray, rtol: float, atol: float) 
         t, y = t_new, y_new
         if which is None:
             return finish("no_liftoff", t, None, None, slid)
-        if which == 3:
-            return finish("fell", t, None, None, slid)
-        if which == 2:
-            return finish("no_liftoff", t, None, None, slid)
-        if which == 0:
+        event = events[which][0]
+        if event in ("fell", "jam"):
+            return finish("fell" if event == "fell" else "no_liftoff", t, None, None, slid)
+        if event == "lift":
             phase = "free"
-        elif phase == "stick":
-            phase = release_phase(model.contact(y, "stick", anchor))
-        else:
+        elif event == "stop":
             anchor = model.foot_x(y)
             phase = decide_phase(model.contact(y, "stick", anchor), mu)
+        else:
+            phase = release_phase(model.contact(y, "stick", anchor), event)
     else:
         return finish("diverged", t, None, None, slid)
     t_lift = t
