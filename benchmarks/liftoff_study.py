@@ -33,6 +33,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from strider_jax import Config, Failure, design_from_columns, make_design, simulate  # noqa: E402
+from strider_jax.compare import UPRIGHT_DEG, compare_models, upright  # noqa: E402
 from strider_jax.table import results_frame  # noqa: E402
 
 GRID = {"l3": (0.5, 1.5, 11), "l4": (0.5, 1.5, 11), "c4": (0.0, 0.75, 6)}  # sweeps/paper_grid.toml
@@ -57,7 +58,6 @@ REPORT = ["step_time", "stride", "step_speed", "max_clearance", "impact_vx", "im
           "cg_height_change", "liftoff_time", "slide_distance", "initial_penetration", "cost"]
 CHANGE_REPORT = ["liftoff_time", "step_time", "stride", "end_lean_deg", "max_clearance",
                  "cost"]
-UPRIGHT_DEG = 10.0  # an upright step ends with the stance within this of vertical [deg]
 
 
 def _run(columns: dict[str, np.ndarray], contact: str, chunk: int,
@@ -108,81 +108,50 @@ def _table(rows: list[dict[str, Any]], columns: list[str]) -> str:
     return "\n".join(out)
 
 
-def _best(frame: pd.DataFrame, n: int = 5) -> pd.DataFrame:
-    return frame[frame["failure"] == "ok"].nsmallest(n, "cost")
-
-
 def grid_section(chunk: int, quick: bool) -> tuple[str, dict[str, pd.DataFrame]]:
     cols = _grid(QUICK_GRID if quick else GRID)
     runs = {"lenient": _run(cols, "lenient", chunk),
             "liftoff, mu = 0.8": _run(cols, "liftoff", chunk),
             "liftoff, mu = 0.3": _run(cols, "liftoff", chunk, mu=0.3)}
+    comp = compare_models(runs, ("l3", "l4", "c4", "k"), baseline="lenient", n_best=3,
+                          report=(*REPORT, "end_lean_deg"))
     n = len(cols["l3"])
     spec = QUICK_GRID if quick else GRID
     axes = ", ".join(f"{k} {lo:g}-{hi:g} ({num})" for k, (lo, hi, num) in spec.items())
     lines = ["## 2. The paper's design space in both models\n",
              f"Grid: {axes}, k in {list(K_VALUES)}; {n} designs with c4 <= l4 (every other "
-             f"parameter at Table 2 / the documented defaults).\n"]
-    labels = [m.label for m in Failure]
-    rows = []
-    for name, frame in runs.items():
-        c = _counts(frame)
-        rows.append({"model": name, **{lab: c.get(lab, 0) for lab in labels},
-                     "upright": int(_upright(frame).sum()),
-                     "median step_time": frame["step_time"][frame["failure"] == "ok"].median(),
-                     "median liftoff_time": frame["liftoff_time"][frame["failure"] == "ok"]
-                     .median()})
-    used = [lab for lab in labels if any(r[lab] for r in rows)]
-    lines += [f"Outcomes (number of designs; *upright*: ok and the stance within "
-              f"{UPRIGHT_DEG:g} deg of vertical at touchdown; medians over the ok ones):\n",
-              _table(rows, ["model", *used, "upright", "median step_time",
-                            "median liftoff_time"]), ""]
-    base = runs["lenient"]["failure"] == "ok"
-    for name in ("liftoff, mu = 0.8", "liftoff, mu = 0.3"):
-        lift = runs[name]["failure"]
-        still = int((base & (lift == "ok")).sum())
-        new = int((~base & (lift == "ok")).sum())
-        lost = runs[name][base & (lift != "ok")]["failure"].value_counts()
-        lost = ", ".join(f"{k} {int(v)}" for k, v in lost.items() if v)
-        lines.append(f"- **{name}**: {still} of the {int(base.sum())} designs that step in the "
-                     f"paper-compatible model still step; {new} step only here. The others "
-                     f"end as: {lost or 'none'}.")
+             f"parameter at Table 2 / the documented defaults). Tables: "
+             f"`strider_jax.compare.compare_models`; `strider report DIR --compare DIR2` "
+             f"writes the same comparison for two sweeps.\n",
+             f"Outcomes (number of designs; *upright*: ok and the stance within "
+             f"{UPRIGHT_DEG:g} deg of vertical at touchdown; medians over the ok ones):\n",
+             _frame_table(comp.outcomes), ""]
+    n_base = int(comp.outcomes.loc["lenient", "ok"])
     t_max = Config().t_max
-    for name in ("liftoff, mu = 0.8", "liftoff, mu = 0.3"):
+    for name, row in comp.transitions.iterrows():
         frame = runs[name]
         held = frame[frame["failure"] == "no_liftoff"]
         jammed = int((held["liftoff_time"] < t_max - 1e-9).sum())
-        up = runs[name][_upright(runs[name])]
-        lines.append(f"- **{name}**: `no_liftoff` = {len(held) - jammed} held on the ground "
-                     f"until t_max + {jammed} jammed (Painleve-inconsistent slide); upright "
-                     f"steps {len(up)} (lenient: {int(_upright(runs['lenient']).sum())}).")
-    best = {name: _best(frame, 1) for name, frame in runs.items()}
-    if all(not b.empty for b in best.values()):
-        desc = {name: b.iloc[0] for name, b in best.items()}
-        parts = [f"{name}: (l3, l4, c4, k) = ({r['l3']:g}, {r['l4']:g}, {r['c4']:g}, "
-                 f"{r['k']:g}), cost {r['cost']:.3g}, step_time {r['step_time']:.3g} s, "
-                 f"end lean {r['end_lean_deg']:.1f} deg" for name, r in desc.items()]
-        lines.append("- **The best design moves**: " + "; ".join(parts) + ".")
-    lines.append("")
-    # where they still step: fraction of designs stepping along each axis
-    for axis in ("l3", "l4", "c4", "k"):
-        rows = []
-        for value in np.unique(cols[axis]):
-            sel = cols[axis] == value
-            row = {axis: value}
-            for name, frame in runs.items():
-                row[name] = float((frame["failure"][sel] == "ok").mean())
-            rows.append(row)
-        lines += [f"Fraction of designs that step, by {axis}:\n",
-                  _table(rows, [axis, *runs]), ""]
-    lines += ["Best designs (lowest Table 1 cost among those that step):\n"]
-    rows = []
-    for name, frame in runs.items():
-        for _, r in _best(frame, 3).iterrows():
-            rows.append({"model": name, **{c: r[c] for c in ("l3", "l4", "c4", "k")},
-                         **{c: r[c] for c in (*REPORT, "end_lean_deg")}})
-    lines += [_table(rows, ["model", "l3", "l4", "c4", "k", *REPORT, "end_lean_deg"]), ""]
+        lines.append(f"- **{name}**: {row['still_step']} of the {n_base} designs that step in "
+                     f"the paper-compatible model still step; {row['step_only_here']} step only "
+                     f"here. The others end as: {row['lost_as']}. `no_liftoff` = "
+                     f"{len(held) - jammed} held on the ground until t_max + {jammed} jammed "
+                     f"(Painleve-inconsistent slide).")
+    first = comp.best.groupby("model", sort=False).head(1)
+    parts = [f"{r['model']}: (l3, l4, c4, k) = ({r['l3']:g}, {r['l4']:g}, {r['c4']:g}, "
+             f"{r['k']:g}), cost {r['cost']:.3g}, step_time {r['step_time']:.3g} s, "
+             f"end lean {r['end_lean_deg']:.1f} deg" for _, r in first.iterrows()]
+    lines += ["- **The best design moves**: " + "; ".join(parts) + ".", ""]
+    for axis, table in comp.by_axis.items():
+        lines += [f"Fraction of designs that step, by {axis}:\n", _frame_table(table), ""]
+    lines += ["Best designs (lowest Table 1 cost among those that step):\n",
+              _frame_table(comp.best.drop(columns="design_id"), index=False), ""]
     return "\n".join(lines), runs
+
+
+def _frame_table(frame: pd.DataFrame, index: bool = True) -> str:
+    frame = frame.reset_index() if index else frame
+    return _table(frame.to_dict("records"), [str(c) for c in frame.columns])
 
 
 def table2_section(chunk: int) -> tuple[str, pd.DataFrame]:
@@ -243,14 +212,9 @@ def table2_section(chunk: int) -> tuple[str, pd.DataFrame]:
     return "\n".join(text), pd.DataFrame(rows)
 
 
-def _upright(frame: pd.DataFrame) -> pd.Series:
-    """Steps that end with the stance within UPRIGHT_DEG of vertical."""
-    return (frame["failure"] == "ok") & (frame["end_lean_deg"].abs() <= UPRIGHT_DEG)
-
-
 def _closest(frame: pd.DataFrame, names: tuple[str, ...]) -> pd.Series | None:
     """The upright step nearest Table 2 (distance in the units of SCANS)."""
-    good = frame[_upright(frame)]
+    good = frame[upright(frame)]
     if good.empty:
         return None
     dist = np.sqrt(sum(((good[n] - TABLE2[n]) / SCANS[n][3]) ** 2 for n in names))
@@ -279,7 +243,7 @@ def change_section(chunk: int, quick: bool) -> str:
         values = np.linspace(lo, hi, max(num // (8 if quick else 1), 9))
         frame = _run({name: values}, "liftoff", chunk)
         ok = frame["failure"] == "ok"
-        up = _upright(frame)
+        up = upright(frame)
         best = _closest(frame, (name,))
         counts = ", ".join(f"{k} {v}" for k, v in _counts(frame).items())
         row = {"parameter": name, "Table 2": TABLE2[name], "scanned": f"{lo:g} .. {hi:g}",
@@ -304,7 +268,7 @@ def change_section(chunk: int, quick: bool) -> str:
         best = _closest(frame, (a, b))
         row = {"pair": f"{a}, {b}",
                "steps": f"{int((frame['failure'] == 'ok').sum())} of {len(frame)}",
-               "upright": int(_upright(frame).sum())}
+               "upright": int(upright(frame).sum())}
         if best is not None:
             row.update({"nearest upright": f"{a} = {best[a]:.4g}, {b} = {best[b]:.4g}",
                         "distance": best["distance"], **{c: best[c] for c in CHANGE_REPORT}})

@@ -176,7 +176,7 @@ def test_shipped_specs_are_valid() -> None:
     files = sorted(SWEEPS.glob("*.toml"))
     names = {f.stem for f in files}
     assert {"paper_grid", "oat_l3", "oat_l4", "oat_c4", "k_map", "gpu_1m",
-            "gpu_100m"} <= names
+            "gpu_100m", "paper_grid_liftoff"} <= names
     from strider_jax.sweep import load_spec
 
     specs = {f.stem: load_spec(f) for f in files}
@@ -186,6 +186,9 @@ def test_shipped_specs_are_valid() -> None:
     for stem in ("oat_l3", "oat_l4", "oat_c4"):
         assert specs[stem].trajectories and specs[stem].axis_names == (stem[4:],)
     assert set(specs["k_map"].axis_names) == {"k", "c4"}
+    lift, paper = specs["paper_grid_liftoff"], specs["paper_grid"]
+    assert lift.config().contact.value == "liftoff" and paper.config().contact.value == "lenient"
+    assert lift.n_designs == paper.n_designs and lift.axis_names == paper.axis_names
 
 
 # ---------------------------------------------------------------- results files

@@ -56,6 +56,7 @@ __all__ = [
     "paper_studies",
     "paper_claims",
     "build_report",
+    "model_name",
 ]
 
 RHO = 0.5
@@ -413,7 +414,8 @@ Evaluate = Callable[[dict[str, np.ndarray], dict[str, Any], Config, int], pd.Dat
 def build_report(directory: str | Path, out: str | Path, sobol_n: int = 128,
                  paper_n: int = 21, frame: pd.DataFrame | None = None,
                  manifest: Mapping[str, Any] | None = None,
-                 evaluate: Evaluate | None = None, max_heatmaps: int = 3) -> Path:
+                 evaluate: Evaluate | None = None, max_heatmaps: int = 3,
+                 compare: Mapping[str, pd.DataFrame] | None = None) -> Path:
     """Write the one-page HTML report of a sweep directory.
 
     Args:
@@ -426,9 +428,15 @@ def build_report(directory: str | Path, out: str | Path, sobol_n: int = 128,
         manifest: manifest (default: ``strider_jax.sweep.load_manifest(directory)``).
         evaluate: engine for the Sobol samples (default: the sweep engine's).
         max_heatmaps: cost heatmaps drawn (pairs of the first swept axes).
+        compare: ``{model name: results table}`` of other sweeps of the same designs (same
+            ``design_id`` and swept values), compared with this one in a section of their
+            own; this sweep is the baseline, named by :func:`model_name`.
 
     Returns:
         The path written.
+
+    Raises:
+        ValueError: an empty sweep, or a ``compare`` table of other designs.
     """
     from strider_jax.plots._common import swept_axes
     from strider_jax.plots.heatmap import heatmap_figure
@@ -445,6 +453,11 @@ def build_report(directory: str | Path, out: str | Path, sobol_n: int = 128,
         raise ValueError(f"sweep directory {str(directory)!r} holds no results")
     axes = swept_axes(frame, manifest)
     config = sweep_config(manifest)
+    models = None
+    if compare:
+        from strider_jax.compare import compare_models
+
+        models = compare_models({model_name(directory, manifest): frame, **compare}, axes)
     parts: list[str] = [f"<h1>STriDER sweep report: {html.escape(str(directory))}</h1>",
                         f"<p class=note>generated {datetime.now(UTC):%Y-%m-%d %H:%M} "
                         "UTC by strider_jax</p>", "<h2>Sweep summary</h2>",
@@ -481,6 +494,9 @@ def build_report(directory: str | Path, out: str | Path, sobol_n: int = 128,
             parts.append(_png(oat_figure(f, p, t, axes=[p]), dpi=70))
     else:
         parts.append("<p>skipped</p>")
+    if models is not None:
+        parts.append("<h2>Models compared</h2>")
+        parts.append(_models_section(models))
     body = "\n".join(parts)
     page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>STriDER sweep report"
             f"</title><style>{_CSS}</style></head><body>{body}</body></html>")
@@ -488,6 +504,33 @@ def build_report(directory: str | Path, out: str | Path, sobol_n: int = 128,
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(page)
     return out
+
+
+def model_name(directory: str | Path, manifest: Mapping[str, Any]) -> str:
+    """A sweep's name in a model comparison: ``"<contact> (<directory name>)"``."""
+    return f"{sweep_config(manifest).contact.value} ({Path(directory).name})"
+
+
+def _models_section(comp: Any) -> str:
+    from strider_jax.compare import UPRIGHT_DEG
+    from strider_jax.plots.compare import stepping_fraction_figure
+
+    first = comp.best.groupby("model", sort=False).head(1)
+    moves = "".join(
+        f"<li>{html.escape(str(r['model']))}: design {int(r['design_id'])}, "
+        + ", ".join(f"{a} = {r[a]:.4g}" for a in comp.by_axis)
+        + f"; cost {r['cost']:.4g}, step_time {r['step_time']:.4g} s, end lean "
+        f"{r['end_lean_deg']:.1f} deg</li>" for _, r in first.iterrows())
+    return (f"<p class=note>The same designs under each model; baseline: "
+            f"{html.escape(comp.baseline)}. <i>upright</i>: ok and the stance within "
+            f"{UPRIGHT_DEG:g} deg of vertical at touchdown.</p>"
+            + _table(comp.outcomes.reset_index())
+            + "<p>Against the baseline (designs that step in both, only in the other model, "
+            "and the baseline's steps lost, by failure code):</p>"
+            + _table(comp.transitions.reset_index())
+            + f"<p>The best design of each model:</p><ul>{moves}</ul>"
+            + _png(stepping_fraction_figure(comp), dpi=80)
+            + "<p>Lowest-cost steps of each model:</p>" + _table(comp.best))
 
 
 def _sobol_section(frame: pd.DataFrame, axes: Sequence[str], config: Config, n: int,

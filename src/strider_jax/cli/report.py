@@ -1,7 +1,9 @@
 """``strider report DIR --out report.html``: one self-contained HTML page of a sweep.
 
 The page embeds (base64 PNG) the sweep summary, cost heatmaps, the pairs figure, the best
-designs, Sobol indices over the sweep's box and the paper-comparison table.
+designs, Sobol indices over the sweep's box and the paper-comparison table; with
+``--compare DIR2`` (repeatable) also the comparison with sweeps of the same designs under
+another model, e.g. ``sweeps/paper_grid.toml`` against ``sweeps/paper_grid_liftoff.toml``.
 """
 
 from __future__ import annotations
@@ -23,6 +25,9 @@ def add_parser(subparsers: Any) -> None:
                              "(default 128; 0 skips)")
     parser.add_argument("--paper-n", type=int, default=21,
                         help="designs per paper one-at-a-time study (default 21; 0 skips)")
+    parser.add_argument("--compare", action="append", default=[], metavar="DIR2",
+                        help="a sweep of the same designs under another model (e.g. "
+                             "contact=liftoff) to compare with; repeatable")
     parser.set_defaults(run=run)
 
 
@@ -36,10 +41,17 @@ def run(args: argparse.Namespace) -> int:
     if args.paper_n != 0 and args.paper_n < 3:
         raise ValueError(f"--paper-n = {args.paper_n} is invalid; allowed: 0 or >= 3")
     from strider_jax.cli.plot import load_sweep
-    from strider_jax.report import build_report
+    from strider_jax.report import build_report, model_name
 
     frame, manifest = load_sweep(args.dir)
+    others = {}
+    for directory in args.compare:
+        other, other_manifest = load_sweep(directory)
+        name = model_name(directory, other_manifest)
+        if name in others or name == model_name(args.dir, manifest):
+            name = f"{name} [{len(others) + 1}]"
+        others[name] = other
     path = build_report(args.dir, args.out, args.sobol_n, args.paper_n, frame=frame,
-                        manifest=manifest)
+                        manifest=manifest, compare=others or None)
     print(f"wrote {path}")
     return 0

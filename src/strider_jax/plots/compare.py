@@ -1,0 +1,46 @@
+"""Where each model steps: the fraction of designs that step along each swept axis.
+
+One panel per swept axis of a :class:`~strider_jax.compare.ModelComparison`: at each value
+of the axis, the fraction of the designs there (over every other axis) whose step
+succeeds, one line per model.
+"""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+from matplotlib.figure import Figure
+
+from strider_jax.compare import ModelComparison
+from strider_jax.plots._common import label_of
+
+__all__ = ["stepping_fraction_figure"]
+
+
+def stepping_fraction_figure(comparison: ModelComparison) -> Figure:
+    """Fraction of designs that step against each swept axis, one line per model.
+
+    Args:
+        comparison: from :func:`strider_jax.compare.compare_models`.
+
+    Returns:
+        A figure with one panel per swept axis (none: one empty panel that says so).
+    """
+    axes = list(comparison.by_axis)
+    fig = Figure(figsize=(3.2 * max(len(axes), 1), 3.0), layout="constrained")
+    panels = fig.subplots(1, max(len(axes), 1), squeeze=False)[0]
+    if not axes:
+        panels[0].text(0.5, 0.5, "no swept axis", ha="center", va="center")
+        return fig
+    for ax, axis in zip(panels, axes, strict=True):
+        table = comparison.by_axis[axis]
+        for model in table.columns:
+            ax.plot(table.index.to_numpy(float), table[model].to_numpy(float), "o-", ms=3,
+                    label=str(model))
+        ax.set_xlabel(label_of(axis))
+        ax.set_ylim(-0.03, 1.03)
+    panels[0].set_ylabel("fraction that steps")
+    panels[0].legend(fontsize=7)
+    return fig
