@@ -216,6 +216,53 @@ def _rk4(design: Design, consts: ChainConstants, state: State,
     return y1, dynamics(design, consts, y1)
 
 
+def _running_statistics(design: Design, state: State, y0: jax.Array, f0: jax.Array,
+                        y1: jax.Array, f1: jax.Array, foot_end: jax.Array, s_end: jax.Array,
+                        h: jax.Array) -> dict[str, jax.Array]:
+    """The step's running statistics updated over ``[t, t + s_end h]`` of one RK4 step.
+
+    Extrema inside the step are located on the cubic Hermites through its ends: the foot
+    height ``y_F`` (from ``state.foot`` to :func:`_foot_height_rate` at ``y1``) for the
+    clearance peak and, before arming, the lowest point; the actuator channels
+    (:func:`_channels`) for the peak speeds and torques.
+
+    Args:
+        y0, f0, y1, f1: the joint state (8,) and its derivative at the step's ends.
+        foot_end: foot height at ``s_end`` [m], ().
+        s_end: fraction of the step taken (1, or earlier at an event), ().
+        h: step size [s].
+
+    Returns:
+        ``{"lowest_unarmed", "clearance", "clearance_time", "peaks"}``: the new values of
+        those :class:`State` fields.
+    """
+    (p0, v0), (p1, v1) = state.foot, _foot_height_rate(design, y1)
+    foot = hermite_coefficients(p0, v0, p1, v1, h)
+    rising = (v0 > 0.0) & (v1 <= 0.0)
+    s_peak = extremum_fraction(p0, v0, p1, v1, h, rising)
+    in_step = rising & (s_peak <= s_end)
+    peak = jnp.where(in_step, hermite_value(foot, s_peak), foot_end)
+    peak_time = state.t + jnp.where(in_step, s_peak, s_end) * h
+    higher = peak > state.clearance
+    falling = (v0 < 0.0) & (v1 >= 0.0)
+    s_low = extremum_fraction(p0, v0, p1, v1, h, falling)
+    low = jnp.where(falling & (s_low <= s_end), hermite_value(foot, s_low), foot_end)
+    c0, r0 = _channels(design, y0, f0)
+    c1, r1 = _channels(design, y1, f1)
+    turning = r0 * r1 < 0.0
+    s_turn = extremum_fraction(c0, r0, c1, r1, h, turning)
+    cubic = hermite_coefficients(c0, r0, c1, r1, h)
+    turn = jnp.where(turning & (s_turn <= s_end), hermite_value(cubic, s_turn), 0.0)
+    peaks = _saturate(design, jnp.maximum(jnp.abs(turn), jnp.abs(hermite_value(cubic, s_end))))
+    return {
+        "lowest_unarmed": jnp.where(state.armed, state.lowest_unarmed,
+                                    jnp.minimum(state.lowest_unarmed, low)),
+        "clearance": jnp.where(higher, peak, state.clearance),
+        "clearance_time": jnp.where(higher, peak_time, state.clearance_time),
+        "peaks": jnp.maximum(state.peaks, peaks),
+    }
+
+
 @jax.named_scope("rk4_step")
 def _step(design: Design, consts: ChainConstants, state: State, config: Config) -> State:
     """Advance one design by one RK4 step, handle events, freeze if already done."""
@@ -236,32 +283,13 @@ def _step(design: Design, consts: ChainConstants, state: State, config: Config) 
     foot_end = jnp.where(crossing, jnp.stack([hermite_value(foot, s_end), v1]),
                          jnp.stack([p1, v1]))
 
-    # extrema inside the step (s <= s_end), located on the same cubics
-    rising = (v0 > 0.0) & (v1 <= 0.0)
-    s_peak = extremum_fraction(p0, v0, p1, v1, h, rising)
-    in_step = rising & (s_peak <= s_end)
-    peak = jnp.where(in_step, hermite_value(foot, s_peak), foot_end[0])
-    peak_time = state.t + jnp.where(in_step, s_peak, s_end) * h
-    higher = peak > state.clearance
-    falling = (v0 < 0.0) & (v1 >= 0.0)
-    s_low = extremum_fraction(p0, v0, p1, v1, h, falling)
-    low = jnp.where(falling, hermite_value(foot, s_low), p1)
-    lowest_unarmed = jnp.where(state.armed, state.lowest_unarmed,
-                               jnp.minimum(state.lowest_unarmed, low))
-    c0, r0 = _channels(design, y0, f0)
-    c1, r1 = _channels(design, y1, f1)
-    turning = r0 * r1 < 0.0
-    s_turn = extremum_fraction(c0, r0, c1, r1, h, turning)
-    turn = jnp.where(turning & (s_turn <= s_end),
-                     hermite_value(hermite_coefficients(c0, r0, c1, r1, h), s_turn), 0.0)
-    at_end = hermite_value(hermite_coefficients(c0, r0, c1, r1, h), s_end)
-    peaks = _saturate(design, jnp.maximum(jnp.abs(turn), jnp.abs(at_end)))
+    stats = _running_statistics(design, state, y0, f0, y1, f1, foot_end[0], s_end, h)
 
     # outcome, by priority
     x_foot = foot_position(design, y_end[:4])[0]
     hip_height = -jnp.cos(y_end[0])
     penetrated = (config.contact is Contact.STRICT) & ~state.armed & (
-        lowest_unarmed < -config.penetration_tol)
+        stats["lowest_unarmed"] < -config.penetration_tol)
     last = state.step + 1 >= config.n_steps
     failure = jnp.select(
         [~finite, crossing & (x_foot <= 0.0), crossing, hip_height <= 0.0, penetrated, last],
@@ -273,10 +301,7 @@ def _step(design: Design, consts: ChainConstants, state: State, config: Config) 
     new = State(
         y=y_end, f=f1, t=jnp.where(finite, state.t + s_end * h, state.t),
         step=state.step + 1, foot=foot_end, armed=state.armed | (p1 > design.arm_height),
-        failure=failure, lowest_unarmed=lowest_unarmed,
-        clearance=jnp.where(higher, peak, state.clearance),
-        clearance_time=jnp.where(higher, peak_time, state.clearance_time),
-        peaks=jnp.maximum(state.peaks, peaks),
+        failure=failure, **stats,
     )
     done = state.done
     return jax.tree.map(lambda old, nw: jnp.where(done, old, nw), state, new)
@@ -432,27 +457,9 @@ def _step_liftoff(design: Design, consts: ChainConstants, state: State,
     e_end = _liftoff_eval(design, consts, config, y_end, hint, anchor, redecide=stop, slip=slip)
     jam = switch & ~e_end.consistent
 
-    # running statistics on the cubics of this step, up to s_end
-    foot = hermite_coefficients(p0, v0, p1, v1, h)
     foot_end = _foot_height_rate(design, y_end[:8])
-    rising = (v0 > 0.0) & (v1 <= 0.0)
-    s_peak = extremum_fraction(p0, v0, p1, v1, h, rising)
-    in_step = rising & (s_peak <= s_end)
-    peak = jnp.where(in_step, hermite_value(foot, s_peak), foot_end[0])
-    peak_time = state.t + jnp.where(in_step, s_peak, s_end) * h
-    higher = peak > state.clearance
-    falling = (v0 < 0.0) & (v1 >= 0.0)
-    s_low = extremum_fraction(p0, v0, p1, v1, h, falling)
-    low = jnp.where(falling & (s_low <= s_end), hermite_value(foot, s_low), foot_end[0])
-    lowest_unarmed = jnp.where(state.armed, state.lowest_unarmed,
-                               jnp.minimum(state.lowest_unarmed, low))
-    c0, r0 = _channels(design, y0[:8], f0[:8])
-    c1, r1 = _channels(design, y1[:8], f1[:8])
-    turning = r0 * r1 < 0.0
-    s_turn = extremum_fraction(c0, r0, c1, r1, h, turning)
-    cubic = hermite_coefficients(c0, r0, c1, r1, h)
-    turn = jnp.where(turning & (s_turn <= s_end), hermite_value(cubic, s_turn), 0.0)
-    peaks = _saturate(design, jnp.maximum(jnp.abs(turn), jnp.abs(hermite_value(cubic, s_end))))
+    stats = _running_statistics(design, state, y0[:8], f0[:8], y1[:8], f1[:8], foot_end[0],
+                                s_end, h)
     x0 = foot_position(design, y0[:4])[0]
     slid = jnp.where(sliding & finite, s_dir * (x_end - x0), 0.0)
 
@@ -481,10 +488,7 @@ def _step_liftoff(design: Design, consts: ChainConstants, state: State,
         y=y_end, f=jnp.where(jam, f1, e_end.f), t=jnp.where(finite, t_end, state.t),
         step=state.step + 1,
         foot=foot_end, armed=state.armed | (~in_contact & (foot_end[0] > design.arm_height)),
-        failure=failure, lowest_unarmed=lowest_unarmed,
-        clearance=jnp.where(higher, peak, state.clearance),
-        clearance_time=jnp.where(higher, peak_time, state.clearance_time),
-        peaks=jnp.maximum(state.peaks, peaks), contact=contact,
+        failure=failure, contact=contact, **stats,
     )
     done = state.done
     return jax.tree.map(lambda old, nw: jnp.where(done, old, nw), state, new)
