@@ -36,3 +36,19 @@ def test_simulate_design_file_and_figures(tmp_path, capsys):
     assert out["failure"] in {"ok", "landed_behind", "no_touchdown", "fell"}
     assert png.stat().st_size > 10_000
     assert gif.read_bytes()[:3] == b"GIF"
+
+
+def test_simulate_liftoff_json_and_contact_figure(tmp_path, capsys):
+    """``--set contact=liftoff``: the lift-off keys, the reference's same outcome, and the
+    ground-force figure beside the step figure."""
+    png = tmp_path / "step.png"
+    ours = _json(["simulate", "--json", "--set", "contact=liftoff", "--set", "mu=0",
+                  "--plot", str(png)], capsys)
+    ref = _json(["simulate", "--json", "--engine", "reference", "--set", "contact=liftoff",
+                 "--set", "mu=0"], capsys)
+    assert ours["failure"] == ref["failure"] == "ok"
+    for key in ("liftoff_time", "slide_distance", "step_time", "stride"):
+        assert ours[key] > 0.0, key
+        assert ours[key] == pytest.approx(ref[key], rel=1e-4, abs=1e-6), key
+    assert png.stat().st_size > 10_000
+    assert (tmp_path / "step_contact.png").stat().st_size > 10_000
