@@ -137,6 +137,7 @@ def grid_section(chunk: int, quick: bool) -> tuple[str, dict[str, pd.DataFrame]]
                      f"here. The others end as: {row['lost_as']}. `no_liftoff` = "
                      f"{len(held) - jammed} held on the ground until t_max + {jammed} jammed "
                      f"(Painleve-inconsistent slide).")
+    lines += [_jam_check(runs["liftoff, mu = 0.8"], t_max)]
     first = comp.best.groupby("model", sort=False).head(1)
     parts = [f"{r['model']}: (l3, l4, c4, k) = ({r['l3']:g}, {r['l4']:g}, {r['c4']:g}, "
              f"{r['k']:g}), cost {r['cost']:.3g}, step_time {r['step_time']:.3g} s, "
@@ -147,6 +148,27 @@ def grid_section(chunk: int, quick: bool) -> tuple[str, dict[str, pd.DataFrame]]
     lines += ["Best designs (lowest Table 1 cost among those that step):\n",
               _frame_table(comp.best.drop(columns="design_id"), index=False), ""]
     return "\n".join(lines), runs
+
+
+def _jam_check(frame: pd.DataFrame, t_max: float, n: int = 8) -> str:
+    """The independent reference on the first ``n`` jammed designs (mu = 0.8)."""
+    from strider_jax.reference import simulate_reference
+
+    jammed = frame[(frame["failure"] == "no_liftoff") & (frame["liftoff_time"] < t_max - 1e-9)]
+    if jammed.empty:
+        return "- No design jammed at mu = 0.8."
+    same, times = 0, []
+    picked = jammed.iloc[np.linspace(0, len(jammed) - 1, min(n, len(jammed))).astype(int)]
+    for _, row in picked.iterrows():
+        ref = simulate_reference({**{a: float(row[a]) for a in ("l3", "l4", "c4", "k")},
+                                  "contact": "liftoff"})
+        same += ref.failure == "no_liftoff"
+        if ref.failure == "no_liftoff":
+            times.append(abs(ref.t[-1] - float(row["liftoff_time"])))
+    worst = f"; jam times within {max(times):.1e} s" if times else ""
+    return (f"- **Jams checked against the reference**: of {len(picked)} of the {len(jammed)} "
+            f"jammed designs at mu = 0.8 (spread over the list), the independent SciPy "
+            f"reference jams {same}{worst}.")
 
 
 def _frame_table(frame: pd.DataFrame, index: bool = True) -> str:
@@ -221,6 +243,17 @@ def _closest(frame: pd.DataFrame, names: tuple[str, ...]) -> pd.Series | None:
     return good.assign(distance=dist).nsmallest(1, "distance").iloc[0]
 
 
+def _nearest_pair(rows: list[dict[str, Any]]) -> str:
+    """A sentence on the nearest upright step of the two-parameter scans."""
+    found = [r for r in rows if "distance" in r]
+    if not found:
+        return ""
+    best = min(found, key=lambda r: r["distance"])
+    return (f" With two parameters the nearest upright step is {best['nearest upright']} "
+            f"(distance {best['distance']:.2f} units; step_time {best['step_time']:.3f} s, "
+            f"stance {best['end_lean_deg']:.1f} deg): the start pose does the work.")
+
+
 def _span(values: pd.Series) -> str:
     return "-" if values.empty else f"{values.min():.4g} .. {values.max():.4g}"
 
@@ -238,7 +271,7 @@ def change_section(chunk: int, quick: bool) -> str:
         "sets the rotator torque at release (-k theta_sh0) and phi0 puts a flexure torque "
         "(Kp phi0) on the leg at release.\n",
         "One parameter at a time:\n"]
-    rows = []
+    rows = singles = []
     for name, (lo, hi, num, _) in SCANS.items():
         values = np.linspace(lo, hi, max(num // (8 if quick else 1), 9))
         frame = _run({name: values}, "liftoff", chunk)
@@ -275,6 +308,20 @@ def change_section(chunk: int, quick: bool) -> str:
         rows.append(row)
     lines += [_table(rows, ["pair", "steps", "upright", "nearest upright", "distance",
                             *CHANGE_REPORT]), ""]
+    single = [r for r in singles if "nearest upright" in r]
+    if single:
+        top = min(single, key=lambda r: abs(r["change"]) / SCANS[r["parameter"]][3])
+        others = [r["parameter"] for r in singles if "nearest upright" not in r]
+        lines.append(
+            f"**The smallest change**: {top['parameter']} from {top['Table 2']:g} to "
+            f"{top['nearest upright']:g} ({abs(top['change']) / SCANS[top['parameter']][3]:.2f} "
+            f"units), every other parameter at Table 2: the foot lifts after "
+            f"{top['liftoff_time']:.3f} s and the step lands after {top['step_time']:.3f} s, "
+            f"stride {top['stride']:.3f} m, stance {top['end_lean_deg']:.1f} deg past vertical. "
+            f"No value of {', '.join(others)} alone gives an upright step in the ranges "
+            "scanned." + _nearest_pair(rows) + "\n")
+    else:
+        lines.append("**No single change scanned gives an upright step.**\n")
     return "\n".join(lines)
 
 
