@@ -339,9 +339,8 @@ def test_switch_time_gradient():
     assert grad == pytest.approx(fd, rel=1e-5)
 
 
-@pytest.mark.slow
 def test_grad_of_cost_matches_central_differences():
-    """Reverse mode through stick, slide, lift-off and touchdown (compile ~1-2 min)."""
+    """Reverse mode through stick, slide, lift-off and touchdown (~35 s on 2 CPU cores)."""
     config = Config(contact="liftoff", early_exit=False, t_max=1.6)
     names = ("k", "mu", "c4")
 
