@@ -181,6 +181,27 @@ def test_trajectories_kept_and_best(tmp_path: Path) -> None:
         load_trajectories(tmp_path / "plain")
 
 
+def test_liftoff_trajectories_keep_the_ground_force(tmp_path: Path) -> None:
+    """contact = "liftoff": the kept trajectories add the ground force and contact phase,
+    the normal force non-negative on the ground and zero in the air, lift-off where the
+    phase turns FREE."""
+    from strider_jax.contact import Phase
+
+    text = ('[settings]\ncontact = "liftoff"\n[run]\nchunk = 4\n[axes]\n'
+            "mu = [0.0, 0.8]\n[output]\ntrajectories = true\n")
+    run_sweep(parse_spec(text), tmp_path / "lift", quiet=True)
+    df, traj = load(tmp_path / "lift"), load_trajectories(tmp_path / "lift")
+    assert list(traj.columns) == [*results_mod.TRAJECTORY_COLUMNS, *results_mod.CONTACT_COLUMNS]
+    for _, row in df.iterrows():
+        t = traj[traj["design_id"] == row["design_id"]]
+        ground = t["contact_phase"] != int(Phase.FREE)
+        assert ground.iloc[0] and (t["force_n"][ground] >= 0.0).all()
+        assert (t[["force_t", "force_n"]][~ground] == 0.0).all().all()
+        assert (t["foot_y"][ground].abs() < 1e-6).all()
+        if row["failure"] == "ok":
+            assert t["t"][~ground].iloc[0] == pytest.approx(row["liftoff_time"], abs=1e-12)
+
+
 def test_refuses_other_spec_and_force_new(grid: tuple[Path, object], tmp_path: Path,
                                           capsys: pytest.CaptureFixture[str]) -> None:
     spec_a, spec_b = tmp_path / "a.toml", tmp_path / "b.toml"

@@ -38,7 +38,7 @@ import pandas as pd
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from strider_jax.config import Config
+from strider_jax.config import Config, Contact
 from strider_jax.design import PARAM_NAMES, PARAMS, Design, make_design
 from strider_jax.failure import Failure
 from strider_jax.metrics import METRIC_NAMES
@@ -132,7 +132,13 @@ def _one(values: jax.Array, base: Design, names: tuple[str, ...], config: Config
         traj = sol.trajectory
         out.update(t=traj.t, q=traj.q, qd=traj.qd, valid=traj.valid,
                    foot=jax.vmap(lambda q: foot_position(design, q))(traj.q))
+        if config.contact is Contact.LIFTOFF:
+            out.update(force=traj.contact_force, phase=traj.contact_phase)
     return out
+
+
+_TRAJECTORY_KEYS = ("t", "q", "qd", "valid", "foot", "force", "phase")
+"""Kernel outputs of a kept trajectory (``force`` and ``phase`` in liftoff mode only)."""
 
 
 @functools.cache
@@ -193,7 +199,8 @@ class Kernel:
 
         Returns:
             Device arrays: ``result`` (StepResult of (batch,) fields), ``inertia``
-            (batch, 4) and, with trajectories, ``t``, ``q``, ``qd``, ``valid``, ``foot``.
+            (batch, 4) and, with trajectories, ``t``, ``q``, ``qd``, ``valid``, ``foot``
+            (and in liftoff mode ``force``, ``phase``).
         """
         if values.shape != (self.batch, len(self.names)):
             raise ValueError(f"values of shape {values.shape}; expected "
@@ -320,7 +327,7 @@ class _Pipeline:
                 "metrics": {m: np.asarray(getattr(res, m))[:r] for m in METRIC_NAMES},
                 "inertia": np.asarray(host["inertia"])[:r]}
         if self.kernel.trajectories:
-            data.update({k: np.asarray(host[k])[:r] for k in ("t", "q", "qd", "valid", "foot")})
+            data.update({k: np.asarray(host[k])[:r] for k in _TRAJECTORY_KEYS if k in host})
         return data
 
     def table(self, batch: _Batch, data: dict[str, Any], meta: Mapping[str, Any]) -> Any:
@@ -347,7 +354,8 @@ class _Pipeline:
     def trajectory_table(self, batch: _Batch, data: dict[str, Any]) -> Any:
         """The batch's trajectories (long format)."""
         return results.trajectory_table(batch.ids, data["t"], data["q"], data["qd"],
-                                        data["foot"], data["valid"], self.dtype)
+                                        data["foot"], data["valid"], self.dtype,
+                                        data.get("force"), data.get("phase"))
 
 
 class _Stopper:

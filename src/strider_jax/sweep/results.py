@@ -78,6 +78,9 @@ RUNS = "runs"
 META_KEY = b"strider"
 TRAJECTORY_COLUMNS = ("design_id", "t", "q1", "q2", "q3", "q4", "qd1", "qd2", "qd3", "qd4",
                       "foot_x", "foot_y")
+CONTACT_COLUMNS = ("force_t", "force_n", "contact_phase")
+"""Extra trajectory columns of a ``contact = "liftoff"`` sweep: the ground force on the swing
+foot (tangential, normal) [N] and the :class:`~strider_jax.contact.Phase` code."""
 _CHUNK_RE = re.compile(r"^chunk-(\d{8})\.parquet$")
 _LABELS = [m.label for m in Failure]
 _COLUMNS = ("design_id", *PARAM_NAMES, *METRIC_NAMES, "failure")
@@ -239,7 +242,9 @@ def restore_constants(table: pa.Table, meta: Mapping[str, Any] | None = None,
 
 
 def trajectory_table(design_id: np.ndarray, t: np.ndarray, q: np.ndarray, qd: np.ndarray,
-                     foot: np.ndarray, valid: np.ndarray, dtype: Any) -> pa.Table:
+                     foot: np.ndarray, valid: np.ndarray, dtype: Any,
+                     force: np.ndarray | None = None,
+                     phase: np.ndarray | None = None) -> pa.Table:
     """Kept trajectories in long format, valid samples only.
 
     Args:
@@ -250,6 +255,8 @@ def trajectory_table(design_id: np.ndarray, t: np.ndarray, q: np.ndarray, qd: np
         foot: swing-foot position, (R, N, 2) [m].
         valid: (R, N) bool, True up to the step's end.
         dtype: float dtype of the value columns.
+        force: ground force on the swing foot (tangential, normal), (R, N, 2) [N]; with
+            ``phase`` (R, N) int, adds :data:`CONTACT_COLUMNS` (liftoff mode).
     """
     valid = np.asarray(valid, dtype=bool)
     ids = np.broadcast_to(np.asarray(design_id, dtype=np.int64)[:, None], valid.shape)
@@ -261,6 +268,10 @@ def trajectory_table(design_id: np.ndarray, t: np.ndarray, q: np.ndarray, qd: np
         cols[f"qd{i + 1}"] = pa.array(np.asarray(qd[..., i], dtype=dtype)[valid])
     cols["foot_x"] = pa.array(np.asarray(foot[..., 0], dtype=dtype)[valid])
     cols["foot_y"] = pa.array(np.asarray(foot[..., 1], dtype=dtype)[valid])
+    if force is not None and phase is not None:
+        cols["force_t"] = pa.array(np.asarray(force[..., 0], dtype=dtype)[valid])
+        cols["force_n"] = pa.array(np.asarray(force[..., 1], dtype=dtype)[valid])
+        cols["contact_phase"] = pa.array(np.asarray(phase, dtype=np.int32)[valid])
     return pa.table(cols)
 
 
@@ -333,8 +344,9 @@ def load_trajectories(out: str | Path) -> pd.DataFrame:
     """The kept trajectories of a sweep, long format, sorted by ``design_id`` and ``t``.
 
     Columns: :data:`TRAJECTORY_COLUMNS` (``design_id``, ``t`` [s], ``q1..q4`` [rad],
-    ``qd1..qd4`` [rad/s], ``foot_x``, ``foot_y`` [m]); only samples with ``t`` up to each
-    step's end.
+    ``qd1..qd4`` [rad/s], ``foot_x``, ``foot_y`` [m]), and in liftoff mode
+    :data:`CONTACT_COLUMNS` (``force_t``, ``force_n`` [N], ``contact_phase``); only samples
+    with ``t`` up to each step's end.
 
     Raises:
         ValueError: not a results directory, or the sweep kept no trajectories.
