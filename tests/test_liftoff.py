@@ -44,10 +44,13 @@ N_RANDOM = 6
 BOX = {"l3": (0.5, 1.5), "l4": (1.2, 1.5), "c4": (0.05, 0.75), "k": (1.0, 10.0),
        "mu": (0.0, 0.6)}
 # Table 2 (held 1.08 s, then lifts), on a frictionless floor (slides, lifts), at mu = 0.3
-# (sticks, slips, lifts), with the CG 10 cm behind the stance pin (held until t_max)
-FIXED = {"l3": [0.5] * 4, "l4": [1.3] * 4, "c4": [0.42] * 4, "k": [5.0] * 4,
-         "mu": [0.8, 0.0, 0.3, 0.8], "cg_offset": [0.01, 0.01, 0.01, -0.1]}
-N = 4 + N_RANDOM
+# (sticks, slips, lifts), with the CG 10 cm behind the stance pin (held until t_max), and a
+# paper-grid design that falls dragging its foot until the slide jams (Painleve, 1.53 s)
+FIXED = {"l3": [0.5] * 4 + [0.9], "l4": [1.3] * 4 + [1.2], "c4": [0.42] * 4 + [0.0],
+         "k": [5.0] * 4 + [1.0], "mu": [0.8, 0.0, 0.3, 0.8, 0.8],
+         "cg_offset": [0.01, 0.01, 0.01, -0.1, 0.01]}
+N_FIXED = len(FIXED["l3"])
+N = N_FIXED + N_RANDOM
 
 
 def _columns() -> dict[str, np.ndarray]:
@@ -106,8 +109,26 @@ def test_failure_codes_match_reference(runs):
     _, solution, refs, _, _ = runs
     labels = [Failure(int(f)).label for f in solution.result.failure]
     assert labels == [r.failure for r in refs]
-    assert labels[:4] == ["ok", "ok", "ok", "no_liftoff"]
+    assert labels[:N_FIXED] == ["ok", "ok", "ok", "no_liftoff", "no_liftoff"]
     assert labels.count("ok") >= 5
+
+
+def test_jam_agrees_with_reference(runs):
+    """Held until t_max (design 3) against jammed mid-slide (design 4): the reference's run
+    ends at the same time (to the JAX model's step-level jam check, dt = 1 ms) after the
+    same slide; the energy balance and no-penetration tests cover the approach to the jam."""
+    _, solution, refs, _, _ = runs
+    result = solution.result
+    held, jammed = 3, 4
+    assert float(result.liftoff_time[held]) == pytest.approx(CONFIG.t_max, abs=1e-9)
+    t_jam = float(result.liftoff_time[jammed])
+    assert 1.0 < t_jam < CONFIG.t_max - 0.5
+    assert float(refs[jammed].t[-1]) == pytest.approx(t_jam, abs=CONFIG.dt)
+    slid = float(result.slide_distance[jammed])
+    assert slid > 0.5
+    # the JAX model jams at the step in which the threshold is crossed, up to dt early: the
+    # foot slides up to dt x its slip speed (< 10 m/s) less
+    assert refs[jammed].metrics["slide_distance"] == pytest.approx(slid, abs=10.0 * CONFIG.dt)
 
 
 def test_metrics_agree_with_reference(runs):

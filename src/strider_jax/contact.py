@@ -24,8 +24,8 @@ $$a^* = -2\\omega \\dot F - \\omega^2 e_F,\\qquad r = a^* - J a_0 - \\dot J \\do
   ``lambda_n = r_n / (D_nn - mu s D_nt)`` (a slide is entered only with ``r_n > 0``, the
   foot pressed into the ground); the denominator must be positive: where it is not, the
   slide has no solution (Painleve's paradox), and as it goes to zero the normal force grows
-  without bound; below :data:`JAM_FRACTION` of ``D_nn`` the foot jams and the step is the
-  failure ``no_liftoff``.
+  without bound; below :data:`JAM_FRACTION` of ``D_nn`` (20 times the frictionless normal
+  force) the foot jams and the step is the failure ``no_liftoff``.
 - FREE: ``lambda = 0``.
 
 Then ``qdd = a_0 + W lambda``. Switches (:mod:`strider_jax.integrate`): STICK -> (cannot
@@ -63,10 +63,13 @@ __all__ = [
 ]
 
 
-JAM_FRACTION = 1e-3
+JAM_FRACTION = 5e-2
 """A slide jams once ``D_nn - mu s D_nt`` falls to this fraction of ``D_nn`` [-]: on the way
 to Painleve's singularity (``lambda_n = r_n / (D_nn - mu s D_nt)`` grows without bound as the
-denominator goes to zero with ``r_n > 0``) the normal force has then grown a thousandfold."""
+denominator goes to zero with ``r_n > 0``) the normal force is then 20 times the force
+``r_n / D_nn`` the same contact would carry without friction. Closer to the singularity the
+force grows too fast for fixed-step RK4 at dt = 1 ms (at 1e-3 the energy balance of the last
+steps broke by 3e-4; at 5e-2 it holds to 1e-7)."""
 
 
 class Phase(enum.IntEnum):
