@@ -44,11 +44,12 @@ N_RANDOM = 6
 BOX = {"l3": (0.5, 1.5), "l4": (1.2, 1.5), "c4": (0.05, 0.75), "k": (1.0, 10.0),
        "mu": (0.0, 0.6)}
 # Table 2 (held 1.08 s, then lifts), on a frictionless floor (slides, lifts), at mu = 0.3
-# (sticks, slips, lifts), with the CG 10 cm behind the stance pin (held until t_max), and a
-# paper-grid design that falls dragging its foot until the slide jams (Painleve, 1.53 s)
-FIXED = {"l3": [0.5] * 4 + [0.9], "l4": [1.3] * 4 + [1.2], "c4": [0.42] * 4 + [0.0],
-         "k": [5.0] * 4 + [1.0], "mu": [0.8, 0.0, 0.3, 0.8, 0.8],
-         "cg_offset": [0.01, 0.01, 0.01, -0.1, 0.01]}
+# (sticks, slips, lifts), with the CG 10 cm behind the stance pin (held until t_max), and
+# two paper-grid designs that fall dragging their foot towards Painleve's singularity: one
+# falls (hip to the ground) with the normal force at ~7.8 kN, one jams (1.553 s)
+FIXED = {"l3": [0.5] * 4 + [0.9, 0.9], "l4": [1.3] * 4 + [1.2, 1.1],
+         "c4": [0.42] * 4 + [0.0, 0.0], "k": [5.0] * 4 + [1.0, 5.0],
+         "mu": [0.8, 0.0, 0.3, 0.8, 0.8, 0.8], "cg_offset": [0.01, 0.01, 0.01, -0.1, 0.01, 0.01]}
 N_FIXED = len(FIXED["l3"])
 N = N_FIXED + N_RANDOM
 
@@ -109,26 +110,27 @@ def test_failure_codes_match_reference(runs):
     _, solution, refs, _, _ = runs
     labels = [Failure(int(f)).label for f in solution.result.failure]
     assert labels == [r.failure for r in refs]
-    assert labels[:N_FIXED] == ["ok", "ok", "ok", "no_liftoff", "no_liftoff"]
+    assert labels[:N_FIXED] == ["ok", "ok", "ok", "no_liftoff", "fell", "no_liftoff"]
     assert labels.count("ok") >= 5
 
 
 def test_jam_agrees_with_reference(runs):
-    """Held until t_max (design 3) against jammed mid-slide (design 4): the reference's run
-    ends at the same time (to the JAX model's step-level jam check, dt = 1 ms) after the
-    same slide; the energy balance and no-penetration tests cover the approach to the jam."""
+    """Held until t_max (design 3), falling while sliding near Painleve's singularity
+    (design 4) and jammed mid-slide (design 5): the reference's runs end at the same times
+    after the same slides (the JAX step shrinks near the singularity, so the jam is located
+    to ~1e-5 s, not to a step of dt)."""
     _, solution, refs, _, _ = runs
     result = solution.result
-    held, jammed = 3, 4
-    assert float(result.liftoff_time[held]) == pytest.approx(CONFIG.t_max, abs=1e-9)
-    t_jam = float(result.liftoff_time[jammed])
-    assert 1.0 < t_jam < CONFIG.t_max - 0.5
-    assert float(refs[jammed].t[-1]) == pytest.approx(t_jam, abs=CONFIG.dt)
-    slid = float(result.slide_distance[jammed])
-    assert slid > 0.5
-    # the JAX model jams at the step in which the threshold is crossed, up to dt early: the
-    # foot slides up to dt x its slip speed (< 10 m/s) less
-    assert refs[jammed].metrics["slide_distance"] == pytest.approx(slid, abs=10.0 * CONFIG.dt)
+    assert float(result.liftoff_time[3]) == pytest.approx(CONFIG.t_max, abs=1e-9)
+    for i in (4, 5):
+        t_end = float(result.step_time[i] if i == 4 else result.liftoff_time[i])
+        assert 1.0 < t_end < CONFIG.t_max - 0.5, i
+        # a jam is located to ~1e-5 s; a fall is seen at the end of a (shortened) step
+        tol = 0.2 * CONFIG.dt if i == 4 else 2e-2 * CONFIG.dt
+        assert float(refs[i].t[-1]) == pytest.approx(t_end, abs=tol), i
+        slid = float(result.slide_distance[i])
+        assert slid > 0.5, i
+        assert refs[i].metrics["slide_distance"] == pytest.approx(slid, rel=1e-4), i
 
 
 def test_metrics_agree_with_reference(runs):
@@ -187,11 +189,22 @@ def test_painleve_slide_and_lift_off_at_the_slip_point(runs):
     assert stick.consistent and stick.force[1] > 0.0
     assert abs(float(stick.force[0])) < 0.8 * float(stick.force[1])  # still inside the cone
     backward = solve(Phase.SLIDE_BACKWARD)
-    assert not backward.consistent and np.all(np.isnan(np.asarray(backward.force)))
+    assert not backward.consistent and np.all(np.isfinite(np.asarray(backward.force)))
+    assert float(backward.slide_margin) < 0.0
     assert solve(Phase.SLIDE_FORWARD).consistent
     released = solve(Phase.SLIDE_BACKWARD, slip=True)  # leaving the cone backward
     assert int(released.phase) == int(Phase.FREE) and np.all(np.asarray(released.force) == 0)
     assert float(released.foot_acceleration[1]) > 0.0  # the free foot rises
+
+    # reverse mode stays finite here in every phase, the impossible slide's branch included
+    def total(mu, phase):
+        dm = d.set("mu", mu)
+        cd = contact_dynamics(dm, consts, q, qd, Q, jnp.asarray(int(phase)), anchor, 20.0)
+        return jnp.sum(cd.force) + jnp.sum(cd.qdd)
+
+    for phase in Phase:
+        g = float(jax.grad(total)(jnp.asarray(0.8), phase))
+        assert math.isfinite(g), phase
 
 
 def test_foot_jacobian_and_bias_term_match_autodiff():
@@ -211,7 +224,9 @@ def test_foot_jacobian_and_bias_term_match_autodiff():
 def test_no_penetration(runs):
     _, solution, _, feet, _ = runs
     valid = np.asarray(solution.trajectory.valid)
-    assert feet[..., 1][valid].min() >= -1e-9
+    # the contact holds at the acceleration level (Baumgarte): drift stays at the nanometre
+    # level, 2e-9 m as design 4's normal force reaches ~7.8 kN
+    assert feet[..., 1][valid].min() >= -5e-9
     assert np.all(feet[..., 1][valid] <= 1.0)
 
 
@@ -340,7 +355,8 @@ def test_switch_time_gradient():
             failure=jnp.asarray(-1, jnp.int32), lowest_unarmed=zero, clearance=zero,
             clearance_time=zero, peaks=jnp.zeros(6),
             contact=ContactState(phase=ev.phase, anchor=anchor, signals=ev.signals,
-                                 a_x=ev.a_x, liftoff_time=zero, slide_distance=zero))
+                                 a_x=ev.a_x, liftoff_time=zero, slide_distance=zero,
+                                 slide_margin=ev.slide_margin))
 
     state = released(jnp.concatenate([q0, qd0, jnp.zeros(2)]))
 

@@ -83,7 +83,9 @@ class Config:
             control of the liftoff contact, ``a_F = a_F^* - 2 omega v_F - omega^2 e_F``
             [1/s], in [0, 0.2/dt] (0 = off).
         switch_steps: spare RK4 steps in liftoff mode; a step that meets a contact switch
-            ends at the switch, so a few more steps than ``t_max / dt`` may be needed.
+            ends at the switch, and a slide near Painleve's singularity takes shorter steps
+            (:data:`strider_jax.integrate.REFINE_MARGIN`), so more steps than ``t_max / dt``
+            may be needed.
         max_speed: any joint speed above this is ``diverged`` [rad/s].
         failure_penalty: cost of a failed design [-].
     """
@@ -99,7 +101,7 @@ class Config:
     save_trajectory: bool = False
     penetration_tol: float = 1e-6
     baumgarte: float = 20.0
-    switch_steps: int = 20
+    switch_steps: int = 100
     max_speed: float = 1e3
     failure_penalty: float = 100.0
 

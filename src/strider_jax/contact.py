@@ -24,8 +24,8 @@ $$a^* = -2\\omega \\dot F - \\omega^2 e_F,\\qquad r = a^* - J a_0 - \\dot J \\do
   ``lambda_n = r_n / (D_nn - mu s D_nt)`` (a slide is entered only with ``r_n > 0``, the
   foot pressed into the ground); the denominator must be positive: where it is not, the
   slide has no solution (Painleve's paradox), and as it goes to zero the normal force grows
-  without bound; below :data:`JAM_FRACTION` of ``D_nn`` (20 times the frictionless normal
-  force) the foot jams and the step is the failure ``no_liftoff``.
+  without bound; below :data:`JAM_FRACTION` of ``D_nn`` (a thousand times the frictionless
+  normal force) the foot jams and the step is the failure ``no_liftoff``.
 - FREE: ``lambda = 0``.
 
 Then ``qdd = a_0 + W lambda``. Switches (:mod:`strider_jax.integrate`): STICK -> (cannot
@@ -63,13 +63,12 @@ __all__ = [
 ]
 
 
-JAM_FRACTION = 5e-2
+JAM_FRACTION = 1e-3
 """A slide jams once ``D_nn - mu s D_nt`` falls to this fraction of ``D_nn`` [-]: on the way
 to Painleve's singularity (``lambda_n = r_n / (D_nn - mu s D_nt)`` grows without bound as the
-denominator goes to zero with ``r_n > 0``) the normal force is then 20 times the force
-``r_n / D_nn`` the same contact would carry without friction. Closer to the singularity the
-force grows too fast for fixed-step RK4 at dt = 1 ms (at 1e-3 the energy balance of the last
-steps broke by 3e-4; at 5e-2 it holds to 1e-7)."""
+denominator goes to zero with ``r_n > 0``) the normal force is then a thousand times the
+force ``r_n / D_nn`` the same contact would carry without friction. On the way the RK4 step
+shrinks with the margin (:data:`strider_jax.integrate.REFINE_MARGIN`)."""
 
 
 class Phase(enum.IntEnum):
@@ -97,8 +96,10 @@ class ContactDynamics(NamedTuple):
         stick_force: the force that would hold the foot at rest (any phase), (2,) [N].
         foot_velocity: ``dF/dt``, (2,) [m/s].
         foot_acceleration: ``d^2F/dt^2`` in that phase, (2,) [m/s^2].
+        slide_margin: ``(D_nn - mu s D_nt) / D_nn`` in a sliding phase (1 outside one): the
+            normal force is ``1 / slide_margin`` times the frictionless one, () [-].
         consistent: False where a sliding phase has no solution or is about to lose it
-            (Painleve: ``D_nn - mu s D_nt <= JAM_FRACTION D_nn``), () bool.
+            (Painleve: ``slide_margin <= JAM_FRACTION``), () bool.
     """
 
     phase: jax.Array
@@ -107,6 +108,7 @@ class ContactDynamics(NamedTuple):
     stick_force: jax.Array
     foot_velocity: jax.Array
     foot_acceleration: jax.Array
+    slide_margin: jax.Array
     consistent: jax.Array
 
 
@@ -127,12 +129,13 @@ def slide_direction(phase: jax.Array) -> jax.Array:
 
 
 def _safe_div(num: jax.Array, den: jax.Array, ok: jax.Array) -> jax.Array:
-    """``num / den`` where ``ok``, else NaN, with no NaN in the gradient of either branch."""
-    return jnp.where(ok, num / jnp.where(ok, den, 1.0), jnp.nan)
+    """``num / den`` where ``ok``, else 0 (the caller flags that case: a NaN here would
+    poison reverse mode through the products of the discarded branch)."""
+    return jnp.where(ok, num / jnp.where(ok, den, 1.0), 0.0)
 
 
 def _solve2(D: jax.Array, r: jax.Array) -> jax.Array:
-    """Solve the 2x2 system ``D x = r`` by Cramer's rule (NaN if ``D`` is singular)."""
+    """Solve the 2x2 system ``D x = r`` by Cramer's rule (0 if ``D`` is singular)."""
     det = D[0, 0] * D[1, 1] - D[0, 1] * D[1, 0]
     ok = jnp.abs(det) > 0.0
     return jnp.stack([_safe_div(D[1, 1] * r[0] - D[0, 1] * r[1], det, ok),
@@ -187,7 +190,8 @@ def contact_dynamics(design: Design, consts: ChainConstants, q: jax.Array, qd: j
     s = slide_direction(phase)
     den = D[1, 1] - design.mu * s * D[1, 0]
     in_slide = phase >= int(Phase.SLIDE_FORWARD)
-    consistent = ~in_slide | (den > JAM_FRACTION * D[1, 1])
+    margin = jnp.where(in_slide, den / D[1, 1], 1.0)
+    consistent = margin > JAM_FRACTION
     normal = _safe_div(r[1], den, den > 0.0)
     slide = jnp.stack([-design.mu * s * normal, normal])
     force = jnp.where(phase == int(Phase.STICK), stick,
@@ -195,7 +199,7 @@ def contact_dynamics(design: Design, consts: ChainConstants, q: jax.Array, qd: j
     qdd = a0 + W @ force
     return ContactDynamics(phase=phase, qdd=qdd, force=force, stick_force=stick,
                            foot_velocity=v, foot_acceleration=J @ qdd + jb,
-                           consistent=consistent)
+                           slide_margin=margin, consistent=consistent)
 
 
 def _decide(design: Design, stick_force: jax.Array, lifts: jax.Array) -> jax.Array:
@@ -215,7 +219,7 @@ def decide_phase(design: Design, stick_force: jax.Array,
     ``r_n <= 0`` (lifting is consistent; it is preferred to a slide, which then either
     does not exist or, where ``D_nn - mu s D_nt < 0``, is Painleve-indeterminate and
     unstable), else SLIDE against the friction sticking would need, ``s = -sign lambda_t``
-    (which has no solution where ``D_nn - mu s D_nt <= 0``: the foot jams).
+    (which jams where ``D_nn - mu s D_nt <= JAM_FRACTION D_nn``).
 
     Args:
         design: one design (uses ``mu``).

@@ -61,6 +61,8 @@ class ContactState:
         liftoff_time: time the normal force reached zero; while the foot is on the
             ground, the time reached so far, () [s].
         slide_distance: path length the foot slid along the ground, () [m].
+        slide_margin: ``(D_nn - mu s D_nt) / D_nn`` at ``y`` while sliding, else 1: how far
+            the slide is from Painleve's singularity (0), () [-].
     """
 
     phase: jax.Array
@@ -69,6 +71,7 @@ class ContactState:
     a_x: jax.Array
     liftoff_time: jax.Array
     slide_distance: jax.Array
+    slide_margin: jax.Array
 
 
 @jax.tree_util.register_dataclass
@@ -310,6 +313,18 @@ def _step(design: Design, consts: ChainConstants, state: State, config: Config) 
 # --------------------------------------------------------------------------- liftoff contact
 
 
+REFINE_MARGIN = 0.05
+"""Slide margin ``(D_nn - mu s D_nt) / D_nn`` below which the liftoff RK4 step shrinks,
+``h = dt max((margin / REFINE_MARGIN)^2, MIN_STEP_FRACTION)`` [-]. On the way to Painleve's
+singularity the margin falls about linearly in time and the normal force ``~ 1 / margin``
+grows without bound; with the square the force's relative change per step falls as the
+margin does (in steps of ``dt`` it grew ~400-fold over the last 5 ms before a jam and the
+energy balance broke by 3e-4; with this rule it holds to 6e-7, for ~50 extra steps)."""
+
+MIN_STEP_FRACTION = 1.0 / 64.0
+"""Smallest liftoff RK4 step, as a fraction of ``dt`` [-]."""
+
+
 class _Eval(NamedTuple):
     """One evaluation of the liftoff dynamics at a state ``y`` (10,)."""
 
@@ -318,6 +333,7 @@ class _Eval(NamedTuple):
     a_x: jax.Array  # foot acceleration along x [m/s^2], ()
     stick_force: jax.Array  # the force that would hold the foot at rest [N], (2,)
     phase: jax.Array  # the phase used, () int32
+    slide_margin: jax.Array  # (D_nn - mu s D_nt) / D_nn while sliding, else 1, ()
     consistent: jax.Array  # False for an impossible slide (Painleve), () bool
 
 
@@ -339,7 +355,7 @@ def _liftoff_eval(design: Design, consts: ChainConstants, config: Config, y: jax
     return _Eval(f=jnp.concatenate([qd, cd.qdd, power]),
                  signals=jnp.concatenate([cd.force, cd.foot_velocity[:1]]),
                  a_x=cd.foot_acceleration[0], stick_force=cd.stick_force, phase=cd.phase,
-                 consistent=cd.consistent)
+                 slide_margin=cd.slide_margin, consistent=cd.consistent)
 
 
 def _initial_state_liftoff(design: Design, consts: ChainConstants, config: Config) -> State:
@@ -356,7 +372,8 @@ def _initial_state_liftoff(design: Design, consts: ChainConstants, config: Confi
                          [int(Failure.INFEASIBLE_START), int(Failure.NO_LIFTOFF)], RUNNING)
     zero = jnp.zeros((), dtype)
     contact = ContactState(phase=ev.phase, anchor=anchor, signals=ev.signals, a_x=ev.a_x,
-                           liftoff_time=zero, slide_distance=zero)
+                           liftoff_time=zero, slide_distance=zero,
+                           slide_margin=ev.slide_margin)
     return State(
         y=y0, f=ev.f, t=zero, step=jnp.zeros((), jnp.int32), foot=foot,
         armed=jnp.zeros((), bool), failure=failure.astype(jnp.int32),
@@ -381,8 +398,11 @@ def _step_liftoff(design: Design, consts: ChainConstants, state: State,
     """
     dtype = config.dtype
     dt = jnp.asarray(config.dt, dtype)
-    h = jnp.minimum(dt, jnp.asarray(config.t_max, dtype) - state.t)
     c = state.contact
+    # near Painleve's singularity the normal force ~ 1 / slide_margin grows fast: the step
+    # shrinks with the square of the margin
+    refine = jnp.clip((c.slide_margin / REFINE_MARGIN) ** 2, MIN_STEP_FRACTION, 1.0)
+    h = jnp.minimum(dt * refine, jnp.asarray(config.t_max, dtype) - state.t)
     y0, f0 = state.y, state.f
     held = None
     if config.control_hold is ControlHold.ZOH:
@@ -482,7 +502,7 @@ def _step_liftoff(design: Design, consts: ChainConstants, state: State,
         phase=jnp.where(jam, int(Phase.STICK), e_end.phase), anchor=anchor,
         signals=jnp.where(jam, jammed, e_end.signals), a_x=jnp.where(jam, e1.a_x, e_end.a_x),
         liftoff_time=jnp.where(in_contact & finite, t_end, c.liftoff_time),
-        slide_distance=c.slide_distance + slid,
+        slide_distance=c.slide_distance + slid, slide_margin=e_end.slide_margin,
     )
     new = State(
         y=y_end, f=jnp.where(jam, f1, e_end.f), t=jnp.where(finite, t_end, state.t),

@@ -47,10 +47,10 @@ __all__ = [
 BAUMGARTE = 20.0
 """Natural frequency of the reference's critically damped constraint stabilisation, 1/s."""
 
-JAM_FRACTION = 5e-2
+JAM_FRACTION = 1e-3
 """A slide jams once its denominator ``J_n M^-1 (J_n - mu s J_t)^T`` falls to this fraction of
 ``J_n M^-1 J_n^T``: on the way to Painleve's singularity its normal force ``~ 1 / denominator``
-is then 20 times the force the same contact would carry without friction."""
+is then a thousand times the force the same contact would carry without friction."""
 
 PHASES = ("free", "stick", "slide_forward", "slide_backward")
 """Contact phases of the swing foot."""

@@ -13,10 +13,12 @@ Control (generalized forces ``Q = (0, tau_r, tau_f, tau_k)``, N m):
 
 Liftoff contact (``contact="liftoff"``, DOP853 only): the swing foot starts on the ground in
 the phase :func:`.contact.decide_phase` gives; each phase is integrated with terminal SciPy
-events for its switches (normal force to zero -> free; ``|lambda_t| = mu lambda_n`` while
-sticking -> :func:`.contact.release_phase`; slip velocity to zero while sliding -> decided
-again; a slide with no solution -> jammed, ``no_liftoff``); in the air, the lenient
-arm/touchdown phases follow, and a return below ``-1e-6`` m before arming is
+events for its switches (normal force to zero -> free; while sticking, ``lambda_t =
+mu lambda_n`` or ``lambda_t = -mu lambda_n``, the two faces of the friction cone ->
+:func:`.contact.release_phase` with the slide that face points to; slip velocity to zero
+while sliding -> decided again; a slide whose denominator falls to
+:data:`.contact.JAM_FRACTION` of ``J_n M^-1 J_n^T`` -> jammed, ``no_liftoff``); in the air,
+the lenient arm/touchdown phases follow, and a return below ``-1e-6`` m before arming is
 ``immediate_contact``.
 """
 
