@@ -157,18 +157,30 @@ def _jam_check(frame: pd.DataFrame, t_max: float, n: int = 8) -> str:
     jammed = frame[(frame["failure"] == "no_liftoff") & (frame["liftoff_time"] < t_max - 1e-9)]
     if jammed.empty:
         return "- No design jammed at mu = 0.8."
-    same, times = 0, []
-    picked = jammed.iloc[np.linspace(0, len(jammed) - 1, min(n, len(jammed))).astype(int)]
+    def spread(rows: pd.DataFrame) -> pd.DataFrame:
+        return rows.iloc[np.linspace(0, len(rows) - 1, min(n, len(rows))).astype(int)]
+
+    times = []
+    same = 0
+    picked = spread(jammed)
     for _, row in picked.iterrows():
         ref = simulate_reference({**{a: float(row[a]) for a in ("l3", "l4", "c4", "k")},
                                   "contact": "liftoff"})
-        same += ref.failure == "no_liftoff"
-        if ref.failure == "no_liftoff":
-            times.append(abs(ref.t[-1] - float(row["liftoff_time"])))
-    worst = f"; jam times within {max(times):.1e} s" if times else ""
-    return (f"- **Jams checked against the reference**: of {len(picked)} of the {len(jammed)} "
-            f"jammed designs at mu = 0.8 (spread over the list), the independent SciPy "
-            f"reference jams {same}{worst}.")
+        gap = abs(ref.t[-1] - float(row["liftoff_time"]))
+        ok = ref.failure == "no_liftoff" and gap < 1e-3
+        same += ok
+        times += [gap] if ok else []
+    others = spread(frame[frame["failure"] != "no_liftoff"])
+    agree = 0
+    for _, row in others.iterrows():
+        ref = simulate_reference({**{a: float(row[a]) for a in ("l3", "l4", "c4", "k")},
+                                  "contact": "liftoff"})
+        agree += ref.failure == row["failure"]
+    worst = f" (jam times within {max(times):.1e} s)" if times else ""
+    return (f"- **Checked against the reference** (mu = 0.8, designs spread over each list): "
+            f"the independent SciPy reference jams at the same time in {same} of "
+            f"{len(picked)} of the {len(jammed)} jammed designs{worst}, and gives the same "
+            f"failure code in {agree} of {len(others)} of the others.")
 
 
 def _frame_table(frame: pd.DataFrame, index: bool = True) -> str:
@@ -206,7 +218,11 @@ def table2_section(chunk: int) -> tuple[str, pd.DataFrame]:
         "ended.)\n",
     ]
     agree = lift["failure"] == ref.failure
-    if lift["failure"] == "ok" and agree and lift["liftoff_time"] > 0.5:
+    gap = max(abs(lift[c] - ref.metrics[c]) for c in ("liftoff_time", "step_time")) \
+        if ref.failure == "ok" else math.nan
+    painleve = ref.failure == "ok" and _painleve_at_slip(ref)
+    held = lift["slide_distance"] < 1e-9
+    if lift["failure"] == "ok" and agree and lift["liftoff_time"] > 0.5 and held and painleve:
         text.append(
             "**Does Table 2 step when its foot cannot pass through the ground? Formally yes, "
             "but it is not the paper's step.** Released with the foot held by the ground, the "
@@ -227,11 +243,39 @@ def table2_section(chunk: int) -> tuple[str, pd.DataFrame]:
             f"{-lift['cg_height_change'] * 100:.0f} cm, not a step the tripod can recover from. "
             "The paper-compatible step exists only because the unsupported foot first falls "
             f"{lenient['initial_penetration'] * 100:.1f} cm through the floor. The reference "
-            "gives the same outcome and times.\n")
+            f"gives the same outcome, lift-off and touchdown within {gap:.1e} s.\n")
     else:
         text.append(f"Table 2 in the lift-off model: `{lift['failure']}` (JAX), "
-                    f"`{ref.failure}` (reference), lift-off at {lift['liftoff_time']:.4f} s.\n")
+                    f"`{ref.failure}` (reference), lift-off at {lift['liftoff_time']:.4f} s, "
+                    f"slide {lift['slide_distance']:.3g} m; Painleve-indeterminate backward "
+                    f"slide at the slip: {painleve}.\n")
     return "\n".join(text), pd.DataFrame(rows)
+
+
+def _painleve_at_slip(ref: Any) -> bool:
+    """True if, 1 ms before the reference's lift-off, Table 2's sticking foot is inside the
+    friction cone, a backward slide would have no positive denominator (Painleve) and a
+    foot released backward lifts (the free foot's normal acceleration exceeds the target)."""
+    import jax.numpy as jnp
+
+    from strider_jax.contact import Phase, contact_dynamics
+    from strider_jax.control import generalized_forces, joint_torques
+    from strider_jax.model import chain_constants, foot_position
+
+    d = make_design()
+    k = int(np.searchsorted(ref.t, ref.metrics["liftoff_time"])) - 1
+    q, qd = jnp.asarray(ref.q[k]), jnp.asarray(ref.qd[k])
+    Q = generalized_forces(joint_torques(d, q, qd))
+    anchor = foot_position(d, q)[0]
+
+    def solve(phase: Phase, slip: bool = False) -> Any:
+        return contact_dynamics(d, chain_constants(d), q, qd, Q, jnp.asarray(int(phase)),
+                                anchor, Config().baumgarte, slip=slip)
+
+    stick = solve(Phase.STICK)
+    inside = float(abs(stick.force[0])) <= float(d.mu * stick.force[1])
+    return bool(inside and float(solve(Phase.SLIDE_BACKWARD).slide_margin) <= 0.0
+                and int(solve(Phase.SLIDE_BACKWARD, slip=True).phase) == int(Phase.FREE))
 
 
 def _closest(frame: pd.DataFrame, names: tuple[str, ...]) -> pd.Series | None:
@@ -251,7 +295,7 @@ def _nearest_pair(rows: list[dict[str, Any]]) -> str:
     best = min(found, key=lambda r: r["distance"])
     return (f" With two parameters the nearest upright step is {best['nearest upright']} "
             f"(distance {best['distance']:.2f} units; step_time {best['step_time']:.3f} s, "
-            f"stance {best['end_lean_deg']:.1f} deg): the start pose does the work.")
+            f"stance {best['end_lean_deg']:.1f} deg).")
 
 
 def _span(values: pd.Series) -> str:
@@ -289,13 +333,13 @@ def change_section(chunk: int, quick: bool) -> str:
     lines += [_table(rows, ["parameter", "Table 2", "scanned", "steps", "upright",
                             "nearest upright", "change", *CHANGE_REPORT, "outcomes"]), ""]
     num = 11 if quick else 41
-    lines += [f"Two parameters at a time ({num} x {num} grids over "
+    lines += [f"Two parameters at a time ({num} x {num} grids, plus Table 2's values, over "
               + ", ".join(f"{n} {lo:g} .. {hi:g}" for n, (lo, hi) in PAIR_RANGES.items())
               + "):\n"]
     rows = []
     for a, b in PAIRS:
-        va = np.linspace(*PAIR_RANGES[a], num)
-        vb = np.linspace(*PAIR_RANGES[b], num)
+        va = np.union1d(np.linspace(*PAIR_RANGES[a], num), [TABLE2[a]])  # Table 2 on the grid
+        vb = np.union1d(np.linspace(*PAIR_RANGES[b], num), [TABLE2[b]])
         ma, mb = (m.ravel() for m in np.meshgrid(va, vb, indexing="ij"))
         frame = _run({a: ma, b: mb}, "liftoff", chunk)
         best = _closest(frame, (a, b))
@@ -313,7 +357,7 @@ def change_section(chunk: int, quick: bool) -> str:
         top = min(single, key=lambda r: abs(r["change"]) / SCANS[r["parameter"]][3])
         others = [r["parameter"] for r in singles if "nearest upright" not in r]
         lines.append(
-            f"**The smallest change**: {top['parameter']} from {top['Table 2']:g} to "
+            f"**The smallest one-parameter change**: {top['parameter']} from {top['Table 2']:g} to "
             f"{top['nearest upright']:g} ({abs(top['change']) / SCANS[top['parameter']][3]:.2f} "
             f"units), every other parameter at Table 2: the foot lifts after "
             f"{top['liftoff_time']:.3f} s and the step lands after {top['step_time']:.3f} s, "

@@ -3,7 +3,8 @@
 The tables are results tables (:func:`strider_jax.table.results_frame`, a sweep's
 ``strider_jax.load``) of the *same* designs simulated under different settings, typically
 ``contact="lenient"`` (paper-compatible) against ``contact="liftoff"``. Designs are matched
-by ``design_id`` and their swept columns must agree. A design *steps* where its failure is
+by ``design_id`` and their swept columns must agree (to 1e-6 relative: an fp32 and an fp64
+sweep of the same grid match). A design *steps* where its failure is
 ``ok``; an *upright* step also ends with the stance within :data:`UPRIGHT_DEG` of vertical
 (``|end_lean_deg| <= 10``), as the paper's Table 2 step does (-0.4 deg).
 """
@@ -64,7 +65,8 @@ def _aligned(frames: Mapping[str, pd.DataFrame],
         raise ValueError(f"compare_models needs at least two tables, got {len(frames)}")
     out = {}
     for name, frame in frames.items():
-        missing = [c for c in ("design_id", "failure", "cost", "end_lean_deg", *axes)
+        missing = [c for c in ("design_id", "failure", "cost", "step_time", "end_lean_deg",
+                               *axes)
                    if c not in frame.columns]
         if missing:
             raise ValueError(f"table {name!r} lacks the columns {missing}")
@@ -74,7 +76,7 @@ def _aligned(frames: Mapping[str, pd.DataFrame],
         same = (len(frame) == len(first)
                 and np.array_equal(frame["design_id"].to_numpy(), first["design_id"].to_numpy())
                 and all(np.allclose(frame[a].to_numpy(float), first[a].to_numpy(float),
-                                    rtol=1e-12, atol=0.0) for a in axes))
+                                    rtol=1e-6, atol=0.0) for a in axes))
         if not same:
             raise ValueError(f"tables {first_name!r} and {name!r} do not hold the same designs "
                              f"(design_id and the swept columns {list(axes)} must agree)")

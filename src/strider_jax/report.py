@@ -516,7 +516,9 @@ def _models_section(comp: Any) -> str:
     from strider_jax.plots.compare import stepping_fraction_figure
 
     first = comp.best.groupby("model", sort=False).head(1)
-    moves = "".join(
+    none = [m for m in comp.outcomes.index if m not in set(first["model"])]
+    moves = "".join(f"<li>{html.escape(str(m))}: no design steps</li>" for m in none)
+    moves += "".join(
         f"<li>{html.escape(str(r['model']))}: design {int(r['design_id'])}, "
         + ", ".join(f"{a} = {r[a]:.4g}" for a in comp.by_axis)
         + f"; cost {r['cost']:.4g}, step_time {r['step_time']:.4g} s, end lean "
