@@ -1,7 +1,7 @@
 """Designs per second: MJX on the planar chain against the JAX model, same designs.
 
 For each batch size B and precision, the same B designs (random perturbations of the
-paper's design, all with a release pose) are simulated
+paper's design; of ``2 B`` drawn, the first ``B`` with a release pose) are simulated
 
 * by the JAX model: ``simulate(design, Config(precision=p))`` (its early-exit loop stops
   when every design of the batch has ended);
@@ -58,11 +58,15 @@ def bench(batch: int, precision: str, repeats: int, seed: int) -> list[dict[str,
     from strider_jax.crosscheck.designs import perturbed_designs
     from strider_jax.crosscheck.planar import prepare_mjx_planar, start_angles
 
-    design = perturbed_designs(batch, seed=seed)
-    q0, feasible = start_angles(design)
-    if not feasible.all():
-        raise SystemExit(f"seed {seed}: {int((~feasible).sum())} designs without a release "
-                         "pose; pick another --seed")
+    # draw more than needed and keep the first ``batch`` designs that have a release pose
+    drawn = perturbed_designs(2 * batch, seed=seed)
+    _, feasible = start_angles(drawn)
+    keep = np.flatnonzero(np.asarray(feasible))[:batch]
+    if len(keep) < batch:
+        raise SystemExit(f"seed {seed}: only {len(keep)} of {2 * batch} drawn designs have a "
+                         "release pose; pick another --seed")
+    design = jax.tree.map(lambda x: x[keep], drawn)
+    q0, _ = start_angles(design)
     config = Config(precision=precision)
     first, run = _timed(lambda: simulate(design, config).result.step_time, repeats)
     step_time = simulate(design, config).result.step_time
