@@ -101,14 +101,14 @@ def step_work(precision: str, batch: int = 1024) -> dict[str, float]:
     return {key: value / batch for key, value in work.items()}
 
 
-def bench_jax(n: int, precision: str, repeat: int) -> dict[str, Any]:
-    """Forward simulation of ``n`` designs on the default JAX device."""
+def bench_jax(n: int, precision: str, repeat: int, contact: str = "lenient") -> dict[str, Any]:
+    """Forward simulation of ``n`` designs on the default JAX device, in ``contact`` mode."""
     import jax
 
     from strider_jax import Config, design_from_columns
     from strider_jax.simulate import _simulate_jit
 
-    config = Config(precision=precision)
+    config = Config(precision=precision, contact=contact)
     design = design_from_columns(paper_box(n), n, dtype=config.dtype)
     design = jax.device_put(design)
     t0 = time.perf_counter()
@@ -120,7 +120,8 @@ def bench_jax(n: int, precision: str, repeat: int) -> dict[str, Any]:
     result = out.result
     steps = int(np.max(np.asarray(result.step_time)) / config.dt + 0.5)
     blocks = -(-steps // config.block_size)
-    row = {"case": "jax", "batch": n, "precision": precision, "compile_s": compile_s,
+    row = {"case": "jax", "batch": n, "precision": precision, "contact": contact,
+           "compile_s": compile_s,
            "run_s": run_s, "designs_per_s": n / run_s,
            "steps_executed": blocks * config.block_size,
            "ok": int(np.sum(np.asarray(result.failure) == 0)),
@@ -208,6 +209,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sizes", default=None, help="comma-separated batch sizes")
     parser.add_argument("--grad-sizes", default=None)
     parser.add_argument("--precision", default="f32,f64")
+    parser.add_argument("--contact", default="lenient",
+                        help="comma-separated contact modes of the jax case (lenient, strict, "
+                             "liftoff)")
     parser.add_argument("--reference-n", type=int, default=20)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--out", default=None, help="JSON path (default benchmarks/results/)")
@@ -240,8 +244,9 @@ def main(argv: list[str] | None = None) -> int:
     if "jax" in cases:
         for precision in precisions:
             work[precision] = step_work(precision)
-            for n in sizes:
-                record(bench_jax(n, precision, args.repeat))
+            for contact in args.contact.split(","):
+                for n in sizes:
+                    record(bench_jax(n, precision, args.repeat, contact.strip()))
     if "grad" in cases:
         for n in grad_sizes:
             record(bench_grad(n, "f32" if gpu else "f64", args.repeat))
@@ -252,9 +257,12 @@ def main(argv: list[str] | None = None) -> int:
     summary = {
         "device": device, "backend": backend,
         "reference_designs_per_s": _best(rows, "reference"),
-        "cpu_f32_designs_per_s": None if gpu else _best(rows, "jax", precision="f32"),
-        "gpu_f32_designs_per_s": _best(rows, "jax", precision="f32") if gpu else None,
-        "gpu_f64_designs_per_s": _best(rows, "jax", precision="f64") if gpu else None,
+        "cpu_f32_designs_per_s": None if gpu else _best(rows, "jax", precision="f32",
+                                                        contact="lenient"),
+        "gpu_f32_designs_per_s": _best(rows, "jax", precision="f32", contact="lenient")
+        if gpu else None,
+        "gpu_f64_designs_per_s": _best(rows, "jax", precision="f64", contact="lenient")
+        if gpu else None,
         "mjx_designs_per_s": _best(rows, "mjx"),
         "gpu_grad_designs_per_s": _best(rows, "grad") if gpu else None,
         "cpu_grad_designs_per_s": None if gpu else _best(rows, "grad"),
