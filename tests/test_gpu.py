@@ -1,12 +1,12 @@
 """The model on a CUDA GPU against the same designs on the CPU (skipped without a GPU).
 
 fp64 on the GPU must give the CPU's failure codes and metrics to 1e-7 relative (the
-same arithmetic, other fused kernels); fp32 on the GPU those of fp64 on the CPU to 1e-3
-of each metric's scale over the batch (+ 1e-5 for the fp32 floor of a metric near zero, the
-lift-off mode's penetration of ~1e-6 m against ~1e-10 m in fp64), on the designs that step
-in both with the stance hip well above the ground at touchdown (``end_ratio < 10``: near a fall the ratio
-``spacing / hip height`` and the cost are ill-conditioned in fp32), in paper-compatible
-and lift-off contact.
+same arithmetic, other fused kernels). fp32 on the GPU must give those of fp64 on the CPU
+to 1e-3 of each metric's scale over the batch, plus 1e-5 for the fp32 floor of a metric
+near zero (the lift-off mode's penetration: ~1e-6 m against ~1e-10 m in fp64). This is
+checked on the designs that step in both with the stance hip well above the ground at
+touchdown (``end_ratio < 10``: near a fall the ratio ``spacing / hip height`` and the cost
+are ill-conditioned in fp32), in paper-compatible and lift-off contact.
 """
 
 from __future__ import annotations
