@@ -9,9 +9,9 @@ import pandas as pd
 import pytest
 
 from strider_jax.cli import main
-from strider_jax.compare import compare_models, steps, upright
+from strider_jax.compare import compare_models, upright
 from strider_jax.plots.compare import stepping_fraction_figure
-from strider_jax.table import FAILURE_DTYPE
+from strider_jax.table import FAILURE_DTYPE, ok_mask
 
 
 def _frame(failure: list[str], cost: list[float], lean: list[float],
@@ -30,8 +30,8 @@ LIFT = _frame(["no_liftoff", "ok", "ok", "fell"], [np.nan, 4.0, 0.5, np.nan],
               [0.0, 2.0, 30.0, 50.0], order=[3, 1, 0, 2])  # rows in another order
 
 
-def test_steps_and_upright() -> None:
-    np.testing.assert_array_equal(steps(BASE), [True, True, False, True])
+def test_ok_mask_and_upright() -> None:
+    np.testing.assert_array_equal(ok_mask(BASE), [True, True, False, True])
     np.testing.assert_array_equal(upright(BASE), [True, False, False, True])
 
 

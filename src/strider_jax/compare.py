@@ -18,8 +18,9 @@ import numpy as np
 import pandas as pd
 
 from strider_jax.failure import Failure
+from strider_jax.table import ok_mask
 
-__all__ = ["UPRIGHT_DEG", "ModelComparison", "steps", "upright", "compare_models"]
+__all__ = ["UPRIGHT_DEG", "ModelComparison", "upright", "compare_models"]
 
 UPRIGHT_DEG = 10.0
 """An upright step ends with the stance within this of vertical [deg]."""
@@ -48,14 +49,9 @@ class ModelComparison:
     best: pd.DataFrame
 
 
-def steps(frame: pd.DataFrame) -> np.ndarray:
-    """True where a design steps (failure ``ok``), (n,) bool."""
-    return (frame["failure"].astype(str) == Failure.OK.label).to_numpy()
-
-
 def upright(frame: pd.DataFrame) -> np.ndarray:
     """True where a design steps and ends within :data:`UPRIGHT_DEG` of vertical, (n,) bool."""
-    return steps(frame) & (np.abs(frame["end_lean_deg"].to_numpy()) <= UPRIGHT_DEG)
+    return ok_mask(frame) & (np.abs(frame["end_lean_deg"].to_numpy()) <= UPRIGHT_DEG)
 
 
 def _aligned(frames: Mapping[str, pd.DataFrame],
@@ -112,7 +108,7 @@ def compare_models(frames: Mapping[str, pd.DataFrame], axes: Sequence[str],
     rows = []
     for name, frame in tables.items():
         counts = frame["failure"].astype(str).value_counts()
-        ok = steps(frame)
+        ok = ok_mask(frame)
         rows.append({"model": name, **{lab: int(counts.get(lab, 0)) for lab in labels},
                      "upright": int(upright(frame).sum()),
                      "median step_time": float(np.median(frame["step_time"][ok]))
@@ -123,12 +119,12 @@ def compare_models(frames: Mapping[str, pd.DataFrame], axes: Sequence[str],
     outcomes = outcomes[[c for c in outcomes.columns
                          if c not in labels or outcomes[c].any() or c == Failure.OK.label]]
 
-    base = steps(tables[baseline])
+    base = ok_mask(tables[baseline])
     trans = []
     for name, frame in tables.items():
         if name == baseline:
             continue
-        ok = steps(frame)
+        ok = ok_mask(frame)
         lost = frame["failure"].astype(str)[base & ~ok].value_counts()
         trans.append({"model": name, "still_step": int((base & ok).sum()),
                       "step_only_here": int((~base & ok).sum()), "lost": int((base & ~ok).sum()),
@@ -139,12 +135,12 @@ def compare_models(frames: Mapping[str, pd.DataFrame], axes: Sequence[str],
     for axis in axes:
         values = tables[baseline][axis].to_numpy(float)
         by_axis[axis] = pd.DataFrame(
-            {name: pd.Series(steps(frame), dtype=float).groupby(values).mean()
+            {name: pd.Series(ok_mask(frame), dtype=float).groupby(values).mean()
              for name, frame in tables.items()}).rename_axis(axis)
 
     best = []
     for name, frame in tables.items():
-        ok = frame[steps(frame)]
+        ok = frame[ok_mask(frame)]
         cols = ["design_id", *axes, *[c for c in report if c in frame.columns and c not in axes]]
         best.append(ok.nsmallest(n_best, "cost")[cols].assign(model=name))
     best_frame = pd.concat(best, ignore_index=True)

@@ -42,6 +42,7 @@ import pandas as pd
 from strider_jax.config import Config
 from strider_jax.design import PARAM_NAMES, default_design, design_to_columns
 from strider_jax.failure import Failure
+from strider_jax.table import ok_mask
 
 __all__ = [
     "RHO",
@@ -402,7 +403,7 @@ def _summary(frame: pd.DataFrame, manifest: Mapping[str, Any], axes: Sequence[st
 
 
 def _best(frame: pd.DataFrame, axes: Sequence[str], n: int = 10) -> pd.DataFrame:
-    ok = frame[frame["failure"].astype(str) == "ok"]
+    ok = frame[ok_mask(frame)]
     cols = ["design_id", *axes, "cost", "cost_ratio", "cost_velocity", "cost_cg",
             "cost_stride", "step_time", "stride", "step_speed", "max_clearance", "impact_vy"]
     return ok.nsmallest(n, "cost")[[c for c in cols if c in ok.columns]]

@@ -15,7 +15,7 @@ from strider_jax.design import PARAM_NAMES, Design, design_to_columns
 from strider_jax.failure import Failure
 from strider_jax.metrics import METRIC_NAMES, StepResult
 
-__all__ = ["FAILURE_DTYPE", "results_frame", "failure_categorical"]
+__all__ = ["FAILURE_DTYPE", "results_frame", "failure_categorical", "ok_mask"]
 
 FAILURE_DTYPE = pd.CategoricalDtype([m.label for m in Failure], ordered=False)
 
@@ -24,6 +24,11 @@ def failure_categorical(codes: Any) -> pd.Categorical:
     """Integer failure codes (B,) -> categorical of labels."""
     codes = np.asarray(codes, dtype=np.int64)
     return pd.Categorical.from_codes(codes, dtype=FAILURE_DTYPE)
+
+
+def ok_mask(frame: pd.DataFrame) -> np.ndarray:
+    """True where the step succeeded (``failure == "ok"``), (B,) bool."""
+    return frame["failure"].astype(str).to_numpy() == Failure.OK.label
 
 
 def results_frame(design: Design, result: StepResult,

@@ -18,6 +18,7 @@ from matplotlib.patches import Patch
 
 from strider_jax.design import PARAM_NAMES, PARAMS
 from strider_jax.failure import Failure
+from strider_jax.table import ok_mask
 
 __all__ = [
     "METRIC_UNITS",
@@ -116,11 +117,6 @@ def failure_codes(frame: pd.DataFrame) -> np.ndarray:
         return np.array([lookup[s] for s in labels], dtype=np.int64)
     except KeyError as err:
         raise ValueError(f"unknown failure label {err.args[0]!r} in the results") from None
-
-
-def ok_mask(frame: pd.DataFrame) -> np.ndarray:
-    """True where the step succeeded (``failure == "ok"``), (B,) bool."""
-    return frame["failure"].astype(str).to_numpy() == Failure.OK.label
 
 
 def failure_legend(codes: Sequence[int]) -> list[Patch]:
