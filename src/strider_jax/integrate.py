@@ -220,17 +220,19 @@ def _rk4(design: Design, consts: ChainConstants, state: State,
 
 
 def _running_statistics(design: Design, state: State, y0: jax.Array, f0: jax.Array,
-                        y1: jax.Array, f1: jax.Array, foot_end: jax.Array, s_end: jax.Array,
+                        y1: jax.Array, f1: jax.Array, foot1: tuple[jax.Array, jax.Array],
+                        foot_end: jax.Array, s_end: jax.Array,
                         h: jax.Array) -> dict[str, jax.Array]:
     """The step's running statistics updated over ``[t, t + s_end h]`` of one RK4 step.
 
     Extrema inside the step are located on the cubic Hermites through its ends: the foot
-    height ``y_F`` (from ``state.foot`` to :func:`_foot_height_rate` at ``y1``) for the
-    clearance peak and, before arming, the lowest point; the actuator channels
-    (:func:`_channels`) for the peak speeds and torques.
+    height ``y_F`` (from ``state.foot`` to ``foot1``) for the clearance peak and, before
+    arming, the lowest point; the actuator channels (:func:`_channels`) for the peak speeds
+    and torques.
 
     Args:
         y0, f0, y1, f1: the joint state (8,) and its derivative at the step's ends.
+        foot1: foot height and its rate at ``y1``, :func:`_foot_height_rate` [m, m/s].
         foot_end: foot height at ``s_end`` [m], ().
         s_end: fraction of the step taken (1, or earlier at an event), ().
         h: step size [s].
@@ -239,7 +241,7 @@ def _running_statistics(design: Design, state: State, y0: jax.Array, f0: jax.Arr
         ``{"lowest_unarmed", "clearance", "clearance_time", "peaks"}``: the new values of
         those :class:`State` fields.
     """
-    (p0, v0), (p1, v1) = state.foot, _foot_height_rate(design, y1)
+    (p0, v0), (p1, v1) = state.foot, foot1
     foot = hermite_coefficients(p0, v0, p1, v1, h)
     rising = (v0 > 0.0) & (v1 <= 0.0)
     s_peak = extremum_fraction(p0, v0, p1, v1, h, rising)
@@ -286,7 +288,8 @@ def _step(design: Design, consts: ChainConstants, state: State, config: Config) 
     foot_end = jnp.where(crossing, jnp.stack([hermite_value(foot, s_end), v1]),
                          jnp.stack([p1, v1]))
 
-    stats = _running_statistics(design, state, y0, f0, y1, f1, foot_end[0], s_end, h)
+    stats = _running_statistics(design, state, y0, f0, y1, f1, (p1, v1), foot_end[0], s_end,
+                                h)
 
     # outcome, by priority
     x_foot = foot_position(design, y_end[:4])[0]
@@ -478,8 +481,8 @@ def _step_liftoff(design: Design, consts: ChainConstants, state: State,
     jam = switch & ~e_end.consistent
 
     foot_end = _foot_height_rate(design, y_end[:8])
-    stats = _running_statistics(design, state, y0[:8], f0[:8], y1[:8], f1[:8], foot_end[0],
-                                s_end, h)
+    stats = _running_statistics(design, state, y0[:8], f0[:8], y1[:8], f1[:8], (p1, v1),
+                                foot_end[0], s_end, h)
     x0 = foot_position(design, y0[:4])[0]
     slid = jnp.where(sliding & finite, s_dir * (x_end - x0), 0.0)
 
