@@ -160,12 +160,15 @@ def _jam_check(frame: pd.DataFrame, t_max: float, n: int = 8) -> str:
     def spread(rows: pd.DataFrame) -> pd.DataFrame:
         return rows.iloc[np.linspace(0, len(rows) - 1, min(n, len(rows))).astype(int)]
 
+    def reference(row: pd.Series) -> Any:
+        return simulate_reference({**{a: float(row[a]) for a in ("l3", "l4", "c4", "k")},
+                                   "contact": "liftoff"})
+
     times = []
     same = 0
     picked = spread(jammed)
     for _, row in picked.iterrows():
-        ref = simulate_reference({**{a: float(row[a]) for a in ("l3", "l4", "c4", "k")},
-                                  "contact": "liftoff"})
+        ref = reference(row)
         gap = abs(ref.t[-1] - float(row["liftoff_time"]))
         ok = ref.failure == "no_liftoff" and gap < 1e-3
         same += ok
@@ -173,9 +176,7 @@ def _jam_check(frame: pd.DataFrame, t_max: float, n: int = 8) -> str:
     others = spread(frame[frame["failure"] != "no_liftoff"])
     agree = 0
     for _, row in others.iterrows():
-        ref = simulate_reference({**{a: float(row[a]) for a in ("l3", "l4", "c4", "k")},
-                                  "contact": "liftoff"})
-        agree += ref.failure == row["failure"]
+        agree += reference(row).failure == row["failure"]
     worst = f" (jam times within {max(times):.1e} s)" if times else ""
     return (f"- **Checked against the reference** (mu = 0.8, designs spread over each list): "
             f"the independent SciPy reference jams at the same time in {same} of "
