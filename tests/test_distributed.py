@@ -15,9 +15,9 @@ import pandas as pd
 import pytest
 
 from strider_jax.sweep import load, load_manifest, parse_spec, run_sweep
-from strider_jax.sweep import results as results_mod
 from strider_jax.sweep.distributed import initialize
 from strider_jax.sweep.results import done_chunks, runs
+from sweep_interrupts import sigint_after_first_chunk
 
 HEAD = "[settings]\nt_max = 0.8\n[run]\nchunk = 8\n"
 L3 = "l3 = {{ start = 0.45, stop = 1.45, num = {} }}\n"
@@ -51,17 +51,8 @@ def test_two_processes_complete_a_sweep_begun_by_one(
     spec = tmp_path / "six.toml"
     spec.write_text(SIX)
     out = tmp_path / "out"
-    real, calls = results_mod.write_chunk, []
-
-    def write_then_interrupt(table: object, path: Path) -> None:
-        real(table, path)
-        calls.append(path)
-        if len(calls) == 1:
-            os.kill(os.getpid(), signal.SIGINT)
-
-    monkeypatch.setattr(results_mod, "write_chunk", write_then_interrupt)
-    begun = run_sweep(parse_spec(SIX), out, quiet=True)  # one process, stopped early
-    monkeypatch.setattr(results_mod, "write_chunk", real)
+    with sigint_after_first_chunk(monkeypatch):
+        begun = run_sweep(parse_spec(SIX), out, quiet=True)  # one process, stopped early
     assert begun.interrupted and 1 <= begun.chunks_done < 5
     procs = launch(spec, out, 2, tmp_path_factory)
     outputs = [p.communicate(timeout=600) for p in procs]

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from finite_differences import assert_grad_matches_central_differences
 from strider_jax import (
     METRIC_NAMES,
     Config,
@@ -387,15 +388,7 @@ def test_grad_of_cost_matches_central_differences():
             design = design.set(name, value)
         return simulate_step(design, config).result.cost
 
-    x = jnp.array([5.0, 0.2, 0.42])
-    grad = np.asarray(jax.jit(jax.grad(cost))(x))
-    assert np.all(np.isfinite(grad))
-    f = jax.jit(cost)
-    for i in range(3):
-        h = 1e-6 * max(1.0, abs(float(x[i])))
-        e = jnp.zeros(3).at[i].set(h)
-        fd = float((f(x + e) - f(x - e)) / (2 * h))
-        assert grad[i] == pytest.approx(fd, rel=1e-4), names[i]
+    assert_grad_matches_central_differences(cost, jnp.array([5.0, 0.2, 0.42]), names)
 
 
 @pytest.mark.parametrize(("changes", "name"), [

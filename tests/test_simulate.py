@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from finite_differences import assert_grad_matches_central_differences
 from strider_jax import (
     Config,
     Failure,
@@ -88,12 +89,4 @@ def test_grad_of_cost_matches_central_differences():
             design = design.set(name, value)
         return simulate_step(design, config).result.cost
 
-    x = jnp.array([0.5, 1.3, 0.42, 5.0])
-    grad = np.asarray(jax.jit(jax.grad(cost))(x))
-    assert np.all(np.isfinite(grad))
-    f = jax.jit(cost)
-    for i in range(4):
-        h = 1e-6 * max(1.0, abs(float(x[i])))
-        e = jnp.zeros(4).at[i].set(h)
-        fd = float((f(x + e) - f(x - e)) / (2 * h))
-        assert grad[i] == pytest.approx(fd, rel=1e-4), names[i]
+    assert_grad_matches_central_differences(cost, jnp.array([0.5, 1.3, 0.42, 5.0]), names)

@@ -7,8 +7,6 @@ so they all share one compiled kernel (plus one with trajectories).
 from __future__ import annotations
 
 import json
-import os
-import signal
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +25,7 @@ from strider_jax.sweep import (
 )
 from strider_jax.sweep import results as results_mod
 from strider_jax.table import FAILURE_DTYPE
+from sweep_interrupts import sigint_after_first_chunk
 
 HEAD = "[settings]\nt_max = 0.8\n[run]\nchunk = 8\n"
 L3 = "l3 = {{ start = 0.45, stop = 1.45, num = {} }}\n"
@@ -132,21 +131,11 @@ def test_skip_leaves_invalid_ids_out(tmp_path: Path) -> None:
 
 def test_ctrl_c_stops_after_chunks_in_flight_and_resumes(
         tmp_path: Path, long_ref: pd.DataFrame, monkeypatch: pytest.MonkeyPatch) -> None:
-    real = results_mod.write_chunk
-    calls = []
-
-    def write_then_interrupt(table: object, path: Path) -> None:
-        real(table, path)
-        calls.append(path)
-        if len(calls) == 1:
-            os.kill(os.getpid(), signal.SIGINT)
-
-    monkeypatch.setattr(results_mod, "write_chunk", write_then_interrupt)
-    first = run_sweep(parse_spec(LONG), tmp_path, quiet=True)
+    with sigint_after_first_chunk(monkeypatch):
+        first = run_sweep(parse_spec(LONG), tmp_path, quiet=True)
     assert first.interrupted and not first.complete
     assert 1 <= first.chunks_done < first.n_chunks
     assert load_manifest(tmp_path)["status"] == "incomplete"
-    monkeypatch.setattr(results_mod, "write_chunk", real)
     second = run_sweep(parse_spec(LONG), tmp_path, quiet=True)
     assert second.complete and second.computed_chunks == first.n_chunks - first.chunks_done
     pd.testing.assert_frame_equal(load(tmp_path), long_ref, check_exact=True)
