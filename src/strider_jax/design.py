@@ -63,6 +63,10 @@ class Design:
         cost_weights: weights ``w1..w4`` of the Table 1 cost terms, (4,) [-].
         mu: Coulomb friction coefficient of the swing foot on the ground, used by
             ``contact="liftoff"`` only, () [-].
+        min_clearance: least swing-foot clearance of a valid step
+            (``margin_clearance``), () [m].
+        max_end_lean_deg: largest |stance lean| at touchdown of a valid step
+            (``margin_upright``), () [deg].
     """
 
     length: jax.Array
@@ -84,6 +88,8 @@ class Design:
     gravity: jax.Array
     cost_weights: jax.Array
     mu: jax.Array
+    min_clearance: jax.Array
+    max_end_lean_deg: jax.Array
 
     def replace(self, **changes: Any) -> Design:
         """Return a copy with the given fields replaced."""
@@ -194,6 +200,10 @@ PARAMS: dict[str, Param] = {
                 f"weight of cost term {n}") for n in range(1, 5)],
         Param("mu", "mu", None, "-", 0.0, _INF, False,
               "swing-foot Coulomb friction coefficient (contact=liftoff)"),
+        Param("min_clearance", "min_clearance", None, "m", 0.0, _INF, False,
+              "least swing-foot clearance of a valid step"),
+        Param("max_end_lean_deg", "max_end_lean_deg", None, "deg", 0.0, 90.0, True,
+              "largest |stance lean| at touchdown of a valid step"),
     ]
 }
 PARAM_NAMES: tuple[str, ...] = tuple(PARAMS)
@@ -218,6 +228,8 @@ _DEFAULTS: dict[str, Any] = {
     "gravity": 9.81,
     "cost_weights": (1.0, 1.0, 1.0, 1.0),
     "mu": 0.8,
+    "min_clearance": 0.02,
+    "max_end_lean_deg": 10.0,
 }
 
 

@@ -18,8 +18,9 @@ from strider_jax.design import Design
 from strider_jax.failure import Failure
 from strider_jax.integrate import State
 from strider_jax.model import com_position, foot_position, foot_velocity
+from strider_jax.start import release_margin
 
-__all__ = ["StepResult", "METRIC_NAMES", "step_result"]
+__all__ = ["StepResult", "METRIC_NAMES", "MARGIN_NAMES", "FAILED_MARGIN", "step_result"]
 
 _RPM = 60.0 / (2.0 * jnp.pi)
 
@@ -62,6 +63,17 @@ class StepResult:
             release) [s].
         slide_distance: path length the swing foot slid along the ground before lift-off
             (liftoff mode; 0 in the other modes) [m].
+        margin_release: a release pose exists: ``(l2 + l3) min(a - eps, 1 - eps - a)``,
+            :func:`strider_jax.start.release_margin` [m].
+        margin_floor: the swing foot never below the floor before arming:
+            ``penetration_tol + min y_F`` before arming [m].
+        margin_clearance: ``max_clearance - min_clearance`` [m].
+        margin_ahead: touchdown ahead of the stance pin: ``x_F(T)`` [m].
+        margin_upright: ``max_end_lean_deg - |end_lean_deg|`` [deg].
+        margin_fall: hip height above the ground at T, ``l1 cos(lean(T))`` [m].
+        margin_time: ``t_max - T`` [s].
+        valid: every margin > 0, () bool; implies ``failure == ok`` (each failure code
+            forces the margin that covers it to ``<= -FAILED_MARGIN``).
     """
 
     failure: jax.Array
@@ -93,6 +105,14 @@ class StepResult:
     cost_stride: jax.Array
     liftoff_time: jax.Array
     slide_distance: jax.Array
+    margin_release: jax.Array
+    margin_floor: jax.Array
+    margin_clearance: jax.Array
+    margin_ahead: jax.Array
+    margin_upright: jax.Array
+    margin_fall: jax.Array
+    margin_time: jax.Array
+    valid: jax.Array
 
     def to_dict(self) -> dict[str, jax.Array]:
         """``{field: value}`` in declaration order."""
@@ -100,8 +120,54 @@ class StepResult:
 
 
 METRIC_NAMES: tuple[str, ...] = tuple(
-    f.name for f in dataclasses.fields(StepResult) if f.name != "failure"
+    f.name for f in dataclasses.fields(StepResult) if f.name not in ("failure", "valid")
 )
+"""The float fields of :class:`StepResult` (every field but ``failure`` and ``valid``)."""
+
+MARGIN_NAMES: tuple[str, ...] = tuple(n for n in METRIC_NAMES if n.startswith("margin_"))
+"""The signed step-quality margins; ``valid == all(margin > 0)`` (docs/model.md, Valid step)."""
+
+FAILED_MARGIN = 1e-9
+"""A failed step's covering margin is at most ``-FAILED_MARGIN`` (in its own unit)."""
+
+# the margin that covers each failure code (it is <= -FAILED_MARGIN for that code)
+_COVERS: dict[str, tuple[Failure, ...]] = {
+    "margin_release": (Failure.INFEASIBLE_START,),
+    "margin_floor": (Failure.IMMEDIATE_CONTACT,),
+    "margin_clearance": (Failure.NO_LIFTOFF,),
+    "margin_ahead": (Failure.LANDED_BEHIND,),
+    "margin_fall": (Failure.FELL,),
+    "margin_time": (Failure.NO_TOUCHDOWN, Failure.DIVERGED),
+}
+
+
+def _margins(design: Design, final: State, config: Config, step_time: jax.Array,
+             x_foot: jax.Array, hip_height: jax.Array,
+             end_lean_deg: jax.Array) -> dict[str, jax.Array]:
+    """The signed margins of one step (docs/model.md, *Valid step*), each () and finite.
+
+    Without a release pose every step margin equals ``margin_release`` (negative): the step
+    it would measure does not exist.
+    """
+    raw = {
+        "margin_release": release_margin(design),
+        "margin_floor": config.penetration_tol + final.lowest_unarmed,
+        "margin_clearance": final.clearance - design.min_clearance,
+        "margin_ahead": x_foot,
+        "margin_upright": design.max_end_lean_deg - jnp.abs(end_lean_deg),
+        "margin_fall": hip_height,
+        "margin_time": config.t_max - step_time,
+    }
+    out = {}
+    for name, value in raw.items():
+        covered = jnp.zeros((), bool)
+        for code in _COVERS.get(name, ()):
+            covered = covered | (final.failure == int(code))
+        out[name] = jnp.where(covered, jnp.minimum(value, -FAILED_MARGIN), value)
+    started = final.failure != int(Failure.INFEASIBLE_START)
+    release = out["margin_release"]
+    return {name: value if name == "margin_release" else jnp.where(started, value, release)
+            for name, value in out.items()}
 
 
 @jax.named_scope("step_result")
@@ -123,6 +189,8 @@ def step_result(design: Design, start: State, final: State, config: Config) -> S
     terms = cost_terms(design.cost_weights, start_ratio, end_ratio, v_foot[0], v_foot[1],
                        cg_change, stride, start_spacing)
     ok = final.failure == int(Failure.OK)
+    end_lean_deg = jnp.rad2deg(jnp.pi - q1[0])
+    margins = _margins(design, final, config, step_time, foot1[0], hip1, end_lean_deg)
     if final.contact is None:
         liftoff_time = slide_distance = jnp.zeros_like(step_time)
     else:
@@ -138,7 +206,7 @@ def step_result(design: Design, start: State, final: State, config: Config) -> S
         impact_vy=v_foot[1],
         cg_height_change=cg_change,
         start_lean_deg=jnp.rad2deg(jnp.pi - q0[0]),
-        end_lean_deg=jnp.rad2deg(jnp.pi - q1[0]),
+        end_lean_deg=end_lean_deg,
         start_spacing=start_spacing,
         end_spacing=end_spacing,
         start_ratio=start_ratio,
@@ -157,4 +225,6 @@ def step_result(design: Design, start: State, final: State, config: Config) -> S
         cost_stride=terms.stride,
         liftoff_time=liftoff_time,
         slide_distance=slide_distance,
+        **margins,
+        valid=jnp.all(jnp.stack(list(margins.values())) > 0.0),
     )

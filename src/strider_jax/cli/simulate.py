@@ -34,8 +34,8 @@ def _jax_run(settings: dict[str, Any], need_trajectory: bool) -> tuple[dict[str,
 
     design, config = design_and_config(settings, save_trajectory=need_trajectory)
     solution = simulate(design, config)
-    values = {name: float(v) for name, v in solution.result.to_dict().items()
-              if name != "failure"}
+    values = {name: bool(v) if name == "valid" else float(v)
+              for name, v in solution.result.to_dict().items() if name != "failure"}
     failure = Failure(int(solution.result.failure))
     values.update(failure=failure.label, message=failure.message, engine="jax",
                   precision=config.precision.value, dt=config.dt,

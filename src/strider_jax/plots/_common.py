@@ -62,6 +62,13 @@ METRIC_UNITS: dict[str, str] = {
     "cost_stride": "-",
     "liftoff_time": "s",
     "slide_distance": "m",
+    "margin_release": "m",
+    "margin_floor": "m",
+    "margin_clearance": "m",
+    "margin_ahead": "m",
+    "margin_upright": "deg",
+    "margin_fall": "m",
+    "margin_time": "s",
 }
 """SI unit of every metric of :data:`strider_jax.METRIC_NAMES` (``-``: dimensionless)."""
 
