@@ -221,7 +221,7 @@ def fake_dir(tmp_path: Path) -> Path:
 def test_load_round_trip(fake_dir: Path) -> None:
     df = load(fake_dir)
     assert df["design_id"].tolist() == [0, 1, 2, 3, 4, 5, 7]
-    assert list(df.columns) == ["design_id", *PARAM_NAMES, *METRIC_NAMES, "failure"]
+    assert list(df.columns) == ["design_id", *PARAM_NAMES, *METRIC_NAMES, "valid", "failure"]
     assert df["failure"].dtype == FAILURE_DTYPE
     assert df["failure"].tolist() == ["ok", "ok", "ok", "fell", "ok", "ok", "ok"]
     sub = load(fake_dir, columns=["cost", "failure"])

@@ -13,9 +13,10 @@ import pandas as pd
 
 from strider_jax.design import PARAM_NAMES, Design, design_to_columns
 from strider_jax.failure import Failure
-from strider_jax.metrics import METRIC_NAMES, StepResult
+from strider_jax.metrics import MARGIN_NAMES, METRIC_NAMES, StepResult
 
-__all__ = ["FAILURE_DTYPE", "results_frame", "failure_categorical", "ok_mask"]
+__all__ = ["FAILURE_DTYPE", "results_frame", "failure_categorical", "ok_mask", "valid_mask",
+           "valid_from_margins", "rank_order", "best_rows"]
 
 FAILURE_DTYPE = pd.CategoricalDtype([m.label for m in Failure], ordered=False)
 
@@ -31,9 +32,56 @@ def ok_mask(frame: pd.DataFrame) -> np.ndarray:
     return frame["failure"].astype(str).to_numpy() == Failure.OK.label
 
 
+def valid_from_margins(margins: dict[str, Any]) -> np.ndarray:
+    """``all(margin > 0)`` over :data:`~strider_jax.metrics.MARGIN_NAMES`, (B,) bool.
+
+    ``margins``: ``{name: (B,)}`` holding every margin name (NaN counts as not > 0).
+    """
+    values = [np.asarray(margins[name], dtype=np.float64) > 0.0 for name in MARGIN_NAMES]
+    return np.logical_and.reduce(values)
+
+
+def valid_mask(frame: pd.DataFrame) -> np.ndarray:
+    """True where the step is valid (every margin > 0, docs/model.md *Valid step*), (B,) bool.
+
+    Uses the ``valid`` column if the table has one, else the margin columns; a table with
+    neither (a sweep written before the margins existed) has no valid rows.
+    """
+    if "valid" in frame.columns:
+        return frame["valid"].to_numpy(dtype=bool)
+    if all(name in frame.columns for name in MARGIN_NAMES):
+        return valid_from_margins({name: frame[name] for name in MARGIN_NAMES})
+    return np.zeros(len(frame), dtype=bool)
+
+
+def rank_order(frame: pd.DataFrame, by: str = "cost", ascending: bool = True,
+               ok_only: bool = True) -> np.ndarray:
+    """Row positions best first: valid steps first, then by ``by``, ties by ``design_id``.
+
+    Rows whose ``by`` is not finite never rank; with ``ok_only`` only ``failure == ok`` rows
+    rank (a valid row is always ok). Returns an int array of positions into ``frame``.
+    """
+    value = (1.0 if ascending else -1.0) * frame[by].to_numpy(dtype=np.float64)
+    keep = np.isfinite(value)
+    if ok_only:
+        keep &= ok_mask(frame)
+    idx = np.flatnonzero(keep)
+    ids = (frame["design_id"].to_numpy() if "design_id" in frame.columns
+           else np.arange(len(frame)))[idx]
+    invalid = ~valid_mask(frame)[idx]
+    return idx[np.lexsort((ids, value[idx], invalid))]
+
+
+def best_rows(frame: pd.DataFrame, n: int, by: str = "cost", ascending: bool = True,
+              ok_only: bool = True) -> pd.DataFrame:
+    """The ``n`` best rows of ``frame`` in :func:`rank_order` (valid first, then ``by``)."""
+    return frame.iloc[rank_order(frame, by, ascending, ok_only)[:n]]
+
+
 def results_frame(design: Design, result: StepResult,
                   design_id: Any | None = None) -> pd.DataFrame:
-    """One row per design: ``design_id``, every parameter, every metric, ``failure``.
+    """One row per design: ``design_id``, every parameter, every metric, ``valid``,
+    ``failure``.
 
     Args:
         design: batched design, fields (B, ...).
@@ -47,5 +95,6 @@ def results_frame(design: Design, result: StepResult,
     data.update({name: params[name] for name in PARAM_NAMES})
     data.update({name: np.atleast_1d(np.asarray(getattr(result, name), dtype=np.float64))
                  for name in METRIC_NAMES})
+    data["valid"] = np.atleast_1d(np.asarray(result.valid, dtype=bool))
     data["failure"] = failure_categorical(np.atleast_1d(result.failure))
     return pd.DataFrame(data)

@@ -17,7 +17,8 @@ into place before its results file.
 Chunk files hold ``design_id`` (int64), every parameter of
 :data:`~strider_jax.design.PARAM_NAMES` that varies within the chunk (inertias resolved),
 every metric of :data:`~strider_jax.metrics.METRIC_NAMES` (float32 for ``f32`` sweeps,
-float64 for ``f64``) and ``failure`` (dictionary-encoded labels). Their Parquet metadata key
+float64 for ``f64``), ``valid`` (bool: every ``margin_*`` > 0) and ``failure``
+(dictionary-encoded labels). Their Parquet metadata key
 ``strider`` holds the chunk's bookkeeping (id range, row and failure counts, designs left
 out as invalid) and the values of the parameters constant in the chunk; read chunk files
 with :func:`load` or :func:`read_chunk`, which restore those columns.
@@ -45,8 +46,8 @@ import pyarrow.parquet as pq
 
 from strider_jax.design import PARAM_NAMES
 from strider_jax.failure import Failure
-from strider_jax.metrics import METRIC_NAMES
-from strider_jax.table import FAILURE_DTYPE
+from strider_jax.metrics import MARGIN_NAMES, METRIC_NAMES
+from strider_jax.table import FAILURE_DTYPE, valid_from_margins
 
 __all__ = [
     "FORMAT",
@@ -83,7 +84,7 @@ CONTACT_COLUMNS = ("force_t", "force_n", "contact_phase")
 foot (tangential, normal) [N] and the :class:`~strider_jax.contact.Phase` code."""
 _CHUNK_RE = re.compile(r"^chunk-(\d{8})\.parquet$")
 _LABELS = [m.label for m in Failure]
-_COLUMNS = ("design_id", *PARAM_NAMES, *METRIC_NAMES, "failure")
+_COLUMNS = ("design_id", *PARAM_NAMES, *METRIC_NAMES, "valid", "failure")
 
 
 def now() -> str:
@@ -189,6 +190,8 @@ def chunk_table(design_id: np.ndarray, params: Mapping[str, np.ndarray],
             cols[name] = pa.array(np.broadcast_to(value, (n,)))
     for name in METRIC_NAMES:
         cols[name] = pa.array(np.asarray(metrics[name], dtype=dtype))
+    cols["valid"] = pa.array(np.broadcast_to(valid_from_margins(
+        {m: np.asarray(metrics[m], dtype=dtype) for m in MARGIN_NAMES}), (n,)))
     cols["failure"] = _failure_array(failure)
     table = pa.table(cols)
     meta = {**meta, "constants": constants, "dtype": np.dtype(dtype).name}
@@ -391,7 +394,11 @@ def _codes(column: pa.ChunkedArray) -> np.ndarray:
 
 def top_designs(out: str | Path, n: int = 10, by: str = "cost", ascending: bool = True,
                 ok_only: bool = True) -> pd.DataFrame:
-    """The ``n`` best rows by ``by``, streaming over the chunk files (two columns at a time).
+    """The ``n`` best rows, valid steps first, then by ``by``, streaming over the chunks.
+
+    The ranking is :func:`strider_jax.table.rank_order`: every valid step (all
+    ``margin_*`` > 0, docs/model.md *Valid step*) ranks before every step that is not,
+    then smaller ``by`` first (``ascending``), ties by ``design_id``.
 
     Args:
         out: the results directory.
@@ -412,23 +419,29 @@ def top_designs(out: str | Path, n: int = 10, by: str = "cost", ascending: bool 
     if by not in (*METRIC_NAMES, *PARAM_NAMES):
         raise ValueError(f"unknown column {by!r} to rank by; metrics: {', '.join(METRIC_NAMES)}")
     sign = 1.0 if ascending else -1.0
-    keys, ids, files = [], [], []
+    keys, invalids, ids, files = [], [], [], []
     for k, f in enumerate(_chunk_files(out)):
-        t = read_chunk(f, ["design_id", by, "failure"])
+        wanted = ["design_id", by, "failure"]
+        if "valid" in pq.read_schema(f).names:
+            wanted.append("valid")
+        t = read_chunk(f, wanted)
         value = sign * t.column(by).to_numpy().astype(np.float64)
+        invalid = (~t.column("valid").to_numpy(zero_copy_only=False).astype(bool)
+                   if "valid" in wanted else np.ones(len(value), dtype=bool))
         keep = np.isfinite(value)
         if ok_only:
             keep &= _codes(t.column("failure")) == int(Failure.OK)
         idx = np.flatnonzero(keep)
-        if len(idx) > n:
-            idx = idx[np.argpartition(value[idx], n - 1)[:n]]
+        id_k = t.column("design_id").to_numpy()
+        idx = idx[np.lexsort((id_k[idx], value[idx], invalid[idx]))[:n]]
         keys.append(value[idx])
-        ids.append(t.column("design_id").to_numpy()[idx])
+        invalids.append(invalid[idx])
+        ids.append(id_k[idx])
         files.append(np.full(len(idx), k))
     if not keys or not sum(len(k) for k in keys):
         return load(out).iloc[:0]
     key, id_, file = np.concatenate(keys), np.concatenate(ids), np.concatenate(files)
-    order = np.lexsort((id_, key))[:n]
+    order = np.lexsort((id_, key, np.concatenate(invalids)))[:n]
     chunk_files = _chunk_files(out)
     parts = []
     for k in np.unique(file[order]):
