@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from strider_jax import METRIC_NAMES, Failure, design_from_columns, simulate
+from strider_jax import METRIC_NAMES, Config, Failure, design_from_columns, simulate
 from strider_jax.design import design_to_columns
 from strider_jax.reference import simulate_reference
 
@@ -40,7 +40,7 @@ def pair():
     cols = _designs()
     n = len(cols["l3"])
     design = design_from_columns(cols, n)
-    result = simulate(design).result
+    result = simulate(design, Config(contact="lenient")).result
     params = design_to_columns(design)
     refs = []
     for i in range(n):

@@ -15,7 +15,7 @@ from strider_jax.calibrate import calibrate, parse_targets, rounding_sigma
 from strider_jax.cli import main
 from strider_jax.refine import RefineSettings
 
-CONFIG = Config(t_max=1.0)
+CONFIG = Config(contact="lenient", t_max=1.0)
 CHUNK = 4
 TRUE = {"inertia_scale": 1.25, "shank_angle0_deg": 3.0}
 FREE = tuple(TRUE)
@@ -67,7 +67,8 @@ def test_uncertainty_from_the_jacobian(synthetic):
 def test_json_keys_from_the_cli(capsys):
     code = main(["calibrate", "--target", "step_time=0.62", "--target", "stride=0.47",
                  "--free", "inertia_scale", "--starts", "1", "--steps", "3",
-                 "--chunk", str(CHUNK), "--set", "t_max=1.0", "--json"])
+                 "--chunk", str(CHUNK), "--set", "t_max=1.0", "--set", "contact=lenient",
+                 "--json"])
     out = json.loads(capsys.readouterr().out)
     assert code == 0
     assert {"fitted", "targets", "achieved", "stderr", "failure"} <= set(out)

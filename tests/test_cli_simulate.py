@@ -19,8 +19,9 @@ def _json(argv, capsys):
 
 
 def test_simulate_json_both_engines_agree(capsys):
-    ours = _json(["simulate", "--json", "--set", "c4=0.3"], capsys)
-    ref = _json(["simulate", "--json", "--engine", "reference", "--set", "c4=0.3"], capsys)
+    ours = _json(["simulate", "--json", "--set", "c4=0.3", "--set", "contact=lenient"], capsys)
+    ref = _json(["simulate", "--json", "--engine", "reference", "--set", "c4=0.3",
+                 "--set", "contact=lenient"], capsys)
     assert set(ours) >= KEYS and set(ref) >= KEYS
     assert ours["failure"] == ref["failure"] == "ok"
     for key in KEYS - {"failure"}:

@@ -74,7 +74,7 @@ def test_other_designs_are_refused() -> None:
 def test_report_compares_a_lenient_and_a_liftoff_sweep(tmp_path, capsys) -> None:
     grid = ("[axes]\nl3 = { values = [0.6, 1.0] }\nl4 = { values = [1.2, 1.4] }\n"
             "[run]\nchunk = 4\n")
-    (tmp_path / "a.toml").write_text(grid)
+    (tmp_path / "a.toml").write_text('[settings]\ncontact = "lenient"\n' + grid)
     (tmp_path / "b.toml").write_text('[settings]\ncontact = "liftoff"\n' + grid)
     for name in ("a", "b"):
         assert main(["sweep", str(tmp_path / f"{name}.toml"), "--out", str(tmp_path / name),
@@ -94,7 +94,8 @@ def test_report_compares_a_lenient_and_a_liftoff_sweep(tmp_path, capsys) -> None
     rows = re.findall(r"<tr>\s*<td>(lenient \(a\)|liftoff \(b\))</td>\s*<td>(\d+)</td>", section)
     assert ("lenient (a)", str(ok_a)) in rows and ("liftoff (b)", str(ok_b)) in rows
     # a sweep of other designs is refused before anything is written
-    (tmp_path / "c.toml").write_text(grid.replace("0.6", "0.7"))
+    (tmp_path / "c.toml").write_text('[settings]\ncontact = "lenient"\n'
+                                     + grid.replace("0.6", "0.7"))
     assert main(["sweep", str(tmp_path / "c.toml"), "--out", str(tmp_path / "c"),
                  "--quiet"]) == 0
     other = tmp_path / "other.html"

@@ -22,7 +22,8 @@ def _json(capsys, argv):
 
 
 def test_crosscheck_planar_json(capsys):
-    js = _json(capsys, ["crosscheck", "--engines", "c", "--n", "4", "--json"])
+    js = _json(capsys, ["crosscheck", "--engines", "c", "--n", "4", "--set", "contact=lenient",
+                        "--json"])
     assert js["model"] == "planar" and js["n"] == 4 and len(js["designs"]) == 4
     for row in js["designs"]:
         assert "max_angle_error_rad" in row and "touchdown_time_error_s" in row
@@ -34,7 +35,8 @@ def test_crosscheck_planar_json(capsys):
 def test_crosscheck_3d_json_and_plot(capsys, tmp_path):
     plot = tmp_path / "x.png"
     js = _json(capsys, ["crosscheck", "--model", "3d", "--t-max-3d", "1.0",
-                        "--no-swing-contact", "--json", "--plot", str(plot)])
+                        "--no-swing-contact", "--set", "contact=lenient", "--json",
+                        "--plot", str(plot)])
     row = js["designs"][0]
     for key in ("stepped", "step_time", "stride", "stance_slip", "swing_foot_ground_time"):
         assert key in row

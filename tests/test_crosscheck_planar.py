@@ -31,7 +31,7 @@ def _batch(n: int = N_DESIGNS, seed: int = 0):
 
 @pytest.fixture(scope="module")
 def report():
-    return planar.crosscheck_planar(_batch(), Config(), engines=("c",))
+    return planar.crosscheck_planar(_batch(), Config(contact="lenient"), engines=("c",))
 
 
 @pytest.mark.parametrize("name,value", [("m3", -1.0), ("c4", 2.0), ("l2", float("nan"))])
@@ -135,7 +135,7 @@ def test_mjx_models_batch_in_one_group():
 @pytest.mark.slow
 def test_mjx_f64_batch_agrees_with_c():
     batch = _batch(3, seed=5)
-    config = Config(control_hold="zoh")
+    config = Config(contact="lenient", control_hold="zoh")
     q0, ok = planar.start_angles(batch)
     assert ok.all()
     rolls = planar.rollout_mjx(batch, config, "f64", q0=q0, n_steps=120)
@@ -149,7 +149,8 @@ def test_mjx_f64_batch_agrees_with_c():
 
 @pytest.mark.slow
 def test_mjx_f32_floor_and_f64_over_whole_step():
-    rep = planar.crosscheck_planar(make_design(), Config(), engines=("mjx64", "mjx32"))
+    rep = planar.crosscheck_planar(make_design(), Config(contact="lenient"),
+                                   engines=("mjx64", "mjx32"))
     e64 = rep.checks["mjx_f64"].max_angle_error_rad[0]
     e32 = rep.checks["mjx_f32"].max_angle_error_rad[0]
     assert e64 <= planar.ANGLE_TOL_C
@@ -160,7 +161,7 @@ def test_mjx_f32_floor_and_f64_over_whole_step():
 @pytest.mark.slow
 def test_33_designs_over_whole_step():
     batch = _batch(33, seed=11)
-    rep = planar.crosscheck_planar(batch, Config(), engines=("c",))
+    rep = planar.crosscheck_planar(batch, Config(contact="lenient"), engines=("c",))
     c = rep.checks["mujoco_c_f64"]
     assert np.isfinite(c.max_angle_error_rad).sum() >= 25
     assert np.nanmax(c.max_angle_error_rad) <= planar.ANGLE_TOL_C

@@ -19,7 +19,7 @@ from strider_jax.sweep.distributed import initialize
 from strider_jax.sweep.results import done_chunks, runs
 from sweep_interrupts import sigint_after_first_chunk
 
-HEAD = "[settings]\nt_max = 0.8\n[run]\nchunk = 8\n"
+HEAD = "[settings]\ncontact = \"lenient\"\nt_max = 0.8\n[run]\nchunk = 8\n"
 L3 = "l3 = {{ start = 0.45, stop = 1.45, num = {} }}\n"
 SIX = HEAD + "[axes]\nk = { values = [1.0, 5.0] }\n" + L3.format(24)
 MANY = HEAD + "[axes]\nk = { values = [1.0, 5.0] }\n" + L3.format(48)

@@ -30,7 +30,7 @@ from strider_jax.failure import Failure
 from strider_jax.metrics import METRIC_NAMES
 from strider_jax.refine import Objective, evaluate
 
-CONFIG = Config(t_max=1.0)
+CONFIG = Config(contact="lenient", t_max=1.0)
 CHUNK = 4
 NAMES = ("l1", "l2", "l3", "l4", "c1", "c2", "c3", "c4", "m1", "m2", "m3", "m4",
          "inertia_scale", "k", "kp", "kd", "phi0", "b_knee", "shank_angle0_deg", "cg_offset",

@@ -320,7 +320,7 @@ def test_contact_force_figure(runs):
 
 
 def test_lenient_mode_reports_no_contact():
-    r = simulate(make_design()).result
+    r = simulate(make_design(), Config(contact="lenient")).result
     assert float(r.liftoff_time) == 0.0 and float(r.slide_distance) == 0.0
 
 

@@ -20,7 +20,7 @@ from strider_jax.model import (
 
 # Passive runs never arm touchdown (arm_height far above the robot), so they last t_max.
 NEVER_ARM = 100.0
-ENERGY_CONFIG = Config(t_max=1.0, save_trajectory=True)
+ENERGY_CONFIG = Config(contact="lenient", t_max=1.0, save_trajectory=True)
 
 
 def _energy_drift(design, spring: float = 0.0) -> float:
@@ -58,7 +58,7 @@ def test_rk4_convergence_order():
     design = make_design(arm_height=NEVER_ARM)
 
     def end_state(dt: float) -> np.ndarray:
-        r = simulate(design, Config(dt=dt, t_max=0.4)).result
+        r = simulate(design, Config(contact="lenient", dt=dt, t_max=0.4)).result
         return np.array([r.end_lean_deg, r.end_spacing, r.cg_height_change])
 
     a, b, c = (end_state(dt) for dt in (1e-3, 5e-4, 2.5e-4))
@@ -67,8 +67,9 @@ def test_rk4_convergence_order():
 
 
 def test_fp32_matches_fp64_at_nominal():
-    r64 = simulate(make_design()).result
-    r32 = simulate(make_design(dtype=jnp.float32), Config(precision="f32")).result
+    r64 = simulate(make_design(), Config(contact="lenient")).result
+    r32 = simulate(make_design(dtype=jnp.float32),
+                   Config(contact="lenient", precision="f32")).result
     assert int(r32.failure) == int(r64.failure) == Failure.OK
     for name, v64 in r64.to_dict().items():
         v32 = float(getattr(r32, name))

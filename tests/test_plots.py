@@ -24,7 +24,7 @@ L4 = (1.1, 1.3, 1.5)
 C4 = (0.05, 0.42)
 # Shared by every trajectory test (and the CLI's, which reads the default Config), so a
 # whole-suite run compiles each batch shape once.
-TRAJ_CONFIG = Config(save_trajectory=True)
+TRAJ_CONFIG = Config(contact="lenient", save_trajectory=True)
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +32,7 @@ def grid_frame() -> pd.DataFrame:
     """A 3 x 3 x 2 grid over (l3, l4, c4) run through the engine, with failures."""
     g = np.array(list(itertools.product(L3, L4, C4))).T
     design = design_from_columns({"l3": g[0], "l4": g[1], "c4": g[2]}, g.shape[1])
-    frame = results_frame(design, simulate(design).result)
+    frame = results_frame(design, simulate(design, Config(contact="lenient")).result)
     assert (frame["failure"] != "ok").any() and (frame["failure"] == "ok").any()
     return frame
 

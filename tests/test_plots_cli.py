@@ -12,6 +12,8 @@ from strider_jax.sweep import load, load_trajectories, run_sweep
 # Default settings and chunk 20 over (l3, l4, c4): the kernel tests/test_sensitivity.py's
 # Sobol run uses too, so a whole-suite run compiles it once.
 GRID_SPEC = """
+[settings]
+contact = "lenient"
 [axes]
 l3 = { values = [0.5, 1.0, 1.5] }
 l4 = { values = [1.2, 1.3, 1.5] }
@@ -21,6 +23,8 @@ chunk = 20
 """
 
 OAT_SPEC = """
+[settings]
+contact = "lenient"
 [axes]
 l4 = { values = [1.0, 1.2, 1.3, 1.5] }
 [run]

@@ -28,7 +28,7 @@ from strider_jax.refine import (
     refinement_table,
 )
 
-CONFIG = Config(t_max=1.0)
+CONFIG = Config(contact="lenient", t_max=1.0)
 CHUNK = 4
 NAMES = ("l3", "l4", "c4", "k")
 BOUNDS = {"l3": (0.45, 0.7), "l4": (0.5, 1.4), "c4": (0.3, 0.5), "k": (3.0, 7.0)}
@@ -135,7 +135,8 @@ def _sweep_dir(tmp_path):
     if run_sweep is not None:
         spec = tmp_path / "spec.toml"
         spec.write_text(
-            "[settings]\nt_max = 1.0\n\n[axes]\nl3 = [0.5, 0.55]\nc4 = [0.40, 0.45]\n"
+            "[settings]\ncontact = \"lenient\"\nt_max = 1.0\n\n"
+            "[axes]\nl3 = [0.5, 0.55]\nc4 = [0.40, 0.45]\n"
         )
         run_sweep(spec, out, quiet=True)
         return out
@@ -152,7 +153,8 @@ def test_cli_refine_from_sweep(tmp_path, capsys):
     source = _sweep_dir(tmp_path)
     out = tmp_path / "refined"
     code = main(["refine", "--from", str(source), "--top", "2", "--steps", "4",
-                 "--chunk", str(CHUNK), "--set", "t_max=1.0", "--out", str(out), "--json"])
+                 "--chunk", str(CHUNK), "--set", "t_max=1.0", "--set", "contact=lenient",
+                 "--out", str(out), "--json"])
     assert code == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["starts"] == 2 and summary["ok_starts"] == 2
@@ -168,7 +170,8 @@ def test_cli_refine_from_sweep(tmp_path, capsys):
 
 def test_cli_refine_from_set_with_random_starts(tmp_path, capsys):
     out = tmp_path / "refined"
-    code = main(["refine", "--set", "t_max=1.0", "--starts", "2", "--steps", "3",
+    code = main(["refine", "--set", "t_max=1.0", "--set", "contact=lenient", "--starts", "2",
+                 "--steps", "3",
                  "--chunk", str(CHUNK), "--bounds", "l3=0.5:0.6", "--out", str(out)])
     text = capsys.readouterr().out
     assert code == 0

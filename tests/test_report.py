@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from strider_jax import design_from_columns, simulate
+from strider_jax import Config, design_from_columns, simulate
 from strider_jax.cli import main
 from strider_jax.report import (
     PAPER_RANGES,
@@ -122,7 +122,7 @@ def grid_frame() -> pd.DataFrame:
     # the batch shape of tests/test_plots.py's grid (one compile per suite)
     g = np.array(list(itertools.product((0.5, 1.0, 1.5), (1.1, 1.3, 1.5), (0.05, 0.42)))).T
     design = design_from_columns(dict(zip(AXES, g, strict=True)), g.shape[1])
-    return results_frame(design, simulate(design).result)
+    return results_frame(design, simulate(design, Config(contact="lenient")).result)
 
 
 @pytest.fixture(scope="module")
@@ -203,7 +203,8 @@ def test_cli_report_on_a_sweep(tmp_path, capsys):
     from strider_jax.sweep import run_sweep
 
     spec = tmp_path / "grid.toml"
-    spec.write_text("[axes]\nl3 = { values = [0.5, 1.0, 1.5] }\nl4 = { values = [1.2, 1.3, 1.5] }"
+    spec.write_text("[settings]\ncontact = \"lenient\"\n"
+                    "[axes]\nl3 = { values = [0.5, 1.0, 1.5] }\nl4 = { values = [1.2, 1.3, 1.5] }"
                     "\nc4 = { values = [0.2, 0.42] }\n[run]\nchunk = 20\n")
     run_sweep(spec, tmp_path / "out", quiet=True)
     html = tmp_path / "report.html"

@@ -23,11 +23,12 @@ from strider_jax.sensitivity import (
 
 PARAMS = ("l3", "l4", "c4", "k", "m4", "I4", "phi0")
 FD_METRICS = ("step_time", "stride", "max_clearance", "impact_vy", "cost")
+LENIENT = Config(contact="lenient")  # the numbers below are those of the paper's model
 
 
 @pytest.fixture(scope="module")
 def local():
-    return local_sensitivity(make_design(), params=PARAMS)
+    return local_sensitivity(make_design(), LENIENT, params=PARAMS)
 
 
 def test_local_jacobian_matches_central_differences(local):
@@ -36,7 +37,7 @@ def test_local_jacobian_matches_central_differences(local):
     designs = [make_design(**{p: base[p] + s * h}) for p in PARAMS for s in (1, -1)]
     # padded to the batch shape of tests/test_plots.py's grid: one compile per suite
     designs += [make_design()] * (18 - len(designs))
-    res = simulate(stack_designs(designs)).result
+    res = simulate(stack_designs(designs), LENIENT).result
     for i, p in enumerate(PARAMS):
         for m in FD_METRICS:
             v = np.asarray(getattr(res, m))
@@ -64,7 +65,8 @@ def test_local_elasticity_definition(local):
 def test_inertia_derivatives_follow_the_rod_formula(local):
     """d/d m4 includes the rod inertia's change: d/dm4|rod = d/dm4|I + dI4/dm4 d/dI4."""
     d = make_design()
-    fixed = local_sensitivity(d.set("I4", float(d.link_inertias()[3])), params=PARAMS)
+    fixed = local_sensitivity(d.set("I4", float(d.link_inertias()[3])), LENIENT,
+                              params=PARAMS)
     j, jf = local.table("jacobian"), fixed.table("jacobian")
     dI_dm = float(d.inertia_scale) * 1.3**2 / 12.0
     for m in FD_METRICS:
@@ -75,7 +77,7 @@ def test_inertia_derivatives_follow_the_rod_formula(local):
 
 @pytest.mark.slow
 def test_local_reverse_equals_forward(local):
-    rev = local_sensitivity(make_design(), params=PARAMS, mode="rev")
+    rev = local_sensitivity(make_design(), LENIENT, params=PARAMS, mode="rev")
     np.testing.assert_allclose(rev.jacobian, local.jacobian, rtol=1e-8, atol=1e-10)
 
 
@@ -93,7 +95,8 @@ def test_local_bad_input():
 
 def test_cli_local_json_and_chart(local, tmp_path, capsys):
     out = tmp_path / "elas.png"
-    assert main(["sensitivity", "local", "--params", ",".join(PARAMS), "--json",
+    assert main(["sensitivity", "local", "--set", "contact=lenient", "--params", ",".join(PARAMS),
+                 "--json",
                  "--out", str(out)]) == 0
     data = json.loads(capsys.readouterr().out)
     assert list(data) == ["design", "jacobian", "elasticity"]
@@ -107,7 +110,8 @@ def test_cli_local_json_and_chart(local, tmp_path, capsys):
 
 
 def test_cli_local_table_and_failed_design(local, capsys):
-    assert main(["sensitivity", "local", "--params", ",".join(PARAMS)]) == 0
+    assert main(["sensitivity", "local", "--set", "contact=lenient", "--params",
+                 ",".join(PARAMS)]) == 0
     text = capsys.readouterr().out
     lines = {ln.split()[0]: ln.split() for ln in text.splitlines()[2:] if ln.strip()}
     assert set(PARAMS) <= set(lines)
@@ -234,7 +238,7 @@ def test_sobol_invalid_samples_are_not_simulated():
     assert invalid.any() and seen == [int((~invalid).sum())]
     np.testing.assert_array_equal(frame["invalid"], invalid)
     assert res.failure_counts["invalid"] == invalid.sum() == res.n_failed
-    assert (frame.loc[invalid, "cost"] == Config().failure_penalty).all()
+    assert (frame.loc[invalid, "cost"] == Config(contact="lenient").failure_penalty).all()
     assert frame.loc[invalid, "stride"].isna().all()
     assert res.indices["stride"].blocks_used == (~invalid.reshape(64, 4).any(axis=1)).sum()
     assert res.indices["failed"].ST[1] > 0.1  # c4 drives invalidity as much as l4
@@ -254,7 +258,7 @@ def test_sobol_input_validation():
     with pytest.raises(ValueError, match=r"m4: the range \[-1, 1\] leaves the allowed range"):
         Box(("m4",), (-1.0,), (1.0,))
     frame = _fake_evaluate()(LINEAR_BOX.to_params(sobol_sample(LINEAR_BOX, 8)), {},
-                             Config(), 40)
+                             Config(contact="lenient"), 40)
     with pytest.raises(ValueError, match="do not match n = 16"):
         sobol_indices(LINEAR_BOX, frame, 16)
     with pytest.raises(ValueError, match="failed = 'ignore' is invalid"):
@@ -294,14 +298,16 @@ def test_box_from_spec(tmp_path):
 def test_sobol_through_the_engine_and_cli(tmp_path, capsys):
     """n = 4 over (l3, l4, c4): 20 designs through the sweep engine, then the CLI."""
     box = Box(("l3", "l4", "c4"), (0.5, 1.25, 0.2), (0.7, 1.5, 0.5))
-    res, frame = sobol_analysis(box, 4, outputs=["cost", "step_time"], chunk=20)
+    res, frame = sobol_analysis(box, 4, config=LENIENT, outputs=["cost", "step_time"],
+                                chunk=20)
     assert len(frame) == 20 and list(frame["design_id"]) == list(range(20))
     x = box.to_params(sobol_sample(box, 4))
     for name in box.names:
         np.testing.assert_allclose(frame[name], x[name])
     assert "cost" in res.indices and res.indices["cost"].S1.shape == (3,)
     spec = tmp_path / "box.toml"
-    spec.write_text("[axes]\nl3 = { start = 0.5, stop = 0.7, num = 3 }\n"
+    spec.write_text("[settings]\ncontact = \"lenient\"\n"
+                    "[axes]\nl3 = { start = 0.5, stop = 0.7, num = 3 }\n"
                     "l4 = { values = [1.25, 1.5] }\nc4 = { values = [0.2, 0.5] }\n")
     out, csv = tmp_path / "sobol.png", tmp_path / "sobol.csv"
     assert main(["sensitivity", "sobol", str(spec), "--n", "4", "--chunk", "20", "--metrics",

@@ -30,7 +30,7 @@ HEADLINE = {"step_time": 0.7333, "stride": 0.5390, "step_speed": 0.735}
     ({"inertia_scale": 3.689, "shank_angle0_deg": -4.0}, HEADLINE),
 ])
 def test_issue_numbers(overrides, expected):
-    r = simulate(make_design(**overrides)).result
+    r = simulate(make_design(**overrides), Config(contact="lenient")).result
     assert Failure(int(r.failure)) is Failure.OK
     for name, value in expected.items():
         # the quoted numbers carry 3-4 significant digits
@@ -44,18 +44,19 @@ def test_batch_equals_single_runs_and_isolates_a_diverging_design():
         "l4": np.array([1.3, 1.3, 1.4, 0.6, 1.25]),
         "c4": np.array([0.42, 0.42, 0.5, 0.3, 0.2]),
     }
-    batch = simulate(design_from_columns(cols, 5)).result
+    batch = simulate(design_from_columns(cols, 5), Config(contact="lenient")).result
     labels = [Failure(int(f)) for f in batch.failure]
     assert labels[1] is Failure.DIVERGED
     assert labels[3] is Failure.INFEASIBLE_START
     for name, value in batch.to_dict().items():
         assert np.all(np.isfinite(np.asarray(value))), name
     for i in (0, 2, 4):
-        single = simulate(make_design(k=cols["k"][i], l4=cols["l4"][i], c4=cols["c4"][i]))
+        single = simulate(make_design(k=cols["k"][i], l4=cols["l4"][i], c4=cols["c4"][i]),
+                          Config(contact="lenient"))
         for name, value in single.result.to_dict().items():
             assert float(getattr(batch, name)[i]) == pytest.approx(float(value), rel=1e-12,
                                                                     abs=1e-14), name
-    assert float(batch.cost[1]) == Config().failure_penalty
+    assert float(batch.cost[1]) == Config(contact="lenient").failure_penalty
 
 
 def test_strict_contact_flags_the_dip():
@@ -64,7 +65,7 @@ def test_strict_contact_flags_the_dip():
 
 
 def test_touchdown_lands_on_the_ground():
-    sol = simulate(make_design(), Config(save_trajectory=True))
+    sol = simulate(make_design(), Config(contact="lenient", save_trajectory=True))
     from strider_jax.model import foot_position
 
     tr = sol.trajectory
@@ -80,7 +81,7 @@ def test_touchdown_lands_on_the_ground():
 
 
 def test_grad_of_cost_matches_central_differences():
-    config = Config(early_exit=False)
+    config = Config(contact="lenient", early_exit=False)
     names = ("l3", "l4", "c4", "k")
 
     def cost(x):

@@ -27,7 +27,7 @@ from strider_jax.sweep import results as results_mod
 from strider_jax.table import FAILURE_DTYPE
 from sweep_interrupts import sigint_after_first_chunk
 
-HEAD = "[settings]\nt_max = 0.8\n[run]\nchunk = 8\n"
+HEAD = "[settings]\ncontact = \"lenient\"\nt_max = 0.8\n[run]\nchunk = 8\n"
 L3 = "l3 = {{ start = 0.45, stop = 1.45, num = {} }}\n"
 GRID = HEAD + "[axes]\nk = { values = [1.0, 5.0, 1e6] }\n" + L3.format(7)
 CLEAN = HEAD + "[axes]\nk = { values = [1.0, 5.0] }\n" + L3.format(7)
@@ -90,18 +90,19 @@ def test_evaluate_matches_the_sweep(grid: tuple[Path, object]) -> None:
     df = load(grid[0])
     rows = df.iloc[[3, 17, 9, 0, 20, 11, 5, 8, 2, 13]]
     got = evaluate({"k": rows["k"].to_numpy(), "l3": rows["l3"].to_numpy()}, {},
-                   Config(t_max=0.8), chunk=8, design_id=rows["design_id"].to_numpy())
+                   Config(contact="lenient", t_max=0.8), chunk=8,
+                   design_id=rows["design_id"].to_numpy())
     pd.testing.assert_frame_equal(got, rows.reset_index(drop=True), check_exact=True)
 
 
 def test_evaluate_skips_or_names_invalid_designs() -> None:
     cols = {"k": np.full(9, 5.0), "l3": np.array([0.5, 0.05, 0.6, -1, 0.7, 0.8, 0.9, 1.0, 1.1])}
     with pytest.raises(ValueError, match=r"design 1 is invalid \(c3 > l3\)"):
-        evaluate(cols, {}, Config(t_max=0.8), chunk=8)
-    got = evaluate(cols, {}, Config(t_max=0.8), chunk=8, invalid="skip")
+        evaluate(cols, {}, Config(contact="lenient", t_max=0.8), chunk=8)
+    got = evaluate(cols, {}, Config(contact="lenient", t_max=0.8), chunk=8, invalid="skip")
     assert got["design_id"].tolist() == [0, 2, 4, 5, 6, 7, 8]
     with pytest.raises(ValueError, match="unknown design parameter 'l9'"):
-        evaluate({"l9": [1.0]}, {}, Config(t_max=0.8))
+        evaluate({"l9": [1.0]}, {}, Config(contact="lenient", t_max=0.8))
 
 
 def test_sampled_specs_row_counts(tmp_path: Path) -> None:
@@ -121,7 +122,7 @@ def test_sampled_specs_row_counts(tmp_path: Path) -> None:
 
 
 def test_skip_leaves_invalid_ids_out(tmp_path: Path) -> None:
-    text = ('[settings]\nt_max = 0.8\n[run]\nchunk = 8\ninvalid = "skip"\n'
+    text = ('[settings]\ncontact = "lenient"\nt_max = 0.8\n[run]\nchunk = 8\ninvalid = "skip"\n'
             "[axes]\nk = [5.0]\nl3 = [0.05, 0.5, 1.0]\n")
     summary = run_sweep(parse_spec(text), tmp_path, quiet=True)
     assert load(tmp_path)["design_id"].tolist() == [1, 2]

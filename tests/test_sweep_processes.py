@@ -23,7 +23,7 @@ from strider_jax import METRIC_NAMES, PARAM_NAMES
 from strider_jax.sweep import load, parse_spec, run_sweep
 from strider_jax.sweep.results import done_chunks
 
-HEAD = "[settings]\nt_max = 0.8\n[run]\nchunk = 8\n"
+HEAD = "[settings]\ncontact = \"lenient\"\nt_max = 0.8\n[run]\nchunk = 8\n"
 L3 = "l3 = {{ start = 0.45, stop = 1.45, num = {} }}\n"
 GRID = HEAD + "[axes]\nk = { values = [1.0, 5.0, 1e6] }\n" + L3.format(7)
 KILL = HEAD + "[axes]\nk = { values = [1.0, 5.0] }\n" + L3.format(48)

@@ -311,9 +311,9 @@ def test_auto_chunk_evens_out_chunks() -> None:
     from strider_jax.sweep import auto_chunk
 
     cpu = jax.devices("cpu")[:1]
-    cap = auto_chunk(cpu, Config())
+    cap = auto_chunk(cpu, Config(contact="lenient"))
     assert cap & (cap - 1) == 0  # a power of two
-    assert auto_chunk(cpu, Config(), n_designs=10) == 10
-    chunk = auto_chunk(cpu, Config(), n_designs=4 * cap + 3)
+    assert auto_chunk(cpu, Config(contact="lenient"), n_designs=10) == 10
+    chunk = auto_chunk(cpu, Config(contact="lenient"), n_designs=4 * cap + 3)
     assert chunk <= cap and -(-(4 * cap + 3) // chunk) == 5
     assert 5 * chunk - (4 * cap + 3) < 5  # the padded last chunk wastes < 1 design/chunk

@@ -21,15 +21,17 @@ __all__ = ["Config", "Contact", "ControlHold", "Precision"]
 class Contact(enum.Enum):
     """Touchdown rule.
 
-    LENIENT: paper-compatible; anything the foot does before it first rises above
-        ``arm_height`` is ignored (its dip is reported as ``initial_penetration``).
+    LENIENT: paper-compatible (the paper's setting, not the default); anything the foot
+        does before it first rises above ``arm_height`` is ignored (its dip is reported as
+        ``initial_penetration``).
     STRICT: any penetration deeper than ``Config.penetration_tol`` before arming is the
         failure ``immediate_contact``.
-    LIFTOFF: physically consistent release (``docs/model.md``, lift-off section): the swing foot is
-        held by a unilateral ground contact with Coulomb friction ``Design.mu`` (sticking
-        or sliding) until its normal force reaches zero; then it flies freely. A return to
-        the ground deeper than ``Config.penetration_tol`` before arming is
-        ``immediate_contact``; a foot still on the ground at ``t_max`` is ``no_liftoff``.
+    LIFTOFF: the default; physically consistent release (``docs/model.md``, lift-off
+        section): the swing foot is held by a unilateral ground contact with Coulomb
+        friction ``Design.mu`` (sticking or sliding) until its normal force reaches zero;
+        then it flies freely. A return to the ground deeper than ``Config.penetration_tol``
+        before arming is ``immediate_contact``; a foot still on the ground at ``t_max`` is
+        ``no_liftoff``.
     """
 
     LENIENT = "lenient"
@@ -67,7 +69,8 @@ class Config:
     Attributes:
         dt: RK4 step [s], in [1e-5, 0.02].
         t_max: end of the simulation window [s], > 0.
-        contact: touchdown rule, :class:`Contact`.
+        contact: touchdown rule, :class:`Contact`; default ``liftoff`` (the physical
+            release; ``lenient`` is the paper-compatible model).
         control_hold: controller timing, :class:`ControlHold`.
         precision: :class:`Precision` (``f64`` needs ``jax_enable_x64``).
         block_size: RK4 steps per block; the loop stops after the first block in which
@@ -92,7 +95,7 @@ class Config:
 
     dt: float = 1e-3
     t_max: float = 2.5
-    contact: Contact = Contact.LENIENT
+    contact: Contact = Contact.LIFTOFF
     control_hold: ControlHold = ControlHold.CONTINUOUS
     precision: Precision = Precision.F64
     block_size: int = 50

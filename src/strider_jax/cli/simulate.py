@@ -52,7 +52,11 @@ def _reference_run(settings: dict[str, Any]) -> dict[str, Any]:
         raise ValueError("the reference engine runs in f64 with continuous control only")
     if "dt" in config:
         raise ValueError("the reference engine is adaptive (DOP853): dt does not apply")
-    params = {**design, **{k: v for k, v in config.items() if k in ("contact", "t_max")}}
+    from strider_jax.config import Config
+
+    # the reference's own default contact is lenient; the CLI's is Config's (liftoff)
+    params = {**design, "contact": Config().contact.value,
+              **{k: v for k, v in config.items() if k in ("contact", "t_max")}}
     ref = simulate_reference(params)
     values = dict(ref.metrics)
     values.update(failure=ref.failure, engine="reference", precision="f64")

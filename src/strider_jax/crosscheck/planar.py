@@ -569,7 +569,9 @@ def crosscheck_planar(design: Design, config: Config | None = None,
     if unknown or not engines:
         raise ValueError(f"engines = {list(engines)!r} is invalid; allowed: "
                          f"{', '.join(ENGINES)} (at least one)")
-    config = (config or Config()).replace(control_hold=ControlHold.ZOH, precision="f64")
+    # the MJX chain has no floor: the free (paper-compatible) release is what it can match
+    config = (config or Config()).replace(control_hold=ControlHold.ZOH, precision="f64",
+                                          contact=Contact.LENIENT)
     config.check_runtime()
     validate_design(design)
     singles = split_designs(design)

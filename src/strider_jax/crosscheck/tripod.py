@@ -51,7 +51,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from strider_jax.config import Config, Precision
+from strider_jax.config import Config, Contact, Precision
 from strider_jax.control import joint_torques
 from strider_jax.cost import cost_terms
 from strider_jax.crosscheck._common import (
@@ -540,7 +540,8 @@ def crosscheck_tripod(design: Design, options: TripodOptions | None = None,
         options: 3D settings.
         engine: ``c`` (MuJoCo C, f64, a host loop per design), ``mjx64`` or ``mjx32``
             (one vmapped MJX program for the batch, ``options.n_steps`` steps).
-        planar_config: the planar model's settings (default :class:`~strider_jax.Config`).
+        planar_config: the planar model's settings (default :class:`~strider_jax.Config`
+            with the contact that matches ``options.swing_contact``: liftoff, else lenient).
 
     Raises:
         ValueError: an invalid design or engine, or ``jax_enable_x64`` off.
@@ -570,7 +571,8 @@ def crosscheck_tripod(design: Design, options: TripodOptions | None = None,
                                       "f64" if engine == "mjx64" else "f32", q0=q0[sub])
             for b, r in zip(sub, part, strict=True):
                 rolls[b] = r
-    config = planar_config or Config()
+    config = planar_config or Config(
+        contact=Contact.LIFTOFF if options.swing_contact else Contact.LENIENT)
     steps = [tripod_step(s, r, config.failure_penalty) for s, r in zip(singles, rolls,
                                                                           strict=True)]
     planar, planar_rolls = jax_rollouts(batch, config)
