@@ -7,6 +7,7 @@ Angles in results are absolute, counter-clockwise from the downward vertical (ra
 
 from strider_jax.reference.equations import DEFAULT_PARAMS, energy, resolve_params, spring_energy
 from strider_jax.reference.simulate import (
+    MARGIN_KEYS,
     METRIC_KEYS,
     ReferenceResult,
     initial_pose,
@@ -15,6 +16,7 @@ from strider_jax.reference.simulate import (
 
 __all__ = [
     "DEFAULT_PARAMS",
+    "MARGIN_KEYS",
     "METRIC_KEYS",
     "ReferenceResult",
     "energy",

@@ -88,6 +88,8 @@ DEFAULT_PARAMS: Mapping[str, float | str | None] = MappingProxyType(
         "w3": 1.0,
         "w4": 1.0,
         "mu": 0.8,
+        "min_clearance": 0.02,
+        "max_end_lean_deg": 10.0,
         "contact": "lenient",
     }
 )
@@ -178,8 +180,10 @@ def resolve_params(params: Mapping[str, float | str | None] | None = None) -> di
         abs(out["shank_angle0_deg"]) < 90,
         "a finite number in (-90, 90) (deg)",
     )
-    for key in ("w1", "w2", "w3", "w4", "mu"):
+    for key in ("w1", "w2", "w3", "w4", "mu", "min_clearance"):
         _check(key, out[key], out[key] >= 0, "a finite number >= 0")
+    _check("max_end_lean_deg", out["max_end_lean_deg"], 0 < out["max_end_lean_deg"] <= 90,
+           "a finite number in (0, 90] (deg)")
     return out
 
 

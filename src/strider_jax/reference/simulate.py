@@ -51,7 +51,33 @@ from strider_jax.reference.equations import (
     robot_cg,
 )
 
-__all__ = ["METRIC_KEYS", "ReferenceResult", "initial_pose", "simulate_reference"]
+__all__ = ["MARGIN_KEYS", "METRIC_KEYS", "ReferenceResult", "initial_pose", "release_margin",
+           "simulate_reference"]
+
+MARGIN_KEYS: tuple[str, ...] = (
+    "margin_release",
+    "margin_floor",
+    "margin_clearance",
+    "margin_ahead",
+    "margin_upright",
+    "margin_fall",
+    "margin_time",
+)
+"""The signed validity margins (m, deg for ``margin_upright``, s for ``margin_time``); a
+step is valid when every one is > 0 (``docs/model.md``, *Valid step*)."""
+
+FAILED_MARGIN = 1e-9
+"""The margin that covers a failure code is at most ``-FAILED_MARGIN`` for that failure."""
+
+_COVERS = {
+    "infeasible_start": "margin_release",
+    "immediate_contact": "margin_floor",
+    "no_liftoff": "margin_clearance",
+    "landed_behind": "margin_ahead",
+    "fell": "margin_fall",
+    "no_touchdown": "margin_time",
+    "diverged": "margin_time",
+}
 
 METRIC_KEYS: tuple[str, ...] = (
     "step_time",
@@ -82,6 +108,7 @@ METRIC_KEYS: tuple[str, ...] = (
     "cost_stride",
     "liftoff_time",
     "slide_distance",
+    *MARGIN_KEYS,
 )
 """Keys of :attr:`ReferenceResult.metrics` (SI units, angles in deg, speeds in RPM)."""
 
@@ -114,6 +141,11 @@ class ReferenceResult:
     q: np.ndarray = field(repr=False)
     qd: np.ndarray = field(repr=False)
     foot: np.ndarray = field(repr=False)
+
+    @property
+    def valid(self) -> bool:
+        """Every margin of :data:`MARGIN_KEYS` > 0 (implies ``failure == "ok"``)."""
+        return all(self.metrics[key] > 0.0 for key in MARGIN_KEYS)
 
 
 # --------------------------------------------------------------------------- initial pose
@@ -188,6 +220,75 @@ def initial_pose(p: Mapping[str, Any]) -> np.ndarray | None:
             best = pose
             break
     return best
+
+
+def release_margin(p: Mapping[str, Any], pose: np.ndarray | None = None) -> float:
+    """Signed distance of the start-pose equation from infeasibility, m.
+
+    With ``c = cos(theta_2)`` of the collinear pelvis and thigh, ``(l2 + l3) c = l1 cos(lean)
+    - l4 cos(theta_sh0)`` is the drop from hip to knee; the pose exists for ``0 <= c <= 1``,
+    so the margin is ``(l2 + l3) min(c, 1 - c)`` at the start lean. Where no pose exists the
+    lean is the root nearest 0 of ``x_CG = cg_offset`` with ``c`` clipped into ``[0, 1]``
+    (the pelvis held at its limit), so the margin is continuous through the boundary, and
+    it is at most ``-FAILED_MARGIN``.
+
+    Args:
+        p: Resolved parameters.
+        pose: The start pose of :func:`initial_pose` (None: none exists).
+    """
+    th4 = math.radians(p["shank_angle0_deg"])
+    len_pt = p["l2"] + p["l3"]
+    shank_drop = p["l4"] * math.cos(th4)
+
+    def cos_a(lean: float) -> float:
+        return (p["l1"] * math.cos(lean) - shank_drop) / len_pt
+
+    if pose is not None:
+        c = cos_a(math.pi - float(pose[0]))
+        return len_pt * min(c, 1.0 - c)
+
+    def residual(lean: np.ndarray) -> np.ndarray:
+        c = np.clip((p["l1"] * np.cos(lean) - shank_drop) / len_pt, 0.0, 1.0)
+        th2 = -np.arccos(c)
+        pose_ = np.stack([np.pi - lean, th2, th2, np.full_like(lean, th4)], axis=-1)
+        return robot_cg(p, pose_)[..., 0] - p["cg_offset"]
+
+    grid = np.linspace(-1.2, 1.2, 4801)
+    vals = residual(grid)
+    roots = [float(x) for x in grid[vals == 0.0]]
+    for i in np.flatnonzero(vals[:-1] * vals[1:] < 0.0):
+        roots.append(brentq(lambda x: float(residual(np.asarray(x))), grid[i], grid[i + 1],
+                            xtol=1e-15, rtol=1e-15))
+    if not roots:
+        return -FAILED_MARGIN
+    c = cos_a(min(roots, key=abs))
+    return min(len_pt * min(c, 1.0 - c), -FAILED_MARGIN)
+
+
+def _step_margins(p: Mapping[str, Any], run: _Run | None, failure: str,
+                  penetration: float, clearance: float) -> dict[str, float]:
+    """The six step margins at the end of ``run`` (its event time), each covering failure
+    made <= -FAILED_MARGIN; without a trajectory every one is -FAILED_MARGIN.
+
+    ``penetration``: max of ``-y_F`` before arming, m; ``clearance``: max ``y_F``, m.
+    """
+    if run is None or run.traj is None:
+        return dict.fromkeys(MARGIN_KEYS[1:], -FAILED_MARGIN)
+    y = run.traj(np.array([run.t_end]))[:, 0]
+    th = relative_to_absolute(y[:4])
+    lean_deg = math.degrees(math.pi - th[0])
+    out = {
+        "margin_floor": STRICT_PENETRATION - penetration,
+        "margin_clearance": clearance - p["min_clearance"],
+        "margin_ahead": float(foot_position(p, th)[0]),
+        "margin_upright": p["max_end_lean_deg"] - abs(lean_deg),
+        "margin_fall": float(hip_position(p, th)[1]),
+        "margin_time": p["t_max"] - run.t_end,
+    }
+    key = _COVERS.get(failure)
+    if key in out:
+        out[key] = min(out[key], -FAILED_MARGIN)
+    return out
 
 
 # --------------------------------------------------------------------------- dynamics
@@ -695,6 +796,7 @@ def _compute_metrics(model: _Model, run: _Run, ok_end: bool) -> dict[str, float]
     t_pen = run.t_arm if run.t_arm is not None else t_end
     min_neg, _ = _refined_max(traj, lambda ys: -foot_y(ys), 0.0, t_pen)
     met["initial_penetration"] = max(0.0, min_neg)
+    met["_penetration"] = min_neg
 
     kp, kd, phi0, k = p["kp"], p["kd"], p["phi0"], p["k"]
     tmr, tmf = p["tau_max_rotator"], p["tau_max_flexure"]
@@ -783,6 +885,12 @@ def _early_failure(
     """Result of a run that produced no trajectory (all metrics NaN, cost = penalty)."""
     met = _nan_metrics()
     _add_cost(p, met, failed=True)
+    pose = None if failure == "infeasible_start" else (q[0] if len(q) else None)
+    release = release_margin(p, pose)
+    if failure == "infeasible_start":
+        met.update(dict.fromkeys(MARGIN_KEYS, release))
+    else:
+        met.update(margin_release=release, **_step_margins(p, None, failure, 0.0, 0.0))
     return ReferenceResult(failure, met, t, q, qd, foot_position(p, q))
 
 
@@ -848,6 +956,9 @@ def simulate_reference(
         failure = run.status
     met = _compute_metrics(model, run, ok_end=run.status == "touchdown")
     _add_cost(p, met, failed=failure != "ok")
+    met["margin_release"] = release_margin(p, theta0)
+    met.update(_step_margins(p, run, failure, met["_penetration"], met["max_clearance"]))
+    del met["_penetration"]
 
     t, states = _samples(run.traj, run.t_end, t_eval_dt)
     q_abs = relative_to_absolute(states[:, :4])
