@@ -110,7 +110,9 @@ def test_margin_changes_sign_where_the_outcome_changes(brackets, name):
 @pytest.mark.parametrize("name", list(BOUNDARIES))
 def test_reference_agrees_at_each_boundary(brackets, name):
     """The independent reference at both ends of the final bracket: same failure code,
-    same validity, margins within 2e-6 (m, s) and 2e-5 deg."""
+    same validity, margins within 2e-6 (m, s) and 2e-5 deg; margin_release within 1e-5 m:
+    without a pose the JAX model holds the pelvis at a = 1 - 1e-6 (a finite arccos slope),
+    the reference at a = 1, which moves the solved lean by O(sqrt(1e-6))."""
     param, *_ = BOUNDARIES[name]
     lo, hi, at_lo, at_hi, _ = brackets[name]
     for value, row in ((lo, at_lo), (hi, at_hi)):
@@ -119,8 +121,17 @@ def test_reference_agrees_at_each_boundary(brackets, name):
         assert ref.failure == Failure(int(row["failure"])).label, (value, ref.failure)
         assert ref.valid == bool(row["valid"])
         for m in MARGIN_KEYS:
-            tol = 2e-5 if m == "margin_upright" else 2e-6
-            assert ref.metrics[m] == pytest.approx(row[m], abs=tol), (value, m)
+            tol = {"margin_upright": 2e-5, "margin_release": 1e-5}.get(m, 2e-6)
+            if row["failure"] == int(Failure.INFEASIBLE_START):
+                tol = 1e-5  # every margin is margin_release
+            if row["failure"] == int(Failure.FELL):
+                # the JAX step ends at the end of the RK4 step in which the hip passed the
+                # ground (not interpolated), the reference at the event: up to dt apart
+                tol = {"margin_upright": 0.5, "margin_time": 1.1e-3}.get(m, 5e-3)
+            # falling with the stance near horizontal, the swing is fast: RK4 at dt = 1 ms
+            # keeps 1e-3 of the reference there
+            rel = 1e-3 if name == "fall" else 0.0
+            assert ref.metrics[m] == pytest.approx(row[m], rel=rel, abs=tol), (value, m)
 
 
 # one design per failure code (liftoff unless noted); mu and t_max as LIFTOFF
