@@ -11,8 +11,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``strider top``."""
     parser = subparsers.add_parser(
         "top", help="best designs of a sweep",
-        description="The N best rows of a results directory, ranked by cost (default) or any "
-        "metric, smallest first unless --desc; only successful steps unless --all.",
+        description="The N best rows of a results directory: valid steps (every margin_* > "
+        "0) first, then by cost (default) or any metric, smallest first unless --desc; only "
+        "successful steps unless --all.",
     )
     parser.add_argument("dir", metavar="DIR", help="results directory of strider sweep")
     parser.add_argument("-n", type=int, default=10, metavar="N", help="how many (default 10)")
@@ -40,8 +41,11 @@ def run(args: argparse.Namespace) -> int:
     if rows.empty:
         print(f"{args.dir}: no {'rows' if args.all else 'successful designs'} yet")
         return 0
-    cols = ["design_id", *axes, args.by, *COST_COLUMNS, "step_time", "stride", "failure"]
+    cols = ["design_id", *axes, args.by, *COST_COLUMNS, "step_time", "stride", "valid",
+            "failure"]
+    n_valid = int(rows["valid"].sum()) if "valid" in rows else 0
     print(f"{manifest.get('name')}: best {len(rows)} by {args.by} "
-          f"({'largest' if args.desc else 'smallest'} first)")
+          f"({'largest' if args.desc else 'smallest'} first, valid steps first; "
+          f"{n_valid} of them valid)")
     print(format_rows(rows, cols))
     return 0

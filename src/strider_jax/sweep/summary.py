@@ -71,12 +71,13 @@ class SweepSummary:
 
     def best_records(self) -> list[dict[str, Any]]:
         """The best designs as ``[{design_id, <axes>, cost terms, failure}]``."""
-        cols = ["design_id", *self.axes, *COST_COLUMNS, "failure"]
+        cols = ["design_id", *self.axes, *COST_COLUMNS, "valid", "failure"]
         if self.best.empty:
             return []
         frame = self.best[[c for c in cols if c in self.best]]
         return [{k: (v.item() if isinstance(v, np.generic) else
-                     (str(v) if k == "failure" else v)) for k, v in row.items()}
+                     (str(v) if k == "failure" else bool(v) if k == "valid" else v))
+                 for k, v in row.items()}
                 for row in frame.to_dict("records")]
 
     def to_dict(self) -> dict[str, Any]:
@@ -107,8 +108,9 @@ class SweepSummary:
         counts = ", ".join(f"{k} {v}" for k, v in self.failures.items() if v)
         lines.append(f"failures: {counts or 'none yet'}")
         if not self.best.empty:
-            lines.append(f"best {len(self.best)} by cost:")
-            lines.append(format_rows(self.best, ["design_id", *self.axes, *COST_COLUMNS]))
+            lines.append(f"best {len(self.best)} by cost (valid steps first):")
+            lines.append(format_rows(self.best, ["design_id", *self.axes, *COST_COLUMNS,
+                                                 "valid"]))
         if self.interrupted:
             lines.append("interrupted: run the same command again to compute the missing chunks")
         return "\n".join(lines)
