@@ -175,20 +175,24 @@ def test_invalid_mask_ranges() -> None:
 def test_shipped_specs_are_valid() -> None:
     files = sorted(SWEEPS.glob("*.toml"))
     names = {f.stem for f in files}
-    assert {"paper_grid", "oat_l3", "oat_l4", "oat_c4", "k_map", "gpu_1m",
-            "gpu_100m", "paper_grid_liftoff"} <= names
+    assert {"paper_grid_lenient", "oat_l3", "oat_l4", "oat_c4", "k_map", "gpu_1m",
+            "gpu_100m", "paper_grid_liftoff", "valid_steps"} <= names
     from strider_jax.sweep import load_spec
 
     specs = {f.stem: load_spec(f) for f in files}
-    assert set(specs["paper_grid"].axis_names) == {"l3", "l4", "c4", "k"}
+    assert set(specs["paper_grid_lenient"].axis_names) == {"l3", "l4", "c4", "k"}
     assert specs["gpu_1m"].n_designs == 10**6
     assert specs["gpu_100m"].n_designs == 10**8
     for stem in ("oat_l3", "oat_l4", "oat_c4"):
         assert specs[stem].trajectories and specs[stem].axis_names == (stem[4:],)
     assert set(specs["k_map"].axis_names) == {"k", "c4"}
-    lift, paper = specs["paper_grid_liftoff"], specs["paper_grid"]
+    lift, paper = specs["paper_grid_liftoff"], specs["paper_grid_lenient"]
     assert lift.config().contact.value == "liftoff" and paper.config().contact.value == "lenient"
     assert lift.n_designs == paper.n_designs and lift.axis_names == paper.axis_names
+    # the main job: the release pose is part of the design, in the physical (default) model
+    main = specs["valid_steps"]
+    assert set(main.axis_names) == {"l3", "l4", "c4", "k", "shank_angle0_deg", "cg_offset"}
+    assert main.config().contact.value == "liftoff" and main.n_designs == 1024
 
 
 # ---------------------------------------------------------------- results files
