@@ -3,7 +3,7 @@
 1. Table 2 in both models (and in the independent reference), and why it does not step
    with its foot held by the ground.
 2. The paper's design space (l3 0.5-1.5 m, l4 0.5-1.5 m, c4 0-0.75 m, k 1-10 N m/rad) on
-   the grid of ``sweeps/paper_grid.toml``, simulated with ``contact=lenient`` and
+   the grid of ``sweeps/paper_grid_lenient.toml``, simulated with ``contact=lenient`` and
    ``contact=liftoff`` (mu = 0.8, and a low-friction floor, mu = 0.3): which designs still
    step, how the best design moves.
 3. The smallest change of Table 2 that makes it take an upright step (stance within 10 deg
@@ -36,7 +36,7 @@ from strider_jax import Config, Failure, design_from_columns, make_design, simul
 from strider_jax.compare import UPRIGHT_DEG, compare_models, upright  # noqa: E402
 from strider_jax.table import results_frame  # noqa: E402
 
-GRID = {"l3": (0.5, 1.5, 11), "l4": (0.5, 1.5, 11), "c4": (0.0, 0.75, 6)}  # sweeps/paper_grid.toml
+GRID = {"l3": (0.5, 1.5, 11), "l4": (0.5, 1.5, 11), "c4": (0.0, 0.75, 6)}  # sweeps/paper_grid_lenient.toml
 K_VALUES = (1.0, 5.0, 10.0)
 QUICK_GRID = {"l3": (0.5, 1.5, 5), "l4": (0.5, 1.5, 5), "c4": (0.0, 0.75, 6)}
 # one-parameter scans around Table 2: (low, high, number) and the scale that makes

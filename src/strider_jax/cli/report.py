@@ -3,7 +3,7 @@
 The page embeds (base64 PNG) the sweep summary, cost heatmaps, the pairs figure, the best
 designs, Sobol indices over the sweep's box and the paper-comparison table; with
 ``--compare DIR2`` (repeatable) also the comparison with sweeps of the same designs under
-another model, e.g. ``sweeps/paper_grid.toml`` against ``sweeps/paper_grid_liftoff.toml``.
+another model, e.g. ``sweeps/paper_grid_lenient.toml`` against ``sweeps/paper_grid_liftoff.toml``.
 """
 
 from __future__ import annotations
