@@ -36,7 +36,7 @@ from strider_jax import Config, Failure, design_from_columns, make_design, simul
 from strider_jax.compare import UPRIGHT_DEG, compare_models, upright  # noqa: E402
 from strider_jax.table import results_frame  # noqa: E402
 
-GRID = {"l3": (0.5, 1.5, 11), "l4": (0.5, 1.5, 11), "c4": (0.0, 0.75, 6)}  # sweeps/paper_grid_lenient.toml
+GRID = {"l3": (0.5, 1.5, 11), "l4": (0.5, 1.5, 11), "c4": (0.0, 0.75, 6)}  # paper_grid_lenient.toml
 K_VALUES = (1.0, 5.0, 10.0)
 QUICK_GRID = {"l3": (0.5, 1.5, 5), "l4": (0.5, 1.5, 5), "c4": (0.0, 0.75, 6)}
 # one-parameter scans around Table 2: (low, high, number) and the scale that makes
