@@ -42,7 +42,8 @@ def measure(batch: int, t_max: float, block: int, checkpoint: bool, repeat: int)
     from strider_jax import Config
     from strider_jax.refine import Objective, _value_and_grad, gradient_config
 
-    config = gradient_config(Config(t_max=t_max, block_size=block, checkpoint=checkpoint))
+    config = gradient_config(Config(contact="lenient", t_max=t_max, block_size=block,
+                                    checkpoint=checkpoint))
     design = _designs(batch).astype(config.dtype)
     objective = jax.tree.map(lambda x: np.broadcast_to(x, (batch, *np.shape(x))),
                              Objective.cost(config.dtype))

@@ -67,7 +67,7 @@ def bench(batch: int, precision: str, repeats: int, seed: int) -> list[dict[str,
                          "release pose; pick another --seed")
     design = jax.tree.map(lambda x: x[keep], drawn)
     q0, _ = start_angles(design)
-    config = Config(precision=precision)
+    config = Config(contact="lenient", precision=precision)
     first, run = _timed(lambda: simulate(design, config).result.step_time, repeats)
     step_time = simulate(design, config).result.step_time
     n_steps = int(np.ceil(float(np.max(step_time)) / config.dt)) + 1

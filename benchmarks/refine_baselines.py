@@ -66,7 +66,7 @@ def make_starts(n: int, seed: int) -> np.ndarray:
         theta = _theta(u)
         u = u[theta[:, 2] <= theta[:, 1]]  # c4 <= l4
         design = box.apply(jax_stack(make_design(), len(u)), jnp.asarray(u))
-        ok = np.asarray(simulate(design, Config()).result.failure) == 0
+        ok = np.asarray(simulate(design, Config(contact="lenient")).result.failure) == 0
         found.extend(u[ok])
     return np.asarray(found[:n])
 
@@ -90,10 +90,11 @@ def run_jax(u0: np.ndarray, optimizer: str, steps: int, warm: bool = True) -> di
     n = len(u0)
     base = jax_stack(make_design(), n)
     settings = RefineSettings(optimizer=optimizer, steps=steps)
-    cold = minimize(base, Objective.cost(), box, jnp.asarray(u0), Config(), settings)
+    lenient = Config(contact="lenient")  # the recorded baselines are of the paper's model
+    cold = minimize(base, Objective.cost(), box, jnp.asarray(u0), lenient, settings)
     warm_run = cold
     if warm:
-        warm_run = minimize(base, Objective.cost(), box, jnp.asarray(u0), Config(), settings)
+        warm_run = minimize(base, Objective.cost(), box, jnp.asarray(u0), lenient, settings)
         assert np.allclose(cold.u, warm_run.u)
     return {
         "method": f"jax_{optimizer}",
@@ -204,7 +205,7 @@ def cross_costs(data: dict[str, Any]) -> None:
         valid = theta[:, 2] <= theta[:, 1]  # c4 <= l4, else the design is refused
         cost = np.full(len(u), PENALTY)
         design = box.apply(jax_stack(make_design(), int(valid.sum())), jnp.asarray(u[valid]))
-        cost[valid] = np.asarray(simulate(design, Config()).result.cost, float)
+        cost[valid] = np.asarray(simulate(design, Config(contact="lenient")).result.cost, float)
         res["cost_jax"] = cost.tolist()
 
 

@@ -85,7 +85,7 @@ def step_work(precision: str, batch: int = 1024) -> dict[str, float]:
     from strider_jax.integrate import _step, initial_state
     from strider_jax.model import chain_constants
 
-    config = Config(precision=precision)
+    config = Config(contact="lenient", precision=precision)
     design = design_from_columns(paper_box(batch), batch, dtype=config.dtype)
 
     def one(d):
@@ -146,7 +146,7 @@ def bench_grad(n: int, precision: str, repeat: int) -> dict[str, Any]:
     from strider_jax import Config, design_from_columns
     from strider_jax.simulate import simulate_step
 
-    config = Config(precision=precision, early_exit=False)
+    config = Config(contact="lenient", precision=precision, early_exit=False)
     cols = paper_box(n)
     names = ("l3", "l4", "c4", "k")
     base = design_from_columns(cols, n, dtype=config.dtype)
