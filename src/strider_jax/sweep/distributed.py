@@ -3,9 +3,13 @@
 Each process runs :func:`initialize` (``jax.distributed.initialize``: auto-detected under
 SLURM and Open MPI, explicit coordinator address, process count and id otherwise) and then
 the same :func:`~strider_jax.sweep.run_sweep` into the same results directory on a shared
-file system. Process 0 alone checks or creates the directory and lists the chunks still
-missing; that list is broadcast to every process (:func:`broadcast`, which also orders the
-start: nobody writes before process 0 has cleaned up), and process ``i`` of ``P`` computes
+file system. Process 0 alone takes the folder's lock, checks (verifying every chunk) or
+creates the directory and lists the chunks still missing; its run token is broadcast and
+every other process joins the lock with a member lock of its own
+(:func:`strider_jax.sweep.lock.join_run`), so a second run is refused while any process of
+this one still writes. Then the list is broadcast to every process (:func:`broadcast`,
+which also orders the start: nobody writes before process 0 has cleaned up, and process 0
+cannot release the folder before the others hold it), and process ``i`` of ``P`` computes
 the missing chunks ``i, i + P, i + 2P, ...`` on its own local devices. No process waits for
 another after that; whichever finds every chunk done writes the final manifest. Chunk files
 are atomic, so a resume with any number of processes recomputes exactly the missing ones.

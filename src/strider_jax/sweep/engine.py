@@ -16,7 +16,9 @@ metrics into Parquet files, so neither disk nor value generation stalls the devi
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import errno
 import functools
 import math
 import os
@@ -46,6 +48,7 @@ from strider_jax.model import foot_position
 from strider_jax.settings import split_settings
 from strider_jax.simulate import simulate_step
 from strider_jax.sweep import distributed, results
+from strider_jax.sweep.lock import LOCK_FILE, FolderLock, join_run
 from strider_jax.sweep.spec import SweepSpec, load_spec
 from strider_jax.sweep.summary import SweepSummary
 
@@ -397,42 +400,18 @@ def _versions() -> dict[str, str]:
             "python": platform.python_version()}
 
 
-def _prepare(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: int | None,
-             devices: Sequence[Any], info: distributed.ProcessInfo, force_new: bool,
-             quiet: bool) -> tuple[int, int]:
-    """Check or create the results directory (process 0 only); returns (chunk, n_chunks)."""
-    manifest_path = out / results.MANIFEST
-    if manifest_path.is_file():
-        manifest = results.load_manifest(out)
-        if force_new:
-            results.wipe(out)
-        elif manifest.get("spec_hash") != spec_hash:
-            raise ValueError(
-                f"{str(out)!r} holds results of a different sweep ({manifest.get('name')!r}, "
-                f"{manifest.get('precision')}, spec hash {manifest.get('spec_hash', '?')[:12]} "
-                f"!= {spec_hash[:12]}); pass --force-new to discard them, or choose another --out"
-            )
-        else:
-            removed = results.remove_stale_temporaries(out)
-            if chunk is not None and chunk != manifest["chunk"] and not quiet:
-                print(f"strider: resuming with the directory's chunk size {manifest['chunk']} "
-                      f"(--chunk {chunk} ignored)", file=sys.stderr)
-            if removed and not quiet:
-                print(f"strider: removed {removed} unfinished temporary file(s)", file=sys.stderr)
-            return int(manifest["chunk"]), int(manifest["n_chunks"])
-    elif out.exists() and any(out.iterdir()):
-        raise ValueError(f"{str(out)!r} exists and is not a sweep results directory (no "
-                         f"{results.MANIFEST}); choose another --out")
-    chunk = chunk or spec.chunk or auto_chunk(devices, config, spec.trajectories,
-                                              spec.n_designs)
-    n_chunks = -(-spec.n_designs // chunk)
-    out.mkdir(parents=True, exist_ok=True)
-    if spec.text:
-        (out / results.SPEC_FILE).write_text(spec.text)
-    manifest = {
+def _say(quiet: bool) -> Callable[[str], None]:
+    if quiet:
+        return lambda msg: None
+    return lambda msg: print(f"strider: {msg}", file=sys.stderr)
+
+
+def _new_manifest(spec: SweepSpec, config: Config, spec_hash: str, chunk: int,
+                  devices: Sequence[Any], info: distributed.ProcessInfo) -> dict[str, Any]:
+    return {
         "format": results.FORMAT, "name": spec.name, "description": spec.description,
         "source": spec.source, "spec_hash": spec_hash, "axes": list(spec.axis_names),
-        "n_designs": spec.n_designs, "chunk": chunk, "n_chunks": n_chunks,
+        "n_designs": spec.n_designs, "chunk": chunk, "n_chunks": -(-spec.n_designs // chunk),
         "precision": config.precision.value,
         "config": {f.name: getattr(getattr(config, f.name), "value", getattr(config, f.name))
                    for f in dataclasses.fields(config)},
@@ -441,32 +420,164 @@ def _prepare(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: 
         "created_on": {**distributed.describe(info, devices), "host": socket.gethostname()},
         "created": results.now(), "finished": None, "status": "incomplete", "counts": None,
     }
+
+
+def _rebuild_manifest(out: Path, spec: SweepSpec, config: Config, spec_hash: str,
+                      chunk: int | None, devices: Sequence[Any],
+                      info: distributed.ProcessInfo, damage: Exception,
+                      say: Callable[[str], None]) -> dict[str, Any]:
+    """A new manifest for ``out`` from ``spec`` and the chunks that verify (their own
+    metadata gives the spec hash and the chunk size)."""
+    sizes, foreign = set(), set()
+    good = 0
+    for path in results._chunk_files(out):
+        if results.check_chunk(path, results._read_record(path)) is not None:
+            continue  # _repair deletes it
+        meta = results.chunk_meta(path)
+        if meta.get("spec_hash") != spec_hash:
+            foreign.add(str(meta.get("spec_hash", "?"))[:12])
+            continue
+        index, start, stop = int(meta["chunk"]), int(meta["start"]), int(meta["stop"])
+        sizes.add(start // index if index else stop - start)
+        good += 1
+    if foreign:
+        raise ValueError(f"{damage}; and {str(out)!r} holds chunks of a different sweep (spec "
+                         f"hash {', '.join(sorted(foreign))} != {spec_hash[:12]}): pass "
+                         "--force-new to discard them, or give that sweep's spec")
+    if len(sizes) > 1:
+        raise ValueError(f"{damage}; and its chunks disagree on the chunk size "
+                         f"({sorted(sizes)}): pass --force-new to start over")
+    size = sizes.pop() if sizes else (chunk or spec.chunk
+                                      or auto_chunk(devices, config, spec.trajectories,
+                                                    spec.n_designs))
+    manifest = _new_manifest(spec, config, spec_hash, size, devices, info)
+    manifest["rebuilt"] = results.now()
+    results.write_json(manifest, out / results.MANIFEST)
+    if spec.text:
+        (out / results.SPEC_FILE).write_text(spec.text)
+    say(f"{results.MANIFEST} was damaged or missing; rebuilt it from the spec and {good} "
+        "verified chunk(s)")
+    return manifest
+
+
+def _repair(out: Path, manifest: dict[str, Any], say: Callable[[str], None]) -> None:
+    """Delete every damaged chunk of ``out`` (with its record and trajectory file), so
+    the run recomputes exactly those; a complete manifest goes back to incomplete."""
+    problems = results.verify_chunks(out, manifest)
+    n_chunks = int(manifest["n_chunks"])
+    for index, why in problems.items():
+        path = results.chunk_path(out, index)
+        for f in (path, results.record_path(path),
+                  results.chunk_path(out, index, results.TRAJECTORIES)):
+            with contextlib.suppress(FileNotFoundError):
+                f.unlink()
+        if index < n_chunks:
+            say(f"{results.CHUNKS}/{path.name} {why}: recomputing it")
+        else:
+            say(f"{results.CHUNKS}/{path.name} {why} and lies beyond the sweep: removed it")
+    if problems and manifest.get("status") == "complete":
+        manifest.update(status="incomplete", finished=None, counts=None)
+        manifest.pop("chunks", None)
+        results.write_json(manifest, out / results.MANIFEST)
+
+
+def _prepare(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: int | None,
+             devices: Sequence[Any], info: distributed.ProcessInfo, force_new: bool,
+             quiet: bool) -> tuple[int, int]:
+    """Check, repair or create the results directory (process 0 only, under the folder's
+    lock); returns (chunk, n_chunks)."""
+    say = _say(quiet)
+    manifest_path = out / results.MANIFEST
+    ours = manifest_path.is_file() or bool(results._chunk_files(out))
+    if ours and force_new:
+        results.wipe(out)
+    elif ours:
+        try:
+            manifest = results.read_manifest(out)
+        except ValueError as err:
+            manifest = _rebuild_manifest(out, spec, config, spec_hash, chunk, devices, info,
+                                         err, say)
+        if manifest.get("spec_hash") != spec_hash:
+            raise ValueError(
+                f"{str(out)!r} holds results of a different sweep ({manifest.get('name')!r}, "
+                f"{manifest.get('precision')}, spec hash {manifest.get('spec_hash', '?')[:12]} "
+                f"!= {spec_hash[:12]}); pass --force-new to discard them, or choose another --out"
+            )
+        removed = results.remove_stale_temporaries(out)
+        if chunk is not None and chunk != manifest["chunk"]:
+            say(f"resuming with the directory's chunk size {manifest['chunk']} "
+                f"(--chunk {chunk} ignored)")
+        if removed:
+            say(f"removed {removed} unfinished temporary file(s)")
+        _repair(out, manifest, say)
+        return int(manifest["chunk"]), int(manifest["n_chunks"])
+    elif out.exists() and any(p.name != LOCK_FILE for p in out.iterdir()):
+        raise ValueError(f"{str(out)!r} exists and is not a sweep results directory (no "
+                         f"{results.MANIFEST}); choose another --out")
+    chunk = chunk or spec.chunk or auto_chunk(devices, config, spec.trajectories,
+                                              spec.n_designs)
+    out.mkdir(parents=True, exist_ok=True)
+    if spec.text:
+        (out / results.SPEC_FILE).write_text(spec.text)
+    manifest = _new_manifest(spec, config, spec_hash, chunk, devices, info)
     results.write_json(manifest, manifest_path)
-    return chunk, n_chunks
+    return chunk, int(manifest["n_chunks"])
+
+
+class _RunLock:
+    """This process's hold on the results folder: process 0 the folder lock, every other
+    process of a distributed run its member lock (:mod:`strider_jax.sweep.lock`)."""
+
+    def __init__(self, held: Any = None) -> None:
+        self.held = held
+
+    def release(self) -> None:
+        if self.held is not None:
+            self.held.release()
+            self.held = None
 
 
 def _plan(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: int | None,
           devices: Sequence[Any], info: distributed.ProcessInfo, force_new: bool,
-          quiet: bool) -> tuple[int, int, list[int]]:
-    """Every process: (chunk, n_chunks, missing chunks) as seen by process 0."""
-    header = np.zeros(3, np.int64)
+          quiet: bool) -> tuple[int, int, list[int], _RunLock]:
+    """Every process: (chunk, n_chunks, missing chunks, lock) as seen by process 0.
+
+    Process 0 takes the folder's lock and prepares the folder; the run token is broadcast
+    and the other processes join the lock before the list of missing chunks is broadcast
+    (so process 0 cannot finish and release before they hold their member locks).
+    """
+    header = np.zeros(4, np.int64)
     error: Exception | None = None
+    run_lock = _RunLock()
     if info.index == 0:
         try:
+            run_lock.held = FolderLock(out, quiet=quiet).acquire()
             c, n = _prepare(out, spec, config, spec_hash, chunk, devices, info, force_new, quiet)
-            header[:] = (0, c, n)
+            header[:] = (0, c, n, run_lock.held.token)
         except Exception as err:  # tell the other processes before raising
+            run_lock.release()
             error, header[0] = err, 1
     header = distributed.broadcast(header, info)
     if header[0]:
         raise error or ValueError(f"process 0 refused {str(out)!r}; see its output")
     c, n = int(header[1]), int(header[2])
+    if info.index != 0:
+        try:
+            run_lock.held = join_run(out, int(header[3]), info.index)
+        except Exception as err:  # raised after the broadcast below: nobody waits on us
+            error = err
     mask = np.zeros(n, np.int64)
     if info.index == 0:
-        done = results.done_chunks(out)
-        mask[[i for i in range(n) if i not in done]] = 1
+        try:
+            done = results.done_chunks(out)
+            mask[[i for i in range(n) if i not in done]] = 1
+        except Exception:
+            run_lock.release()
+            raise
     mask = distributed.broadcast(mask, info)
-    return c, n, [int(i) for i in np.flatnonzero(mask)]
+    if error is not None:
+        raise error
+    return c, n, [int(i) for i in np.flatnonzero(mask)], run_lock
 
 
 def _best_trajectories(out: Path, spec: SweepSpec, config: Config, base: Design,
@@ -499,7 +610,8 @@ def _finalize(out: Path, spec: SweepSpec, config: Config, base: Design, n_chunks
     manifest = results.load_manifest(out)
     if manifest.get("status") != "complete":
         manifest.update(status="complete", finished=results.now(),
-                        counts=results.failure_counts(out))
+                        counts=results.failure_counts(out),
+                        chunks={str(i): r for i, r in results.chunk_records(out).items()})
         results.write_json(manifest, out / results.MANIFEST)
     return True
 
@@ -527,9 +639,15 @@ def run_sweep(spec_or_path: SweepSpec | str | Path, out_dir: str | Path, *,
     Returns:
         A :class:`SweepSummary` of the directory and this run.
 
+    The folder is locked for the run (:mod:`strider_jax.sweep.lock`); every chunk
+    present is checked against its record first, and damaged ones are recomputed; a
+    damaged manifest is rebuilt from the spec and the chunks that verify.
+
     Raises:
-        ValueError: an invalid spec, ``f64`` without x64, a bad ``devices`` count, or
-            ``out_dir`` holding another sweep (without ``force_new``) or other files.
+        ValueError: an invalid spec, ``f64`` without x64, a bad ``devices`` count,
+            ``out_dir`` holding another sweep (without ``force_new``) or other files, or
+            in use by another run (:class:`~strider_jax.sweep.lock.FolderInUse`).
+        OSError: a chunk could not be written (e.g. ENOSPC); finished chunks are kept.
     """
     spec = spec_or_path if isinstance(spec_or_path, SweepSpec) else load_spec(spec_or_path)
     config = spec.config(precision)
@@ -541,93 +659,104 @@ def run_sweep(spec_or_path: SweepSpec | str | Path, out_dir: str | Path, *,
     info = distributed.process_info()
     out = Path(out_dir)
     spec_hash = spec.hash(precision)
-    chunk_size, n_chunks, missing = _plan(out, spec, config, spec_hash, chunk, devs, info,
-                                          force_new, quiet)
-    mine = distributed.share(missing, info)
-    names = tuple(spec.axis_names)
-    kernel = Kernel(config, names, devs, chunk_size, trajectories=spec.trajectories)
-    pipe = _Pipeline(kernel, base, spec.invalid)
-    space = spec.space
-    meta = {"spec_hash": spec_hash, "precision": config.precision.value}
-    started, t0 = results.now(), time.perf_counter()
-    n_mine = sum(min(chunk_size, spec.n_designs - i * chunk_size) for i in mine)
-    computed_chunks = computed_designs = 0
-    first_chunk_s = None
+    chunk_size, n_chunks, missing, run_lock = _plan(out, spec, config, spec_hash, chunk, devs,
+                                                    info, force_new, quiet)
+    try:
+        mine = distributed.share(missing, info)
+        names = tuple(spec.axis_names)
+        kernel = Kernel(config, names, devs, chunk_size, trajectories=spec.trajectories)
+        pipe = _Pipeline(kernel, base, spec.invalid)
+        space = spec.space
+        meta = {"spec_hash": spec_hash, "precision": config.precision.value}
+        started, t0 = results.now(), time.perf_counter()
+        n_mine = sum(min(chunk_size, spec.n_designs - i * chunk_size) for i in mine)
+        computed_chunks = computed_designs = 0
+        first_chunk_s = None
 
-    from tqdm.auto import tqdm
+        from tqdm.auto import tqdm
 
-    label = f"{spec.name} {info.label}".strip()
-    bar = tqdm(total=n_mine, unit="designs", unit_scale=True, desc=label, disable=quiet,
-               dynamic_ncols=True, smoothing=0.1)
-    pending: deque[_Batch] = deque()
-    writes: deque[tuple[Future[None], int]] = deque()
+        label = f"{spec.name} {info.label}".strip()
+        bar = tqdm(total=n_mine, unit="designs", unit_scale=True, desc=label, disable=quiet,
+                   dynamic_ncols=True, smoothing=0.1)
+        pending: deque[_Batch] = deque()
+        writes: deque[tuple[Future[None], int]] = deque()
 
-    def write(batch: _Batch, data: dict[str, Any]) -> None:
-        if spec.trajectories and data["rows"]:
-            results.write_table(pipe.trajectory_table(batch, data),
-                                results.chunk_path(out, batch.index, results.TRAJECTORIES))
-        results.write_chunk(pipe.table(batch, data, meta), results.chunk_path(out, batch.index))
+        def write(batch: _Batch, data: dict[str, Any]) -> None:
+            path = results.chunk_path(out, batch.index)
+            try:
+                if spec.trajectories and data["rows"]:
+                    results.write_table(pipe.trajectory_table(batch, data),
+                                        results.chunk_path(out, batch.index,
+                                                           results.TRAJECTORIES))
+                results.write_chunk(pipe.table(batch, data, meta), path)
+            except OSError as err:
+                raise OSError(err.errno, f"could not write {path} "
+                              f"({err.strerror or errno.errorcode.get(err.errno or 0, err)}); "
+                              "the chunks finished so far are kept: fix the disk and run the "
+                              "same `strider sweep` again to resume") from err
 
-    def drain(limit: int) -> None:
-        nonlocal computed_chunks, computed_designs, first_chunk_s
-        while writes and (len(writes) > limit or writes[0][0].done()):
-            future, n = writes.popleft()
-            future.result()
-            computed_chunks += 1
-            computed_designs += n
-            if first_chunk_s is None:
-                first_chunk_s = time.perf_counter() - t0
-            bar.update(n)
+        def drain(limit: int) -> None:
+            nonlocal computed_chunks, computed_designs, first_chunk_s
+            while writes and (len(writes) > limit or writes[0][0].done()):
+                future, n = writes.popleft()
+                future.result()
+                computed_chunks += 1
+                computed_designs += n
+                if first_chunk_s is None:
+                    first_chunk_s = time.perf_counter() - t0
+                bar.update(n)
 
-    with _Stopper(quiet) as stopper, ThreadPoolExecutor(max_workers=writers) as pool:
-        try:
-            for index in mine:
-                if stopper.event.is_set():
-                    break
-                start = index * chunk_size
-                stop = min(start + chunk_size, spec.n_designs)
-                ids = np.arange(start, stop, dtype=np.int64)
-                pending.append(pipe.dispatch(index, start, ids, space.columns(start, stop)))
-                while len(pending) > 1:
+        with _Stopper(quiet) as stopper, ThreadPoolExecutor(max_workers=writers) as pool:
+            try:
+                for index in mine:
+                    if stopper.event.is_set():
+                        break
+                    start = index * chunk_size
+                    stop = min(start + chunk_size, spec.n_designs)
+                    ids = np.arange(start, stop, dtype=np.int64)
+                    pending.append(pipe.dispatch(index, start, ids, space.columns(start, stop)))
+                    while len(pending) > 1:
+                        batch = pending.popleft()
+                        writes.append((pool.submit(write, batch, pipe.collect(batch)),
+                                       batch.stop - batch.start))
+                        drain(2 * writers)
+                while pending:
                     batch = pending.popleft()
                     writes.append((pool.submit(write, batch, pipe.collect(batch)),
                                    batch.stop - batch.start))
-                    drain(2 * writers)
-            while pending:
-                batch = pending.popleft()
-                writes.append((pool.submit(write, batch, pipe.collect(batch)),
-                               batch.stop - batch.start))
-            drain(0)
-        finally:
-            bar.close()
-    elapsed = time.perf_counter() - t0
-    interrupted = stopper.event.is_set() and computed_chunks < len(mine)
+                drain(0)
+            finally:
+                bar.close()
+        elapsed = time.perf_counter() - t0
+        interrupted = stopper.event.is_set() and computed_chunks < len(mine)
 
-    record = {"started": started, "finished": results.now(), "host": socket.gethostname(),
-              "pid": os.getpid(), **distributed.describe(info, devs), "chunk": chunk_size,
-              "chunks_computed": computed_chunks, "designs_computed": computed_designs,
-              "elapsed_s": elapsed, "first_chunk_s": first_chunk_s,
-              "designs_per_s": computed_designs / elapsed if elapsed > 0 else 0.0,
-              "interrupted": interrupted, "compile_count": kernel.compile_count,
-              "precision": config.precision.value}
-    stamp = started.replace(":", "").replace("-", "").replace("+", "_")
-    results.write_json(record, out / results.RUNS /
-                       f"{stamp}-{socket.gethostname()}-{os.getpid()}.json")
-    complete = False if interrupted else _finalize(out, spec, config, base, n_chunks, devs)
-    counts = results.failure_counts(out)
-    best = results.top_designs(out, 5) if counts["rows"] else pd.DataFrame()
-    return SweepSummary(
-        out_dir=str(out), name=spec.name, spec_hash=spec_hash,
-        precision=config.precision.value, axes=names, n_designs=spec.n_designs,
-        chunk=chunk_size, n_chunks=n_chunks, chunks_done=counts["chunks"], rows=counts["rows"],
-        invalid=counts["invalid"], invalid_by=counts["invalid_by"],
-        failures=counts["failures"], computed_chunks=computed_chunks,
-        computed_designs=computed_designs, elapsed_s=elapsed,
-        designs_per_s=record["designs_per_s"], complete=complete,
-        interrupted=interrupted, devices=tuple(str(d) for d in devs),
-        process_index=info.index, process_count=info.count,
-        compile_count=kernel.compile_count, best=best,
-    )
+        record = {"started": started, "finished": results.now(), "host": socket.gethostname(),
+                  "pid": os.getpid(), **distributed.describe(info, devs), "chunk": chunk_size,
+                  "chunks_computed": computed_chunks, "designs_computed": computed_designs,
+                  "elapsed_s": elapsed, "first_chunk_s": first_chunk_s,
+                  "designs_per_s": computed_designs / elapsed if elapsed > 0 else 0.0,
+                  "interrupted": interrupted, "compile_count": kernel.compile_count,
+                  "precision": config.precision.value}
+        stamp = started.replace(":", "").replace("-", "").replace("+", "_")
+        results.write_json(record, out / results.RUNS /
+                           f"{stamp}-{socket.gethostname()}-{os.getpid()}.json")
+        complete = False if interrupted else _finalize(out, spec, config, base, n_chunks, devs)
+        counts = results.failure_counts(out)
+        best = results.top_designs(out, 5) if counts["rows"] else pd.DataFrame()
+        return SweepSummary(
+            out_dir=str(out), name=spec.name, spec_hash=spec_hash,
+            precision=config.precision.value, axes=names, n_designs=spec.n_designs,
+            chunk=chunk_size, n_chunks=n_chunks, chunks_done=counts["chunks"], rows=counts["rows"],
+            invalid=counts["invalid"], invalid_by=counts["invalid_by"],
+            failures=counts["failures"], computed_chunks=computed_chunks,
+            computed_designs=computed_designs, elapsed_s=elapsed,
+            designs_per_s=record["designs_per_s"], complete=complete,
+            interrupted=interrupted, devices=tuple(str(d) for d in devs),
+            process_index=info.index, process_count=info.count,
+            compile_count=kernel.compile_count, best=best,
+        )
+    finally:
+        run_lock.release()
 
 
 def _evaluate_inputs(columns: Mapping[str, Any], base_settings: Mapping[str, Any] | None,

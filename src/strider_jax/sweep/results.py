@@ -12,7 +12,16 @@ Every file is written to a temporary name in its final folder and renamed into p
 (``os.replace``, atomic on POSIX file systems), so a process killed at any moment leaves
 finished chunks intact and at worst a ``.*.parquet.tmp`` file that the next run deletes.
 A chunk file exists exactly when its chunk is done; a chunk's trajectory file is renamed
-into place before its results file.
+into place before its results file, and its record (``chunk-*.json``) just before it.
+
+Verification: every reader (:func:`load`, :func:`top_designs`, :func:`failure_counts`,
+hence ``strider info``, ``top``, ``report``, ``plot``) and every resume checks each chunk
+file against its record (size and SHA-256; digests are cached per file identity within a
+process). A complete sweep's manifest also lists every chunk's record (``"chunks"``), so a
+deleted chunk is noticed too. A damaged or missing chunk raises a ``ValueError`` naming
+the file (pyarrow's errors never escape); ``strider sweep`` on the folder recomputes
+exactly those chunks. A damaged manifest raises a ``ValueError`` naming it; ``strider
+sweep`` with the sweep's spec rebuilds it from the chunks, which carry their own metadata.
 
 Chunk files hold ``design_id`` (int64), every parameter of
 :data:`~strider_jax.design.PARAM_NAMES` that varies within the chunk (inertias resolved),
@@ -29,6 +38,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import hashlib
 import json
 import os
 import re
@@ -58,6 +68,8 @@ __all__ = [
     "failure_counts",
     "chunk_path",
     "done_chunks",
+    "verify_chunks",
+    "chunk_records",
     "chunk_table",
     "read_chunk",
     "restore_constants",
@@ -69,7 +81,8 @@ __all__ = [
     "now",
 ]
 
-FORMAT = 1
+FORMAT = 2
+"""Results format: 2 adds the chunk records (checksums); format 1 folders still load."""
 MANIFEST = "manifest.json"
 SPEC_FILE = "spec.toml"
 CHUNKS = "chunks"
@@ -120,8 +133,155 @@ def write_json(obj: Any, path: Path) -> None:
     """Write ``obj`` as JSON to ``path`` atomically."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{socket.gethostname()}-{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n")
-    os.replace(tmp, path)
+    try:
+        _write_file(tmp, (json.dumps(obj, indent=2, sort_keys=False) + "\n").encode())
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+
+
+def _write_file(path: Path, data: bytes) -> None:
+    """Write ``data`` to a new file ``path`` (the one place chunk bytes reach the disk)."""
+    with open(path, "wb") as f:
+        f.write(data)
+
+
+def record_path(path: Path) -> Path:
+    """The record of the chunk file ``path``: ``chunk-00000012.json`` beside it."""
+    return path.with_suffix(".json")
+
+
+_DIGESTS: dict[tuple[str, int, int, int], str] = {}
+
+
+def _identity(path: Path) -> tuple[str, int, int, int]:
+    st = os.stat(path)
+    return (str(Path(path).resolve()), st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+def _sha256(path: Path) -> str:
+    key = _identity(path)
+    if key not in _DIGESTS:
+        h = hashlib.sha256()
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+        _DIGESTS[key] = h.hexdigest()
+    return _DIGESTS[key]
+
+
+def write_chunk(table: pa.Table, path: Path) -> None:
+    """Write a chunk table and its record atomically (dictionary encoding only for
+    ``failure``): bytes to a temporary file, the record (rows, bytes, SHA-256), rename."""
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink, use_dictionary=["failure"], write_statistics=["design_id"])
+    data = sink.getvalue().to_pybytes()
+    digest = hashlib.sha256(data).hexdigest()
+    meta = json.loads((table.schema.metadata or {}).get(META_KEY, b"{}"))
+    record = {"file": path.name, "rows": table.num_rows, "bytes": len(data), "sha256": digest,
+              "chunk": meta.get("chunk"), "spec_hash": meta.get("spec_hash"),
+              "written": now(), "host": socket.gethostname(), "pid": os.getpid()}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp_name(path)
+    try:
+        _write_file(tmp, data)
+        write_json(record, record_path(path))
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+    with contextlib.suppress(OSError):
+        _DIGESTS[_identity(path)] = digest
+
+
+def _read_record(path: Path) -> dict[str, Any] | None:
+    try:
+        record = json.loads(record_path(path).read_text())
+    except (OSError, ValueError):
+        return None
+    ok = isinstance(record, dict) and all(k in record for k in ("rows", "bytes", "sha256"))
+    return record if ok else None
+
+
+def chunk_records(out: Path) -> dict[int, dict[str, Any]]:
+    """``{index: record}`` of the chunk files present with a readable record."""
+    records = {}
+    for f in _chunk_files(Path(out)):
+        record = _read_record(f)
+        if record is not None:
+            records[int(_CHUNK_RE.match(f.name).group(1))] = record
+    return records
+
+
+def check_chunk(path: Path, record: Mapping[str, Any] | None, legacy: bool = False
+                ) -> str | None:
+    """Why the chunk file ``path`` is not as recorded, or None when it is.
+
+    Args:
+        path: the chunk file.
+        record: its record (from its ``.json`` or the manifest); None if it has none.
+        legacy: a format-1 folder (no records): only check that the file reads.
+    """
+    if not path.is_file():
+        return "is missing"
+    if legacy and record is None:
+        try:
+            pq.read_metadata(path)
+        except (OSError, pa.ArrowException) as err:
+            return f"cannot be read ({err})"
+        return None
+    if record is None:
+        return f"has no readable record {record_path(path).name}"
+    size = path.stat().st_size
+    if size != int(record["bytes"]):
+        return f"is {size} bytes, {record['bytes']} recorded (cut short or overwritten)"
+    if _sha256(path) != record["sha256"]:
+        return "does not match its recorded SHA-256 (corrupted)"
+    return None
+
+
+def verify_chunks(out: str | Path, manifest: Mapping[str, Any] | None = None
+                  ) -> dict[int, str]:
+    """``{index: reason}`` of every damaged chunk of a results directory ({} if none).
+
+    Checks every chunk file present, and with a complete ``manifest`` also every chunk
+    the manifest lists (so a deleted one is ``"is missing"``).
+    """
+    out = Path(out)
+    if manifest is None:
+        manifest = load_manifest(out)
+    listed = {int(k): v for k, v in (manifest.get("chunks") or {}).items()}
+    legacy = int(manifest.get("format", 1)) < 2
+    present = {int(_CHUNK_RE.match(f.name).group(1)) for f in _chunk_files(out)}
+    problems = {}
+    for index in sorted(present | set(listed)):
+        path = chunk_path(out, index)
+        record = _read_record(path) if path.is_file() else None
+        reason = check_chunk(path, record or listed.get(index), legacy)
+        if reason is not None:
+            problems[index] = reason
+    return problems
+
+
+def _damage_error(out: Path, problems: Mapping[int, str]) -> ValueError:
+    names = [f"{CHUNKS}/{chunk_path(out, i).name} {why}" for i, why in problems.items()]
+    shown = "; ".join(names[:5]) + (f"; and {len(names) - 5} more" if len(names) > 5 else "")
+    return ValueError(f"{str(out)!r}: {len(names)} damaged chunk file(s): {shown}. Run "
+                      f"`strider sweep SPEC --out {out}` again with the sweep's spec (a copy is "
+                      f"{out / SPEC_FILE}) to recompute exactly these chunks")
+
+
+def _verified_files(out: Path) -> list[Path]:
+    """The chunk files of ``out``, each checked against its record.
+
+    Raises:
+        ValueError: a damaged or missing chunk, naming the files.
+    """
+    problems = verify_chunks(out, load_manifest(out))
+    if problems:
+        raise _damage_error(out, problems)
+    return _chunk_files(out)
 
 
 def remove_stale_temporaries(out: Path) -> int:
@@ -195,11 +355,6 @@ def chunk_table(design_id: np.ndarray, params: Mapping[str, np.ndarray],
     return table.replace_schema_metadata({META_KEY: json.dumps(meta).encode()})
 
 
-def write_chunk(table: pa.Table, path: Path) -> None:
-    """Write a chunk table atomically (dictionary encoding only for ``failure``)."""
-    write_table(table, path, use_dictionary=["failure"], write_statistics=["design_id"])
-
-
 def read_chunk(path: Path, columns: Sequence[str] | None = None,
                design_ids: Sequence[int] | None = None) -> pa.Table:
     """One chunk file with its constant parameters restored, columns in canonical order.
@@ -209,11 +364,15 @@ def read_chunk(path: Path, columns: Sequence[str] | None = None,
         columns: only these columns (default all).
         design_ids: only these rows.
     """
-    stored = set(pq.read_schema(path).names)
     wanted = list(columns) if columns is not None else list(_COLUMNS)
     filters = [("design_id", "in", list(design_ids))] if design_ids is not None else None
-    table = pq.read_table(path, columns=[c for c in wanted if c in stored], filters=filters)
-    return restore_constants(table, chunk_meta(path), wanted)
+    try:
+        stored = set(pq.read_schema(path).names)
+        table = pq.read_table(path, columns=[c for c in wanted if c in stored], filters=filters)
+        meta = chunk_meta(path)
+    except (OSError, pa.ArrowException) as err:
+        raise ValueError(f"chunk file {str(path)!r} cannot be read ({err})") from None
+    return restore_constants(table, meta, wanted)
 
 
 def restore_constants(table: pa.Table, meta: Mapping[str, Any] | None = None,
@@ -277,25 +436,57 @@ def trajectory_table(design_id: np.ndarray, t: np.ndarray, q: np.ndarray, qd: np
 
 def chunk_meta(path: Path) -> dict[str, Any]:
     """The ``strider`` bookkeeping stored in one chunk file."""
-    meta = pq.read_schema(path).metadata or {}
-    return json.loads(meta[META_KEY]) if META_KEY in meta else {}
+    try:
+        meta = pq.read_schema(path).metadata or {}
+        return json.loads(meta[META_KEY]) if META_KEY in meta else {}
+    except (OSError, ValueError, pa.ArrowException) as err:
+        raise ValueError(f"chunk file {str(path)!r} cannot be read ({err})") from None
 
 
 def _require_sweep(out: Path) -> Path:
     out = Path(out)
     if not (out / MANIFEST).is_file():
-        raise ValueError(f"{str(out)!r} is not a sweep results directory (no {MANIFEST})")
+        hint = ""
+        if _chunk_files(out):
+            hint = (f"; its chunk files remain: run `strider sweep SPEC --out {out}` with the "
+                    "sweep's spec to rebuild the manifest from them")
+        raise ValueError(f"{str(out)!r} is not a sweep results directory (no {MANIFEST}){hint}")
     return out
+
+
+_MANIFEST_KEYS = ("spec_hash", "n_designs", "chunk", "n_chunks", "axes")
+
+
+def read_manifest(out: Path) -> dict[str, Any]:
+    """The manifest of ``out``, checked for the keys every reader needs.
+
+    Raises:
+        ValueError: no manifest, or a damaged one (naming it and the way out).
+    """
+    out = _require_sweep(Path(out))
+    path = out / MANIFEST
+    try:
+        manifest = json.loads(path.read_text())
+        if not isinstance(manifest, dict):
+            raise ValueError("not a JSON object")
+        missing = [k for k in _MANIFEST_KEYS if k not in manifest]
+        if missing:
+            raise ValueError(f"no {', '.join(missing)}")
+    except (OSError, ValueError) as err:
+        raise ValueError(
+            f"{str(path)!r} is damaged ({err}); the chunk files keep their own metadata: run "
+            f"`strider sweep SPEC --out {out}` with the sweep's spec to rebuild it (chunks "
+            "that verify are kept)") from None
+    return manifest
 
 
 def load_manifest(out: str | Path) -> dict[str, Any]:
     """The manifest of a results directory (``"axes"``: the swept parameter names).
 
     Raises:
-        ValueError: ``out`` holds no manifest.
+        ValueError: ``out`` holds no manifest, or a damaged one.
     """
-    out = _require_sweep(Path(out))
-    return json.loads((out / MANIFEST).read_text())
+    return read_manifest(Path(out))
 
 
 def table_frame(table: pa.Table, sort: bool = True) -> pd.DataFrame:
@@ -321,7 +512,8 @@ def load(out: str | Path, columns: Sequence[str] | None = None) -> pd.DataFrame:
         An unfinished sweep gives the rows of its finished chunks.
 
     Raises:
-        ValueError: ``out`` is not a results directory, or an unknown column.
+        ValueError: ``out`` is not a results directory, a damaged manifest, a damaged or
+            missing chunk file (named), or an unknown column.
     """
     out = _require_sweep(Path(out))
     if columns is not None:
@@ -330,7 +522,7 @@ def load(out: str | Path, columns: Sequence[str] | None = None) -> pd.DataFrame:
             raise ValueError(f"unknown column(s) {', '.join(unknown)}; known: "
                              f"{', '.join(_COLUMNS)}")
         columns = ["design_id", *[c for c in columns if c != "design_id"]]
-    files = _chunk_files(out)
+    files = _verified_files(out)
     if not files:
         empty = {c: pd.Series(dtype=np.float64) for c in columns or _COLUMNS}
         empty["design_id"] = pd.Series(dtype=np.int64)
@@ -357,7 +549,15 @@ def load_trajectories(out: str | Path) -> pd.DataFrame:
     if not files:
         raise ValueError(f"{str(out)!r} holds no trajectories: set [output] trajectories = true "
                          "or best = N in the spec")
-    df = pa.concat_tables(pq.read_table(f) for f in files).to_pandas()
+    tables = []
+    for f in files:
+        try:
+            tables.append(pq.read_table(f))
+        except (OSError, pa.ArrowException) as err:
+            raise ValueError(f"trajectory file {str(f)!r} cannot be read ({err}); run "
+                             f"`strider sweep SPEC --out {out}` again to recompute it after "
+                             "deleting it") from None
+    df = pa.concat_tables(tables).to_pandas()
     df = df.drop_duplicates(["design_id", "t"])
     return df.sort_values(["design_id", "t"], kind="stable").reset_index(drop=True)
 
@@ -365,13 +565,18 @@ def load_trajectories(out: str | Path) -> pd.DataFrame:
 def failure_counts(out: str | Path) -> dict[str, Any]:
     """Counts over the finished chunks, from their metadata (no row is read).
 
+    Every chunk file is first checked against its record.
+
     Returns:
         ``{"chunks", "rows", "invalid", "invalid_by": {rule: n},
         "failures": {label: n}}``.
+
+    Raises:
+        ValueError: a damaged or missing chunk file (named), or a damaged manifest.
     """
     total: dict[str, Any] = {"chunks": 0, "rows": 0, "invalid": 0, "invalid_by": {},
                              "failures": dict.fromkeys(_LABELS, 0)}
-    for f in _chunk_files(Path(out)):
+    for f in _verified_files(Path(out)):
         meta = chunk_meta(f)
         total["chunks"] += 1
         total["rows"] += int(meta.get("rows", 0))
@@ -404,7 +609,8 @@ def top_designs(out: str | Path, n: int = 10, by: str = "cost", ascending: bool 
         Full rows as in :func:`load`, best first; NaN values never rank.
 
     Raises:
-        ValueError: not a results directory, ``n < 1`` or an unknown column.
+        ValueError: not a results directory, ``n < 1``, an unknown column, or a damaged or
+            missing chunk file (named).
     """
     out = _require_sweep(Path(out))
     if n < 1:
@@ -413,7 +619,8 @@ def top_designs(out: str | Path, n: int = 10, by: str = "cost", ascending: bool 
         raise ValueError(f"unknown column {by!r} to rank by; metrics: {', '.join(METRIC_NAMES)}")
     sign = 1.0 if ascending else -1.0
     keys, ids, files = [], [], []
-    for k, f in enumerate(_chunk_files(out)):
+    chunk_files = _verified_files(out)
+    for k, f in enumerate(chunk_files):
         t = read_chunk(f, ["design_id", by, "failure"])
         value = sign * t.column(by).to_numpy().astype(np.float64)
         keep = np.isfinite(value)
@@ -429,7 +636,6 @@ def top_designs(out: str | Path, n: int = 10, by: str = "cost", ascending: bool 
         return load(out).iloc[:0]
     key, id_, file = np.concatenate(keys), np.concatenate(ids), np.concatenate(files)
     order = np.lexsort((id_, key))[:n]
-    chunk_files = _chunk_files(out)
     parts = []
     for k in np.unique(file[order]):
         wanted = id_[order][file[order] == k].tolist()
@@ -445,8 +651,15 @@ def runs(out: str | Path) -> list[dict[str, Any]]:
     folder = Path(out) / RUNS
     if not folder.is_dir():
         return []
-    records = [json.loads(f.read_text()) for f in sorted(folder.glob("*.json"))]
-    return sorted(records, key=lambda r: r.get("started", ""))
+    records = []
+    for f in sorted(folder.glob("*.json")):
+        try:
+            record = json.loads(f.read_text())
+        except (OSError, ValueError):
+            continue  # a damaged run record is only bookkeeping
+        if isinstance(record, dict):
+            records.append(record)
+    return sorted(records, key=lambda r: str(r.get("started", "")))
 
 
 def wipe(out: Path, names: Iterable[str] = (MANIFEST, SPEC_FILE, CHUNKS, TRAJECTORIES,
