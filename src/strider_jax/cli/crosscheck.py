@@ -50,6 +50,7 @@ def add_parser(subparsers: Any) -> None:
                         help="3d: the swing foot passes through the floor (planar assumption)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--plot", metavar="FILE.png", help="overlay plots of design 0")
+    parser.add_argument("--force", action="store_true", help="overwrite an existing --plot file")
     parser.set_defaults(run=run)
 
 
@@ -177,7 +178,10 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from strider_jax.settings import design_and_config
+    from strider_jax.sweep.output import claim_output
 
+    if args.plot:
+        claim_output(args.plot, force=args.force, flag="--plot")
     settings = settings_from_args(args)
     base, config = design_and_config(settings)
     design = _designs(args, base, config.dtype)

@@ -30,6 +30,7 @@ def add_parser(subparsers: Any) -> None:
         if sweep:
             p.add_argument("dir", metavar="DIR", help="sweep results directory")
         p.add_argument("--out", required=True, metavar="F.png", help="output image file")
+        p.add_argument("--force", action="store_true", help="overwrite existing output files")
         p.add_argument("--dpi", type=int, default=120, help="resolution (default 120)")
 
     hm = kinds.add_parser("heatmap", help="a metric over two swept axes")
@@ -133,6 +134,11 @@ def run(args: argparse.Namespace) -> int:
     enable_x64()
     if args.dpi < 10 or args.dpi > 1200:
         raise ValueError(f"--dpi = {args.dpi} is invalid; allowed range [10, 1200]")
+    from strider_jax.sweep.output import claim_output
+
+    claim_output(args.out, force=args.force)
+    if getattr(args, "gif", None):
+        claim_output(args.gif, force=args.force, flag="--gif")
     if args.kind == "step":
         return _run_step(args)
     frame, manifest = load_sweep(args.dir)

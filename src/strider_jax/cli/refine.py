@@ -50,6 +50,8 @@ def add_parser(subparsers: Any) -> None:
                         help="designs per compiled call (default: starts rounded up to 2^k)")
     parser.add_argument("--out", default="refine", metavar="DIR",
                         help="output directory (default ./refine)")
+    parser.add_argument("--force", action="store_true",
+                        help="overwrite the refinement files already in --out")
     parser.add_argument("--json", action="store_true", help="print a JSON summary")
     parser.set_defaults(run=run)
 
@@ -155,8 +157,21 @@ def _random_starts(box: Any, base: Any, n: int, seed: int) -> list[Any]:
     return out
 
 
+_OUTPUTS = ("refine.parquet", "convergence.parquet", "convergence.png")
+
+
 def run(args: argparse.Namespace) -> int:
-    """Run ``strider refine``."""
+    """Run ``strider refine``: ``--out`` refused if it holds a refinement (unless
+    ``--force``) and locked for the run."""
+    from strider_jax.sweep.lock import lock_folder
+    from strider_jax.sweep.output import claim_output
+
+    out = claim_output(args.out, force=args.force, files=_OUTPUTS)
+    with lock_folder(out, "strider refine"):
+        return _refine(args)
+
+
+def _refine(args: argparse.Namespace) -> int:
     from strider_jax.cli._common import enable_x64, print_json, settings_from_args
 
     enable_x64()

@@ -25,6 +25,7 @@ def add_parser(subparsers: Any) -> None:
                              "(default 128; 0 skips)")
     parser.add_argument("--paper-n", type=int, default=21,
                         help="designs per paper one-at-a-time study (default 21; 0 skips)")
+    parser.add_argument("--force", action="store_true", help="overwrite an existing F.html")
     parser.add_argument("--compare", action="append", default=[], metavar="DIR2",
                         help="a sweep of the same designs under another model (e.g. "
                              "contact=liftoff) to compare with; repeatable")
@@ -42,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--paper-n = {args.paper_n} is invalid; allowed: 0 or >= 3")
     from strider_jax.cli.plot import load_sweep
     from strider_jax.report import build_report, model_name
+    from strider_jax.sweep.output import claim_output
 
     frame, manifest = load_sweep(args.dir)
     others = {}
@@ -51,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
         if name in others or name == model_name(args.dir, manifest):
             name = f"{name} [{len(others) + 1}]"
         others[name] = other
+    claim_output(args.out, force=args.force)
     path = build_report(args.dir, args.out, args.sobol_n, args.paper_n, frame=frame,
                         manifest=manifest, compare=others or None)
     print(f"wrote {path}")

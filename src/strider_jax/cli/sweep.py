@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 __all__ = ["add_parser", "run"]
 
@@ -43,7 +44,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the sweep; exit 0 when this run finished its share, 130 when interrupted."""
+    """Run the sweep; exit 0 when this run finished its share, 130 when interrupted, 1 when
+    a chunk could not be written."""
     from strider_jax.cli._common import enable_x64, print_json
 
     enable_x64()
@@ -56,9 +58,13 @@ def run(args: argparse.Namespace) -> int:
         initialize(args.coordinator, args.num_processes, args.process_id)
     from strider_jax.sweep import run_sweep
 
-    summary = run_sweep(args.spec, args.out, precision=args.precision, chunk=args.chunk,
-                        devices=args.devices, quiet=args.quiet or args.json,
-                        force_new=args.force_new)
+    try:
+        summary = run_sweep(args.spec, args.out, precision=args.precision, chunk=args.chunk,
+                            devices=args.devices, quiet=args.quiet or args.json,
+                            force_new=args.force_new)
+    except OSError as err:  # a full or failing disk: the finished chunks are kept
+        print(f"strider: error: {err}", file=sys.stderr)
+        return 1
     if args.json:
         print_json(summary.to_dict())
     elif not args.quiet:

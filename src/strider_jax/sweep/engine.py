@@ -481,6 +481,14 @@ def _repair(out: Path, manifest: dict[str, Any], say: Callable[[str], None]) -> 
         results.write_json(manifest, out / results.MANIFEST)
 
 
+def _remnant(path: Path) -> bool:
+    """A file a run killed while creating its results directory may leave (no manifest
+    yet): the lock, the spec copy and temporaries."""
+    name = path.name
+    return name in (LOCK_FILE, results.SPEC_FILE) or (name.startswith(".") and
+                                                      name.endswith(".tmp"))
+
+
 def _prepare(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: int | None,
              devices: Sequence[Any], info: distributed.ProcessInfo, force_new: bool,
              quiet: bool) -> tuple[int, int]:
@@ -511,7 +519,7 @@ def _prepare(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: 
             say(f"removed {removed} unfinished temporary file(s)")
         _repair(out, manifest, say)
         return int(manifest["chunk"]), int(manifest["n_chunks"])
-    elif out.exists() and any(p.name != LOCK_FILE for p in out.iterdir()):
+    elif out.exists() and any(not _remnant(p) for p in out.iterdir()):
         raise ValueError(f"{str(out)!r} exists and is not a sweep results directory (no "
                          f"{results.MANIFEST}); choose another --out")
     chunk = chunk or spec.chunk or auto_chunk(devices, config, spec.trajectories,
