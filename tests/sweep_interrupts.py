@@ -29,3 +29,62 @@ def sigint_after_first_chunk(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
         yield
     finally:
         monkeypatch.setattr(results_mod, "write_chunk", real)
+
+
+TINY = ('[settings]\nt_max = 0.3\ncontact = "lenient"\nprecision = "f64"\n[run]\nchunk = 3\n'
+        '[axes]\nk = { values = [1.0, 5.0] }\nl3 = { start = 0.45, stop = 1.45, num = 4 }\n')
+"""A tiny sweep for fault injection: 8 designs in chunks of 3 (3 chunks), f64, lenient."""
+
+CHILD = r'''
+import os, signal, sys, threading, time
+mode, _, arg = os.environ.get("STRIDER_FAULT", "none:0").partition(":")
+import strider_jax.sweep.results as r
+count, guard = [0], threading.Lock()
+
+def tick():
+    with guard:
+        count[0] += 1
+        return mode == "kill" and count[0] == int(arg)
+
+def die():
+    os.kill(os.getpid(), signal.SIGKILL)
+    time.sleep(60)
+
+real_write, real_replace = r._write_file, os.replace
+
+def write(path, data):
+    if mode == "slow" and ".chunk-" in path.name:
+        time.sleep(float(arg))
+    if tick():  # killed half-way through writing the file
+        real_write(path, data[:len(data) // 2])
+        die()
+    real_write(path, data)
+    if tick():
+        die()
+
+def replace(src, dst):
+    if tick():
+        die()
+    real_replace(src, dst)
+    if tick():
+        die()
+
+r._write_file, os.replace = write, replace
+from strider_jax.cli import main
+code = main(sys.argv[1:])
+print(f"fault-events {count[0]}", file=sys.stderr)
+sys.exit(code)
+'''
+"""``python -c CHILD sweep SPEC --out DIR``: the CLI with a fault plan in ``STRIDER_FAULT``:
+``kill:K`` SIGKILLs the process at its K-th file event (each file write has two: half
+written, written; each rename two: before, after), ``slow:S`` sleeps S seconds before
+each chunk file is written; stderr ends with ``fault-events N``."""
+
+
+def child_env(tmp_path_factory: pytest.TempPathFactory, **extra: str) -> dict[str, str]:
+    """Environment for child sweeps: shared compilation cache, CPU only."""
+    env = dict(os.environ)
+    env.update(JAX_COMPILATION_CACHE_DIR=str(tmp_path_factory.getbasetemp() / "jax_cache"),
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5", JAX_PLATFORMS="cpu",
+               **extra)
+    return env

@@ -1,0 +1,285 @@
+"""The results store under damage and concurrent use; outputs that never overwrite; the
+pure API's contract on bad input.
+
+Every sweep here is :data:`sweep_interrupts.TINY` (8 designs, 3 chunks, t_max 0.3 s, f64,
+lenient contact), so they share one compiled kernel.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import socket
+from pathlib import Path
+
+import jax
+import numpy as np
+import pandas as pd
+import pytest
+
+from strider_jax import METRIC_NAMES, Config, Failure, make_design, simulate, simulate_step
+from strider_jax.cli import main
+from strider_jax.design import stack_designs
+from strider_jax.sweep import (
+    failure_counts,
+    load,
+    load_manifest,
+    parse_spec,
+    run_sweep,
+    top_designs,
+)
+from strider_jax.sweep.lock import LOCK_FILE, FolderInUse, holder, join_run, lock_folder
+from strider_jax.sweep.output import claim_output
+from sweep_interrupts import TINY
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, pd.DataFrame]:
+    out = tmp_path_factory.mktemp("tiny") / "ref"
+    summary = run_sweep(parse_spec(TINY), out, quiet=True)
+    assert summary.complete and summary.n_chunks == 3
+    return out, load(out)
+
+
+def copy_of(tiny: tuple[Path, pd.DataFrame], tmp_path: Path) -> Path:
+    out = tmp_path / "sweep"
+    shutil.copytree(tiny[0], out)
+    return out
+
+
+def chunk(out: Path, i: int) -> Path:
+    return out / "chunks" / f"chunk-{i:08d}.parquet"
+
+
+def test_manifest_records_every_chunk(tiny: tuple[Path, pd.DataFrame]) -> None:
+    out, ref = tiny
+    manifest = load_manifest(out)
+    assert manifest["format"] == 2 and manifest["status"] == "complete"
+    assert sorted(manifest["chunks"]) == ["0", "1", "2"]
+    assert sum(r["rows"] for r in manifest["chunks"].values()) == len(ref) == 8
+    for i, record in manifest["chunks"].items():
+        data = chunk(out, int(i)).read_bytes()
+        assert record["bytes"] == len(data)
+        assert record["sha256"] == hashlib.sha256(data).hexdigest()
+        assert json.loads(chunk(out, int(i)).with_suffix(".json").read_text()) == record
+    assert not (out / LOCK_FILE).exists()  # released and removed after the run
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip", "delete", "record"])
+def test_damaged_chunk_is_named_everywhere_then_recomputed(
+        tiny: tuple[Path, pd.DataFrame], tmp_path: Path, damage: str,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    out = copy_of(tiny, tmp_path)
+    path = chunk(out, 1)
+    data = path.read_bytes()
+    if damage == "truncate":
+        path.write_bytes(data[:len(data) // 2])
+    elif damage == "flip":
+        path.write_bytes(data[:100] + bytes([data[100] ^ 0xFF]) + data[101:])
+    elif damage == "delete":
+        path.unlink()
+    else:  # an unfinished sweep (no copy of the records in the manifest) loses a record
+        path.with_suffix(".json").write_text("{")
+        assert len(load(out)) == 8  # the complete manifest's copy still verifies it
+        manifest = load_manifest(out)
+        del manifest["chunks"]
+        (out / "manifest.json").write_text(json.dumps({**manifest, "status": "incomplete"}))
+    for reader in (load, failure_counts, top_designs):
+        with pytest.raises(ValueError, match="chunk-00000001.parquet") as err:
+            reader(out)
+        assert "strider sweep" in str(err.value)
+    capsys.readouterr()
+    for argv in (["info", str(out)], ["top", str(out)]):
+        assert main(argv) == 2
+        assert "chunk-00000001.parquet" in capsys.readouterr().err
+    summary = run_sweep(parse_spec(TINY), out)
+    assert "chunk-00000001.parquet" in capsys.readouterr().err
+    assert summary.complete and summary.computed_chunks == 1
+    pd.testing.assert_frame_equal(load(out), tiny[1], check_exact=True)
+    assert load_manifest(out)["chunks"] == load_manifest(tiny[0])["chunks"] | {
+        "1": load_manifest(out)["chunks"]["1"]}
+    assert load_manifest(out)["chunks"]["1"]["sha256"] == hashlib.sha256(data).hexdigest()
+
+
+@pytest.mark.parametrize("damage", ["garbage", "empty", "keys", "deleted"])
+def test_damaged_manifest_is_named_then_rebuilt(
+        tiny: tuple[Path, pd.DataFrame], tmp_path: Path, damage: str,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    out = copy_of(tiny, tmp_path)
+    manifest = out / "manifest.json"
+    if damage == "garbage":
+        manifest.write_bytes(b"\x00\xff{not json")
+    elif damage == "empty":
+        manifest.write_text("")
+    elif damage == "keys":
+        manifest.write_text('{"name": "x"}')
+    else:
+        manifest.unlink()
+    with pytest.raises(ValueError, match="manifest.json") as err:
+        load(out)
+    assert "strider sweep" in str(err.value)
+    assert main(["info", str(out)]) == 2
+    assert "manifest.json" in capsys.readouterr().err
+    summary = run_sweep(parse_spec(TINY), out)
+    assert "rebuilt it from the spec and 3 verified chunk(s)" in capsys.readouterr().err
+    assert summary.complete and summary.computed_chunks == 0
+    pd.testing.assert_frame_equal(load(out), tiny[1], check_exact=True)
+    assert load_manifest(out)["chunks"] == load_manifest(tiny[0])["chunks"]
+
+
+def test_damaged_manifest_and_a_chunk_keep_the_good_chunks(
+        tiny: tuple[Path, pd.DataFrame], tmp_path: Path) -> None:
+    out = copy_of(tiny, tmp_path)
+    (out / "manifest.json").write_text("[1, 2")
+    chunk(out, 2).write_bytes(b"PAR1 not a parquet file")
+    summary = run_sweep(parse_spec(TINY), out, quiet=True)
+    assert summary.complete and summary.computed_chunks == 1
+    pd.testing.assert_frame_equal(load(out), tiny[1], check_exact=True)
+
+
+def test_another_sweeps_spec_does_not_adopt_the_chunks(
+        tiny: tuple[Path, pd.DataFrame], tmp_path: Path) -> None:
+    out = copy_of(tiny, tmp_path)
+    (out / "manifest.json").write_text("{")
+    with pytest.raises(ValueError, match="different sweep.*--force-new"):
+        run_sweep(parse_spec(TINY.replace("num = 4", "num = 5")), out, quiet=True)
+
+
+def test_a_locked_folder_is_refused_naming_the_holder(
+        tiny: tuple[Path, pd.DataFrame], tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    out = copy_of(tiny, tmp_path)
+    with lock_folder(out, "strider test-holder"):
+        info = holder(out)
+        assert info["pid"] == os.getpid() and info["host"] == socket.gethostname()
+        with pytest.raises(FolderInUse, match=r"in use by this process .*test-holder"):
+            run_sweep(parse_spec(TINY), out, quiet=True)
+        spec = tmp_path / "tiny.toml"
+        spec.write_text(TINY)
+        assert main(["sweep", str(spec), "--out", str(out), "--quiet"]) == 2
+        assert "is in use by" in capsys.readouterr().err
+        with pytest.raises(FolderInUse):
+            lock_folder(out).acquire()
+    assert holder(out) is None and not (out / LOCK_FILE).exists()
+    pd.testing.assert_frame_equal(load(out), tiny[1], check_exact=True)
+
+
+def test_a_stale_lock_is_taken_over(tiny: tuple[Path, pd.DataFrame], tmp_path: Path,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    out = copy_of(tiny, tmp_path)
+    dead = {"pid": 2**22 + 12345, "host": socket.gethostname(), "started": "2020-01-01",
+            "command": "strider sweep killed.toml", "token": 1}
+    (out / LOCK_FILE).write_text(json.dumps(dead))
+    (out / (LOCK_FILE + ".p1")).write_text(json.dumps({**dead, "process": 1}))
+    assert holder(out) is None  # a record but no flock: stale
+    summary = run_sweep(parse_spec(TINY), out)
+    err = capsys.readouterr().err
+    assert "took over the stale lock of process 4206649" in err and "killed.toml" in err
+    assert summary.complete and not list(out.glob(LOCK_FILE + "*"))
+
+
+def test_members_of_one_run_share_the_lock(tmp_path: Path) -> None:
+    with lock_folder(tmp_path, "strider sweep --distributed") as main_lock:
+        member = join_run(tmp_path, main_lock.token, 1)
+        with pytest.raises(ValueError, match="not locked by process 0 of this run"):
+            join_run(tmp_path, main_lock.token + 1, 2)
+    # process 0 is done, member 1 still writes: a new run is refused
+    with pytest.raises(FolderInUse, match="process 1 of a distributed run"):
+        lock_folder(tmp_path).acquire()
+    member.release()
+    with lock_folder(tmp_path):
+        pass
+
+
+def test_lock_removes_the_folder_it_created_if_empty(tmp_path: Path) -> None:
+    with lock_folder(tmp_path / "new"):
+        assert (tmp_path / "new" / LOCK_FILE).is_file()
+    assert not (tmp_path / "new").exists()
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ValueError, match="not a directory"):
+        lock_folder(tmp_path / "file").acquire()
+
+
+def test_claim_output_refuses_existing_outputs(tmp_path: Path) -> None:
+    f = tmp_path / "a.png"
+    assert claim_output(f) == f
+    f.write_text("x")
+    with pytest.raises(ValueError, match="already holds output.*--force") as err:
+        claim_output(f)
+    assert "--resume" not in str(err.value)
+    assert claim_output(f, force=True) == f
+    with pytest.raises(ValueError, match="--resume to continue"):
+        claim_output(f, resumable=True)
+    assert claim_output(f, resume=True) == f
+    with pytest.raises(ValueError, match="exclude each other"):
+        claim_output(f, force=True, resume=True)
+    with pytest.raises(ValueError, match="is a directory"):
+        claim_output(tmp_path)
+    (tmp_path / "other.txt").write_text("x")
+    assert claim_output(tmp_path, files=("refine.parquet",)) == tmp_path
+    (tmp_path / "refine.parquet").write_text("x")
+    with pytest.raises(ValueError, match="refine.parquet"):
+        claim_output(tmp_path, files=("refine.parquet", "convergence.png"))
+    with pytest.raises(ValueError, match="is not a directory"):
+        claim_output(f, files=("refine.parquet",))
+
+
+def test_cli_outputs_are_not_overwritten_without_force(
+        tiny: tuple[Path, pd.DataFrame], tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    out, _ = tiny
+    refined = tmp_path / "refined"
+    refined.mkdir()
+    (refined / "refine.parquet").write_bytes(b"an earlier refinement")
+    assert main(["refine", "--from", str(out), "--top", "1", "--out", str(refined)]) == 2
+    assert "--force" in capsys.readouterr().err
+    assert (refined / "refine.parquet").read_bytes() == b"an earlier refinement"
+    png = tmp_path / "map.png"
+    png.write_bytes(b"old")
+    heatmap = ["plot", "heatmap", str(out), "--x", "k", "--y", "l3", "--out", str(png)]
+    assert main(heatmap) == 2
+    assert "already holds output" in capsys.readouterr().err and png.read_bytes() == b"old"
+    assert main([*heatmap, "--force"]) == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    html = tmp_path / "r.html"
+    html.write_text("old")
+    assert main(["report", str(out), "--out", str(html), "--sobol-n", "0",
+                 "--paper-n", "0"]) == 2
+    assert "--force" in capsys.readouterr().err and html.read_text() == "old"
+    assert main(["crosscheck", "--plot", str(png)]) == 2
+    assert "--plot" in capsys.readouterr().err
+
+
+def test_simulate_rejects_a_bad_design_inside_a_batch_before_compiling() -> None:
+    good = make_design(l3=0.9)
+    for value, field in ((np.nan, "l3"), (-1.0, "l3"), (np.inf, "l3")):
+        batch = stack_designs([good, good.set(field, value), good])
+        with pytest.raises(ValueError, match=r"l3 = .* \(design 1\) is invalid"):
+            simulate(batch, Config(t_max=0.3))
+    batch = stack_designs([good, good.set("c4", 5.0)])
+    with pytest.raises(ValueError, match="c4"):
+        simulate(batch, Config(t_max=0.3))
+
+
+_STEP = jax.jit(lambda l3, k: simulate_step(make_design(l3=0.9).set("l3", l3).set("k", k),
+                                            Config(t_max=0.3)).result)
+
+
+@pytest.mark.parametrize(("l3", "k"), [(np.nan, 1.0), (np.inf, 1.0), (0.9, np.nan),
+                                       (0.9, np.inf)])
+def test_non_finite_input_under_jit_gives_a_failure_code_and_finite_cost(l3: float,
+                                                                         k: float) -> None:
+    result = _STEP(l3, k)
+    failure = Failure(int(result.failure))
+    assert failure in (Failure.INFEASIBLE_START, Failure.DIVERGED)
+    assert np.isfinite(float(result.cost))
+
+
+@pytest.mark.xfail(strict=True, reason="NaN inputs leak NaN into the metrics of the failed "
+                   "design (step_result in metrics.py / integrate.py, owned elsewhere)")
+@pytest.mark.parametrize(("l3", "k"), [(np.nan, 1.0), (0.9, np.nan)])
+def test_non_finite_input_under_jit_gives_no_nan_metric(l3: float, k: float) -> None:
+    result = _STEP(l3, k)
+    assert not [m for m in METRIC_NAMES if np.isnan(float(getattr(result, m)))]
