@@ -146,7 +146,7 @@ DAMAGE: dict[str, Callable[[Path], None]] = {
         _chunk(o, 1).read_bytes()[::-1]),
     "deleted chunk": lambda o: _chunk(o, 1).unlink(),
     "deleted chunk and record": lambda o: [_chunk(o, 1).unlink(),
-                                           _chunk(o, 1).with_suffix(".json").unlink()],
+                                           (o / "records" / "chunk-00000001.json").unlink()],
     "corrupted manifest": lambda o: (o / "manifest.json").write_bytes(b"\x89garbage"),
     "truncated manifest": lambda o: (o / "manifest.json").write_text(
         (o / "manifest.json").read_text()[:200]),

@@ -63,7 +63,7 @@ def test_manifest_records_every_chunk(tiny: tuple[Path, pd.DataFrame]) -> None:
         data = chunk(out, int(i)).read_bytes()
         assert record["bytes"] == len(data)
         assert record["sha256"] == hashlib.sha256(data).hexdigest()
-        assert json.loads(chunk(out, int(i)).with_suffix(".json").read_text()) == record
+        assert json.loads((out / "records" / f"chunk-{int(i):08d}.json").read_text()) == record
     assert not (out / LOCK_FILE).exists()  # released and removed after the run
 
 
@@ -81,7 +81,7 @@ def test_damaged_chunk_is_named_everywhere_then_recomputed(
     elif damage == "delete":
         path.unlink()
     else:  # an unfinished sweep (no copy of the records in the manifest) loses a record
-        path.with_suffix(".json").write_text("{")
+        (out / "records" / "chunk-00000001.json").write_text("{")
         assert len(load(out)) == 8  # the complete manifest's copy still verifies it
         manifest = load_manifest(out)
         del manifest["chunks"]

@@ -501,7 +501,8 @@ def _prepare(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: 
         results.wipe(out)
     elif ours:
         try:
-            manifest = results.read_manifest(out)
+            manifest = results.read_manifest(out, ("spec_hash", "n_designs", "chunk",
+                                                   "n_chunks", "axes"))
         except ValueError as err:
             manifest = _rebuild_manifest(out, spec, config, spec_hash, chunk, devices, info,
                                          err, say)
@@ -525,6 +526,7 @@ def _prepare(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: 
     chunk = chunk or spec.chunk or auto_chunk(devices, config, spec.trajectories,
                                               spec.n_designs)
     out.mkdir(parents=True, exist_ok=True)
+    results.remove_stale_temporaries(out)  # of a run killed while creating the folder
     if spec.text:
         (out / results.SPEC_FILE).write_text(spec.text)
     manifest = _new_manifest(spec, config, spec_hash, chunk, devices, info)
@@ -565,6 +567,9 @@ def _plan(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: int
         except Exception as err:  # tell the other processes before raising
             run_lock.release()
             error, header[0] = err, 1
+        except BaseException:  # Ctrl-C while preparing
+            run_lock.release()
+            raise
     header = distributed.broadcast(header, info)
     if header[0]:
         raise error or ValueError(f"process 0 refused {str(out)!r}; see its output")
@@ -579,7 +584,7 @@ def _plan(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: int
         try:
             done = results.done_chunks(out)
             mask[[i for i in range(n) if i not in done]] = 1
-        except Exception:
+        except BaseException:
             run_lock.release()
             raise
     mask = distributed.broadcast(mask, info)

@@ -5,6 +5,7 @@ Layout of ``DIR``::
     spec.toml                     the spec as given
     manifest.json                 spec hash, versions, devices, precision, counts, times
     chunks/chunk-00000000.parquet one file per finished chunk (rows sorted by design_id)
+    records/chunk-00000000.json   its record: rows, bytes, SHA-256 of the file, writer
     trajectories/*.parquet        kept trajectories (long format), if the spec keeps any
     runs/*.json                   one record per process and run (devices, timing)
 
@@ -12,7 +13,8 @@ Every file is written to a temporary name in its final folder and renamed into p
 (``os.replace``, atomic on POSIX file systems), so a process killed at any moment leaves
 finished chunks intact and at worst a ``.*.parquet.tmp`` file that the next run deletes.
 A chunk file exists exactly when its chunk is done; a chunk's trajectory file is renamed
-into place before its results file, and its record (``chunk-*.json``) just before it.
+into place before its results file, and its record (``records/chunk-*.json``) just
+before it.
 
 Verification: every reader (:func:`load`, :func:`top_designs`, :func:`failure_counts`,
 hence ``strider info``, ``top``, ``report``, ``plot``) and every resume checks each chunk
@@ -87,6 +89,7 @@ MANIFEST = "manifest.json"
 SPEC_FILE = "spec.toml"
 CHUNKS = "chunks"
 TRAJECTORIES = "trajectories"
+RECORDS = "records"
 RUNS = "runs"
 META_KEY = b"strider"
 TRAJECTORY_COLUMNS = ("design_id", "t", "q1", "q2", "q3", "q4", "qd1", "qd2", "qd3", "qd4",
@@ -148,8 +151,9 @@ def _write_file(path: Path, data: bytes) -> None:
 
 
 def record_path(path: Path) -> Path:
-    """The record of the chunk file ``path``: ``chunk-00000012.json`` beside it."""
-    return path.with_suffix(".json")
+    """The record of the chunk file ``DIR/chunks/chunk-00000012.parquet``:
+    ``DIR/records/chunk-00000012.json``."""
+    return path.parent.parent / RECORDS / path.with_suffix(".json").name
 
 
 _DIGESTS: dict[tuple[str, int, int, int], str] = {}
@@ -220,7 +224,7 @@ def check_chunk(path: Path, record: Mapping[str, Any] | None, legacy: bool = Fal
 
     Args:
         path: the chunk file.
-        record: its record (from its ``.json`` or the manifest); None if it has none.
+        record: its record (from ``records/`` or the manifest); None if it has none.
         legacy: a format-1 folder (no records): only check that the file reads.
     """
     if not path.is_file():
@@ -290,7 +294,7 @@ def remove_stale_temporaries(out: Path) -> int:
     Only call this while no other process writes into ``out``.
     """
     count = 0
-    for folder in (Path(out), Path(out) / CHUNKS, Path(out) / TRAJECTORIES, Path(out) / RUNS):
+    for folder in (Path(out), *(Path(out) / f for f in (CHUNKS, TRAJECTORIES, RUNS, RECORDS))):
         if folder.is_dir():
             for f in folder.glob(".*.tmp"):
                 with contextlib.suppress(FileNotFoundError):
@@ -454,11 +458,11 @@ def _require_sweep(out: Path) -> Path:
     return out
 
 
-_MANIFEST_KEYS = ("spec_hash", "n_designs", "chunk", "n_chunks", "axes")
+_MANIFEST_KEYS = ("axes", "chunk", "n_chunks")
 
 
-def read_manifest(out: Path) -> dict[str, Any]:
-    """The manifest of ``out``, checked for the keys every reader needs.
+def read_manifest(out: Path, required: Sequence[str] = _MANIFEST_KEYS) -> dict[str, Any]:
+    """The manifest of ``out``, checked for the ``required`` keys.
 
     Raises:
         ValueError: no manifest, or a damaged one (naming it and the way out).
@@ -469,7 +473,7 @@ def read_manifest(out: Path) -> dict[str, Any]:
         manifest = json.loads(path.read_text())
         if not isinstance(manifest, dict):
             raise ValueError("not a JSON object")
-        missing = [k for k in _MANIFEST_KEYS if k not in manifest]
+        missing = [k for k in required if k not in manifest]
         if missing:
             raise ValueError(f"no {', '.join(missing)}")
     except (OSError, ValueError) as err:
@@ -663,7 +667,7 @@ def runs(out: str | Path) -> list[dict[str, Any]]:
 
 
 def wipe(out: Path, names: Iterable[str] = (MANIFEST, SPEC_FILE, CHUNKS, TRAJECTORIES,
-                                             RUNS)) -> None:
+                                             RUNS, RECORDS)) -> None:
     """Delete a sweep's own files and folders from ``out`` (nothing else)."""
     for name in names:
         path = Path(out) / name
