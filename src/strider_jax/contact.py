@@ -28,7 +28,7 @@ $$a^* = -2\\omega \\dot F - \\omega^2 e_F,\\qquad r = a^* - J a_0 - \\dot J \\do
   normal force) the foot jams and the step is the failure ``no_liftoff``.
 - FREE: ``lambda = 0``.
 
-Then ``qdd = a_0 + W lambda``. Switches (:mod:`strider_jax.integrate`): STICK -> (cannot
+Then ``qdd = a_0 + W lambda``. Switches (:mod:`strider_jax.modes.liftoff`): STICK -> (cannot
 stick) when the force leaves the friction cone through one of its faces,
 ``mu lambda_n - lambda_t = 0`` (the foot would slide backward) or
 ``mu lambda_n + lambda_t = 0`` (forward); SLIDE -> (decided at rest) when the slip velocity
@@ -43,13 +43,18 @@ else it slides against the friction sticking would need.
 from __future__ import annotations
 
 import enum
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from strider_jax.design import Design
-from strider_jax.model import ChainConstants, solve_spd4
+from strider_jax.model import (
+    equation_terms,
+    foot_bias_acceleration,
+    foot_jacobian,
+    solve_spd4,
+)
+from strider_jax.types import ChainConstants, ContactDynamics
 
 __all__ = [
     "JAM_FRACTION",
@@ -68,7 +73,7 @@ JAM_FRACTION = 1e-3
 to Painleve's singularity (``lambda_n = r_n / (D_nn - mu s D_nt)`` grows without bound as the
 denominator goes to zero with ``r_n > 0``) the normal force is then a thousand times the
 force ``r_n / D_nn`` the same contact would carry without friction. On the way the RK4 step
-shrinks with the margin (:data:`strider_jax.integrate.REFINE_MARGIN`)."""
+shrinks with the margin (:data:`strider_jax.modes.liftoff.REFINE_MARGIN`)."""
 
 
 class Phase(enum.IntEnum):
@@ -84,43 +89,6 @@ class Phase(enum.IntEnum):
     STICK = 1
     SLIDE_FORWARD = 2
     SLIDE_BACKWARD = 3
-
-
-class ContactDynamics(NamedTuple):
-    """Constrained accelerations and contact forces at one state.
-
-    Attributes:
-        phase: the :class:`Phase` used (given, or decided here), () int32.
-        qdd: link angular accelerations in that phase, (4,) [rad/s^2].
-        force: ground force on the foot ``(lambda_t, lambda_n)`` in that phase, (2,) [N].
-        stick_force: the force that would hold the foot at rest (any phase), (2,) [N].
-        foot_velocity: ``dF/dt``, (2,) [m/s].
-        foot_acceleration: ``d^2F/dt^2`` in that phase, (2,) [m/s^2].
-        slide_margin: ``(D_nn - mu s D_nt) / D_nn`` in a sliding phase (1 outside one): the
-            normal force is ``1 / slide_margin`` times the frictionless one, () [-].
-        consistent: False where a sliding phase has no solution or is about to lose it
-            (Painleve: ``slide_margin <= JAM_FRACTION``), () bool.
-    """
-
-    phase: jax.Array
-    qdd: jax.Array
-    force: jax.Array
-    stick_force: jax.Array
-    foot_velocity: jax.Array
-    foot_acceleration: jax.Array
-    slide_margin: jax.Array
-    consistent: jax.Array
-
-
-def foot_jacobian(design: Design, q: jax.Array) -> jax.Array:
-    """``J = dF/dq``, rows (x, y), ``J_{:,i} = l_i (cos q_i, sin q_i)``, (2, 4) [m]."""
-    return design.length * jnp.stack([jnp.cos(q), jnp.sin(q)])
-
-
-def foot_bias_acceleration(design: Design, q: jax.Array, qd: jax.Array) -> jax.Array:
-    """``Jdot qd = sum_i l_i qd_i^2 (-sin q_i, cos q_i)``, (2,) [m/s^2]."""
-    w = design.length * qd * qd
-    return jnp.stack([-(w @ jnp.sin(q)), w @ jnp.cos(q)])
 
 
 def slide_direction(phase: jax.Array) -> jax.Array:
@@ -167,22 +135,17 @@ def contact_dynamics(design: Design, consts: ChainConstants, q: jax.Array, qd: j
     Returns:
         The :class:`ContactDynamics` at this state.
     """
-    # one sin/cos per link for M, h, G (as model.py) and the foot's F, J, Jdot qd (as above)
-    cos, sin = jnp.cos(q), jnp.sin(q)
-    cos_d = cos[:, None] * cos[None, :] + sin[:, None] * sin[None, :]
-    sin_d = sin[:, None] * cos[None, :] - cos[:, None] * sin[None, :]
-    qd2 = qd * qd
-    M = consts.A * cos_d
-    b = Q - (consts.A * sin_d) @ qd2 - consts.gravity * consts.B * sin
-    lcos, lsin = design.length * cos, design.length * sin
-    J = jnp.stack([lcos, lsin])
-    X = solve_spd4(M, jnp.stack([b, lcos, lsin], axis=1))
+    # M, b from the model; the foot's F, J and Jdot qd from its kinematics
+    M, b = equation_terms(consts, q, qd, Q)
+    J = foot_jacobian(design, q)
+    X = solve_spd4(M, jnp.stack([b, J[0], J[1]], axis=1))
     a0, W = X[:, 0], X[:, 1:]
     D = J @ W
-    jb = jnp.stack([-(lsin @ qd2), lcos @ qd2])
-    v = J @ qd
-    error = jnp.stack([jnp.sum(lsin) - anchor, -jnp.sum(lcos)])
-    r = -2.0 * omega * v - omega**2 * error - J @ a0 - jb
+    jb = foot_bias_acceleration(design, q, qd)
+    foot_velocity = J @ qd
+    # F = (sum_i l_i sin q_i, -sum_i l_i cos q_i), its offset from the contact point (x_a, 0)
+    error = jnp.stack([jnp.sum(J[1]) - anchor, -jnp.sum(J[0])])
+    r = -2.0 * omega * foot_velocity - omega**2 * error - J @ a0 - jb
     stick = _solve2(D, r)
     lifts = r[1] <= 0.0
     phase = jnp.where(slip & lifts, int(Phase.FREE), phase)
@@ -198,7 +161,7 @@ def contact_dynamics(design: Design, consts: ChainConstants, q: jax.Array, qd: j
                       jnp.where(in_slide, slide, jnp.zeros_like(stick)))
     qdd = a0 + W @ force
     return ContactDynamics(phase=phase, qdd=qdd, force=force, stick_force=stick,
-                           foot_velocity=v, foot_acceleration=J @ qdd + jb,
+                           foot_velocity=foot_velocity, foot_acceleration=J @ qdd + jb,
                            slide_margin=margin, consistent=consistent)
 
 

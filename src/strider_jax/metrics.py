@@ -2,12 +2,11 @@
 
 All metrics are SI except where the name says otherwise (``_deg``, ``_rpm``). For a
 failed step they are evaluated at the frozen final state (finite, but not a step).
+:class:`~strider_jax.types.StepResult` and :data:`~strider_jax.types.METRIC_NAMES` live
+in :mod:`strider_jax.types` (re-exported here).
 """
 
 from __future__ import annotations
-
-import dataclasses
-from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
@@ -16,92 +15,12 @@ from strider_jax.config import Config
 from strider_jax.cost import cost_terms, total_cost
 from strider_jax.design import Design
 from strider_jax.failure import Failure
-from strider_jax.integrate import State
 from strider_jax.model import com_position, foot_position, foot_velocity
+from strider_jax.types import METRIC_NAMES, State, StepResult
 
 __all__ = ["StepResult", "METRIC_NAMES", "step_result"]
 
 _RPM = 60.0 / (2.0 * jnp.pi)
-
-
-@jax.tree_util.register_dataclass
-@dataclass(frozen=True)
-class StepResult:
-    """Outcome and metrics of one step; every field () per design, (B,) for a batch.
-
-    Attributes:
-        failure: :class:`Failure` code, int32.
-        step_time: touchdown time T [s].
-        stride: ``x_F(T) - x_F(0)`` [m].
-        step_speed: stride / step_time [m/s].
-        max_clearance: highest swing-foot height over [0, T] [m].
-        clearance_peak_time: time of that peak [s].
-        impact_vx: swing-foot horizontal velocity at T [m/s].
-        impact_vy: swing-foot vertical velocity at T [m/s].
-        cg_height_change: ``y_CG(T) - y_CG(0)`` [m].
-        start_lean_deg: stance lean at release, > 0 = hip ahead of O [deg].
-        end_lean_deg: stance lean at T [deg].
-        start_spacing: ``-x_F(0)``, swing foot behind O at release [m].
-        end_spacing: ``x_F(T)``, swing foot ahead of O at touchdown [m].
-        start_ratio: start_spacing / hip height at release [-].
-        end_ratio: end_spacing / hip height at T [-].
-        max_rpm_stance: peak |stance-link angular speed| [RPM].
-        max_rpm_rotator: peak |hip-rotator joint speed| [RPM].
-        max_rpm_flexure: peak |hip-flexure joint speed| [RPM].
-        max_rpm_knee: peak |knee joint speed| [RPM].
-        max_torque_rotator: peak |rotator torque| [N m].
-        max_torque_flexure: peak |flexure torque| [N m].
-        initial_penetration: depth of the foot's dip below ground before arming [m].
-        cost: Table 1 cost J, or the failure penalty [-].
-        cost_ratio: ``w1 (end_ratio - start_ratio)^2`` [-].
-        cost_velocity: ``w2 |v_F(T)|^2`` [-].
-        cost_cg: ``w3 cg_height_change^2`` [-].
-        cost_stride: ``w4 (stride - 2 start_spacing)^2`` [-].
-        liftoff_time: time the swing foot's normal force reached zero (liftoff mode; the
-            end time if it never did; 0 in the other modes, where the foot is free from
-            release) [s].
-        slide_distance: path length the swing foot slid along the ground before lift-off
-            (liftoff mode; 0 in the other modes) [m].
-    """
-
-    failure: jax.Array
-    step_time: jax.Array
-    stride: jax.Array
-    step_speed: jax.Array
-    max_clearance: jax.Array
-    clearance_peak_time: jax.Array
-    impact_vx: jax.Array
-    impact_vy: jax.Array
-    cg_height_change: jax.Array
-    start_lean_deg: jax.Array
-    end_lean_deg: jax.Array
-    start_spacing: jax.Array
-    end_spacing: jax.Array
-    start_ratio: jax.Array
-    end_ratio: jax.Array
-    max_rpm_stance: jax.Array
-    max_rpm_rotator: jax.Array
-    max_rpm_flexure: jax.Array
-    max_rpm_knee: jax.Array
-    max_torque_rotator: jax.Array
-    max_torque_flexure: jax.Array
-    initial_penetration: jax.Array
-    cost: jax.Array
-    cost_ratio: jax.Array
-    cost_velocity: jax.Array
-    cost_cg: jax.Array
-    cost_stride: jax.Array
-    liftoff_time: jax.Array
-    slide_distance: jax.Array
-
-    def to_dict(self) -> dict[str, jax.Array]:
-        """``{field: value}`` in declaration order."""
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-
-
-METRIC_NAMES: tuple[str, ...] = tuple(
-    f.name for f in dataclasses.fields(StepResult) if f.name != "failure"
-)
 
 
 @jax.named_scope("step_result")

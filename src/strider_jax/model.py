@@ -18,12 +18,11 @@ All functions act on one design; ``vmap`` them for a batch.
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 
 from strider_jax.design import Design
+from strider_jax.types import ChainConstants
 
 __all__ = [
     "ChainConstants",
@@ -32,29 +31,19 @@ __all__ = [
     "joint_positions",
     "foot_position",
     "foot_velocity",
+    "foot_height_rate",
+    "foot_jacobian",
+    "foot_bias_acceleration",
     "com_position",
     "mass_matrix",
     "bias_forces",
     "gravity_forces",
+    "equation_terms",
     "solve_spd4",
     "accelerations",
     "kinetic_energy",
     "potential_energy",
 ]
-
-
-class ChainConstants(NamedTuple):
-    """Design-only coefficients of the equations of motion.
-
-    Attributes:
-        A: inertia coefficients ``A_jk``, (4, 4) [kg m^2].
-        B: gravity coefficients ``B_j``, (4,) [kg m].
-        gravity: ``g``, () [m/s^2].
-    """
-
-    A: jax.Array
-    B: jax.Array
-    gravity: jax.Array
 
 
 @jax.named_scope("chain_constants")
@@ -92,6 +81,23 @@ def foot_velocity(design: Design, q: jax.Array, qd: jax.Array) -> jax.Array:
     return jnp.stack([w @ jnp.cos(q), w @ jnp.sin(q)])
 
 
+def foot_height_rate(design: Design, q: jax.Array, qd: jax.Array) -> jax.Array:
+    """Swing-foot height and vertical velocity ``(y_F, dy_F/dt)``, (2,) [m, m/s]."""
+    return jnp.stack([foot_position(design, q)[1], foot_velocity(design, q, qd)[1]])
+
+
+def foot_jacobian(design: Design, q: jax.Array) -> jax.Array:
+    """``J = dF/dq``, rows (x, y), ``J_{:,i} = l_i (cos q_i, sin q_i)``, (2, 4) [m]."""
+    return design.length * jnp.stack([jnp.cos(q), jnp.sin(q)])
+
+
+def foot_bias_acceleration(design: Design, q: jax.Array, qd: jax.Array) -> jax.Array:
+    """``Jdot qd = sum_i l_i qd_i^2 (-sin q_i, cos q_i)``, (2,) [m/s^2]."""
+    J = foot_jacobian(design, q)
+    qd2 = qd * qd
+    return jnp.stack([-(J[1] @ qd2), J[0] @ qd2])
+
+
 def com_position(design: Design, q: jax.Array) -> jax.Array:
     """Whole-robot centre of gravity, ``sum_j B_j e_j / sum_i m_i``, (2,) [m]."""
     consts = chain_constants(design)
@@ -121,6 +127,16 @@ def bias_forces(consts: ChainConstants, q: jax.Array, qd: jax.Array) -> jax.Arra
 def gravity_forces(consts: ChainConstants, q: jax.Array) -> jax.Array:
     """``G_j = g B_j sin q_j`` (gradient of the potential), (4,) [N m]."""
     return consts.gravity * consts.B * jnp.sin(q)
+
+
+def equation_terms(consts: ChainConstants, q: jax.Array, qd: jax.Array,
+                   Q: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``M(q)`` (4, 4) [kg m^2] and ``b = Q - h(q, qd) - G(q)`` (4,) [N m]: the equations
+    of motion are ``M qdd = b`` (plus any constraint force)."""
+    cos_d, sin_d = _cos_sin_diff(q)
+    M = consts.A * cos_d
+    b = Q - (consts.A * sin_d) @ (qd * qd) - consts.gravity * consts.B * jnp.sin(q)
+    return M, b
 
 
 def solve_spd4(M: jax.Array, b: jax.Array) -> jax.Array:
@@ -163,10 +179,7 @@ def solve_spd4(M: jax.Array, b: jax.Array) -> jax.Array:
 def accelerations(consts: ChainConstants, q: jax.Array, qd: jax.Array,
                   Q: jax.Array) -> jax.Array:
     """``qdd = M(q)^{-1} (Q - h(q, qd) - G(q))``, (4,) [rad/s^2]."""
-    cos_d, sin_d = _cos_sin_diff(q)
-    M = consts.A * cos_d
-    rhs = Q - (consts.A * sin_d) @ (qd * qd) - consts.gravity * consts.B * jnp.sin(q)
-    return solve_spd4(M, rhs)
+    return solve_spd4(*equation_terms(consts, q, qd, Q))
 
 
 def kinetic_energy(consts: ChainConstants, q: jax.Array, qd: jax.Array) -> jax.Array:

@@ -8,31 +8,17 @@ jitted function (``config`` static), ``vmap``-ped over any leading batch axes.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from functools import partial
 
 import jax
 
 from strider_jax.config import Config
 from strider_jax.design import Design, validate_design
-from strider_jax.integrate import Trajectory, integrate
-from strider_jax.metrics import StepResult, step_result
+from strider_jax.integrate import integrate
+from strider_jax.metrics import step_result
+from strider_jax.types import Solution
 
 __all__ = ["Solution", "simulate", "simulate_step"]
-
-
-@jax.tree_util.register_dataclass
-@dataclass(frozen=True)
-class Solution:
-    """What :func:`simulate` returns.
-
-    Attributes:
-        result: the step's outcome and metrics (leading batch axes as the design's).
-        trajectory: every RK4 sample when ``Config.save_trajectory``, else None.
-    """
-
-    result: StepResult
-    trajectory: Trajectory | None
 
 
 def simulate_step(design: Design, config: Config) -> Solution:

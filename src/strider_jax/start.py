@@ -14,29 +14,16 @@ the Newton residual is small.
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 
 from strider_jax.design import Design
 from strider_jax.model import com_position
+from strider_jax.types import StartPose
 
 __all__ = ["StartPose", "start_pose"]
 
 _NEWTON_STEPS = 12
-
-
-class StartPose(NamedTuple):
-    """The solved release pose.
-
-    Attributes:
-        q: absolute link angles, (4,) [rad].
-        feasible: whether the pose exists, () bool.
-    """
-
-    q: jax.Array
-    feasible: jax.Array
 
 
 def _pose(design: Design, lean: jax.Array) -> tuple[jax.Array, jax.Array]:

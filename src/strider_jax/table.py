@@ -13,7 +13,7 @@ import pandas as pd
 
 from strider_jax.design import PARAM_NAMES, Design, design_to_columns
 from strider_jax.failure import Failure
-from strider_jax.metrics import METRIC_NAMES, StepResult
+from strider_jax.types import METRIC_NAMES, StepResult
 
 __all__ = ["FAILURE_DTYPE", "results_frame", "failure_categorical", "ok_mask"]
 

@@ -1,4 +1,4 @@
-"""Locating events and extrema inside one RK4 step by cubic Hermite interpolation.
+"""Cubic Hermite interpolation over one step: values, roots (events) and extrema.
 
 Over a step of length ``h`` from ``(p_0, \\dot p_0)`` to ``(p_1, \\dot p_1)`` a quantity is
 approximated, in the step fraction ``s in [0, 1]``, by
