@@ -17,6 +17,8 @@ same formulas, so every engine and plot takes the controller from here.
 
 from __future__ import annotations
 
+from typing import Any
+
 import jax
 import jax.numpy as jnp
 
@@ -52,11 +54,16 @@ def hip_torque_rates(design: Design, qd: jax.Array,
 
 
 @jax.named_scope("joint_torques")
-def joint_torques(design: Design, q: jax.Array, qd: jax.Array) -> JointTorques:
-    """Controller torques at state ``(q (4,) [rad], qd (4,) [rad/s])``."""
+def joint_torques(design: Design, q: jax.Array, qd: jax.Array, xp: Any = jnp) -> JointTorques:
+    """Controller torques at state ``(q (4,) [rad], qd (4,) [rad/s])``.
+
+    ``xp`` is the array namespace of the saturation: ``numpy`` (with a host float64
+    design) gives the same torques as NumPy scalars, for host engines (the MuJoCo C
+    cross-check) that must not restate the controller.
+    """
     rotator, flexure = hip_torques(design, q, qd)
-    rotator = jnp.clip(rotator, -design.tau_max_rotator, design.tau_max_rotator)
-    flexure = jnp.clip(flexure, -design.tau_max_flexure, design.tau_max_flexure)
+    rotator = xp.clip(rotator, -design.tau_max_rotator, design.tau_max_rotator)
+    flexure = xp.clip(flexure, -design.tau_max_flexure, design.tau_max_flexure)
     knee = -design.b_knee * (qd[3] - qd[2])
     return JointTorques(rotator, flexure, knee)
 

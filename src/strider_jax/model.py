@@ -18,6 +18,8 @@ All functions act on one design; ``vmap`` them for a batch.
 
 from __future__ import annotations
 
+from typing import Any
+
 import jax
 import jax.numpy as jnp
 
@@ -59,9 +61,13 @@ def chain_constants(design: Design) -> ChainConstants:
     return ChainConstants(A=A, B=B, gravity=design.gravity)
 
 
-def link_directions(q: jax.Array) -> jax.Array:
-    """Unit vectors along each link, ``e_i = (sin q_i, -cos q_i)``, (4, 2) [-]."""
-    return jnp.stack([jnp.sin(q), -jnp.cos(q)], axis=-1)
+def link_directions(q: jax.Array, xp: Any = jnp) -> jax.Array:
+    """Unit vectors along each link, ``e_i = (sin q_i, -cos q_i)``, (..., 4, 2) [-].
+
+    ``xp``: the array namespace (``numpy`` for host engines), as in :func:`foot_position`
+    and :func:`foot_velocity`.
+    """
+    return xp.stack([xp.sin(q), -xp.cos(q)], axis=-1)
 
 
 def joint_positions(design: Design, q: jax.Array) -> jax.Array:
@@ -70,15 +76,15 @@ def joint_positions(design: Design, q: jax.Array) -> jax.Array:
     return jnp.concatenate([jnp.zeros((1, 2), q.dtype), jnp.cumsum(segments, axis=0)])
 
 
-def foot_position(design: Design, q: jax.Array) -> jax.Array:
-    """Swing-foot position ``F = sum_i l_i e_i``, (2,) [m]."""
-    return design.length @ link_directions(q)
+def foot_position(design: Design, q: jax.Array, xp: Any = jnp) -> jax.Array:
+    """Swing-foot position ``F = sum_i l_i e_i``, (..., 2) [m]."""
+    return design.length @ link_directions(q, xp)
 
 
-def foot_velocity(design: Design, q: jax.Array, qd: jax.Array) -> jax.Array:
+def foot_velocity(design: Design, q: jax.Array, qd: jax.Array, xp: Any = jnp) -> jax.Array:
     """Swing-foot velocity ``sum_i l_i qd_i (cos q_i, sin q_i)``, (2,) [m/s]."""
     w = design.length * qd
-    return jnp.stack([w @ jnp.cos(q), w @ jnp.sin(q)])
+    return xp.stack([w @ xp.cos(q), w @ xp.sin(q)])
 
 
 def foot_height_rate(design: Design, q: jax.Array, qd: jax.Array) -> jax.Array:

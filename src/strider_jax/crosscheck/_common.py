@@ -49,7 +49,9 @@ class DesignValues:
         cg: CG distances ``c_i``, (4,) [m].
         mass: masses ``m_i``, (4,) [kg].
         inertia: resolved inertias about each CG, (4,) [kg m^2].
-        design: the validated single :class:`Design` (host arrays, float64 where x64 is on).
+        design: the validated single :class:`Design` as host NumPy arrays, float64 (the
+            host engines evaluate :mod:`strider_jax.control` and :mod:`strider_jax.model`
+            on it with ``xp=numpy``).
     """
 
     length: np.ndarray
@@ -80,7 +82,8 @@ def design_values(design: Design) -> DesignValues:
     as64 = lambda x: np.asarray(x, dtype=np.float64)  # noqa: E731
     return DesignValues(
         length=as64(host.length), cg=as64(host.cg), mass=as64(host.mass),
-        inertia=as64(host.link_inertias()), design=host,
+        inertia=as64(host.link_inertias()),
+        design=jax.tree.map(lambda x: x if x.dtype == np.bool_ else as64(x), host),
     )
 
 
@@ -138,7 +141,7 @@ def tube_inertia(i_perp: float, mass: float, axis: np.ndarray,
 def hermite_root(p0: float, v0: float, p1: float, v1: float, h: float) -> float:
     """Step fraction ``s`` in [0, 1] where the cubic Hermite of a height crosses zero.
 
-    The cubic of :mod:`strider_jax.touchdown` through ``(p0, v0)`` and ``(p1, v1)`` over a
+    The cubic of :mod:`strider_jax.hermite` through ``(p0, v0)`` and ``(p1, v1)`` over a
     step ``h`` [s], solved exactly (``numpy.roots``); the root nearest the linear guess
     ``p0 / (p0 - p1)`` is taken.
     """

@@ -56,6 +56,7 @@ from strider_jax.crosscheck._common import (
 from strider_jax.crosscheck.mjcf_planar import planar_model
 from strider_jax.design import Design, stack_designs, validate_design
 from strider_jax.failure import Failure
+from strider_jax.model import foot_position, foot_velocity
 from strider_jax.simulate import simulate
 from strider_jax.start import start_pose
 
@@ -243,7 +244,8 @@ def _totals(c: EngineCheck, failure: np.ndarray, dt: float) -> dict[str, Any]:
 
 
 def torques_np(v: DesignValues, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-    """The controller of :func:`strider_jax.control.joint_torques` in NumPy float64.
+    """The controller :func:`strider_jax.control.joint_torques`, evaluated in NumPy
+    float64 on the host design.
 
     Args:
         v: the design's values.
@@ -253,20 +255,16 @@ def torques_np(v: DesignValues, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     Returns:
         ``(tau_r, tau_f, tau_k)``, (3,) [N m].
     """
-    tr_max, tf_max = v.scalar("tau_max_rotator"), v.scalar("tau_max_flexure")
-    rotator = np.clip(-v.scalar("k") * q[3], -tr_max, tr_max)
-    flexure = -v.scalar("kp") * (q[2] - q[1] - v.scalar("phi0")) - v.scalar("kd") * (qd[2] - qd[1])
-    flexure = np.clip(flexure, -tf_max, tf_max)
-    knee = -v.scalar("b_knee") * (qd[3] - qd[2])
-    return np.array([rotator, flexure, knee])
+    tau = joint_torques(v.design, np.asarray(q, np.float64), np.asarray(qd, np.float64), np)
+    return np.array([tau.rotator, tau.flexure, tau.knee], dtype=np.float64)
 
 
 def _foot(v: DesignValues, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Swing-foot x, height and vertical velocity, each (N,)."""
-    x = (v.length * np.sin(q)).sum(-1)
-    y = -(v.length * np.cos(q)).sum(-1)
-    vy = (v.length * qd * np.sin(q)).sum(-1)
-    return x, y, vy
+    """Swing-foot x, height and vertical velocity of samples ``q, qd`` (N, 4), each (N,)
+    (:func:`~strider_jax.model.foot_position`, :func:`~strider_jax.model.foot_velocity`)."""
+    position = foot_position(v.design, q, np)
+    vy = np.array([foot_velocity(v.design, qi, wi, np)[1] for qi, wi in zip(q, qd, strict=True)])
+    return position[..., 0], position[..., 1], vy.reshape(len(q))
 
 
 def detect_events(v: DesignValues, rollout: Rollout, config: Config) -> Events:
@@ -365,7 +363,7 @@ def rollout_c(design: Design, config: Config, q0: np.ndarray | None = None,
         q, qd = np.cumsum(data.qpos), np.cumsum(data.qvel)
         qs.append(q)
         qds.append(qd)
-        height = -(v.length * np.cos(q)).sum()
+        height = foot_position(v.design, q, np)[1]
         if (not np.all(np.isfinite(q)) or (armed and height < 0.0)
                 or -math.cos(q[0]) <= 0.0):
             break
