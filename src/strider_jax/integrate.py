@@ -24,22 +24,19 @@ import jax.numpy as jnp
 from strider_jax.config import Config
 from strider_jax.design import Design
 from strider_jax.model import chain_constants, foot_height_rate
-from strider_jax.modes import ContactMode, contact_mode
+from strider_jax.modes import ContactMode, contact_mode, free, liftoff
 from strider_jax.modes.free import dynamics, initial_state
-from strider_jax.modes.free import step as _step
 from strider_jax.modes.liftoff import MIN_STEP_FRACTION, REFINE_MARGIN
-from strider_jax.modes.liftoff import initial_state as _initial_state_liftoff
-from strider_jax.modes.liftoff import liftoff_dynamics as _liftoff_eval
-from strider_jax.modes.liftoff import step as _step_liftoff
 from strider_jax.types import RUNNING, ContactState, State, Trajectory
 
 __all__ = ["State", "ContactState", "Trajectory", "integrate", "initial_state", "dynamics",
            "RUNNING", "REFINE_MARGIN", "MIN_STEP_FRACTION"]
 
-# ``_step``, ``_step_liftoff``, ``_initial_state_liftoff``, ``_liftoff_eval`` and
-# ``_foot_height_rate`` are the old private names, kept for the tests and benchmarks that
-# import them from here
-_COMPAT = (_step, _step_liftoff, _initial_state_liftoff, _liftoff_eval)
+# the old private names, kept for the tests and benchmarks that import them from here
+_step = free.step
+_step_liftoff = liftoff.step
+_initial_state_liftoff = liftoff.initial_state
+_liftoff_eval = liftoff.liftoff_dynamics
 
 
 def _foot_height_rate(design: Design, y: jax.Array) -> jax.Array:
