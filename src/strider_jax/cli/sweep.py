@@ -13,8 +13,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "sweep", help="run or resume a design sweep from a TOML spec",
         description="Run the designs of a spec file in chunks on every local device, writing "
-        "one Parquet file per chunk into DIR. Rerunning on an interrupted DIR computes only "
-        "the missing chunks.",
+        "one Parquet file per chunk into DIR. Rerunning on an interrupted or damaged DIR "
+        "computes only the missing and damaged chunks (each is checked against its "
+        "recorded SHA-256); DIR is locked while a sweep writes into it.",
     )
     parser.add_argument("spec", metavar="SPEC.toml", help="sweep spec file (see sweeps/)")
     parser.add_argument("--out", required=True, metavar="DIR", help="results directory")
