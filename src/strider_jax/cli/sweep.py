@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 __all__ = ["add_parser", "run"]
 
@@ -12,8 +13,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "sweep", help="run or resume a design sweep from a TOML spec",
         description="Run the designs of a spec file in chunks on every local device, writing "
-        "one Parquet file per chunk into DIR. Rerunning on an interrupted DIR computes only "
-        "the missing chunks.",
+        "one Parquet file per chunk into DIR. Rerunning on an interrupted or damaged DIR "
+        "computes only the missing and damaged chunks (each is checked against its "
+        "recorded SHA-256); DIR is locked while a sweep writes into it.",
     )
     parser.add_argument("spec", metavar="SPEC.toml", help="sweep spec file (see sweeps/)")
     parser.add_argument("--out", required=True, metavar="DIR", help="results directory")
@@ -43,7 +45,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the sweep; exit 0 when this run finished its share, 130 when interrupted."""
+    """Run the sweep; exit 0 when this run finished its share, 130 when interrupted, 1 when
+    a chunk could not be written."""
     from strider_jax.cli._common import enable_x64, print_json
 
     enable_x64()
@@ -56,9 +59,13 @@ def run(args: argparse.Namespace) -> int:
         initialize(args.coordinator, args.num_processes, args.process_id)
     from strider_jax.sweep import run_sweep
 
-    summary = run_sweep(args.spec, args.out, precision=args.precision, chunk=args.chunk,
-                        devices=args.devices, quiet=args.quiet or args.json,
-                        force_new=args.force_new)
+    try:
+        summary = run_sweep(args.spec, args.out, precision=args.precision, chunk=args.chunk,
+                            devices=args.devices, quiet=args.quiet or args.json,
+                            force_new=args.force_new)
+    except OSError as err:  # a full or failing disk: the finished chunks are kept
+        print(f"strider: error: {err}", file=sys.stderr)
+        return 1
     if args.json:
         print_json(summary.to_dict())
     elif not args.quiet:
