@@ -15,7 +15,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-__all__ = ["Config", "Contact", "ControlHold", "Precision"]
+__all__ = ["Config", "Contact", "ControlHold", "Engine", "Precision"]
 
 
 class Contact(enum.Enum):
@@ -46,6 +46,23 @@ class ControlHold(enum.Enum):
 
     CONTINUOUS = "continuous"
     ZOH = "zoh"
+
+
+class Engine(enum.Enum):
+    """Which implementation of the time loop runs a batch (:func:`~strider_jax.simulate`).
+
+    XLA: every design of a batch in one ``vmap``-ped loop that runs until the slowest has
+        ended; differentiable, and the reference of agreement.
+    FUSED: forward only (:mod:`strider_jax.engines.fused`): a fixed set of lanes, each
+        design stopping on its own and a finished lane taking the next design, so a
+        batch costs about the sum of its designs' steps. No trajectories, no gradients.
+    AUTO: the fastest measured engine for the backend (FUSED on the CPU; XLA elsewhere,
+        for trajectories, for ``early_exit=False``).
+    """
+
+    XLA = "xla"
+    FUSED = "fused"
+    AUTO = "auto"
 
 
 class Precision(enum.Enum):
@@ -88,6 +105,8 @@ class Config:
             may be needed.
         max_speed: any joint speed above this is ``diverged`` [rad/s].
         failure_penalty: cost of a failed design [-].
+        engine: time-loop implementation, :class:`Engine` (``auto``: the fastest for the
+            backend; see :meth:`resolved_engine`).
     """
 
     dt: float = 1e-3
@@ -104,10 +123,11 @@ class Config:
     switch_steps: int = 100
     max_speed: float = 1e3
     failure_penalty: float = 100.0
+    engine: Engine = Engine.AUTO
 
     def __post_init__(self) -> None:
         for name, enum_type in (("contact", Contact), ("control_hold", ControlHold),
-                                ("precision", Precision)):
+                                ("precision", Precision), ("engine", Engine)):
             value = getattr(self, name)
             if not isinstance(value, enum_type):
                 try:
@@ -147,6 +167,28 @@ class Config:
     def dtype(self) -> Any:
         """Floating dtype of the simulation."""
         return self.precision.dtype
+
+    def resolved_engine(self, platform: str | None = None) -> Engine:
+        """The engine that runs a batch on ``platform`` (default: JAX's default backend).
+
+        ``auto`` is FUSED on the CPU (measured fastest there, ``benchmarks/README.md``) and
+        XLA on other backends; trajectories and ``early_exit=False`` always take XLA.
+
+        Raises:
+            ValueError: ``engine = "fused"`` with ``save_trajectory`` or without
+                ``early_exit`` (the fused engine is forward only and keeps no samples).
+        """
+        if self.engine is Engine.FUSED:
+            if self.save_trajectory or not self.early_exit:
+                raise ValueError(
+                    "engine = 'fused' is forward only: it keeps no trajectory "
+                    "(save_trajectory) and has no reverse mode (early_exit = False); "
+                    "use engine = 'xla' or 'auto'")
+            return Engine.FUSED
+        if self.engine is Engine.XLA or self.save_trajectory or not self.early_exit:
+            return Engine.XLA
+        platform = platform or jax.default_backend()
+        return Engine.FUSED if platform == "cpu" else Engine.XLA
 
     def replace(self, **changes: Any) -> Config:
         """A copy with fields replaced (validated again)."""

@@ -25,9 +25,9 @@ __all__ = [
     "design_and_config",
 ]
 
-CONFIG_KEYS: tuple[str, ...] = ("contact", "control_hold", "dt", "t_max", "precision")
+CONFIG_KEYS: tuple[str, ...] = ("contact", "control_hold", "dt", "t_max", "precision", "engine")
 SETTING_NAMES: tuple[str, ...] = (*PARAM_NAMES, *CONFIG_KEYS)
-_STRING_KEYS = ("contact", "control_hold", "precision")
+_STRING_KEYS = ("contact", "control_hold", "precision", "engine")
 
 
 def split_settings(settings: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
