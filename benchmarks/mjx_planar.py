@@ -3,14 +3,16 @@
 For each batch size B and precision, the same B designs (random perturbations of the
 paper's design; of ``2 B`` drawn, the first ``B`` with a release pose) are simulated
 
-* by the JAX model: ``simulate(design, Config(precision=p))`` (its early-exit loop stops
-  when every design of the batch has ended);
+* by the JAX model with each engine: ``simulate(design, Config(precision=p, engine=e))``
+  (``xla``: the early-exit loop stops when every design of the batch has ended; ``fused``:
+  lane refill);
 * by MJX: one jitted, vmapped ``lax.scan`` of ``mjx.step`` with the same controller, for
   as many steps as the JAX model's longest step took (so both cover every design's step).
 
 Compile time (first call) and the median run time of ``--repeats`` further calls are
 measured with ``block_until_ready``; designs/s = B / run time. Host-side model building
-for MJX (one MJCF compile and ``put_model`` per design) is reported separately.
+for MJX (one MJCF compile and ``put_model`` per design, ~0.1 s each) is reported
+separately; ``--distinct N`` prepares N models and tiles them up to B.
 
 Usage::
 
@@ -22,12 +24,14 @@ Prints a table and writes JSON (device, versions, one row per engine x precision
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import time
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 
@@ -52,7 +56,30 @@ def _timed(fn: Any, repeats: int) -> tuple[float, float]:
     return first, statistics.median(runs)
 
 
-def bench(batch: int, precision: str, repeats: int, seed: int) -> list[dict[str, Any]]:
+def _tiled(prepared: Any, copies: int) -> Any:
+    """``prepared`` (an ``MjxPlanarBatch``) repeated ``copies`` times along the batch: the
+    same rollouts' work as ``copies * size`` distinct models without preparing each."""
+    if copies == 1:
+        return prepared
+    groups = []
+    for idx, model, axes, designs, qpos0 in prepared.groups:
+        leaves, treedef = jax.tree.flatten(model)
+        leaves = [jnp.concatenate([x] * copies) if ax == 0 else x
+                  for x, ax in zip(leaves, axes, strict=True)]
+        idx = np.concatenate([idx + k * prepared.size for k in range(copies)])
+        designs = jax.tree.map(lambda x: jnp.concatenate([x] * copies), designs)
+        groups.append((idx, jax.tree.unflatten(treedef, leaves), axes, designs,
+                       jnp.concatenate([qpos0] * copies)))
+    return dataclasses.replace(prepared, size=prepared.size * copies, groups=tuple(groups))
+
+
+def bench(batch: int, precision: str, repeats: int, seed: int,
+          distinct: int | None = None) -> list[dict[str, Any]]:
+    """JAX (both engines) and MJX rollouts of ``batch`` designs of the same chain.
+
+    MJX prepares one model per design on the host (~0.1 s each); with ``distinct`` it
+    prepares that many and tiles them up to ``batch`` (the rollouts cost the same).
+    """
     from strider_jax import Config, simulate
     from strider_jax.crosscheck._common import mjx_precision
     from strider_jax.crosscheck.designs import perturbed_designs
@@ -67,21 +94,30 @@ def bench(batch: int, precision: str, repeats: int, seed: int) -> list[dict[str,
                          "release pose; pick another --seed")
     design = jax.tree.map(lambda x: x[keep], drawn)
     q0, _ = start_angles(design)
-    config = Config(precision=precision)
-    first, run = _timed(lambda: simulate(design, config).result.step_time, repeats)
-    step_time = simulate(design, config).result.step_time
-    n_steps = int(np.ceil(float(np.max(step_time)) / config.dt)) + 1
-    rows = [{"engine": "jax", "precision": precision, "batch": batch, "steps": n_steps,
-             "compile_s": first - run, "run_s": run, "prepare_s": 0.0,
-             "designs_per_s": batch / run}]
+    rows = []
+    n_steps = 0
+    for engine in ("xla", "fused"):
+        config = Config(precision=precision, engine=engine)
+        first, run = _timed(lambda c=config: simulate(design, c).result.step_time, repeats)
+        step_time = simulate(design, config).result.step_time
+        n_steps = max(n_steps, int(np.ceil(float(np.max(step_time)) / config.dt)) + 1)
+        rows.append({"engine": f"jax-{engine}", "precision": precision, "batch": batch,
+                     "steps": n_steps, "compile_s": first - run, "run_s": run,
+                     "prepare_s": 0.0, "designs_per_s": batch / run})
+    copies = 1
+    if distinct and distinct < batch:
+        copies = -(-batch // distinct)
+        distinct = batch // copies
+    sub = design if copies == 1 else jax.tree.map(lambda x: x[:distinct], design)
     with mjx_precision(config.precision) as dtype:
         start = time.perf_counter()
-        prepared = prepare_mjx_planar(design, config, dtype, q0)
+        prepared = _tiled(prepare_mjx_planar(sub, config, dtype, q0[:len(sub.k)]), copies)
         prepare = time.perf_counter() - start
         first, run = _timed(lambda: prepared.run(n_steps), repeats)
-    rows.append({"engine": "mjx", "precision": precision, "batch": batch, "steps": n_steps,
+    rows.append({"engine": "mjx", "precision": precision, "batch": prepared.size,
+                 "distinct_models": prepared.size // copies, "steps": n_steps,
                  "compile_s": first - run, "run_s": run, "prepare_s": prepare,
-                 "designs_per_s": batch / run})
+                 "designs_per_s": prepared.size / run})
     return rows
 
 
@@ -91,14 +127,16 @@ def main() -> None:
     parser.add_argument("--precision", default="f32,f64", help="comma list of f32, f64")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--distinct", type=int, default=None,
+                        help="distinct MJX models, tiled up to each batch")
     parser.add_argument("--out", default="mjx_planar.json", help="JSON output path")
     args = parser.parse_args()
     jax.config.update("jax_enable_x64", True)
     rows = []
     for precision in args.precision.split(","):
         for batch in (int(b) for b in args.batch.split(",")):
-            rows.extend(bench(batch, precision.strip(), args.repeats, args.seed))
-            for row in rows[-2:]:
+            rows.extend(bench(batch, precision.strip(), args.repeats, args.seed, args.distinct))
+            for row in rows[-3:]:
                 print(f"{row['engine']:>4} {row['precision']} B={row['batch']:>6} "
                       f"steps={row['steps']} compile={row['compile_s']:8.2f}s "
                       f"prepare={row['prepare_s']:6.2f}s run={row['run_s']:8.4f}s "

@@ -5,12 +5,16 @@ Usage (from the repository root)::
 
     python -m benchmarks.run                       # every case that this machine can run
     python -m benchmarks.run --cases reference,jax,grad --sizes 1,100,1000
-    python -m benchmarks.run --cases jax --precision f32,f64 --sizes 1000,100000,1000000
+    python -m benchmarks.run --cases jax --precision f32,f64 --sizes 1e3,1e5,1e6 \\
+        --contact lenient,liftoff --engines xla,fused
 
 Designs: uniform in the paper's box (l3, l4 in [0.5, 1.5] m, c4 in [0, min(0.75, l4)] m,
 k in [1, 10] N m/rad), seed 0, dt = 1 ms, t_max = 2.5 s, each batch run until every design
-has ended. Compile time is measured apart (``lower().compile()``); run times are the median
-of ``--repeat`` runs after one warm-up. Results go to
+has ended. The jax case runs each engine (``xla``: one vmapped loop until the slowest design;
+``fused``: lane refill, :mod:`strider_jax.engines.fused`) on the same designs in one
+process, interleaved. Compile time is measured apart (``lower().compile()``); run times are
+the median of ``--repeat`` runs after one warm-up; design-steps are the RK4 steps the
+designs take (``State.step``). Results go to
 ``benchmarks/results/<date>-<device>.json`` with a top-level ``summary``.
 """
 
@@ -32,6 +36,9 @@ BOX = {"l3": (0.5, 1.5), "l4": (0.5, 1.5), "c4": (0.0, 0.75), "k": (1.0, 10.0)}
 
 # Peak rates used for the roofline, per card: (fp32 FLOP/s, fp64 FLOP/s, bytes/s), from the
 # vendors' datasheets (non-tensor-core FMA rates; HBM bandwidth).
+HAND_FLOP_PER_STEP = 1.7e3
+"""Hand count of one RK4 step with its events and statistics [flop] (README)."""
+
 PEAKS = {
     "H100": (66.9e12, 33.5e12, 3.35e12),
     "H200": (66.9e12, 33.5e12, 4.8e12),
@@ -101,33 +108,65 @@ def step_work(precision: str, batch: int = 1024) -> dict[str, float]:
     return {key: value / batch for key, value in work.items()}
 
 
-def bench_jax(n: int, precision: str, repeat: int, contact: str = "lenient") -> dict[str, Any]:
-    """Forward simulation of ``n`` designs on the default JAX device, in ``contact`` mode."""
+def bench_engines(n: int, precision: str, repeat: int, contact: str = "lenient",
+                  engines: tuple[str, ...] = ("xla", "fused"),
+                  lanes: int | None = None) -> list[dict[str, Any]]:
+    """Forward simulation of ``n`` designs on the default JAX device with each engine.
+
+    The engines run on the same device-resident designs in one process, interleaved
+    (xla, fused, xla, fused, ...), each after its own compilation (timed apart). Design-steps
+    are the RK4 steps the designs actually take (``State.step``, the same in both engines);
+    ``lane_steps`` is what an engine computes (the XLA engine: batch x blocks of the
+    slowest design; the fused engine: lanes x blocks run).
+    """
     import jax
 
     from strider_jax import Config, design_from_columns
+    from strider_jax.engines.fused import DEFAULT_BLOCK, _fused_jit, default_lanes
     from strider_jax.simulate import _simulate_jit
 
-    config = Config(precision=precision, contact=contact)
-    design = design_from_columns(paper_box(n), n, dtype=config.dtype)
-    design = jax.device_put(design)
-    t0 = time.perf_counter()
-    compiled = _simulate_jit.lower(design, config).compile()
-    compile_s = time.perf_counter() - t0
-    out = compiled(design)
-    jax.block_until_ready(out)
-    run_s = _median_time(lambda: jax.block_until_ready(compiled(design)), repeat)
-    result = out.result
-    steps = int(np.max(np.asarray(result.step_time)) / config.dt + 0.5)
-    blocks = -(-steps // config.block_size)
-    row = {"case": "jax", "batch": n, "precision": precision, "contact": contact,
-           "compile_s": compile_s,
-           "run_s": run_s, "designs_per_s": n / run_s,
-           "steps_executed": blocks * config.block_size,
-           "ok": int(np.sum(np.asarray(result.failure) == 0)),
-           "device": jax.devices()[0].device_kind}
-    row.update(_memory(n))
-    return row
+    config = Config(precision=precision, contact=contact, engine="xla")
+    design = jax.device_put(design_from_columns(paper_box(n), n, dtype=config.dtype))
+    n_lanes = min(n, lanes or default_lanes())
+    calls, compile_s = {}, {}
+    for engine in engines:
+        t0 = time.perf_counter()
+        if engine == "xla":
+            calls[engine] = _simulate_jit.lower(design, config).compile()
+        else:
+            calls[engine] = _fused_jit.lower(design, config, n_lanes, DEFAULT_BLOCK, 1).compile()
+        compile_s[engine] = time.perf_counter() - t0
+    outs = {e: jax.block_until_ready(f(design)) for e, f in calls.items()}  # warm-up
+    times: dict[str, list[float]] = {e: [] for e in engines}
+    for _ in range(repeat):
+        for engine, fn in calls.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(design))
+            times[engine].append(time.perf_counter() - t0)
+    steps = None
+    if "fused" in outs:
+        steps = int(np.sum(np.asarray(outs["fused"][1], np.int64)))
+    rows = []
+    for engine in engines:
+        run_s = statistics.median(times[engine])
+        if engine == "xla":
+            result = outs[engine].result
+            slowest = int(np.max(np.asarray(result.step_time)) / config.dt + 0.5)
+            lane_steps = n * -(-slowest // config.block_size) * config.block_size
+        else:
+            result, _, blocks = outs[engine]
+            lane_steps = int(blocks) * DEFAULT_BLOCK * n_lanes
+        row = {"case": "jax", "engine": engine, "batch": n, "precision": precision,
+               "contact": contact, "compile_s": compile_s[engine], "run_s": run_s,
+               "run_s_all": times[engine], "designs_per_s": n / run_s,
+               "design_steps": steps, "lane_steps": lane_steps,
+               "design_steps_per_s": None if steps is None else steps / run_s,
+               "lanes": n_lanes if engine == "fused" else n,
+               "ok": int(np.sum(np.asarray(result.failure) == 0)),
+               "device": jax.devices()[0].device_kind}
+        row.update(_memory(n))
+        rows.append(row)
+    return rows
 
 
 def _memory(n: int) -> dict[str, Any]:
@@ -170,33 +209,46 @@ def bench_grad(n: int, precision: str, repeat: int) -> dict[str, Any]:
     return row
 
 
-def bench_mjx(n: int, repeat: int) -> dict[str, Any] | None:
-    """MJX rollouts of the same planar chain (``benchmarks.mjx_planar``), if available."""
+def bench_mjx(n: int, repeat: int, distinct: int | None = None) -> list[dict[str, Any]]:
+    """MJX rollouts of the same planar chain against both JAX engines
+    (:func:`benchmarks.mjx_planar.bench`, f32); [] where mujoco-mjx is missing."""
     try:
-        from benchmarks.mjx_planar import mjx_designs_per_s
+        from benchmarks.mjx_planar import bench
     except ImportError:
-        return None
-    return {"case": "mjx", "batch": n, **mjx_designs_per_s(paper_box(n), repeat=repeat)}
+        return []
+    try:
+        rows = bench(n, "f32", repeat, seed=0, distinct=distinct)
+    except ImportError as err:
+        print(f"mjx: {err}", flush=True)
+        return []
+    return [{"case": "mjx" if r["engine"] == "mjx" else "mjx_jax", **r} for r in rows]
 
 
-def _roofline(rows: list[dict[str, Any]], work: dict[str, dict[str, float]],
-              device: str) -> None:
+def _peak_fraction(rows: list[dict[str, Any]], work: dict[str, dict[str, float]],
+                   device: str) -> None:
+    """Arithmetic per design-step and the fraction of the card's FMA peak it reaches.
+
+    ``flop_per_step_hand`` is the hand count of ``benchmarks/README.md`` (1.7 kflop);
+    ``xla_flops_per_step`` and ``xla_bytes_per_step`` are XLA's cost analysis of one
+    vmapped step, an upper bound on both (it counts every select and every unfused
+    intermediate, most of which never reach device memory): no memory roofline is
+    drawn from them.
+    """
     peak = next((v for k, v in PEAKS.items() if k in device), None)
     for row in rows:
-        if row["case"] != "jax" or row["precision"] not in work:
+        if row["case"] != "jax" or not row.get("design_steps_per_s"):
             continue
-        per_step = work[row["precision"]]
-        flops = per_step.get("flops", 0.0) * row["steps_executed"]
-        moved = per_step.get("bytes accessed", 0.0) * row["steps_executed"]
-        row.update(flops_per_design=flops, bytes_per_design_xla=moved)
+        per_step = work.get(row["precision"], {})
+        row.update(flop_per_step_hand=HAND_FLOP_PER_STEP,
+                   xla_flops_per_step=per_step.get("flops"),
+                   xla_bytes_per_step=per_step.get("bytes accessed"))
         if peak is not None:
             rate = peak[0] if row["precision"] == "f32" else peak[1]
-            floor = max(flops / rate, moved / peak[2])
-            row.update(roofline_designs_per_s=1.0 / floor if floor else None,
-                       achieved_fraction=row["designs_per_s"] * floor)
+            row["peak_fraction"] = row["design_steps_per_s"] * HAND_FLOP_PER_STEP / rate
 
 
 def _best(rows: list[dict[str, Any]], case: str, **match: Any) -> float | None:
+    """The highest designs/s of the rows of ``case`` matching every ``match`` item."""
     values = [r["designs_per_s"] for r in rows
               if r["case"] == case and all(r.get(k) == v for k, v in match.items())]
     return max(values) if values else None
@@ -212,6 +264,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--contact", default="lenient",
                         help="comma-separated contact modes of the jax case (lenient, strict, "
                              "liftoff)")
+    parser.add_argument("--engines", default="xla,fused",
+                        help="comma-separated engines of the jax case (xla, fused)")
+    parser.add_argument("--lanes", type=int, default=None,
+                        help="lanes of the fused engine (default: per backend)")
+    parser.add_argument("--mjx-batch", type=int, default=4096)
+    parser.add_argument("--mjx-distinct", type=int, default=None,
+                        help="distinct MJX models, tiled up to --mjx-batch (host preparation "
+                             "costs ~0.1 s a model)")
     parser.add_argument("--reference-n", type=int, default=20)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--out", default=None, help="JSON path (default benchmarks/results/)")
@@ -223,50 +283,17 @@ def main(argv: list[str] | None = None) -> int:
     backend = jax.default_backend()
     device = jax.devices()[0].device_kind
     gpu = backend == "gpu"
-    default_sizes = "1000,10000,100000,1000000,10000000" if gpu else "1,100,1000,10000,100000"
-    sizes = [int(s) for s in (args.sizes or default_sizes).split(",")]
+    default_sizes = "1000,10000,100000,1000000" if gpu else "100,1000,10000"
+    sizes = [int(float(s)) for s in (args.sizes or default_sizes).split(",")]
     grad_sizes = [int(s) for s in (args.grad_sizes or ("1000,10000" if gpu else "1,100"))
                   .split(",")]
     cases = set(args.cases.split(","))
     precisions = args.precision.split(",")
+    engines = tuple(e.strip() for e in args.engines.split(","))
+    if not set(engines) <= {"xla", "fused"}:
+        raise SystemExit(f"--engines {args.engines!r}: allowed xla, fused")
     rows: list[dict[str, Any]] = []
-
-    def record(row: dict[str, Any] | None) -> None:
-        if row is None:
-            return
-        rows.append(row)
-        shown = {k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in row.items()}
-        print(json.dumps(shown), flush=True)
-
-    if "reference" in cases:
-        record(bench_reference(args.reference_n))
-    work = {}
-    if "jax" in cases:
-        for precision in precisions:
-            work[precision] = step_work(precision)
-            for contact in args.contact.split(","):
-                for n in sizes:
-                    record(bench_jax(n, precision, args.repeat, contact.strip()))
-    if "grad" in cases:
-        for n in grad_sizes:
-            record(bench_grad(n, "f32" if gpu else "f64", args.repeat))
-    if "mjx" in cases and gpu:
-        record(bench_mjx(min(sizes[-1], 100_000), args.repeat))
-    _roofline(rows, work, device)
-
-    summary = {
-        "device": device, "backend": backend,
-        "reference_designs_per_s": _best(rows, "reference"),
-        "cpu_f32_designs_per_s": None if gpu else _best(rows, "jax", precision="f32",
-                                                        contact="lenient"),
-        "gpu_f32_designs_per_s": _best(rows, "jax", precision="f32", contact="lenient")
-        if gpu else None,
-        "gpu_f64_designs_per_s": _best(rows, "jax", precision="f64", contact="lenient")
-        if gpu else None,
-        "mjx_designs_per_s": _best(rows, "mjx"),
-        "gpu_grad_designs_per_s": _best(rows, "grad") if gpu else None,
-        "cpu_grad_designs_per_s": None if gpu else _best(rows, "grad"),
-    }
+    work: dict[str, dict[str, float]] = {}
     meta = {"date": dt.date.today().isoformat(), "jax": jax.__version__,
             "python": platform.python_version(), "machine": platform.machine(),
             "step_work_per_design": work, "command": "python -m benchmarks.run "
@@ -274,8 +301,61 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out) if args.out else RESULTS / (
         f"{meta['date']}-{device.replace(' ', '_')}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"summary": summary, "meta": meta, "rows": rows}, indent=2))
-    print(json.dumps({"summary": summary}, indent=2))
+
+    def best(case: str, **match: Any) -> float | None:
+        return _best(rows, case, **match)
+
+    def summary() -> dict[str, Any]:
+        on = (lambda v: v) if gpu else (lambda v: None)  # noqa: E731
+        off = (lambda v: None) if gpu else (lambda v: v)  # noqa: E731
+        lenient = {"case": "jax", "contact": "lenient"}
+        return {
+            "backend": backend, "device": device,
+            "gpu_f32_designs_per_s": on(best(**lenient, precision="f32", engine="fused")),
+            "gpu_f32_xla_designs_per_s": on(best(**lenient, precision="f32", engine="xla")),
+            "gpu_f64_designs_per_s": on(best(**lenient, precision="f64", engine="fused")),
+            "mjx_designs_per_s": best("mjx"),
+            "cpu_f32_designs_per_s": off(best(**lenient, precision="f32")),
+            "cpu_f32_xla_designs_per_s": off(best(**lenient, precision="f32", engine="xla")),
+            "gpu_f64_xla_designs_per_s": on(best(**lenient, precision="f64", engine="xla")),
+            "liftoff_f32_designs_per_s": best("jax", contact="liftoff", precision="f32"),
+            "reference_designs_per_s": best("reference"),
+            "gpu_grad_designs_per_s": on(best("grad")),
+            "cpu_grad_designs_per_s": off(best("grad")),
+        }
+
+    def save() -> None:  # after every row, so a time-boxed run keeps what it measured
+        _peak_fraction(rows, work, device)
+        out.write_text(json.dumps({"summary": summary(), "meta": meta, "rows": rows},
+                                  indent=2))
+
+    def record(new: dict[str, Any] | list[dict[str, Any]] | None) -> None:
+        for row in [new] if isinstance(new, dict) else (new or []):
+            rows.append(row)
+            shown = {k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in row.items()
+                     if k != "run_s_all"}
+            print(json.dumps(shown), flush=True)
+        save()
+
+    if "reference" in cases:
+        record(bench_reference(args.reference_n))
+    if "mjx" in cases and gpu:  # first: a time-boxed run loses the largest batches instead
+        try:
+            record(bench_mjx(args.mjx_batch, args.repeat, args.mjx_distinct))
+        except Exception as err:  # noqa: BLE001 - MJX is optional; report and go on
+            print(f"mjx failed: {type(err).__name__}: {err}", flush=True)
+    if "jax" in cases:
+        for precision in precisions:
+            work[precision] = step_work(precision)
+            for contact in args.contact.split(","):
+                for n in sizes:
+                    record(bench_engines(n, precision, args.repeat, contact.strip(), engines,
+                                         args.lanes))
+    if "grad" in cases:
+        for n in grad_sizes:
+            record(bench_grad(n, "f32" if gpu else "f64", args.repeat))
+    save()
+    print(json.dumps({"summary": summary()}, indent=2))
     print(f"wrote {out}")
     return 0
 

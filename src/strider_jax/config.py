@@ -168,11 +168,13 @@ class Config:
         """Floating dtype of the simulation."""
         return self.precision.dtype
 
-    def resolved_engine(self, platform: str | None = None) -> Engine:
-        """The engine that runs a batch on ``platform`` (default: JAX's default backend).
+    def resolved_engine(self, platform: str | None = None, batch: int | None = None) -> Engine:
+        """The engine that runs a batch of ``batch`` designs on ``platform`` (default: JAX's
+        default backend).
 
-        ``auto`` is FUSED on the CPU (measured fastest there, ``benchmarks/README.md``) and
-        XLA on other backends; trajectories and ``early_exit=False`` always take XLA.
+        ``auto`` is FUSED on the CPU for more than one design (measured fastest there,
+        ``benchmarks/README.md``) and XLA on other backends and for a single design;
+        trajectories and ``early_exit=False`` always take XLA.
 
         Raises:
             ValueError: ``engine = "fused"`` with ``save_trajectory`` or without
@@ -188,7 +190,8 @@ class Config:
         if self.engine is Engine.XLA or self.save_trajectory or not self.early_exit:
             return Engine.XLA
         platform = platform or jax.default_backend()
-        return Engine.FUSED if platform == "cpu" else Engine.XLA
+        many = batch is None or batch > 1
+        return Engine.FUSED if platform == "cpu" and many else Engine.XLA
 
     def replace(self, **changes: Any) -> Config:
         """A copy with fields replaced (validated again)."""

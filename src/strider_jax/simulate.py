@@ -1,20 +1,24 @@
 """The public entry point: simulate one step for one design or a batch of designs.
 
 :func:`simulate` validates on the host, casts to the configured precision and calls one
-jitted function (``config`` static), ``vmap``-ped over any leading batch axes.
+jitted function (``config`` static), ``vmap``-ped over any leading batch axes, or, where
+``Config.engine`` resolves to ``fused``, the forward lane-refill engine
+(:mod:`strider_jax.engines.fused`).
 :func:`simulate_step` is the pure single-design function for the user's own
 ``jit``/``vmap``/``grad``.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import partial
 
 import jax
 
-from strider_jax.config import Config
+from strider_jax.config import Config, Engine
 from strider_jax.design import Design, validate_design
+from strider_jax.engines.fused import simulate_fused
 from strider_jax.integrate import Trajectory, integrate
 from strider_jax.metrics import StepResult, step_result
 
@@ -80,4 +84,6 @@ def simulate(design: Design, config: Config | None = None) -> Solution:
     config = config or Config()
     config.check_runtime()
     validate_design(design)
+    if config.resolved_engine(batch=math.prod(design.batch_shape)) is Engine.FUSED:
+        return Solution(simulate_fused(design.astype(config.dtype), config), trajectory=None)
     return _simulate_jit(design.astype(config.dtype), config)

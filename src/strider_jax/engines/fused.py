@@ -37,7 +37,7 @@ from strider_jax.design import Design
 from strider_jax.metrics import StepResult, step_result
 from strider_jax.model import ChainConstants, chain_constants
 
-__all__ = ["simulate_fused", "fused_states", "default_lanes", "DEFAULT_BLOCK"]
+__all__ = ["simulate_fused", "fused_results", "fused_states", "default_lanes", "DEFAULT_BLOCK"]
 
 DEFAULT_BLOCK = 20
 """RK4 steps per block between lane refills (a lane that ends mid-block idles for the rest
@@ -152,12 +152,16 @@ def fused_states(designs: Design, config: Config, lanes: int, block: int = DEFAU
     return start, final, blocks
 
 
-@partial(jax.jit, static_argnames=("config", "lanes", "block", "unroll"))
-def _fused_jit(designs: Design, config: Config, lanes: int, block: int,
-               unroll: int) -> tuple[StepResult, jax.Array, jax.Array]:
+def fused_results(designs: Design, config: Config, lanes: int, block: int = DEFAULT_BLOCK,
+                  unroll: int = 1) -> tuple[StepResult, jax.Array, jax.Array]:
+    """:func:`fused_states` and the metrics (traceable): ``(result, steps, blocks)`` with
+    the :class:`StepResult` and RK4 step counts (B,) and the number of blocks run ()."""
     start, final, blocks = fused_states(designs, config, lanes, block, unroll)
     result = jax.vmap(partial(step_result, config=config))(designs, start, final)
     return result, final.step, blocks
+
+
+_fused_jit = jax.jit(fused_results, static_argnames=("config", "lanes", "block", "unroll"))
 
 
 def simulate_fused(designs: Design, config: Config, lanes: int | None = None,

@@ -38,8 +38,9 @@ import pandas as pd
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from strider_jax.config import Config, Contact
+from strider_jax.config import Config, Contact, Engine
 from strider_jax.design import PARAM_NAMES, PARAMS, Design, make_design
+from strider_jax.engines import fused
 from strider_jax.failure import Failure
 from strider_jax.metrics import METRIC_NAMES
 from strider_jax.model import foot_position
@@ -146,10 +147,26 @@ def _kernel_fn(config: Config, names: tuple[str, ...], devices: tuple[Any, ...],
                trajectories: bool) -> tuple[Callable[..., Any], NamedSharding, NamedSharding]:
     mesh = Mesh(np.array(devices), ("d",))
     cfg = config.replace(save_trajectory=True) if trajectories else config
+    if cfg.engine is Engine.FUSED and trajectories:  # kept trajectories need the XLA engine
+        cfg = cfg.replace(engine=Engine.XLA)
     one = functools.partial(_one, names=names, config=cfg, trajectories=trajectories)
 
     def local(base: Design, values: jax.Array) -> dict[str, Any]:
         return jax.vmap(one, in_axes=(0, None))(values, base)
+
+    if cfg.resolved_engine(devices[0].platform) is Engine.FUSED:
+        lanes = fused.default_lanes(devices[0].platform)
+
+        def local(base: Design, values: jax.Array) -> dict[str, Any]:  # noqa: F811
+            def design(v: jax.Array) -> Design:
+                d = base
+                for j, name in enumerate(names):
+                    d = d.set(name, v[j])
+                return d
+
+            designs = jax.vmap(design)(values)
+            result = fused.fused_results(designs, cfg, lanes)[0]
+            return {"result": result, "inertia": designs.link_inertias()}
 
     mapped = jax.shard_map(local, mesh=mesh, in_specs=(P(), P("d")), out_specs=P("d"),
                            check_vma=False)

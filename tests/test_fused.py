@@ -1,0 +1,112 @@
+"""The fused lane-refill engine against the XLA engine (the reference of agreement).
+
+Both engines run the contact mode's own step function from the same release state and take
+the metrics from the same ``step_result``; only the loop differs (one ``vmap``-ped loop
+until the slowest design against lanes that stop and refill one by one). So on the
+42-design agreement set (``tests/test_agreement.py``) in every contact mode they must give
+the same failure codes and, in fp64, every metric to 1e-9 relative; quantities that are
+zero up to rounding (a clearance of 1e-11 m when the foot never rose, a penetration of
+1e-10 m) get an absolute floor of 1e-12 in their SI unit, since XLA may fuse the same
+arithmetic differently in the two programs (in lenient mode the results are bitwise equal).
+In fp32 the floor is 1e-5 of each metric's scale over the set plus 1e-6 absolute. The
+results must not depend on the lane count (1, 7, B) and the sweep kernel must give what
+:func:`simulate` gives.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from strider_jax import METRIC_NAMES, Config, Failure, design_from_columns, simulate
+from strider_jax.engines.fused import simulate_fused
+from strider_jax.sweep import evaluate
+from test_agreement import _designs
+
+RTOL, ATOL = 1e-9, 1e-12
+F32_SCALE, F32_ATOL = 1e-5, 1e-6
+
+
+def _run(contact: str, precision: str = "f64", engine: str = "xla",
+         lanes: int | None = None) -> dict[str, np.ndarray]:
+    cols = _designs()
+    config = Config(contact=contact, precision=precision, engine=engine)
+    design = design_from_columns(cols, len(cols["l3"]), dtype=config.dtype)
+    if lanes is None:
+        result = simulate(design, config).result
+    else:
+        result = simulate_fused(design, config, lanes=lanes)
+    return {k: np.asarray(v) for k, v in result.to_dict().items()}
+
+
+@pytest.fixture(scope="module")
+def reference() -> dict[str, dict[str, np.ndarray]]:
+    return {}
+
+
+def _xla(reference: dict, contact: str, precision: str = "f64") -> dict[str, np.ndarray]:
+    key = f"{contact}-{precision}"
+    if key not in reference:
+        reference[key] = _run(contact, precision, "xla")
+    return reference[key]
+
+
+def _assert_same(got: dict[str, np.ndarray], ref: dict[str, np.ndarray]) -> None:
+    np.testing.assert_array_equal(got["failure"], ref["failure"])
+    for name in METRIC_NAMES:
+        np.testing.assert_allclose(got[name], ref[name], rtol=RTOL, atol=ATOL, err_msg=name)
+
+
+@pytest.mark.parametrize("contact", ["lenient", "strict", "liftoff"])
+def test_fused_agrees_with_xla_f64(reference, contact: str) -> None:
+    ref = _xla(reference, contact)
+    got = _run(contact, engine="fused")
+    _assert_same(got, ref)
+    # the set exercises the engine: designs that step, fail in flight and fail at release
+    # (in strict mode every one of these designs dips below the ground before arming)
+    codes = set(ref["failure"].tolist())
+    assert (codes == {int(Failure.IMMEDIATE_CONTACT)} if contact == "strict"
+            else 0 in codes and len(codes) >= 3), codes
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("contact", ["lenient", "liftoff"])
+def test_fused_agrees_with_xla_f32(reference, contact: str) -> None:
+    ref = _xla(reference, contact, "f32")
+    got = _run(contact, "f32", "fused")
+    np.testing.assert_array_equal(got["failure"], ref["failure"])
+    for name in METRIC_NAMES:
+        scale = np.abs(ref[name]).max()
+        np.testing.assert_allclose(got[name], ref[name], rtol=0.0,
+                                   atol=F32_SCALE * scale + F32_ATOL, err_msg=name)
+
+
+@pytest.mark.parametrize("lanes", [1, 7])  # B = 42 lanes: the default, above
+def test_lane_count_does_not_change_results(reference, lanes: int) -> None:
+    _assert_same(_run("liftoff", lanes=lanes), _xla(reference, "liftoff"))
+
+
+def test_sweep_kernel_uses_the_fused_engine(reference) -> None:
+    cols = _designs()
+    frame = evaluate(cols, {"engine": "fused"}, chunk=16)
+    ref = _xla(reference, "lenient")
+    assert len(frame) == len(ref["failure"])
+    labels = frame["failure"].astype(str).to_numpy()
+    assert labels.tolist() == [Failure(int(f)).label for f in ref["failure"]]
+    for name in METRIC_NAMES:
+        np.testing.assert_allclose(frame[name].to_numpy(), ref[name], rtol=RTOL, atol=ATOL,
+                                   err_msg=name)
+
+
+def test_fused_engine_refuses_trajectories_and_gradients() -> None:
+    design = design_from_columns({"l3": [0.5, 0.6]}, 2)
+    for changes in ({"save_trajectory": True}, {"early_exit": False}):
+        with pytest.raises(ValueError, match="engine = 'fused' is forward only"):
+            simulate(design, Config(engine="fused", **changes))
+    with pytest.raises(ValueError, match="engine = 'warp' is invalid; allowed: xla|fused|auto"):
+        Config(engine="warp")
+    # auto: fused on the CPU for a batch, xla for one design and wherever it must
+    assert Config().resolved_engine("cpu", 2).value == "fused"
+    assert Config().resolved_engine("cpu", 1).value == "xla"
+    assert Config().resolved_engine("gpu", 1000).value == "xla"
+    assert Config(save_trajectory=True).resolved_engine("cpu", 8).value == "xla"
