@@ -110,3 +110,17 @@ def test_fused_engine_refuses_trajectories_and_gradients() -> None:
     assert Config().resolved_engine("cpu", 1).value == "xla"
     assert Config().resolved_engine("gpu", 1000).value == "xla"
     assert Config(save_trajectory=True).resolved_engine("cpu", 8).value == "xla"
+
+
+@pytest.mark.slow
+def test_pallas_kernel_in_interpret_mode_agrees(reference) -> None:
+    """The Pallas kernel (time loop inside, one program per block of designs) in
+    interpret mode on 6 designs, blocks of 4 (one padded)."""
+    from strider_jax.engines.pallas import simulate_pallas
+
+    cols = {k: v[:6] for k, v in _designs().items()}
+    config = Config(engine="xla")
+    result = simulate_pallas(design_from_columns(cols, 6), config, block=4, interpret=True)
+    got = {k: np.asarray(v) for k, v in result.to_dict().items()}
+    ref = {k: v[:6] for k, v in _xla(reference, "lenient").items()}
+    _assert_same(got, ref)

@@ -1,0 +1,158 @@
+"""A Pallas kernel with the whole time loop inside: one program per block of designs.
+
+``pl.pallas_call`` over a grid of ``B / block`` programs; each loads its block of designs
+(their chain constants and release states, flattened to one (block, width) array), runs
+the contact mode's own step function (``vmap`` over the block's designs) in a
+``lax.while_loop`` until every design of the block has ended, and writes the final states.
+So each block of designs, not the whole batch, runs as long as its slowest design, and
+the state stays inside the kernel for the whole loop (registers or shared memory on a
+GPU) instead of going through device memory at every XLA loop iteration.
+
+Status (2026-12-15): correct in ``interpret=True`` mode (on the CPU; tested against the
+XLA engine in ``tests/test_fused.py``). Its real GPU lowering (Triton, the default of
+``pallas_call`` on CUDA) has not been run: it is tried by ``python -m
+strider_jax.engines.pallas --check 64`` in ``benchmarks/gpu_session.sh``. The step works
+on per-design arrays of 3, 4, 6, 8 and 10 entries, concatenations, selects, small matrix
+products and a cumulative sum; Triton wants power-of-two block shapes and has no general
+concatenate, so a failure there is expected and the message names the first operation
+that does not lower; the remedy is a scalar (structure-of-arrays) form of the step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from functools import partial
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from strider_jax.config import Config
+from strider_jax.design import Design
+from strider_jax.engines.fused import contact_mode
+from strider_jax.metrics import StepResult, step_result
+from strider_jax.model import chain_constants
+
+__all__ = ["simulate_pallas"]
+
+
+def _flatten(tree: Any, n: int) -> tuple[jax.Array, Any]:
+    """Leaves (n, ...) as one (n, width) array of the floating dtype, and how to undo it."""
+    leaves, treedef = jax.tree.flatten(tree)
+    dtype = jnp.result_type(*[x for x in leaves if jnp.issubdtype(x.dtype, jnp.floating)])
+    cols = [jnp.reshape(x, (n, -1)).astype(dtype) for x in leaves]
+    meta = (treedef, [(x.shape[1:], x.dtype) for x in leaves])
+    return jnp.concatenate(cols, axis=1), meta
+
+
+def _unflatten(flat: jax.Array, meta: Any) -> Any:
+    treedef, specs = meta
+    n, leaves, at = flat.shape[0], [], 0
+    for shape, dtype in specs:
+        size = math.prod(shape)
+        x = flat[:, at:at + size]
+        leaves.append((x > 0.5 if dtype == jnp.bool_ else x.astype(dtype)).reshape(n, *shape))
+        at += size
+    return jax.tree.unflatten(treedef, leaves)
+
+
+@partial(jax.jit, static_argnames=("config", "block", "interpret"))
+def _pallas_jit(designs: Design, config: Config, block: int, interpret: bool) -> StepResult:
+    from jax.experimental import pallas as pl
+
+    init_fn, step_fn = contact_mode(config)
+    (n,) = designs.batch_shape
+    consts = jax.vmap(chain_constants)(designs)
+    start = jax.vmap(partial(init_fn, config=config))(designs, consts)
+    pad = -n % block
+    padded = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[:1], pad, 0)]),
+                          (designs, consts, start))
+    flat, meta = _flatten(padded, n + pad)
+    _, state_meta = _flatten(start, n)
+    width, state_width = flat.shape[1], sum(math.prod(s) for s, _ in state_meta[1])
+    step = jax.vmap(partial(step_fn, config=config))
+
+    def kernel(x_ref: Any, o_ref: Any) -> None:
+        design, const, state = _unflatten(x_ref[...], meta)
+
+        def cond(s: Any) -> jax.Array:
+            return ~jnp.all(s.done) & (jnp.max(s.step) < config.n_steps)
+
+        final = jax.lax.while_loop(cond, lambda s: step(design, const, s), state)
+        o_ref[...] = _flatten(final, block)[0]
+
+    out = pl.pallas_call(
+        kernel,
+        out_shape=jax.ShapeDtypeStruct((n + pad, state_width), flat.dtype),
+        grid=((n + pad) // block,),
+        in_specs=[pl.BlockSpec((block, width), lambda i: (i, 0))],
+        out_specs=pl.BlockSpec((block, state_width), lambda i: (i, 0)),
+        interpret=interpret,
+    )(flat)
+    final = _unflatten(out[:n], state_meta)
+    return jax.vmap(partial(step_result, config=config))(designs, start, final)
+
+
+def simulate_pallas(designs: Design, config: Config, block: int = 128,
+                    interpret: bool | None = None) -> StepResult:
+    """Simulate a batch (B,) of designs with the Pallas kernel (forward only).
+
+    Args:
+        designs: leading axis (B,), in ``config.dtype``.
+        config: static settings (no trajectory).
+        block: designs per kernel program.
+        interpret: Pallas interpret mode (default: on the CPU, which has no lowering).
+    """
+    if config.save_trajectory or not config.early_exit:
+        raise ValueError("the Pallas kernel is forward only: save_trajectory and "
+                         "early_exit = False need engine = 'xla'")
+    if not (isinstance(block, int) and block >= 1):
+        raise ValueError(f"block = {block!r} is invalid; allowed: int >= 1")
+    if interpret is None:
+        interpret = jax.default_backend() == "cpu"
+    return _pallas_jit(designs, config, block, interpret)
+
+
+def _check(n: int, block: int) -> int:
+    """Lower and run the kernel on the default backend for ``n`` paper-box designs and
+    compare it with the XLA engine; print what failed. Returns a shell status."""
+    from strider_jax.design import design_from_columns
+    from strider_jax.simulate import _simulate_jit
+
+    jax.config.update("jax_enable_x64", True)
+    config = Config(precision="f32", engine="xla")
+    rng = np.random.default_rng(0)  # the paper's box, as benchmarks.run
+    cols = {"l3": rng.uniform(0.5, 1.5, n), "l4": rng.uniform(0.5, 1.5, n),
+            "k": rng.uniform(1.0, 10.0, n)}
+    cols["c4"] = rng.uniform(0.0, 1.0, n) * np.minimum(0.75, cols["l4"])
+    design = design_from_columns(cols, n, dtype=config.dtype)
+    print(f"backend {jax.default_backend()}, {n} designs, block {block}", flush=True)
+    ref = _simulate_jit(design, config).result
+    try:
+        t0 = time.perf_counter()
+        got = jax.block_until_ready(simulate_pallas(design, config, block, interpret=False))
+        print(f"compiled and ran in {time.perf_counter() - t0:.1f} s", flush=True)
+    except Exception as err:  # noqa: BLE001 - report the lowering failure and stop
+        text = str(err).strip().splitlines()
+        print(f"PALLAS LOWERING FAILED: {type(err).__name__}: {' | '.join(text[:6])}")
+        return 1
+    same = np.array_equal(np.asarray(got.failure), np.asarray(ref.failure))
+    err = float(np.max(np.abs(np.asarray(got.step_time) - np.asarray(ref.step_time))))
+    t0 = time.perf_counter()
+    jax.block_until_ready(simulate_pallas(design, config, block, interpret=False))
+    run = time.perf_counter() - t0
+    print(f"same failure codes: {same}; max |step_time - xla| = {err:.3g} s; "
+          f"{n / run:.4g} designs/s")
+    return 0 if same else 1
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description="lower the Pallas kernel and check it")
+    parser.add_argument("--check", type=int, default=64, help="number of designs")
+    parser.add_argument("--block", type=int, default=32)
+    args = parser.parse_args()
+    sys.exit(_check(args.check, args.block))
