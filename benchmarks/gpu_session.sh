@@ -11,7 +11,8 @@
 #           what ran)
 #   pallas: the Pallas kernel's real GPU lowering, if strider_jax.engines.pallas exists
 # Wheels: bash benchmarks/fetch_wheels.sh here first, and carry .whl (mujoco, mujoco-mjx).
-# Time boxes: TESTS_S, BENCH_S, PALLAS_S, CROSS_S, SWEEP_S, REFINE_S; SIZES, MJX_DISTINCT.
+# Time boxes: TESTS_S, BENCH_S, PALLAS_S, CROSS_S, SWEEP_S, REFINE_S; also SIZES, PRECISIONS,
+# CONTACTS, LANES (fused lane counts, each a row), MJX_DISTINCT.
 # Everything goes to $OUT: session.log (this script's output), tests.log, bench.json,
 # bench.log, and the optional phases' files (at most 8 files in all).
 set -u
@@ -44,8 +45,9 @@ esac
 case ",$phases," in *,bench,*)
   phase bench
   timeout ${BENCH_S:-330} python3 -m benchmarks.run --cases mjx,jax \
-    --sizes ${SIZES:-1000,10000,100000,1000000} --precision f32,f64 --contact lenient,liftoff \
-    --engines xla,fused --repeat 2 --mjx-batch 4096 --mjx-distinct ${MJX_DISTINCT:-256} \
+    --sizes ${SIZES:-1000,10000,100000,1000000} --precision ${PRECISIONS:-f32,f64} \
+    --contact ${CONTACTS:-lenient,liftoff} \
+    --engines xla,fused --lanes ${LANES:-auto,16384} --repeat 2 --mjx-batch 4096 --mjx-distinct ${MJX_DISTINCT:-256} \
     --out "$out/bench.json" > "$out/bench.log" 2>&1
   echo "bench rc=$? (124 = timed out; bench.json holds every row measured)"
   python3 - "$out/bench.json" <<'PY' || tail -n 20 "$out/bench.log"

@@ -110,11 +110,12 @@ def step_work(precision: str, batch: int = 1024) -> dict[str, float]:
 
 def bench_engines(n: int, precision: str, repeat: int, contact: str = "lenient",
                   engines: tuple[str, ...] = ("xla", "fused"),
-                  lanes: int | None = None) -> list[dict[str, Any]]:
+                  lanes: tuple[int | None, ...] = (None,)) -> list[dict[str, Any]]:
     """Forward simulation of ``n`` designs on the default JAX device with each engine.
 
     The engines run on the same device-resident designs in one process, interleaved
-    (xla, fused, xla, fused, ...), each after its own compilation (timed apart). Design-steps
+    (xla, fused, xla, fused, ...), each after its own compilation (timed apart); the fused
+    engine once per entry of ``lanes`` (None: :func:`default_lanes`). Design-steps
     are the RK4 steps the designs actually take (``State.step``, the same in both engines);
     ``lane_steps`` is what an engine computes (the XLA engine: batch x blocks of the
     slowest design; the fused engine: lanes x blocks run).
@@ -127,41 +128,44 @@ def bench_engines(n: int, precision: str, repeat: int, contact: str = "lenient",
 
     config = Config(precision=precision, contact=contact, engine="xla")
     design = jax.device_put(design_from_columns(paper_box(n), n, dtype=config.dtype))
-    n_lanes = min(n, lanes or default_lanes())
+    variants = [("xla", n)] if "xla" in engines else []
+    if "fused" in engines:
+        for count in dict.fromkeys(min(n, x or default_lanes()) for x in lanes):
+            variants.append(("fused", count))
     calls, compile_s = {}, {}
-    for engine in engines:
+    for key in variants:
         t0 = time.perf_counter()
-        if engine == "xla":
-            calls[engine] = _simulate_jit.lower(design, config).compile()
+        if key[0] == "xla":
+            calls[key] = _simulate_jit.lower(design, config).compile()
         else:
-            calls[engine] = _fused_jit.lower(design, config, n_lanes, DEFAULT_BLOCK, 1).compile()
-        compile_s[engine] = time.perf_counter() - t0
-    outs = {e: jax.block_until_ready(f(design)) for e, f in calls.items()}  # warm-up
-    times: dict[str, list[float]] = {e: [] for e in engines}
+            calls[key] = _fused_jit.lower(design, config, key[1], DEFAULT_BLOCK, 1).compile()
+        compile_s[key] = time.perf_counter() - t0
+    outs = {k: jax.block_until_ready(f(design)) for k, f in calls.items()}  # warm-up
+    times: dict[Any, list[float]] = {k: [] for k in variants}
     for _ in range(repeat):
-        for engine, fn in calls.items():
+        for key, fn in calls.items():
             t0 = time.perf_counter()
             jax.block_until_ready(fn(design))
-            times[engine].append(time.perf_counter() - t0)
-    steps = None
-    if "fused" in outs:
-        steps = int(np.sum(np.asarray(outs["fused"][1], np.int64)))
+            times[key].append(time.perf_counter() - t0)
+    fused = [k for k in variants if k[0] == "fused"]
+    steps = int(np.sum(np.asarray(outs[fused[0]][1], np.int64))) if fused else None
     rows = []
-    for engine in engines:
-        run_s = statistics.median(times[engine])
+    for key in variants:
+        engine, n_lanes = key
+        run_s = statistics.median(times[key])
         if engine == "xla":
-            result = outs[engine].result
+            result = outs[key].result
             slowest = int(np.max(np.asarray(result.step_time)) / config.dt + 0.5)
             lane_steps = n * -(-slowest // config.block_size) * config.block_size
         else:
-            result, _, blocks = outs[engine]
+            result, _, blocks = outs[key]
             lane_steps = int(blocks) * DEFAULT_BLOCK * n_lanes
         row = {"case": "jax", "engine": engine, "batch": n, "precision": precision,
-               "contact": contact, "compile_s": compile_s[engine], "run_s": run_s,
-               "run_s_all": times[engine], "designs_per_s": n / run_s,
+               "contact": contact, "compile_s": compile_s[key], "run_s": run_s,
+               "run_s_all": times[key], "designs_per_s": n / run_s,
                "design_steps": steps, "lane_steps": lane_steps,
                "design_steps_per_s": None if steps is None else steps / run_s,
-               "lanes": n_lanes if engine == "fused" else n,
+               "lanes": n_lanes,
                "ok": int(np.sum(np.asarray(result.failure) == 0)),
                "device": jax.devices()[0].device_kind}
         row.update(_memory(n))
@@ -266,8 +270,9 @@ def main(argv: list[str] | None = None) -> int:
                              "liftoff)")
     parser.add_argument("--engines", default="xla,fused",
                         help="comma-separated engines of the jax case (xla, fused)")
-    parser.add_argument("--lanes", type=int, default=None,
-                        help="lanes of the fused engine (default: per backend)")
+    parser.add_argument("--lanes", default="auto",
+                        help="comma-separated lane counts of the fused engine, each measured "
+                             "(auto: the backend's default)")
     parser.add_argument("--mjx-batch", type=int, default=4096)
     parser.add_argument("--mjx-distinct", type=int, default=None,
                         help="distinct MJX models, tiled up to --mjx-batch (host preparation "
@@ -290,6 +295,7 @@ def main(argv: list[str] | None = None) -> int:
     cases = set(args.cases.split(","))
     precisions = args.precision.split(",")
     engines = tuple(e.strip() for e in args.engines.split(","))
+    lanes = tuple(None if x.strip() == "auto" else int(float(x)) for x in args.lanes.split(","))
     if not set(engines) <= {"xla", "fused"}:
         raise SystemExit(f"--engines {args.engines!r}: allowed xla, fused")
     rows: list[dict[str, Any]] = []
@@ -350,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
             for contact in args.contact.split(","):
                 for n in sizes:
                     record(bench_engines(n, precision, args.repeat, contact.strip(), engines,
-                                         args.lanes))
+                                         lanes))
     if "grad" in cases:
         for n in grad_sizes:
             record(bench_grad(n, "f32" if gpu else "f64", args.repeat))
