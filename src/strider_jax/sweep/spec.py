@@ -63,7 +63,7 @@ MAX_DESIGNS = 10**12
 MAX_TRAJECTORY_DESIGNS = 10_000
 MAX_BEST = 1_000
 _TOP_KEYS = ("name", "description", "settings", "axes", "sample", "run", "output")
-_STRING_SETTINGS = ("contact", "control_hold", "precision")
+_STRING_SETTINGS = ("contact", "control_hold", "precision", "engine")
 
 
 @dataclass(frozen=True, eq=False)
