@@ -83,24 +83,26 @@ def _cost_analysis(compiled: Any) -> dict[str, float]:
     return {k: float(v) for k, v in (cost or {}).items() if k in ("flops", "bytes accessed")}
 
 
-def step_work(precision: str, batch: int = 1024) -> dict[str, float]:
-    """FLOPs and bytes of one vmapped RK4 step per design, from XLA's cost analysis
-    (a while loop's body is counted once by XLA, so the step is analysed on its own)."""
+def step_work(precision: str, contact: str = "lenient", batch: int = 1024) -> dict[str, float]:
+    """FLOPs and bytes of one vmapped RK4 step per design of the contact mode, from XLA's
+    cost analysis (a while loop's body is counted once by XLA, so the step is analysed on
+    its own)."""
     import jax
 
     from strider_jax import Config, design_from_columns
-    from strider_jax.integrate import _step, initial_state
     from strider_jax.model import chain_constants
+    from strider_jax.modes import contact_mode
 
-    config = Config(precision=precision)
+    config = Config(precision=precision, contact=contact)
+    mode = contact_mode(config)
     design = design_from_columns(paper_box(batch), batch, dtype=config.dtype)
 
     def one(d):
         consts = chain_constants(d)
-        return _step(d, consts, initial_state(d, consts, config), config)
+        return mode.step(d, consts, mode.initial_state(d, consts, config), config)
 
     def step_only(d, s):
-        return _step(d, chain_constants(d), s, config)
+        return mode.step(d, chain_constants(d), s, config)
 
     states = jax.jit(jax.vmap(one))(design)
     compiled = jax.jit(jax.vmap(step_only)).lower(design, states).compile()
@@ -242,7 +244,7 @@ def _peak_fraction(rows: list[dict[str, Any]], work: dict[str, dict[str, float]]
     for row in rows:
         if row["case"] != "jax" or not row.get("design_steps_per_s"):
             continue
-        per_step = work.get(row["precision"], {})
+        per_step = work.get(f"{row['precision']}/{row['contact']}", {})
         row.update(flop_per_step_hand=HAND_FLOP_PER_STEP,
                    xla_flops_per_step=per_step.get("flops"),
                    xla_bytes_per_step=per_step.get("bytes accessed"))
@@ -352,10 +354,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"mjx failed: {type(err).__name__}: {err}", flush=True)
     if "jax" in cases:
         for precision in precisions:
-            work[precision] = step_work(precision)
-            for contact in args.contact.split(","):
+            for contact in (c.strip() for c in args.contact.split(",")):
+                work[f"{precision}/{contact}"] = step_work(precision, contact)
                 for n in sizes:
-                    record(bench_engines(n, precision, args.repeat, contact.strip(), engines,
+                    record(bench_engines(n, precision, args.repeat, contact, engines,
                                          lanes))
     if "grad" in cases:
         for n in grad_sizes:

@@ -5,7 +5,7 @@ of a batch until the slowest has ended: a batch of ``B`` designs costs ``B * max
 design-steps. Here ``L`` lanes run blocks of ``k`` RK4 steps of the contact mode's own
 step function (one ``lax.while_loop`` over blocks, a ``lax.scan`` of ``k`` steps inside,
 ``vmap`` over the lanes). After each block, every lane whose design has ended writes that
-design's final :class:`~strider_jax.integrate.State` to an output buffer at the design's
+design's final :class:`~strider_jax.types.State` to an output buffer at the design's
 index and takes the next design of the queue (lane refill), so the batch costs about
 
 $$\\sum_i \\lceil n_i / k \\rceil k + \\text{tail} \\quad\\text{design-steps, not}\\quad
@@ -31,11 +31,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from strider_jax import integrate
-from strider_jax.config import Config, Contact
+from strider_jax import modes
+from strider_jax.config import Config
 from strider_jax.design import Design
-from strider_jax.metrics import StepResult, step_result
-from strider_jax.model import ChainConstants, chain_constants
+from strider_jax.metrics import step_result
+from strider_jax.model import chain_constants
+from strider_jax.types import ChainConstants, State, StepResult
 
 __all__ = ["simulate_fused", "fused_results", "fused_states", "default_lanes", "DEFAULT_BLOCK"]
 
@@ -46,20 +47,20 @@ of it: ``k / 2`` steps a design on average)."""
 _CPU_LANES = 64
 _GPU_LANES = 2**17
 
-InitialState = Callable[[Design, ChainConstants, Config], integrate.State]
-Step = Callable[[Design, ChainConstants, integrate.State, Config], integrate.State]
+InitialState = Callable[[Design, ChainConstants, Config], State]
+Step = Callable[[Design, ChainConstants, State, Config], State]
 
 
 def contact_mode(config: Config) -> tuple[InitialState, Step]:
-    """The contact mode's ``(initial_state, step)`` pair, chosen from the static config.
+    """The contact mode's ``(initial_state, step)`` pair, chosen from the static config
+    (:func:`strider_jax.modes.contact_mode`).
 
     ``initial_state(design, consts, config) -> State`` and ``step(design, consts, state,
     config) -> State`` of one design (no batch axis); ``step`` freezes a state that is
-    ``done``. This is the one adapter between the engine and :mod:`strider_jax.integrate`.
+    ``done``. The engine uses nothing else of a mode, so it runs every contact mode.
     """
-    if config.contact is Contact.LIFTOFF:
-        return integrate._initial_state_liftoff, integrate._step_liftoff
-    return integrate.initial_state, integrate._step
+    mode = modes.contact_mode(config)
+    return mode.initial_state, mode.step
 
 
 def default_lanes(platform: str | None = None) -> int:
@@ -83,7 +84,7 @@ def _where(mask: jax.Array, a: Any, b: Any) -> Any:
 
 
 def fused_states(designs: Design, config: Config, lanes: int, block: int = DEFAULT_BLOCK,
-                 unroll: int = 1) -> tuple[integrate.State, integrate.State, jax.Array]:
+                 unroll: int = 1) -> tuple[State, State, jax.Array]:
     """Release and final states of a batch of designs by lane refill (traceable).
 
     Args:
@@ -94,7 +95,7 @@ def fused_states(designs: Design, config: Config, lanes: int, block: int = DEFAU
         unroll: ``lax.scan`` unroll of the block (static).
 
     Returns:
-        ``(start, final, blocks)``: the :class:`~strider_jax.integrate.State` at release and
+        ``(start, final, blocks)``: the :class:`~strider_jax.types.State` at release and
         at the end of every design, leaves (B, ...); and the number of blocks run, ().
     """
     init_fn, step_fn = contact_mode(config)
@@ -118,8 +119,8 @@ def fused_states(designs: Design, config: Config, lanes: int, block: int = DEFAU
     step = jax.vmap(partial(step_fn, config=config))
 
     def run_block(design: Design, const: ChainConstants,
-                  state: integrate.State) -> integrate.State:
-        def body(s: integrate.State, _: Any) -> tuple[integrate.State, None]:
+                  state: State) -> State:
+        def body(s: State, _: Any) -> tuple[State, None]:
             return step(design, const, s), None
 
         return jax.lax.scan(body, state, None, length=block, unroll=unroll)[0]

@@ -34,8 +34,9 @@ import numpy as np
 from strider_jax.config import Config
 from strider_jax.design import Design
 from strider_jax.engines.fused import contact_mode
-from strider_jax.metrics import StepResult, step_result
+from strider_jax.metrics import step_result
 from strider_jax.model import chain_constants
+from strider_jax.types import StepResult
 
 __all__ = ["simulate_pallas"]
 
