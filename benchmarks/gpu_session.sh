@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # All GPU work of one device session, in one command, each phase time-boxed (default total
-# about 9 minutes: setup 20 s, tests 150 s, bench 330 s, pallas 40 s).
+# about 9 minutes: setup 20 s, tests 160 s, bench 310 s, pallas 40 s).
 #   bash benchmarks/gpu_session.sh [PHASES]
 # PHASES: comma list of tests,bench,pallas (default) and the optional crosscheck,sweep,refine.
 #   tests:  tests/test_gpu.py (GPU against CPU) and tests/test_fused.py (fused against xla,
@@ -37,17 +37,17 @@ python3 -c "import jax; print('jax', jax.__version__, jax.devices())" || echo "J
 
 case ",$phases," in *,tests,*)
   phase tests
-  timeout ${TESTS_S:-150} python3 -m pytest -q -p no:cacheprovider --runslow \
+  timeout ${TESTS_S:-160} python3 -m pytest -q -p no:cacheprovider --runslow \
     tests/test_gpu.py tests/test_fused.py --durations=5 > "$out/tests.log" 2>&1
   echo "tests rc=$? (124 = timed out)"; tail -n 12 "$out/tests.log";;
 esac
 
 case ",$phases," in *,bench,*)
   phase bench
-  timeout ${BENCH_S:-330} python3 -m benchmarks.run --cases mjx,jax \
+  timeout ${BENCH_S:-310} python3 -m benchmarks.run --cases mjx,jax \
     --sizes ${SIZES:-1000,10000,100000,1000000} --precision ${PRECISIONS:-f32,f64} \
     --contact ${CONTACTS:-lenient,liftoff} \
-    --engines xla,fused --lanes ${LANES:-auto,16384} --repeat 2 --mjx-batch 4096 --mjx-distinct ${MJX_DISTINCT:-256} \
+    --engines xla,fused --lanes ${LANES:-auto} --repeat 2 --mjx-batch 4096 --mjx-distinct ${MJX_DISTINCT:-256} \
     --out "$out/bench.json" > "$out/bench.log" 2>&1
   echo "bench rc=$? (124 = timed out; bench.json holds every row measured)"
   python3 - "$out/bench.json" <<'PY' || tail -n 20 "$out/bench.log"

@@ -350,7 +350,7 @@ def main(argv: list[str] | None = None) -> int:
     if "mjx" in cases and gpu:  # first: a time-boxed run loses the largest batches instead
         try:
             record(bench_mjx(args.mjx_batch, args.repeat, args.mjx_distinct))
-        except Exception as err:  # noqa: BLE001 - MJX is optional; report and go on
+        except (Exception, SystemExit) as err:  # noqa: BLE001 - MJX is optional; go on
             print(f"mjx failed: {type(err).__name__}: {err}", flush=True)
     if "jax" in cases:
         for precision in precisions:
