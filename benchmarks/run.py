@@ -234,7 +234,8 @@ def _peak_fraction(rows: list[dict[str, Any]], work: dict[str, dict[str, float]]
                    device: str) -> None:
     """Arithmetic per design-step and the fraction of the card's FMA peak it reaches.
 
-    ``flop_per_step_hand`` is the hand count of ``benchmarks/README.md`` (1.7 kflop);
+    ``flop_per_step_hand`` is the hand count of ``benchmarks/README.md`` (1.7 kflop, a
+    lenient step; a lift-off step costs more, so its fraction is a lower bound);
     ``xla_flops_per_step`` and ``xla_bytes_per_step`` are XLA's cost analysis of one
     vmapped step, an upper bound on both (it counts every select and every unfused
     intermediate, most of which never reach device memory): no memory roofline is
