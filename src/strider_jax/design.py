@@ -3,22 +3,23 @@
 A :class:`Design` is a frozen dataclass registered as a pytree whose leaves are all arrays,
 so it can be stacked along a leading batch axis, swept with ``vmap`` and differentiated.
 Each parameter also has a flat public name (``l3``, ``c4``, ``k``, ...) used by the CLI,
-spec files, result tables and sensitivity reports: :data:`PARAMS` maps the names to fields.
-
-Defaults are the paper's Table 2 (see ``docs/model.md`` for the assumptions behind them).
+spec files, result tables and sensitivity reports: :data:`~strider_jax.params.PARAMS`
+maps the names to fields, ranges and defaults (the paper's Table 2; see ``docs/model.md``
+for the assumptions behind them), and holds every rule on them.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from strider_jax.params import PARAM_NAMES, PARAMS, Param, check_values, param, rod_inertia
 
 __all__ = [
     "Design",
@@ -63,6 +64,10 @@ class Design:
         cost_weights: weights ``w1..w4`` of the Table 1 cost terms, (4,) [-].
         mu: Coulomb friction coefficient of the swing foot on the ground, used by
             ``contact="liftoff"`` only, () [-].
+        min_clearance: smallest swing-foot clearance of a valid step, () [m]; not used
+            by the dynamics.
+        max_end_lean_deg: largest |end lean| of a valid step, () [deg]; not used by the
+            dynamics.
     """
 
     length: jax.Array
@@ -84,6 +89,8 @@ class Design:
     gravity: jax.Array
     cost_weights: jax.Array
     mu: jax.Array
+    min_clearance: jax.Array
+    max_end_lean_deg: jax.Array
 
     def replace(self, **changes: Any) -> Design:
         """Return a copy with the given fields replaced."""
@@ -96,18 +103,18 @@ class Design:
 
     def link_inertias(self) -> jax.Array:
         """Inertias about each CG, ``I_i`` or ``s m_i l_i^2 / 12``, (..., 4) [kg m^2]."""
-        rod = self.inertia_scale[..., None] * self.mass * self.length**2 / 12.0
+        rod = rod_inertia(self.mass, self.length, self.inertia_scale[..., None])
         return jnp.where(self.inertia_given, self.inertia, rod)
 
     def get(self, name: str) -> Any:
         """The value of the flat parameter ``name`` (e.g. ``"l3"``), shape ``batch_shape``."""
-        spec = _param(name)
+        spec = param(name)
         value = getattr(self, spec.field)
         return value if spec.index is None else value[..., spec.index]
 
     def set(self, name: str, value: Any) -> Design:
         """A copy with the flat parameter ``name`` set (broadcast over the batch)."""
-        spec = _param(name)
+        spec = param(name)
         old = getattr(self, spec.field)
         if spec.index is None:
             new = jnp.broadcast_to(jnp.asarray(value, dtype=jnp.result_type(old)), np.shape(old))
@@ -127,107 +134,24 @@ class Design:
         return jax.tree.map(cast, self)
 
 
-class Param(NamedTuple):
-    """A flat, public design-parameter name.
-
-    Attributes:
-        name: public name (CLI ``--set``, spec files, result columns).
-        field: the :class:`Design` field holding it.
-        index: link index (0-based) within a (4,) field, or None for a scalar field.
-        unit: SI unit of the value as stored.
-        low: smallest allowed value.
-        high: largest allowed value.
-        low_open: True if ``low`` itself is excluded.
-        doc: one-line description.
-    """
-
-    name: str
-    field: str
-    index: int | None
-    unit: str
-    low: float
-    high: float
-    low_open: bool
-    doc: str
-
-
-_INF = math.inf
-_LINK = ("stance triangle", "pelvis", "thigh", "shank")
-
-
-def _link_params() -> list[Param]:
-    out: list[Param] = []
-    for i, link in enumerate(_LINK):
-        n = i + 1
-        out.append(Param(f"l{n}", "length", i, "m", 0.0, _INF, True, f"{link} length"))
-        out.append(Param(f"c{n}", "cg", i, "m", 0.0, _INF, False,
-                         f"{link} CG distance from its proximal joint, in [0, l{n}]"))
-        out.append(Param(f"m{n}", "mass", i, "kg", 0.0, _INF, True, f"{link} mass"))
-        out.append(Param(f"I{n}", "inertia", i, "kg m^2", 0.0, _INF, True,
-                         f"{link} inertia about its CG (overrides the rod formula)"))
+def _field_defaults() -> dict[str, Any]:
+    """Design field -> default value, from the parameter table (link fields as 4-tuples)."""
+    out: dict[str, Any] = {}
+    for p in PARAMS.values():
+        if p.index is None:
+            out[p.field] = p.default
+        else:
+            out.setdefault(p.field, [None] * 4)[p.index] = p.default
+    out["inertia_given"] = tuple(d is not None for d in out["inertia"])
+    out["inertia"] = tuple(0.0 if d is None else d for d in out["inertia"])
+    fields = {f.name for f in dataclasses.fields(Design)}
+    if set(out) != fields:
+        raise RuntimeError(f"Design fields {sorted(fields)} do not match the parameter table "
+                           f"{sorted(out)}: add the field to both")
     return out
 
 
-PARAMS: dict[str, Param] = {
-    p.name: p
-    for p in [
-        *_link_params(),
-        Param("inertia_scale", "inertia_scale", None, "-", 0.0, _INF, True,
-              "scale s of the rod inertias I_i = s m_i l_i^2 / 12"),
-        Param("k", "k", None, "N m/rad", -_INF, _INF, False, "self-excited rotator gain"),
-        Param("kp", "kp", None, "N m/rad", 0.0, _INF, False, "flexure PD stiffness"),
-        Param("kd", "kd", None, "N m s/rad", 0.0, _INF, False, "flexure PD damping"),
-        Param("phi0", "phi0", None, "rad", -math.pi, math.pi, False, "flexure set point"),
-        Param("b_knee", "b_knee", None, "N m s/rad", 0.0, _INF, False, "knee viscous damping"),
-        Param("tau_max_rotator", "tau_max_rotator", None, "N m", 0.0, _INF, True,
-              "rotator torque limit (inf = off)"),
-        Param("tau_max_flexure", "tau_max_flexure", None, "N m", 0.0, _INF, True,
-              "flexure torque limit (inf = off)"),
-        Param("shank_angle0_deg", "shank_angle0_deg", None, "deg", -90.0, 90.0, False,
-              "initial shank angle from the downward vertical (> 0: foot ahead of knee)"),
-        Param("cg_offset", "cg_offset", None, "m", -_INF, _INF, False,
-              "robot CG ahead of the stance pin O at release"),
-        Param("arm_height", "arm_height", None, "m", 0.0, _INF, True,
-              "foot height that arms touchdown"),
-        Param("g", "gravity", None, "m/s^2", 0.0, _INF, True, "gravitational acceleration"),
-        *[Param(f"w{n}", "cost_weights", n - 1, "-", 0.0, _INF, False,
-                f"weight of cost term {n}") for n in range(1, 5)],
-        Param("mu", "mu", None, "-", 0.0, _INF, False,
-              "swing-foot Coulomb friction coefficient (contact=liftoff)"),
-    ]
-}
-PARAM_NAMES: tuple[str, ...] = tuple(PARAMS)
-
-_DEFAULTS: dict[str, Any] = {
-    "length": (1.87, 0.187, 0.50, 1.3),
-    "cg": (0.898, 0.0935, 0.1, 0.42),
-    "mass": (2.05, 5.0, 0.75, 1.30),
-    "inertia": (0.0, 0.0, 0.0, 0.0),
-    "inertia_given": (False, False, False, False),
-    "inertia_scale": 1.0,
-    "k": 5.0,
-    "kp": 200.0,
-    "kd": 5.0,
-    "phi0": 0.0,
-    "b_knee": 0.0,
-    "tau_max_rotator": _INF,
-    "tau_max_flexure": _INF,
-    "shank_angle0_deg": 0.0,
-    "cg_offset": 0.01,
-    "arm_height": 0.01,
-    "gravity": 9.81,
-    "cost_weights": (1.0, 1.0, 1.0, 1.0),
-    "mu": 0.8,
-}
-
-
-def _param(name: str) -> Param:
-    try:
-        return PARAMS[name]
-    except KeyError:
-        raise ValueError(
-            f"unknown design parameter {name!r}; known parameters: {', '.join(PARAM_NAMES)}"
-        ) from None
+_DEFAULTS = _field_defaults()
 
 
 def default_design(dtype: Any = None) -> Design:
@@ -285,7 +209,7 @@ def design_from_columns(columns: Mapping[str, Any], n: int, base: Design | None 
                                        (n, *np.shape(getattr(base, f.name)))).copy()
                for f in dataclasses.fields(Design)}
     for name, col in columns.items():
-        spec = _param(name)
+        spec = param(name)
         arr = batched[spec.field]
         col = np.asarray(col)
         if spec.index is None:
@@ -318,7 +242,8 @@ def validate_design(design: Design) -> None:
 
     Works for single and batched designs; the error names the parameter, the allowed
     range, the offending value and (for a batch) the first offending index. Traced
-    designs (inside the user's own ``jit``/``grad``) are not checked.
+    designs (inside the user's own ``jit``/``grad``) are not checked. The rules are
+    :func:`strider_jax.params.check_values`'s.
 
     Raises:
         ValueError: a non-finite value (NaN, or inf where not allowed), a value out of its
@@ -329,42 +254,7 @@ def validate_design(design: Design) -> None:
     cols = {name: np.asarray(design.get(name), dtype=float) for name in PARAMS
             if PARAMS[name].field != "inertia"}
     given = np.asarray(design.inertia_given)
+    inertia = np.asarray(design.inertia, dtype=float)
     for i in range(4):
-        inertia = np.asarray(design.inertia, dtype=float)[..., i]
-        cols[f"I{i + 1}"] = np.where(given[..., i], inertia, 1.0)
-    for name, value in cols.items():
-        spec = PARAMS[name]
-        allow_inf = name.startswith("tau_max")
-        bad_nan = np.isnan(value) | (np.isinf(value) & (not allow_inf))
-        bad_range = value <= spec.low if spec.low_open else value < spec.low
-        bad_range |= value > spec.high
-        bad = bad_nan | bad_range
-        if np.any(bad):
-            _raise_bad(name, value, bad, spec)
-    for i in range(4):
-        c, length = cols[f"c{i + 1}"], cols[f"l{i + 1}"]
-        bad = c > length
-        if np.any(bad):
-            idx = _first(bad)
-            where = "" if idx is None else f" (design {idx})"
-            raise ValueError(
-                f"c{i + 1} = {np.ravel(c)[idx or 0]:g} m lies outside its link{where}: "
-                f"the CG must satisfy 0 <= c{i + 1} <= l{i + 1} = {np.ravel(length)[idx or 0]:g} m"
-            )
-
-
-def _first(mask: np.ndarray) -> int | None:
-    return None if mask.ndim == 0 else int(np.flatnonzero(mask)[0])
-
-
-def _raise_bad(name: str, value: np.ndarray, bad: np.ndarray, spec: Param) -> None:
-    idx = _first(bad)
-    v = float(np.ravel(value)[idx or 0])
-    lo = "(" if spec.low_open else "["
-    rng = f"{lo}{spec.low:g}, {spec.high:g}]"
-    where = "" if idx is None else f" (design {idx})"
-    if name.startswith("I"):
-        what = "inertia must be positive and finite"
-    else:
-        what = f"allowed range {rng} {spec.unit}"
-    raise ValueError(f"{name} = {v!r}{where} is invalid: {spec.doc}; {what}")
+        cols[f"I{i + 1}"] = np.where(given[..., i], inertia[..., i], 1.0)
+    check_values(cols)

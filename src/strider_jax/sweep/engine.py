@@ -39,10 +39,11 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from strider_jax.config import Config, Contact
-from strider_jax.design import PARAM_NAMES, PARAMS, Design, make_design
+from strider_jax.design import Design, make_design
 from strider_jax.failure import Failure
 from strider_jax.metrics import METRIC_NAMES
 from strider_jax.model import foot_position
+from strider_jax.params import PARAM_NAMES, PARAMS, invalid_rows, param
 from strider_jax.settings import split_settings
 from strider_jax.simulate import simulate_step
 from strider_jax.sweep import distributed, results
@@ -121,8 +122,9 @@ def numpy_design(design: Design, dtype: Any) -> Design:
     return jax.tree.map(cast, design)
 
 
-def _one(values: jax.Array, base: Design, names: tuple[str, ...], config: Config,
-         trajectories: bool) -> dict[str, Any]:
+def _simulate_row(values: jax.Array, base: Design, names: tuple[str, ...], config: Config,
+                  trajectories: bool) -> dict[str, Any]:
+    """One design: ``base`` with ``names`` set to ``values`` (K,), simulated."""
     design = base
     for j, name in enumerate(names):
         design = design.set(name, values[j])
@@ -146,10 +148,10 @@ def _kernel_fn(config: Config, names: tuple[str, ...], devices: tuple[Any, ...],
                trajectories: bool) -> tuple[Callable[..., Any], NamedSharding, NamedSharding]:
     mesh = Mesh(np.array(devices), ("d",))
     cfg = config.replace(save_trajectory=True) if trajectories else config
-    one = functools.partial(_one, names=names, config=cfg, trajectories=trajectories)
+    row = functools.partial(_simulate_row, names=names, config=cfg, trajectories=trajectories)
 
     def local(base: Design, values: jax.Array) -> dict[str, Any]:
-        return jax.vmap(one, in_axes=(0, None))(values, base)
+        return jax.vmap(row, in_axes=(0, None))(values, base)
 
     mapped = jax.shard_map(local, mesh=mesh, in_specs=(P(), P("d")), out_specs=P("d"),
                            check_vma=False)
@@ -220,6 +222,9 @@ def invalid_mask(columns: Mapping[str, np.ndarray], base: Design
                  ) -> tuple[np.ndarray, dict[str, int]]:
     """Which designs break :func:`~strider_jax.validate_design`'s rules, on the host.
 
+    The rules are :func:`strider_jax.params.invalid_rows`'s, with the fixed values from
+    ``base``.
+
     Args:
         columns: swept values ``{name: (R,)}`` over the valid single design ``base``.
         base: the fixed design.
@@ -227,30 +232,7 @@ def invalid_mask(columns: Mapping[str, np.ndarray], base: Design
     Returns:
         ``bad`` (R,) bool and the count per violated rule (``"c4 > l4"``, ``"k range"``).
     """
-    n = len(next(iter(columns.values()))) if columns else 0
-    bad = np.zeros(n, bool)
-    reasons: dict[str, int] = {}
-
-    def note(mask: np.ndarray, rule: str) -> None:
-        nonlocal bad
-        new = mask & ~bad
-        if new.any():
-            reasons[rule] = reasons.get(rule, 0) + int(new.sum())
-        bad |= mask
-
-    for name, col in columns.items():
-        p = PARAMS[name]
-        col = np.asarray(col, dtype=np.float64)
-        finite_ok = np.isfinite(col) | (name.startswith("tau_max") & ~np.isnan(col))
-        low_bad = col <= p.low if p.low_open else col < p.low
-        note(~finite_ok | low_bad | (col > p.high), f"{name} range")
-    for i in range(1, 5):
-        c, length = f"c{i}", f"l{i}"
-        if c in columns or length in columns:
-            cv = np.asarray(columns[c]) if c in columns else float(base.get(c))
-            lv = np.asarray(columns[length]) if length in columns else float(base.get(length))
-            note(np.broadcast_to(cv > lv, (n,)), f"{c} > {length}")
-    return bad, reasons
+    return invalid_rows(columns, base.get)
 
 
 def _raise_invalid(columns: Mapping[str, np.ndarray], bad: np.ndarray, ids: np.ndarray,
@@ -637,8 +619,7 @@ def _evaluate_inputs(columns: Mapping[str, Any], base_settings: Mapping[str, Any
     config.check_runtime()
     cols = {}
     for name, col in columns.items():
-        if name not in PARAMS:
-            raise ValueError(f"unknown design parameter {name!r}; known: {', '.join(PARAMS)}")
+        param(name)
         if name in design_over:
             raise ValueError(f"{name!r} is given both as a column and in base_settings")
         cols[name] = np.atleast_1d(np.asarray(col, dtype=np.float64))

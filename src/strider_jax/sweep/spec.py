@@ -34,7 +34,7 @@ A spec::
 Design ids and the meaning of each axis kind: :mod:`strider_jax.sweep.axes`.
 
 Validity is settled on the host before the run: every value of an axis and every sampled
-range must lie in its parameter's allowed range (:data:`~strider_jax.design.PARAMS`);
+range must lie in its parameter's allowed range (:data:`~strider_jax.params.PARAMS`);
 the fixed design must be valid. Only the CG-inside-link rule ``c_i <= l_i`` couples two
 parameters: if no combination of the swept ranges satisfies it the spec is refused; if
 some do not, the spec is refused unless ``[run] invalid = "skip"``, which leaves those
@@ -52,8 +52,9 @@ from pathlib import Path
 from typing import Any
 
 from strider_jax.config import Config, Precision
-from strider_jax.design import PARAMS, Design, make_design
-from strider_jax.settings import CONFIG_KEYS, split_settings
+from strider_jax.design import Design, make_design
+from strider_jax.params import CG_LINKS, param
+from strider_jax.settings import CONFIG_KEYS, STRING_SETTINGS, split_settings
 from strider_jax.sweep._checks import SpecError, boolean, check_keys, choice, integer, number
 from strider_jax.sweep.axes import DesignSpace, GridAxis, SampleBlock, parse_axis, parse_sample
 
@@ -63,7 +64,6 @@ MAX_DESIGNS = 10**12
 MAX_TRAJECTORY_DESIGNS = 10_000
 MAX_BEST = 1_000
 _TOP_KEYS = ("name", "description", "settings", "axes", "sample", "run", "output")
-_STRING_SETTINGS = ("contact", "control_hold", "precision")
 
 
 @dataclass(frozen=True, eq=False)
@@ -251,12 +251,13 @@ def _parse_settings(raw: Any) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, value in raw.items():
         where = f"settings.{key}"
-        if key in _STRING_SETTINGS:
+        if key in STRING_SETTINGS:
             if not isinstance(value, str):
                 raise SpecError(f"{where} = {value!r} is invalid; expected a string")
             out[key] = value
         else:
-            out[key] = number(value, where, allow_inf=key.startswith("tau_max"))
+            allow_inf = key not in CONFIG_KEYS and param(key).allow_inf
+            out[key] = number(value, where, allow_inf=allow_inf)
     return out
 
 
@@ -264,9 +265,10 @@ def _check_param(name: str, table: str, settings: Mapping[str, Any]) -> None:
     if name in CONFIG_KEYS:
         raise SpecError(f"{table}.{name}: {name!r} is a static setting and cannot be swept "
                         f"(it would recompile per value); set it in [settings]")
-    if name not in PARAMS:
-        raise SpecError(f"{table}.{name}: unknown design parameter {name!r}; known: "
-                        f"{', '.join(PARAMS)}")
+    try:
+        param(name)
+    except ValueError as err:
+        raise SpecError(f"{table}.{name}: {err}") from None
     if name in settings:
         raise SpecError(f"{table}.{name}: {name!r} is both swept and fixed in [settings]")
 
@@ -276,7 +278,7 @@ def _parse_axes(raw: Any, settings: Mapping[str, Any]) -> tuple[GridAxis, ...]:
     axes = []
     for name, table in raw.items():
         _check_param(name, "axes", settings)
-        axes.append(parse_axis(name, table, f"axes.{name}", allow_inf=name.startswith("tau_max")))
+        axes.append(parse_axis(name, table, f"axes.{name}", allow_inf=param(name).allow_inf))
     return tuple(axes)
 
 
@@ -293,17 +295,14 @@ def _bounds(spec: SweepSpec) -> dict[str, tuple[float, float, str]]:
 def _check_ranges(spec: SweepSpec) -> None:
     bounds = _bounds(spec)
     for name, (low, high, where) in bounds.items():
-        p = PARAMS[name]
-        below = low <= p.low if p.low_open else low < p.low
-        if below or high > p.high:
-            lo = "(" if p.low_open else "["
-            bad = low if below else high
+        p = param(name)
+        if p.leaves(low, high):
+            bad = low if p.below(low) else high
             raise SpecError(f"{where}: value {bad:g} is outside the allowed range of {name} "
-                            f"({p.doc}): {lo}{p.low:g}, {p.high:g}] {p.unit}")
+                            f"({p.doc}): {p.range_text()}")
     base = make_design(spec.design_settings)
     fixed = lambda n: (float(base.get(n)), float(base.get(n)), f"settings.{n}")  # noqa: E731
-    for i in range(1, 5):
-        c, length = f"c{i}", f"l{i}"
+    for c, length in CG_LINKS:
         if c not in bounds and length not in bounds:
             continue
         c_lo, c_hi, c_where = bounds.get(c) or fixed(c)
