@@ -1,9 +1,9 @@
 """Reverse-mode gradient throughput and memory through the full 2500-step window.
 
-Times the program every refinement and calibration runs (:func:`strider_jax.refine.evaluate`:
-``jax.value_and_grad`` of the cost through ``simulate_step``, ``vmap`` over B designs,
-``Config(early_exit=False)``) with and without ``jax.checkpoint`` on the blocks of RK4
-steps. Memory is XLA's own account of the compiled program
+Times the program every refinement and calibration runs
+(:func:`strider_jax.refine.value_and_gradient`: ``jax.value_and_grad`` of the cost through
+``simulate_step``, ``vmap`` over B designs, ``Config(early_exit=False)``) with and without
+``jax.checkpoint`` on the blocks of RK4 steps. Memory is XLA's own account of the compiled program
 (``compiled.memory_analysis()``: temporaries, arguments and outputs); on a GPU the
 allocator's peak (``device.memory_stats()``) is reported too.
 
@@ -40,7 +40,8 @@ def measure(batch: int, t_max: float, block: int, checkpoint: bool, repeat: int)
     import jax
 
     from strider_jax import Config
-    from strider_jax.refine import Objective, _value_and_grad, gradient_config
+    from strider_jax.refine import Objective, gradient_config
+    from strider_jax.refine.objective import _value_and_grad
 
     config = gradient_config(Config(t_max=t_max, block_size=block, checkpoint=checkpoint))
     design = _designs(batch).astype(config.dtype)

@@ -1,6 +1,6 @@
 """Reverse-mode gradients through the RK4 scan and the touchdown event.
 
-The gradients of :func:`strider_jax.refine.evaluate` (``jax.value_and_grad`` of
+The gradients of :func:`strider_jax.refine.value_and_gradient` (``jax.value_and_grad`` of
 ``simulate_step`` under ``vmap``, ``Config(early_exit=False, checkpoint=True)``) are
 checked against central differences of the forward simulation in fp64.
 
@@ -28,7 +28,8 @@ from strider_jax import Config, make_design, simulate
 from strider_jax.design import PARAMS, design_from_columns
 from strider_jax.failure import Failure
 from strider_jax.metrics import METRIC_NAMES
-from strider_jax.refine import Objective, evaluate
+from strider_jax.refine import Objective
+from strider_jax.refine import value_and_gradient as evaluate
 
 CONFIG = Config(t_max=1.0)
 CHUNK = 4

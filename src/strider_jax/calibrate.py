@@ -44,13 +44,14 @@ from strider_jax.refine import (
     RefineSettings,
     Run,
     default_chunk,
-    evaluate,
     gradient_config,
     make_box,
     minimize,
+    value_and_gradient,
 )
+from strider_jax.settings import parse_number, split_assignment
 
-__all__ = ["Calibration", "calibrate", "parse_targets", "rounding_sigma"]
+__all__ = ["Calibration", "calibrate", "parse_sigma", "parse_targets", "rounding_sigma"]
 
 _COND_LIMIT = 1e12
 
@@ -81,21 +82,28 @@ def parse_targets(items: Sequence[str]) -> tuple[dict[str, float], dict[str, flo
     """
     targets, sigma = {}, {}
     for item in items:
-        name, sep, text = item.partition("=")
-        name = name.strip()
-        if not sep or not name:
-            raise ValueError(f"--target {item!r}: expected METRIC=VALUE")
+        name, text = split_assignment(item, "--target", "METRIC=VALUE")
         if name not in METRIC_NAMES:
             raise ValueError(f"--target {item!r}: unknown metric {name!r}; known metrics: "
                              f"{', '.join(METRIC_NAMES)}")
-        try:
-            value = float(text)
-        except ValueError:
-            raise ValueError(f"--target {item!r}: {text!r} is not a number") from None
+        value = parse_number(text, f"--target {item!r}: {name}")
         if not math.isfinite(value):
             raise ValueError(f"--target {item!r}: the value must be finite")
         targets[name], sigma[name] = value, rounding_sigma(text)
     return targets, sigma
+
+
+def parse_sigma(items: Sequence[str]) -> dict[str, float]:
+    """``["step_time=0.001"]`` -> ``{"step_time": 0.001}`` (checked by :func:`calibrate`).
+
+    Raises:
+        ValueError: a malformed item or a non-numeric value.
+    """
+    out = {}
+    for item in items:
+        name, text = split_assignment(item, "--sigma", "METRIC=VALUE")
+        out[name] = parse_number(text, f"--sigma {item!r}: {name}")
+    return out
 
 
 @dataclass(frozen=True)
@@ -239,7 +247,7 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
     rows = stack_designs([fitted_design] * len(names))
     rows_obj = jax.tree.map(lambda *xs: jnp.stack(xs),
                             *[Objective.metric(n, dtype) for n in names])
-    jac_eval = evaluate(rows, rows_obj, config, settings.chunk)
+    jac_eval = value_and_gradient(rows, rows_obj, config, settings.chunk)
     jacobian = np.stack([jac_eval.grad(p) for p in box.names], axis=-1)
     achieved = {n: float(getattr(run.result, n)[pick]) for n in names}
     w = np.array([1.0 / sigma[n] ** 2 for n in names])

@@ -30,6 +30,7 @@ __all__ = [
     "make_design",
     "stack_designs",
     "design_from_columns",
+    "design_from_rows",
     "design_to_columns",
     "validate_design",
 ]
@@ -219,6 +220,40 @@ def design_from_columns(columns: Mapping[str, Any], n: int, base: Design | None 
         if spec.field == "inertia":
             batched["inertia_given"][:, spec.index] = True
     return Design(**{k: jnp.asarray(v) for k, v in batched.items()})
+
+
+def design_from_rows(columns: Mapping[str, Any], base: Design | None = None,
+                     dtype: Any = None) -> Design:
+    """A batch of designs from the flat-name columns of a results table.
+
+    The inverse of :func:`design_to_columns`: a table stores every inertia resolved, so an
+    ``I_i`` column is taken as a given inertia only where it differs from the rod formula
+    ``inertia_scale m_i l_i^2 / 12`` of its row (so ``inertia_scale`` stays meaningful).
+
+    Args:
+        columns: ``{name: (N,)}``, e.g. a DataFrame; names that are not parameters are
+            ignored, parameters not named keep ``base`` values.
+        base: single design for the parameters not named (default :func:`default_design`).
+        dtype: floating dtype of the result.
+    """
+    named = [n for n in PARAM_NAMES if n in columns]
+    n = len(np.asarray(columns[named[0]])) if named else 0
+    cols = {name: np.asarray(columns[name], float) for name in named
+            if PARAMS[name].field != "inertia"}
+    design = design_from_columns(cols, n, base=base, dtype=dtype)
+    inertia = np.array(design.inertia, dtype=float)
+    given = np.array(design.inertia_given, dtype=bool)
+    rod = rod_inertia(np.asarray(design.mass), np.asarray(design.length),
+                      np.asarray(design.inertia_scale)[:, None])
+    for i in range(4):
+        name = f"I{i + 1}"
+        if name in columns:
+            value = np.asarray(columns[name], float)
+            differs = ~given[:, i] & ~np.isclose(value, rod[:, i], rtol=1e-9, atol=0.0)
+            inertia[:, i] = np.where(differs | given[:, i], value, inertia[:, i])
+            given[:, i] |= differs
+    return design.replace(inertia=jnp.asarray(inertia, design.length.dtype),
+                          inertia_given=jnp.asarray(given))
 
 
 def design_to_columns(design: Design) -> dict[str, np.ndarray]:

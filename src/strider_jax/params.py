@@ -33,6 +33,7 @@ __all__ = [
     "PARAMS",
     "PARAM_NAMES",
     "CG_LINKS",
+    "PAPER_BOX",
     "Box",
     "param",
     "check_names",
@@ -150,6 +151,13 @@ PARAM_NAMES: tuple[str, ...] = tuple(PARAMS)
 
 CG_LINKS: tuple[tuple[str, str], ...] = tuple((f"c{i}", f"l{i}") for i in range(1, 5))
 """``(c_i, l_i)`` name pairs of the CG-inside-link rule ``c_i <= l_i``."""
+
+PAPER_BOX: dict[str, tuple[float, float]] = {
+    "l3": (0.5, 1.5),
+    "l4": (0.5, 1.5),
+    "c4": (0.0, 0.75),
+}
+"""The ranges [m] of the paper's grid optimisation of l3, l4, c4 (its "Parametric Study")."""
 
 
 def param(name: str) -> Param:

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -40,6 +40,7 @@ from strider_jax.config import Config
 from strider_jax.design import PARAM_NAMES, PARAMS, Design, design_to_columns
 from strider_jax.failure import Failure
 from strider_jax.metrics import METRIC_NAMES
+from strider_jax.params import Box, check_names
 from strider_jax.simulate import simulate_step
 
 __all__ = [
@@ -171,15 +172,11 @@ def local_sensitivity(design: Design, config: Config | None = None,
     names = tuple(default_local_params(design) if params is None else params)
     if not names:
         raise ValueError("no parameters to differentiate")
+    check_names(names)
     for name in names:
-        if name not in PARAMS:
-            raise ValueError(f"unknown design parameter {name!r}; known parameters: "
-                             f"{', '.join(PARAM_NAMES)}")
         if not math.isfinite(cols[name]):
             raise ValueError(f"{name} = {cols[name]} is not finite and cannot be "
                              "differentiated; give it a finite value or leave it out")
-    if len(set(names)) != len(names):
-        raise ValueError(f"parameters repeated in {names}")
     if mode == "rev":
         config = config.replace(early_exit=False)
     base = design.astype(config.dtype)
@@ -196,60 +193,6 @@ def local_sensitivity(design: Design, config: Config | None = None,
 
 
 # --------------------------------------------------------------------------- global
-
-
-@dataclass(frozen=True)
-class Box:
-    """Independent ranges of the sampled parameters.
-
-    Attributes:
-        names: parameter names, (D,).
-        low: lower bounds, (D,) [unit of each parameter].
-        high: upper bounds, (D,).
-        log: sample ``ln p`` uniformly on ``[ln low, ln high]`` where True, (D,).
-    """
-
-    names: tuple[str, ...]
-    low: tuple[float, ...]
-    high: tuple[float, ...]
-    log: tuple[bool, ...] = field(default=())
-
-    def __post_init__(self) -> None:
-        d = len(self.names)
-        if not self.log:
-            object.__setattr__(self, "log", (False,) * d)
-        if d == 0:
-            raise ValueError("the box has no parameters; give at least one range")
-        if not (len(self.low) == len(self.high) == len(self.log) == d):
-            raise ValueError("box names, low, high and log must have the same length")
-        if len(set(self.names)) != d:
-            raise ValueError(f"box parameters repeated: {self.names}")
-        for name, lo, hi, lg in zip(self.names, self.low, self.high, self.log, strict=True):
-            if name not in PARAMS:
-                raise ValueError(f"unknown design parameter {name!r}; known parameters: "
-                                 f"{', '.join(PARAM_NAMES)}")
-            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-                raise ValueError(f"{name}: the range [{lo:g}, {hi:g}] is empty or inverted; "
-                                 "Sobol indices need low < high")
-            if lg and lo <= 0.0:
-                raise ValueError(f"{name}: a log-uniform range needs low > 0, got {lo:g}")
-            spec = PARAMS[name]
-            below = lo <= spec.low if spec.low_open else lo < spec.low
-            if below or hi > spec.high:
-                bracket = "(" if spec.low_open else "["
-                raise ValueError(f"{name}: the range [{lo:g}, {hi:g}] leaves the allowed range "
-                                 f"{bracket}{spec.low:g}, {spec.high:g}] {spec.unit}")
-
-    def problem(self) -> dict[str, Any]:
-        """The SALib problem (in ``ln p`` for log-uniform axes)."""
-        bounds = [[math.log(lo), math.log(hi)] if lg else [lo, hi]
-                  for lo, hi, lg in zip(self.low, self.high, self.log, strict=True)]
-        return {"num_vars": len(self.names), "names": list(self.names), "bounds": bounds}
-
-    def to_params(self, x: np.ndarray) -> dict[str, np.ndarray]:
-        """SALib sample rows (N, D) -> parameter columns ``{name: (N,)}``."""
-        return {n: (np.exp(x[:, j]) if lg else x[:, j])
-                for j, (n, lg) in enumerate(zip(self.names, self.log, strict=True))}
 
 
 FAILED_POLICIES: tuple[str, ...] = ("auto", "penalty", "drop-blocks", "error")
@@ -355,9 +298,7 @@ class SobolResult:
     def to_json(self) -> dict[str, Any]:
         """A JSON-able summary (indices per output and parameter, with intervals)."""
         return {
-            "box": {n: {"low": lo, "high": hi, "log": lg} for n, lo, hi, lg in
-                    zip(self.box.names, self.box.low, self.box.high, self.box.log,
-                        strict=True)},
+            "box": self.box.to_json(),
             "n": self.n, "second_order": self.second_order, "conf_level": self.conf_level,
             "n_designs": self.n_designs, "n_failed": self.n_failed,
             "failure_counts": self.failure_counts,

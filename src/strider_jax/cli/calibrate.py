@@ -42,30 +42,18 @@ def add_parser(subparsers: Any) -> None:
     parser.set_defaults(run=run)
 
 
-def _parse_sigma(items: list[str]) -> dict[str, float]:
-    out = {}
-    for item in items:
-        name, sep, text = item.partition("=")
-        if not sep or not name.strip():
-            raise ValueError(f"--sigma {item!r}: expected METRIC=VALUE")
-        try:
-            out[name.strip()] = float(text)
-        except ValueError:
-            raise ValueError(f"--sigma {item!r}: {text!r} is not a number") from None
-    return out
-
-
 def run(args: argparse.Namespace) -> int:
     """Run ``strider calibrate``."""
     from strider_jax.cli._common import enable_x64, print_json, settings_from_args
 
     enable_x64()
-    from strider_jax.calibrate import calibrate, parse_targets
-    from strider_jax.refine import RefineSettings, parse_bounds, parse_names
-    from strider_jax.settings import design_and_config
+    from strider_jax.calibrate import calibrate, parse_sigma, parse_targets
+    from strider_jax.params import parse_names
+    from strider_jax.refine import RefineSettings
+    from strider_jax.settings import design_and_config, parse_bounds
 
     targets, sigma = parse_targets(args.target)
-    sigma.update(_parse_sigma(args.sigma))
+    sigma.update(parse_sigma(args.sigma))
     free = parse_names(args.free)
     bounds = parse_bounds(args.bounds)
     base, config = design_and_config(settings_from_args(args))

@@ -53,27 +53,6 @@ def add_parser(subparsers: Any) -> None:
     parser.set_defaults(run=run)
 
 
-def _designs(args: argparse.Namespace, base: Any, dtype: Any) -> Any:
-    import jax
-
-    from strider_jax.crosscheck.designs import paper_box_designs, perturbed_designs
-    from strider_jax.design import stack_designs
-
-    if not (isinstance(args.n, int) and args.n >= 1):
-        raise ValueError(f"--n {args.n!r} is invalid; allowed: int >= 1")
-    sample = args.sample or ("perturb" if args.model == "planar" else "random")
-    if args.n == 1:
-        return stack_designs([base])
-    if sample == "grid":
-        return paper_box_designs(args.n, sample="grid", base=base, dtype=dtype)
-    if sample == "random":
-        extra = paper_box_designs(args.n - 1, seed=args.seed, base=base, dtype=dtype)
-    else:
-        extra = perturbed_designs(args.n - 1, seed=args.seed, base=base, dtype=dtype)
-    singles = [base] + [jax.tree.map(lambda x, i=i: x[i], extra) for i in range(args.n - 1)]
-    return stack_designs(singles)
-
-
 def _device() -> dict[str, Any]:
     import importlib.metadata as md
 
@@ -95,27 +74,27 @@ def _f(x: Any, spec: str = ".3g") -> str:
     return "-" if not math.isfinite(x) else format(x, spec)
 
 
-def _planar_table(js: dict[str, Any]) -> str:
-    engines = list(js["total"]["engines"])
+def _planar_table(summary: dict[str, Any]) -> str:
+    totals = summary["total"]["engines"]
+    engines = list(totals)
     head = ["id", "jax", "T_jax[s]"] + [f"|dq| {e}" for e in engines] + \
         [f"dT {e}" for e in engines]
     rows = [head]
-    for d in js["designs"]:
+    for d in summary["designs"]:
         rows.append([str(d["design_id"]), d["failure"], _f(d["step_time"], ".5f")]
                     + [_f(d["engines"][e]["max_angle_error_rad"], ".2e") for e in engines]
                     + [_f(d["engines"][e]["touchdown_time_error_s"], ".1e") for e in engines])
     rows.append(["max", "", ""]
-                + [_f(js["total"]["engines"][e]["max_angle_error_rad"], ".2e") for e in engines]
-                + [_f(js["total"]["engines"][e]["touchdown_time_error_s"], ".1e")
-                   for e in engines])
+                + [_f(totals[e]["max_angle_error_rad"], ".2e") for e in engines]
+                + [_f(totals[e]["touchdown_time_error_s"], ".1e") for e in engines])
     return _format(rows)
 
 
-def _tripod_table(js: dict[str, Any]) -> str:
+def _tripod_table(summary: dict[str, Any]) -> str:
     head = ["id", "planar", "3d", "T2d[s]", "T3d[s]", "stride2d", "stride3d", "lean2d",
             "lean3d", "slip[mm]", "ground[s]", "drag[mm]", "cost2d", "cost3d"]
     rows = [head]
-    for d in js["designs"]:
+    for d in summary["designs"]:
         p = d["planar"]
         rows.append([str(d["design_id"]), p["failure"], d["failure"], _f(p["step_time"], ".4f"),
                      _f(d["step_time"], ".4f"), _f(p["stride"], ".3f"), _f(d["stride"], ".3f"),
@@ -135,19 +114,19 @@ def _run_planar(args: argparse.Namespace, design: Any, config: Any) -> dict[str,
 
     engines = [e.strip() for e in args.engines.split(",") if e.strip()]
     report = crosscheck_planar(design, config, engines=engines)
-    js = report.to_json()
+    summary = report.to_json()
     if args.dt_study:
         import jax
 
         from strider_jax.crosscheck.planar import control_hold_study
 
         single = jax.tree.map(lambda x: x[0], design)
-        js["zoh_vs_continuous"] = control_hold_study(single, config=config)
+        summary["zoh_vs_continuous"] = control_hold_study(single, config=config)
     if args.plot:
         from strider_jax.crosscheck.plots import planar_figure
 
         planar_figure(report).savefig(args.plot, dpi=120)
-    return js
+    return summary
 
 
 def _run_tripod(args: argparse.Namespace, design: Any, config: Any) -> dict[str, Any]:
@@ -176,30 +155,31 @@ def run(args: argparse.Namespace) -> int:
     enable_x64()
     import time
 
+    from strider_jax.crosscheck.designs import crosscheck_designs
     from strider_jax.settings import design_and_config
 
     settings = settings_from_args(args)
     base, config = design_and_config(settings)
-    design = _designs(args, base, config.dtype)
+    design = crosscheck_designs(base, args.n, args.sample, args.model, args.seed, config.dtype)
     start = time.perf_counter()
     if args.model == "planar":
-        js = _run_planar(args, design, config)
+        summary = _run_planar(args, design, config)
     else:
-        js = _run_tripod(args, design, config)
-    js["wall_s"] = time.perf_counter() - start
-    js["device"] = _device()
+        summary = _run_tripod(args, design, config)
+    summary["wall_s"] = time.perf_counter() - start
+    summary["device"] = _device()
     if args.json:
-        print_json(js)
+        print_json(summary)
         return 0
-    print(_planar_table(js) if args.model == "planar" else _tripod_table(js))
-    total = js["total"]
+    print(_planar_table(summary) if args.model == "planar" else _tripod_table(summary))
+    total = summary["total"]
     if args.model == "planar":
         for name, t in total["engines"].items():
             print(f"{name}: max |dq| = {_f(t['max_angle_error_rad'], '.2e')} rad, "
                   f"max |dT| = {_f(t['touchdown_time_error_s'], '.2e')} s, "
                   f"outcome mismatches {t['outcome_mismatches']}")
-        if "zoh_vs_continuous" in js:
-            study = js["zoh_vs_continuous"]
+        if "zoh_vs_continuous" in summary:
+            study = summary["zoh_vs_continuous"]
             for row in study["rows"]:
                 print(f"dt = {row['dt']:.1e} s: zoh vs continuous max |dq| = "
                       f"{row['max_angle_diff_rad']:.2e} rad, dT = {row['step_time_diff_s']:.2e} s")
@@ -211,5 +191,6 @@ def run(args: argparse.Namespace) -> int:
               f"{total['outcome_disagreements']}")
         print(f"Spearman(cost 3D, cost planar): all {rank['all']}, both stepped "
               f"{rank['both_stepped']}")
-    print(f"[{js['device']['platform']} {js['device']['device_kind']}, {js['wall_s']:.1f} s]")
+    device = summary["device"]
+    print(f"[{device['platform']} {device['device_kind']}, {summary['wall_s']:.1f} s]")
     return 0

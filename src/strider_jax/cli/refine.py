@@ -16,7 +16,7 @@ from typing import Any
 
 from strider_jax.cli._common import add_design_arguments
 
-__all__ = ["add_parser", "run", "load_starts"]
+__all__ = ["add_parser", "run"]
 
 
 def add_parser(subparsers: Any) -> None:
@@ -54,107 +54,6 @@ def add_parser(subparsers: Any) -> None:
     parser.set_defaults(run=run)
 
 
-def load_starts(source: str, top: int, base: Any) -> tuple[Any, Any, dict[str, Any]]:
-    """The ``top`` ok designs by cost of a sweep directory.
-
-    Read with :func:`strider_jax.sweep.top_designs` (and the simulation settings from
-    :func:`strider_jax.sweep.load_manifest`); without the sweep package, every Parquet file
-    of the directory is read as a table with the same columns. Columns are the flat
-    parameter names. An ``I_i`` column is taken as a given inertia only where it differs
-    from the rod formula ``inertia_scale m_i l_i^2 / 12`` (so ``inertia_scale`` stays
-    meaningful).
-
-    Returns:
-        ``(Design (N,), design_id (N,), {config key: value} of the sweep)``.
-
-    Raises:
-        ValueError: the directory cannot be read, or holds no ok design.
-    """
-    import jax.numpy as jnp
-    import numpy as np
-
-    from strider_jax.design import PARAM_NAMES, design_from_columns
-
-    if top < 1:
-        raise ValueError(f"--top = {top} is invalid; allowed: int >= 1")
-    frame, sweep_config = _read_top(source, top)
-    n = len(frame)
-    cols = {name: frame[name].to_numpy(float) for name in PARAM_NAMES
-            if name in frame and not name.startswith("I")}
-    design = design_from_columns(cols, n, base=base)
-    inertia = np.array(design.inertia, dtype=float)
-    given = np.array(design.inertia_given, dtype=bool)
-    rod = np.asarray(design.inertia_scale)[:, None] * np.asarray(design.mass) \
-        * np.asarray(design.length) ** 2 / 12.0
-    for i in range(4):
-        name = f"I{i + 1}"
-        if name in frame:
-            value = frame[name].to_numpy(float)
-            differs = ~given[:, i] & ~np.isclose(value, rod[:, i], rtol=1e-9, atol=0.0)
-            inertia[:, i] = np.where(differs | given[:, i], value, inertia[:, i])
-            given[:, i] |= differs
-    design = design.replace(inertia=jnp.asarray(inertia, design.length.dtype),
-                            inertia_given=jnp.asarray(given))
-    ids = frame["design_id"].to_numpy() if "design_id" in frame else np.arange(n)
-    return design, ids, sweep_config
-
-
-def _read_top(source: str, top: int) -> tuple[Any, dict[str, Any]]:
-    path = Path(source)
-    if not path.exists():
-        raise ValueError(f"--from {source!r}: no such directory")
-    try:
-        from strider_jax.sweep import load_manifest, top_designs
-    except ImportError:
-        top_designs = None
-    if top_designs is not None:
-        frame = top_designs(path, top, by="cost", ok_only=True)
-        manifest = load_manifest(path)
-        keys = ("dt", "t_max", "contact", "control_hold")
-        config = {k: manifest["config"][k] for k in keys if k in manifest.get("config", {})}
-        if "precision" in manifest:
-            config["precision"] = manifest["precision"]
-    else:
-        import pandas as pd
-
-        files = sorted(path.glob("*.parquet")) if path.is_dir() else [path]
-        if not files:
-            raise ValueError(f"--from {source!r}: no Parquet results in the directory")
-        frame = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
-        if "failure" not in frame or "cost" not in frame:
-            raise ValueError(f"--from {source!r}: the table has no 'failure'/'cost' columns")
-        frame = frame[frame["failure"].astype(str) == "ok"]
-        frame = frame.sort_values("cost", kind="stable").head(top)
-        config = {}
-    if len(frame) == 0:
-        raise ValueError(f"--from {source!r}: no design with failure 'ok' to refine")
-    return frame.reset_index(drop=True), config
-
-
-def _random_starts(box: Any, base: Any, n: int, seed: int) -> list[Any]:
-    """``n`` uniform random points of the box put into ``base``, each with ``c_i <= l_i``.
-
-    Raises:
-        ValueError: the box holds (almost) no such point.
-    """
-    import jax.numpy as jnp
-    import numpy as np
-
-    rng = np.random.default_rng(seed)
-    out: list[Any] = []
-    for _ in range(100):
-        if len(out) >= n:
-            break
-        for row in rng.uniform(size=(max(n, 16), box.size)):
-            design = box.apply(base, jnp.asarray(row, base.length.dtype))
-            if len(out) < n and bool(np.all(np.asarray(design.cg) <= np.asarray(design.length))):
-                out.append(design)
-    if len(out) < n:
-        raise ValueError("the box holds almost no design with every CG inside its link "
-                         "(c_i <= l_i): narrow --bounds")
-    return out
-
-
 def run(args: argparse.Namespace) -> int:
     """Run ``strider refine``."""
     from strider_jax.cli._common import enable_x64, print_json, settings_from_args
@@ -165,19 +64,19 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from strider_jax.design import stack_designs
-    from strider_jax.failure import Failure
+    from strider_jax.params import parse_names
+    from strider_jax.plots.refine import convergence_figure
     from strider_jax.refine import (
-        COST_TERMS,
         RefineSettings,
-        convergence_figure,
         convergence_frame,
         make_box,
-        parse_bounds,
-        parse_names,
+        random_starts,
         refine,
+        refinement_summary,
         refinement_table,
     )
-    from strider_jax.settings import design_and_config
+    from strider_jax.settings import design_and_config, parse_bounds
+    from strider_jax.sweep.results import load_starts
 
     t0 = time.perf_counter()
     names = parse_names(args.params)
@@ -189,15 +88,15 @@ def run(args: argparse.Namespace) -> int:
         if args.starts != 1:
             raise ValueError("--starts is for --set starts; with --from use --top")
         base, _ = design_and_config(flat)
-        starts, design_id, sweep_config = load_starts(args.source, args.top, base)
-        _, config = design_and_config({**sweep_config, **flat})
+        starts, design_id, sweep_settings = load_starts(args.source, args.top, base)
+        _, config = design_and_config({**sweep_settings, **flat})
         starts = starts.astype(config.dtype)
     else:
         base, config = design_and_config(flat)
         if args.starts < 1:
             raise ValueError(f"--starts = {args.starts} is invalid; allowed: int >= 1")
         box = make_box(names, bounds, base)
-        starts = stack_designs([base, *_random_starts(box, base, args.starts - 1, args.seed)])
+        starts = stack_designs([base, *random_starts(box, base, args.starts - 1, args.seed)])
         design_id = np.arange(args.starts)
     log = (lambda msg: print(msg, file=sys.stderr)) if args.json else print
     log(f"refining {len(design_id)} start(s) over {', '.join(names)} with {args.optimizer}")
@@ -209,39 +108,14 @@ def run(args: argparse.Namespace) -> int:
     table.to_parquet(out / "refine.parquet")
     frame = convergence_frame(ref.run)
     frame.to_parquet(out / "convergence.parquet")
-    best = ref.best
-    fig = convergence_figure(frame, best, title=f"refine ({args.optimizer})")
+    fig = convergence_figure(frame, ref.best, title=f"refine ({args.optimizer})")
     fig.savefig(out / "convergence.png", dpi=120)
 
-    summary: dict[str, Any] = {
-        "optimizer": args.optimizer,
-        "params": list(names),
-        "bounds": {n: [lo, hi] for n, lo, hi in zip(ref.run.box.names, ref.run.box.low,
-                                                     ref.run.box.high, strict=True)},
-        "starts": int(len(table)),
-        "ok_starts": int((table["start_failure"] == "ok").sum()),
-        "improved": int(table["improved"].sum()),
-        "table": str(out / "refine.parquet"),
-        "log": str(out / "convergence.parquet"),
-        "plot": str(out / "convergence.png"),
-        "wall_s": time.perf_counter() - t0,
-        "best": None,
-    }
-    if best is not None:
-        row = table.iloc[best]
-        summary["best"] = {
-            "start_id": int(row["start_id"]),
-            "design_id": int(row["design_id"]),
-            "cost": float(row["final_cost"]),
-            "start_cost": float(row["start_cost"]),
-            "terms": {t: float(row[f"final_{t}"]) for t in COST_TERMS[1:]},
-            "design": {n: float(row[f"final_{n}"]) for n in names},
-            "start_design": {n: float(row[f"start_{n}"]) for n in names},
-            "iterations": int(row["iterations"]),
-            "pg_norm": float(row["pg_norm"]),
-            "stop": str(row["stop"]),
-            "failure": Failure.OK.label,
-        }
+    summary = refinement_summary(ref, table)
+    best = summary.pop("best")
+    summary = {"optimizer": args.optimizer, **summary, "table": str(out / "refine.parquet"),
+               "log": str(out / "convergence.parquet"), "plot": str(out / "convergence.png"),
+               "wall_s": time.perf_counter() - t0, "best": best}
     if args.json:
         print_json(summary)
     else:

@@ -88,13 +88,13 @@ def _fmt(v: float) -> str:
 
 
 def _local(args: argparse.Namespace) -> int:
-    from strider_jax.design import PARAM_NAMES
     from strider_jax.metrics import METRIC_NAMES
+    from strider_jax.params import parse_names
     from strider_jax.sensitivity import local_sensitivity
     from strider_jax.settings import design_and_config
 
     design, config = design_and_config(settings_from_args(args))
-    params = _names(args.params, PARAM_NAMES, "parameter")
+    params = None if args.params is None else parse_names(args.params)
     metrics = _names(args.metrics, METRIC_NAMES, "metric")
     sens = local_sensitivity(design, config, params, args.mode)
     if sens.failure.label != "ok":

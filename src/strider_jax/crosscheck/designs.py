@@ -10,18 +10,27 @@ from typing import Any
 
 import numpy as np
 
-from strider_jax.design import Design, default_design, design_from_columns, validate_design
+from strider_jax.design import (
+    Design,
+    default_design,
+    design_from_columns,
+    stack_designs,
+    validate_design,
+)
+from strider_jax.params import PAPER_BOX
 
-__all__ = ["PAPER_BOX", "paper_box_designs", "perturbed_designs"]
+__all__ = ["PAPER_BOX", "SAMPLES", "crosscheck_designs", "paper_box_designs", "perturbed_designs"]
 
-PAPER_BOX: dict[str, tuple[float, float]] = {
-    "l3": (0.5, 1.5),
-    "l4": (0.5, 1.5),
-    "c4": (0.0, 0.75),
-}
-"""Ranges [m] of the paper's three optimised parameters (its parametric study)."""
+
+SAMPLES: tuple[str, ...] = ("perturb", "random", "grid")
+"""Kinds of extra designs of :func:`crosscheck_designs`."""
 
 _PERTURB = ("l2", "l3", "l4", "c2", "c3", "c4", "m1", "m2", "m3", "m4", "k", "kp", "kd")
+
+
+def _check_count(n: Any, where: str) -> None:
+    if not (isinstance(n, int) and n >= 1):
+        raise ValueError(f"{where} = {n!r} is invalid; allowed: int >= 1")
 
 
 def paper_box_designs(n: int, seed: int = 0, sample: str = "random",
@@ -42,8 +51,7 @@ def paper_box_designs(n: int, seed: int = 0, sample: str = "random",
     Raises:
         ValueError: ``n < 1`` or an unknown ``sample``.
     """
-    if not (isinstance(n, int) and n >= 1):
-        raise ValueError(f"n = {n!r} is invalid; allowed: int >= 1")
+    _check_count(n, "n")
     if sample == "random":
         rng = np.random.default_rng(seed)
         cols = {k: rng.uniform(lo, hi, n) for k, (lo, hi) in PAPER_BOX.items()}
@@ -73,8 +81,7 @@ def perturbed_designs(n: int, seed: int = 0, spread: float = 0.2,
     Raises:
         ValueError: ``n < 1`` or ``spread`` not in [0, 0.9].
     """
-    if not (isinstance(n, int) and n >= 1):
-        raise ValueError(f"n = {n!r} is invalid; allowed: int >= 1")
+    _check_count(n, "n")
     if not 0.0 <= spread <= 0.9:
         raise ValueError(f"spread = {spread!r} is invalid; allowed range [0, 0.9]")
     base = base if base is not None else default_design(dtype)
@@ -87,3 +94,38 @@ def perturbed_designs(n: int, seed: int = 0, spread: float = 0.2,
     design = design_from_columns(cols, n, base=base, dtype=dtype)
     validate_design(design)
     return design
+
+
+def crosscheck_designs(base: Design, n: int, sample: str | None = None, model: str = "planar",
+                       seed: int = 0, dtype: Any = None) -> Design:
+    """The design set of a cross-check: ``base``, then ``n - 1`` more, batched.
+
+    Args:
+        base: the first design (single).
+        n: number of designs (``grid``: ``round(n^(1/3))^3`` designs, ``base`` not among them).
+        sample: ``perturb`` (:func:`perturbed_designs`), ``random`` or ``grid``
+            (:func:`paper_box_designs`); default ``perturb`` for the planar model, else
+            ``random``.
+        model: ``planar`` or ``3d`` (chooses the default ``sample``).
+        seed: seed of the extra designs.
+        dtype: floating dtype of the extra designs.
+
+    Raises:
+        ValueError: ``n < 1`` or an unknown ``sample``.
+    """
+    import jax
+
+    _check_count(n, "--n")
+    sample = sample or ("perturb" if model == "planar" else "random")
+    if sample not in SAMPLES:
+        raise ValueError(f"sample = {sample!r} is invalid; allowed: {'|'.join(SAMPLES)}")
+    if n == 1:
+        return stack_designs([base])
+    if sample == "grid":
+        return paper_box_designs(n, sample="grid", base=base, dtype=dtype)
+    if sample == "random":
+        extra = paper_box_designs(n - 1, seed=seed, base=base, dtype=dtype)
+    else:
+        extra = perturbed_designs(n - 1, seed=seed, base=base, dtype=dtype)
+    singles = [base] + [jax.tree.map(lambda x, i=i: x[i], extra) for i in range(n - 1)]
+    return stack_designs(singles)

@@ -458,3 +458,45 @@ def wipe(out: Path, names: Iterable[str] = (MANIFEST, SPEC_FILE, CHUNKS, TRAJECT
             shutil.rmtree(path)
         elif path.exists():
             path.unlink()
+
+
+def sweep_settings(out: str | Path) -> dict[str, Any]:
+    """The flat simulation settings of a sweep (``dt``, ``t_max``, ``contact``,
+    ``control_hold``, ``precision``) from its manifest, as ``--set`` would give them."""
+    manifest = load_manifest(out)
+    keys = ("dt", "t_max", "contact", "control_hold")
+    config = {k: manifest["config"][k] for k in keys if k in manifest.get("config", {})}
+    if "precision" in manifest:
+        config["precision"] = manifest["precision"]
+    return config
+
+
+def load_starts(out: str | Path, top: int, base: Any = None) -> tuple[Any, np.ndarray,
+                                                                       dict[str, Any]]:
+    """The ``top`` ok designs by cost of a sweep, as refinement starts.
+
+    Args:
+        out: results directory.
+        top: how many of the best ok designs (:func:`top_designs`).
+        base: single design for the parameters the table does not hold.
+
+    Returns:
+        ``(Design (N,), design_id (N,), sweep settings)``: the designs by
+        :func:`strider_jax.design.design_from_rows`, the settings by :func:`sweep_settings`.
+
+    Raises:
+        ValueError: ``top < 1``, no such directory, or no ok design in it.
+    """
+    from strider_jax.design import design_from_rows
+
+    if top < 1:
+        raise ValueError(f"--top = {top} is invalid; allowed: int >= 1")
+    if not Path(out).exists():
+        raise ValueError(f"--from {str(out)!r}: no such directory")
+    frame = top_designs(out, top, by="cost", ok_only=True)
+    settings = sweep_settings(out)
+    if len(frame) == 0:
+        raise ValueError(f"--from {str(out)!r}: no design with failure 'ok' to refine")
+    frame = frame.reset_index(drop=True)
+    ids = frame["design_id"].to_numpy() if "design_id" in frame else np.arange(len(frame))
+    return design_from_rows(frame, base), ids, settings

@@ -1,0 +1,103 @@
+"""Gradient refinement: many box-constrained starts at once, in one vmapped optax loop.
+
+**Objective.** Every optimisation here minimises, per design, the scalar
+
+$$F(\\theta) = a\\,J(\\theta) + \\sum_k b_k\\,m_k(\\theta) + \\sum_k c_k\\,(m_k(\\theta) - t_k)^2,$$
+
+with ``J`` the Table 1 cost (:mod:`strider_jax.cost`, or the failure penalty), ``m_k`` the
+step metrics in :data:`~strider_jax.metrics.METRIC_NAMES` order and ``(a, b, c, t)`` an
+:class:`Objective`. Refinement uses ``a = 1``; calibration ``c_k = 1 / (2 sigma_k^2)``
+(weighted least squares); a Jacobian row ``b = e_k``. The weights are traced, so one
+compiled reverse-mode program (:func:`value_and_gradient`: ``jax.value_and_grad`` of
+:func:`~strider_jax.simulate.simulate_step` under ``vmap``, ``Config(early_exit=False)``,
+each block of RK4 steps ``jax.checkpoint``-ed) serves all of them; it compiles once per
+``(Config, chunk)``.
+
+**Box.** The free parameters ``theta_j in [lo_j, hi_j]`` (:class:`Box`, a
+:class:`strider_jax.params.Box`) are optimised in
+normalised coordinates ``u_j = (theta_j - lo_j) / (hi_j - lo_j) in [0, 1]``, so one step
+size fits lengths, gains and angles, by *projection*: a trial point is
+``u' = clip(u + alpha d, 0, 1)`` for the optimiser's direction ``d`` (shortened to
+``||d||_inf <= max_step``) and a per-start step multiplier ``alpha``. Components at a
+bound whose gradient points outward are removed from the gradient handed to the optimiser
+(the reduced gradient), and convergence is measured by the projected-gradient norm
+``||u - clip(u - dF/du, 0, 1)||_inf``.
+
+**Steps.** ``adam``: ``d = -lr * adam(g)``; every feasible trial is accepted (the best
+feasible point visited is kept). ``lbfgs``: ``d = -P g`` from :func:`optax.scale_by_lbfgs`
+with Armijo backtracking (``alpha`` halves on each rejected trial and doubles, up to 1,
+on each accepted one; every trial is one evaluation);
+the memory is reset when a step is not a descent direction or violates the curvature
+condition ``s^T y > 0``. A trial that fails (any :class:`~strider_jax.Failure` other than
+``ok``, a CG outside its link, a non-finite value or gradient) is rejected: the start keeps
+its point and optimiser state and halves ``alpha``. Each start stops on its own
+(:class:`Stop`); a stopped start is frozen while the others go on.
+
+Modules, one concept each: :mod:`~strider_jax.refine.objective` (``F`` and its gradient),
+:mod:`~strider_jax.refine.box` (free parameters, default bounds, random starts),
+:mod:`~strider_jax.refine.loop` (the optimiser loop), :mod:`~strider_jax.refine.refinement`
+(the cost refinement), :mod:`~strider_jax.refine.tables` (result tables); the figure is
+:func:`strider_jax.plots.refine.convergence_figure`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from strider_jax.refine.box import PAPER_BOUNDS as PAPER_BOUNDS
+from strider_jax.refine.box import Box as Box
+from strider_jax.refine.box import default_bounds as default_bounds
+from strider_jax.refine.box import make_box as make_box
+from strider_jax.refine.box import parse_bounds as parse_bounds
+from strider_jax.refine.box import parse_names as parse_names
+from strider_jax.refine.box import random_starts as random_starts
+from strider_jax.refine.loop import RefineSettings as RefineSettings
+from strider_jax.refine.loop import Run as Run
+from strider_jax.refine.loop import Stop as Stop
+from strider_jax.refine.loop import minimize as minimize
+from strider_jax.refine.objective import COST_TERMS as COST_TERMS
+from strider_jax.refine.objective import Evaluation as Evaluation
+from strider_jax.refine.objective import Objective as Objective
+from strider_jax.refine.objective import default_chunk as default_chunk
+from strider_jax.refine.objective import gradient_config as gradient_config
+from strider_jax.refine.objective import value_and_gradient as value_and_gradient
+from strider_jax.refine.refinement import Refinement as Refinement
+from strider_jax.refine.refinement import refine as refine
+from strider_jax.refine.tables import convergence_frame as convergence_frame
+from strider_jax.refine.tables import refinement_summary as refinement_summary
+from strider_jax.refine.tables import refinement_table as refinement_table
+
+__all__ = [
+    "COST_TERMS",
+    "PAPER_BOUNDS",
+    "Box",
+    "Evaluation",
+    "Objective",
+    "Refinement",
+    "RefineSettings",
+    "Run",
+    "Stop",
+    "convergence_figure",
+    "convergence_frame",
+    "default_bounds",
+    "default_chunk",
+    "gradient_config",
+    "make_box",
+    "minimize",
+    "parse_bounds",
+    "parse_names",
+    "random_starts",
+    "refine",
+    "refinement_summary",
+    "refinement_table",
+    "value_and_gradient",
+]
+
+
+def __getattr__(name: str) -> Any:
+    # the figure lives with the plots; imported on first use (matplotlib is slow to load)
+    if name == "convergence_figure":
+        from strider_jax.plots.refine import convergence_figure
+
+        return convergence_figure
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

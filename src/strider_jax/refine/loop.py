@@ -1,0 +1,379 @@
+"""The refinement loop: pure, jitted init/propose/accept steps over one loop pytree of N
+starts (projected Adam or L-BFGS with Armijo backtracking, per-start stopping)."""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from strider_jax.config import Config
+from strider_jax.design import Design, validate_design
+from strider_jax.failure import Failure
+from strider_jax.metrics import StepResult
+from strider_jax.params import cg_outside
+from strider_jax.refine.box import Box
+from strider_jax.refine.objective import (
+    _PARAM_INDEX,
+    Evaluation,
+    Objective,
+    default_chunk,
+    gradient_config,
+    value_and_gradient,
+)
+
+__all__ = ["RefineSettings", "Run", "Stop", "minimize"]
+
+
+class Stop(enum.IntEnum):
+    """Why a start stopped (``RUNNING`` while it has not)."""
+
+    RUNNING = -1
+    CONVERGED = 0
+    STALLED = 1
+    NO_PROGRESS = 2
+    MAX_STEPS = 3
+    FAILED_START = 4
+
+    @property
+    def label(self) -> str:
+        """Lower-case name used in tables and JSON."""
+        return self.name.lower()
+
+    @property
+    def message(self) -> str:
+        """A readable explanation."""
+        return _STOP_MESSAGES[self]
+
+
+_STOP_MESSAGES = {
+    Stop.RUNNING: "still running",
+    Stop.CONVERGED: "projected-gradient norm below gtol",
+    Stop.STALLED: "no relative improvement of the best value above ftol for `patience` steps",
+    Stop.NO_PROGRESS: "the step multiplier fell below min_step (every trial rejected)",
+    Stop.MAX_STEPS: "the step budget was used up",
+    Stop.FAILED_START: "the start itself is not an ok design; nothing to refine",
+}
+
+@dataclass(frozen=True)
+class RefineSettings:
+    """Static settings of :func:`minimize`.
+
+    Attributes:
+        optimizer: ``"adam"`` or ``"lbfgs"``.
+        steps: evaluations per start at most (each is one value and gradient).
+        learning_rate: Adam step in normalised coordinates (fraction of the box width).
+        memory: L-BFGS memory.
+        gtol: stop when the projected-gradient norm (normalised coordinates) is below.
+        ftol: an improvement of the best value counts if larger than ``ftol |F_best|``.
+        patience: stop after this many steps without such an improvement.
+        min_step: stop when the step multiplier ``alpha`` falls below.
+        max_step: longest step in normalised coordinates, ``||alpha d||_inf`` (a new
+            direction longer than this is shortened to it).
+        armijo: L-BFGS sufficient-decrease constant ``c1``.
+        chunk: rows per compiled call (:func:`value_and_gradient`); default from the start count.
+    """
+
+    optimizer: str = "lbfgs"
+    steps: int = 100
+    learning_rate: float = 0.02
+    memory: int = 10
+    gtol: float = 1e-6
+    ftol: float = 1e-7
+    patience: int = 15
+    min_step: float = 1e-6
+    max_step: float = 0.1
+    armijo: float = 1e-4
+    chunk: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.optimizer not in ("adam", "lbfgs"):
+            raise ValueError(f"optimizer = {self.optimizer!r} is invalid; allowed: adam|lbfgs")
+        for name, low in (("steps", 1), ("memory", 1), ("patience", 1)):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= low):
+                raise ValueError(f"{name} = {value!r} is invalid; allowed: int >= {low}")
+        for name in ("learning_rate", "gtol", "ftol", "min_step", "max_step", "armijo"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} = {value!r} is invalid; allowed: finite >= 0")
+        for name in ("learning_rate", "max_step"):
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"{name} = {getattr(self, name)!r} is invalid; allowed: > 0")
+        if self.chunk is not None and not (isinstance(self.chunk, int) and self.chunk >= 1):
+            raise ValueError(f"chunk = {self.chunk!r} is invalid; allowed: int >= 1")
+
+    def replace(self, **changes: Any) -> RefineSettings:
+        """A copy with fields replaced (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+
+def _optimizer(settings: RefineSettings) -> optax.GradientTransformation:
+    if settings.optimizer == "adam":
+        return optax.chain(optax.scale_by_adam(), optax.scale(-settings.learning_rate))
+    return optax.chain(optax.scale_by_lbfgs(memory_size=settings.memory), optax.scale(-1.0))
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class _Loop:
+    """Per-start loop state; every field has the leading start axis N."""
+
+    # accepted iterate
+    u: jax.Array  # (N, P) normalised parameters
+    value: jax.Array  # (N,) F(u)
+    grad: jax.Array  # (N, P) dF/du
+    # optimiser
+    opt_state: Any
+    direction: jax.Array  # (N, P) current search direction
+    fresh: jax.Array  # (N,) bool: the next proposal computes a new direction
+    alpha: jax.Array  # (N,) step multiplier
+    # best feasible point and stopping
+    best_u: jax.Array  # (N, P)
+    best_value: jax.Array  # (N,)
+    since_best: jax.Array  # (N,) int32 steps without a significant improvement
+    iterations: jax.Array  # (N,) int32 evaluations after the start
+    stop: jax.Array  # (N,) int32 Stop code
+    pg_norm: jax.Array  # (N,) projected-gradient norm at u
+
+
+def _where(mask: jax.Array, a: Any, b: Any) -> Any:
+    def pick(x: jax.Array, y: jax.Array) -> jax.Array:
+        m = jnp.reshape(mask, mask.shape + (1,) * (jnp.ndim(x) - mask.ndim))
+        return jnp.where(m, x, y)
+
+    return jax.tree.map(pick, a, b)
+
+
+def _pg_norm(u: jax.Array, g: jax.Array) -> jax.Array:
+    return jnp.max(jnp.abs(u - jnp.clip(u - g, 0.0, 1.0)), axis=-1)
+
+
+def _reduced(u: jax.Array, g: jax.Array) -> jax.Array:
+    blocked = ((u <= 0.0) & (g > 0.0)) | ((u >= 1.0) & (g < 0.0))
+    return jnp.where(blocked, 0.0, g)
+
+
+@partial(jax.jit, static_argnames="settings")
+def _init(u: jax.Array, value: jax.Array, grad: jax.Array, feasible: jax.Array,
+          settings: RefineSettings) -> _Loop:
+    opt = _optimizer(settings)
+    n = u.shape[0]
+    pg = _pg_norm(u, grad)
+    stop = jnp.select([~feasible, pg <= settings.gtol],
+                      [int(Stop.FAILED_START), int(Stop.CONVERGED)], int(Stop.RUNNING))
+    zero = jnp.zeros(n, jnp.int32)
+    return _Loop(
+        u=u, value=value, grad=grad, opt_state=jax.vmap(opt.init)(u),
+        direction=jnp.zeros_like(u), fresh=jnp.ones(n, bool), alpha=jnp.ones_like(value),
+        best_u=u, best_value=jnp.where(feasible, value, jnp.inf), since_best=zero,
+        iterations=zero, stop=stop.astype(jnp.int32), pg_norm=pg,
+    )
+
+
+@partial(jax.jit, static_argnames="settings")
+def _propose(loop: _Loop, settings: RefineSettings) -> tuple[_Loop, jax.Array]:
+    opt = _optimizer(settings)
+    g = _reduced(loop.u, loop.grad)
+    update, state = jax.vmap(opt.update)(g, loop.opt_state, loop.u)
+    if settings.optimizer == "lbfgs":
+        slope = jnp.sum(g * update, axis=-1)
+        bad = ~(slope < 0.0) | ~jnp.all(jnp.isfinite(update), axis=-1)
+        g_norm = jnp.linalg.norm(g, axis=-1, keepdims=True)
+        steepest = -0.1 * g / jnp.where(g_norm > 0.0, g_norm, 1.0)
+        update = jnp.where(bad[:, None], steepest, update)
+        state = _where(bad, jax.vmap(opt.init)(loop.u), state)
+    length = jnp.max(jnp.abs(update), axis=-1, keepdims=True)
+    update = update * jnp.minimum(1.0, settings.max_step / jnp.where(length > 0.0, length, 1.0))
+    direction = jnp.where(loop.fresh[:, None], update, loop.direction)
+    opt_state = _where(loop.fresh, state, loop.opt_state)
+    trial = jnp.clip(loop.u + loop.alpha[:, None] * direction, 0.0, 1.0)
+    running = loop.stop == int(Stop.RUNNING)
+    trial = jnp.where(running[:, None], trial, loop.u)
+    loop = dataclasses.replace(loop, direction=direction, opt_state=opt_state,
+                               fresh=jnp.zeros_like(loop.fresh))
+    return loop, trial
+
+
+@partial(jax.jit, static_argnames="settings")
+def _accept(loop: _Loop, trial: jax.Array, value: jax.Array, grad: jax.Array,
+            feasible: jax.Array, settings: RefineSettings) -> tuple[_Loop, jax.Array]:
+    opt = _optimizer(settings)
+    running = loop.stop == int(Stop.RUNNING)
+    step = trial - loop.u
+    ok = running & feasible & jnp.isfinite(value) & jnp.all(jnp.isfinite(grad), axis=-1)
+    if settings.optimizer == "lbfgs":
+        decrease = value <= loop.value + settings.armijo * jnp.sum(loop.grad * step, axis=-1)
+        accept = ok & decrease
+        sy = jnp.sum(step * (grad - loop.grad), axis=-1)
+        scale = jnp.linalg.norm(step, axis=-1) * jnp.linalg.norm(grad - loop.grad, axis=-1)
+        curved = sy > 1e-10 * scale
+        reset = accept & ~curved
+        opt_state = _where(reset, jax.vmap(opt.init)(trial), loop.opt_state)
+        alpha = jnp.where(accept, jnp.minimum(1.0, 2.0 * loop.alpha), 0.5 * loop.alpha)
+    else:
+        accept = ok
+        opt_state = loop.opt_state
+        alpha = jnp.where(accept, jnp.minimum(1.0, 1.25 * loop.alpha), 0.5 * loop.alpha)
+    # the optimiser state already holds the accepted point (see _propose): a rejected
+    # trial changes only alpha, and the next proposal retries the same direction
+    u = jnp.where(accept[:, None], trial, loop.u)
+    new_value = jnp.where(accept, value, loop.value)
+    new_grad = jnp.where(accept[:, None], grad, loop.grad)
+    better = accept & (value < loop.best_value)
+    significant = accept & (value < loop.best_value - settings.ftol * jnp.abs(loop.best_value))
+    iterations = loop.iterations + running
+    since_best = jnp.where(significant, 0, loop.since_best + running)
+    pg = _pg_norm(u, new_grad)
+    stop = jnp.select(
+        [~running, accept & (pg <= settings.gtol), iterations >= settings.steps,
+         since_best >= settings.patience, alpha < settings.min_step],
+        [loop.stop, int(Stop.CONVERGED), int(Stop.MAX_STEPS), int(Stop.STALLED),
+         int(Stop.NO_PROGRESS)],
+        int(Stop.RUNNING),
+    ).astype(jnp.int32)
+    new = _Loop(
+        u=u, value=new_value, grad=new_grad, opt_state=opt_state, direction=loop.direction,
+        fresh=accept, alpha=jnp.where(running, alpha, loop.alpha),
+        best_u=jnp.where(better[:, None], trial, loop.best_u),
+        best_value=jnp.where(better, value, loop.best_value), since_best=since_best,
+        iterations=iterations, stop=stop, pg_norm=jnp.where(running, pg, loop.pg_norm),
+    )
+    return new, accept
+
+
+@dataclass(frozen=True)
+class Run:
+    """Host-side outcome of :func:`minimize` for N starts.
+
+    Attributes:
+        box: the free parameters and their bounds.
+        u0: start points, (N, P) normalised; ``u`` best feasible points (N, P).
+        value0: ``F`` at the starts, (N,); ``value``: at ``u`` (N,).
+        result0: step results at the starts; ``result``: at ``u``.
+        iterations: evaluations per start after the first, (N,).
+        pg_norm: projected-gradient norm at the last accepted point, (N,).
+        stop: :class:`Stop` codes, (N,).
+        history: per step ``{value, best_value, pg_norm, alpha, accepted, trial_value,
+            failure}`` arrays (T + 1, N) (``trial_*``: the point evaluated at that step,
+            ``value``: the accepted one); row 0 is the start.
+        wall_s: wall time of the loop including compilation [s].
+    """
+
+    box: Box
+    u0: np.ndarray
+    u: np.ndarray
+    value0: np.ndarray
+    value: np.ndarray
+    result0: StepResult
+    result: StepResult
+    iterations: np.ndarray
+    pg_norm: np.ndarray
+    stop: np.ndarray
+    history: dict[str, np.ndarray]
+    wall_s: float
+
+
+def _feasible(ev: Evaluation, design: Design, box: Box) -> np.ndarray:
+    grad_u = ev.gradient[:, [_PARAM_INDEX[n] for n in box.names]]
+    cg_inside = ~np.any(cg_outside(design.cg, design.length), axis=-1)
+    return ((np.asarray(ev.result.failure) == int(Failure.OK)) & np.isfinite(ev.value)
+            & np.all(np.isfinite(grad_u), axis=-1) & cg_inside)
+
+
+def _grad_u(ev: Evaluation, box: Box) -> np.ndarray:
+    return ev.gradient[:, [_PARAM_INDEX[n] for n in box.names]] * box.width()
+
+
+def minimize(base: Design, objective: Objective, box: Box, u0: Any,
+             config: Config | None = None, settings: RefineSettings | None = None,
+             log: Callable[[str], None] | None = None, log_every: int = 10) -> Run:
+    """Minimise ``F`` over the box from N starts at once (:mod:`strider_jax.refine`).
+
+    Args:
+        base: the N start designs (N,); parameters outside ``box`` stay as they are.
+        objective: what to minimise, one :class:`Objective` for every start.
+        box: the free parameters and bounds.
+        u0: start points in normalised coordinates, (N, P); clipped to [0, 1].
+        config: simulation settings (made differentiable by :func:`gradient_config`).
+        settings: optimiser settings.
+        log: called with a one-line progress report every ``log_every`` steps.
+        log_every: steps between reports.
+
+    Returns:
+        A :class:`Run`. A start that is not an ok design stops at once (``failed_start``).
+    """
+    t0 = time.perf_counter()
+    config = gradient_config(config)
+    settings = settings or RefineSettings()
+    validate_design(base)
+    if len(base.batch_shape) != 1:
+        raise ValueError(f"base must have one batch axis (N,), got {base.batch_shape}")
+    n = base.batch_shape[0]
+    dtype = config.dtype
+    u = jnp.clip(jnp.asarray(u0, dtype), 0.0, 1.0)
+    if u.shape != (n, box.size):
+        raise ValueError(f"u0 must have shape {(n, box.size)}, got {u.shape}")
+    chunk = settings.chunk or default_chunk(n)
+    base = base.astype(dtype)
+    apply = jax.jit(box.apply)
+
+    def run_eval(points: jax.Array) -> tuple[Evaluation, np.ndarray, jax.Array]:
+        design = apply(base, points)
+        ev = value_and_gradient(design, objective, config, chunk)
+        feasible = _feasible(ev, design, box)
+        return ev, feasible, jnp.asarray(_grad_u(ev, box), dtype)
+
+    ev0, feasible0, grad0 = run_eval(u)
+    loop = _init(u, jnp.asarray(ev0.value, dtype), grad0, jnp.asarray(feasible0), settings)
+    keys = ("value", "best_value", "pg_norm", "alpha", "accepted", "trial_value", "failure")
+    history: dict[str, list[np.ndarray]] = {k: [] for k in keys}
+
+    def record(lp: _Loop, accepted: Any, ev: Evaluation) -> None:
+        h = jax.device_get({"value": lp.value, "best_value": lp.best_value,
+                            "pg_norm": lp.pg_norm, "alpha": lp.alpha})
+        for key, val in h.items():
+            history[key].append(np.asarray(val))
+        history["accepted"].append(np.asarray(accepted))
+        history["trial_value"].append(np.asarray(ev.value))
+        history["failure"].append(np.asarray(ev.result.failure))
+
+    record(loop, feasible0, ev0)
+    for it in range(1, settings.steps + 1):
+        if not np.any(np.asarray(loop.stop) == int(Stop.RUNNING)):
+            break
+        loop, trial = _propose(loop, settings)
+        ev, feasible, grad = run_eval(trial)
+        loop, accepted = _accept(loop, trial, jnp.asarray(ev.value, dtype), grad,
+                                 jnp.asarray(feasible), settings)
+        record(loop, accepted, ev)
+        if log is not None and (it % log_every == 0 or it == 1):
+            best = np.asarray(loop.best_value)
+            running = int(np.sum(np.asarray(loop.stop) == int(Stop.RUNNING)))
+            finite = best[np.isfinite(best)]
+            best_txt = f"{finite.min():.6g}" if finite.size else "none"
+            log(f"step {it:4d}: best F {best_txt}, running {running}/{n}, "
+                f"accepted {int(np.sum(np.asarray(accepted)))}, {time.perf_counter() - t0:.1f} s")
+
+    stop = np.asarray(loop.stop).copy()
+    stop[stop == int(Stop.RUNNING)] = int(Stop.MAX_STEPS)
+    best_u = np.asarray(loop.best_u)
+    ev_final = value_and_gradient(apply(base, jnp.asarray(best_u, dtype)), objective, config, chunk)
+    return Run(
+        box=box, u0=np.asarray(u), u=best_u, value0=ev0.value, value=ev_final.value,
+        result0=ev0.result, result=ev_final.result,
+        iterations=np.asarray(loop.iterations), pg_norm=np.asarray(loop.pg_norm), stop=stop,
+        history={k: np.stack(v) for k, v in history.items()},
+        wall_s=time.perf_counter() - t0,
+    )
+

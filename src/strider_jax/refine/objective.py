@@ -1,0 +1,203 @@
+"""The refinement objective ``F = a J + sum_k b_k m_k + sum_k c_k (m_k - t_k)^2`` and its
+gradient: one compiled reverse-mode program (``jax.value_and_grad`` of
+:func:`~strider_jax.simulate.simulate_step` under ``vmap``) for every choice of weights.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from functools import partial
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from strider_jax.config import Config
+from strider_jax.design import PARAM_NAMES, Design
+from strider_jax.metrics import METRIC_NAMES, StepResult
+from strider_jax.simulate import simulate_step
+
+__all__ = [
+    "COST_TERMS",
+    "Evaluation",
+    "Objective",
+    "default_chunk",
+    "gradient_config",
+    "value_and_gradient",
+]
+
+COST_TERMS: tuple[str, ...] = ("cost", "cost_ratio", "cost_velocity", "cost_cg", "cost_stride")
+"""The cost and its four weighted terms, as metric names."""
+
+_N_METRICS = len(METRIC_NAMES)
+_METRIC_INDEX = {name: i for i, name in enumerate(METRIC_NAMES)}
+_PARAM_INDEX = {name: i for i, name in enumerate(PARAM_NAMES)}
+_MAX_CHUNK = 1024
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class Objective:
+    """Weights of ``F = a J + sum_k b_k m_k + sum_k c_k (m_k - t_k)^2`` (module docstring).
+
+    Attributes:
+        cost_weight: ``a``, () [-].
+        linear: ``b``, (K,) in METRIC_NAMES order [1/unit of m_k].
+        quadratic: ``c``, (K,) [1/unit of m_k^2].
+        target: ``t``, (K,) [unit of m_k].
+    """
+
+    cost_weight: jax.Array
+    linear: jax.Array
+    quadratic: jax.Array
+    target: jax.Array
+
+    @staticmethod
+    def cost(dtype: Any = None) -> Objective:
+        """``F = J``: the Table 1 cost."""
+        z = np.zeros(_N_METRICS)
+        return Objective(*(jnp.asarray(x, dtype) for x in (1.0, z, z, z)))
+
+    @staticmethod
+    def metric(name: str, dtype: Any = None) -> Objective:
+        """``F = m_name`` (a Jacobian row)."""
+        lin = np.zeros(_N_METRICS)
+        lin[_metric_index(name)] = 1.0
+        z = np.zeros(_N_METRICS)
+        return Objective(*(jnp.asarray(x, dtype) for x in (0.0, lin, z, z)))
+
+    @staticmethod
+    def least_squares(targets: Mapping[str, float], sigma: Mapping[str, float],
+                      dtype: Any = None) -> Objective:
+        """``F = sum_k ((m_k - t_k) / sigma_k)^2 / 2`` over the named targets."""
+        quad, target = np.zeros(_N_METRICS), np.zeros(_N_METRICS)
+        for name, value in targets.items():
+            i = _metric_index(name)
+            s = float(sigma[name])
+            if not (math.isfinite(s) and s > 0.0):
+                raise ValueError(f"sigma of target {name} = {s!r} is invalid; allowed (0, inf)")
+            if not math.isfinite(float(value)):
+                raise ValueError(f"target {name} = {value!r} is not finite")
+            quad[i], target[i] = 0.5 / s**2, float(value)
+        z = np.zeros(())
+        return Objective(*(jnp.asarray(x, dtype) for x in (z, np.zeros(_N_METRICS), quad, target)))
+
+    def astype(self, dtype: Any) -> Objective:
+        """Cast every field to ``dtype``."""
+        return jax.tree.map(lambda x: jnp.asarray(x, dtype), self)
+
+
+def _metric_index(name: str) -> int:
+    try:
+        return _METRIC_INDEX[name]
+    except KeyError:
+        raise ValueError(f"unknown metric {name!r}; known metrics: {', '.join(METRIC_NAMES)}") \
+            from None
+
+
+def _objective_value(design: Design, objective: Objective,
+                     config: Config) -> tuple[jax.Array, StepResult]:
+    result = simulate_step(design, config).result
+    metrics = jnp.stack([getattr(result, name) for name in METRIC_NAMES])
+    # mask the metrics first (double where): an unused, non-finite metric of a failed
+    # step must not turn 0 * m into NaN, in the value or in the gradient.
+    lin = jnp.where(objective.linear != 0.0, metrics, 0.0)
+    dev = jnp.where(objective.quadratic != 0.0, metrics - objective.target, 0.0)
+    cost = jnp.where(objective.cost_weight != 0.0, result.cost, 0.0)
+    value = objective.cost_weight * cost + objective.linear @ lin + objective.quadratic @ dev**2
+    return value, result
+
+
+@partial(jax.jit, static_argnames="config")
+def _value_and_grad(design: Design, objective: Objective,
+                    config: Config) -> tuple[jax.Array, jax.Array, StepResult]:
+    def per_design(d: Design, o: Objective) -> tuple[jax.Array, jax.Array, StepResult]:
+        fn = jax.value_and_grad(_objective_value, has_aux=True, allow_int=True)
+        (value, result), g = fn(d, o, config)
+        return value, jnp.stack([g.get(name) for name in PARAM_NAMES]), result
+
+    return jax.vmap(per_design)(design, objective)
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Host-side values of :func:`value_and_gradient` for N designs.
+
+    Attributes:
+        value: ``F``, (N,).
+        gradient: ``dF/dp`` for every flat parameter in PARAM_NAMES order, (N, len(PARAM_NAMES));
+            the ``I_i`` column is the derivative with respect to the given inertia (zero
+            where link ``i`` uses the rod formula: use ``inertia_scale`` there).
+        result: the step results, fields (N,).
+    """
+
+    value: np.ndarray
+    gradient: np.ndarray
+    result: StepResult
+
+    def grad(self, name: str) -> np.ndarray:
+        """The gradient column of flat parameter ``name``, (N,)."""
+        return self.gradient[:, _PARAM_INDEX[name]]
+
+
+def gradient_config(config: Config | None = None) -> Config:
+    """``config`` made reverse-mode differentiable: ``early_exit=False``, no trajectory."""
+    config = config or Config()
+    return config.replace(early_exit=False, save_trajectory=False)
+
+
+def default_chunk(n: int) -> int:
+    """Rows per compiled call: the power of two >= ``n``, at most 1024."""
+    return min(_MAX_CHUNK, 1 << max(0, math.ceil(math.log2(max(n, 1)))))
+
+
+def _rows(tree: Any, idx: np.ndarray) -> Any:
+    return jax.tree.map(lambda x: x[idx], tree)
+
+
+def _broadcast(tree: Any, n: int) -> Any:
+    return jax.tree.map(lambda x: jnp.broadcast_to(x, (n, *jnp.shape(x))), tree)
+
+
+def value_and_gradient(design: Design, objective: Objective, config: Config | None = None,
+                       chunk: int | None = None) -> Evaluation:
+    """``F``, ``dF/dp`` and the step results of N designs, by reverse mode.
+
+    Args:
+        design: batched designs, fields (N, ...).
+        objective: one :class:`Objective` (broadcast) or one per design (N,).
+        config: settings; made differentiable by :func:`gradient_config`.
+        chunk: rows per compiled call (the last chunk is padded by repeating its last
+            row); default :func:`default_chunk` of N. Equal chunks share one program.
+
+    Returns:
+        An :class:`Evaluation`.
+    """
+    config = gradient_config(config)
+    config.check_runtime()
+    if len(design.batch_shape) != 1:
+        raise ValueError(f"design must have one batch axis (N,), got {design.batch_shape}")
+    n = design.batch_shape[0]
+    chunk = default_chunk(n) if chunk is None else chunk
+    if not (isinstance(chunk, int) and chunk >= 1):
+        raise ValueError(f"chunk = {chunk!r} is invalid; allowed: int >= 1")
+    design = design.astype(config.dtype)
+    objective = objective.astype(config.dtype)
+    if objective.linear.ndim == 1:
+        objective = _broadcast(objective, n)
+    n_pad = -(-n // chunk) * chunk
+    idx = np.minimum(np.arange(n_pad), n - 1)
+    values, grads, results = [], [], []
+    for start in range(0, n_pad, chunk):
+        rows = idx[start:start + chunk]
+        value, grad, result = _value_and_grad(_rows(design, rows), _rows(objective, rows),
+                                              config)
+        values.append(value)
+        grads.append(grad)
+        results.append(result)
+    value, grad, result = jax.device_get((values, grads, results))
+    result = jax.tree.map(lambda *xs: np.concatenate(xs)[:n], *result)
+    return Evaluation(np.concatenate(value)[:n], np.concatenate(grad)[:n], result)

@@ -1,0 +1,122 @@
+"""Tables of a refinement: one row per start, and the convergence log in long form."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from strider_jax.design import PARAM_NAMES
+from strider_jax.failure import Failure
+from strider_jax.refine.loop import Run, Stop
+from strider_jax.refine.objective import COST_TERMS
+from strider_jax.refine.refinement import Refinement
+
+__all__ = ["convergence_frame", "refinement_summary", "refinement_table"]
+
+
+def refinement_table(ref: Refinement, design_id: Any | None = None) -> Any:
+    """One row per start: start and final design, cost terms before and after, outcome.
+
+    Columns: ``start_id``, ``design_id``, ``start_<p>`` and ``final_<p>`` for every
+    parameter, ``start_<c>`` and ``final_<c>`` for the cost and its terms, ``start_failure``
+    and ``failure`` (categoricals of labels), ``iterations``, ``pg_norm`` (normalised
+    coordinates), ``stop`` (categorical of :class:`Stop` labels), ``projected``,
+    ``improved`` (final cost strictly lower, both ok) and ``best``.
+    """
+    import pandas as pd
+
+    from strider_jax.design import design_to_columns
+    from strider_jax.table import failure_categorical
+
+    run = ref.run
+    n = len(run.value)
+    data: dict[str, Any] = {"start_id": np.arange(n, dtype=np.int64)}
+    data["design_id"] = (np.arange(n) if design_id is None else np.asarray(design_id)).astype(
+        np.int64)
+    start_cols = design_to_columns(ref.start)
+    final_cols = design_to_columns(ref.final)
+    for name in PARAM_NAMES:
+        data[f"start_{name}"] = np.asarray(start_cols[name], float)
+    for name in PARAM_NAMES:
+        data[f"final_{name}"] = np.asarray(final_cols[name], float)
+    for name in COST_TERMS:
+        data[f"start_{name}"] = np.asarray(getattr(run.result0, name), float)
+        data[f"final_{name}"] = np.asarray(getattr(run.result, name), float)
+    data["start_failure"] = failure_categorical(run.result0.failure)
+    data["failure"] = failure_categorical(run.result.failure)
+    data["iterations"] = run.iterations.astype(np.int64)
+    data["pg_norm"] = run.pg_norm.astype(float)
+    stop_labels = [s.label for s in Stop if s is not Stop.RUNNING]
+    data["stop"] = pd.Categorical([Stop(int(s)).label for s in run.stop], categories=stop_labels)
+    data["projected"] = np.asarray(ref.projected, bool)
+    ok0 = np.asarray(run.result0.failure) == int(Failure.OK)
+    ok1 = np.asarray(run.result.failure) == int(Failure.OK)
+    data["improved"] = ok0 & ok1 & (data["final_cost"] < data["start_cost"])
+    best = np.zeros(n, bool)
+    if ref.best is not None:
+        best[ref.best] = True
+    data["best"] = best
+    return pd.DataFrame(data)
+
+
+def convergence_frame(run: Run) -> Any:
+    """The convergence log in long form: one row per (step, start).
+
+    Columns: ``step`` (0 = start), ``start_id``, ``value`` (F at the accepted point),
+    ``best_value``, ``pg_norm``, ``alpha``, ``accepted``, ``trial_value`` and
+    ``trial_failure`` (label) of the point evaluated at that step.
+    """
+    import pandas as pd
+
+    from strider_jax.table import failure_categorical
+
+    h = run.history
+    t, n = h["value"].shape
+    return pd.DataFrame({
+        "step": np.repeat(np.arange(t), n).astype(np.int64),
+        "start_id": np.tile(np.arange(n), t).astype(np.int64),
+        "value": h["value"].ravel().astype(float),
+        "best_value": h["best_value"].ravel().astype(float),
+        "pg_norm": h["pg_norm"].ravel().astype(float),
+        "alpha": h["alpha"].ravel().astype(float),
+        "accepted": h["accepted"].ravel().astype(bool),
+        "trial_value": h["trial_value"].ravel().astype(float),
+        "trial_failure": failure_categorical(h["failure"].ravel()),
+    })
+
+
+
+def refinement_summary(ref: Refinement, table: Any) -> dict[str, Any]:
+    """A JSON-able summary of a refinement and its :func:`refinement_table`.
+
+    Returns:
+        ``{"params", "bounds", "starts", "ok_starts", "improved", "best"}``; ``best`` is
+        None when no start ends ok, else the winning start's ids, cost before and after,
+        cost terms, free parameters before and after, iterations, ``pg_norm`` and ``stop``.
+    """
+    box = ref.run.box
+    summary: dict[str, Any] = {
+        "params": list(box.names),
+        "bounds": {n: [lo, hi] for n, lo, hi in zip(box.names, box.low, box.high, strict=True)},
+        "starts": int(len(table)),
+        "ok_starts": int((table["start_failure"] == "ok").sum()),
+        "improved": int(table["improved"].sum()),
+        "best": None,
+    }
+    if ref.best is not None:
+        row = table.iloc[ref.best]
+        summary["best"] = {
+            "start_id": int(row["start_id"]),
+            "design_id": int(row["design_id"]),
+            "cost": float(row["final_cost"]),
+            "start_cost": float(row["start_cost"]),
+            "terms": {t: float(row[f"final_{t}"]) for t in COST_TERMS[1:]},
+            "design": {n: float(row[f"final_{n}"]) for n in box.names},
+            "start_design": {n: float(row[f"start_{n}"]) for n in box.names},
+            "iterations": int(row["iterations"]),
+            "pg_norm": float(row["pg_norm"]),
+            "stop": str(row["stop"]),
+            "failure": Failure.OK.label,
+        }
+    return summary
