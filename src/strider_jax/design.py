@@ -126,11 +126,16 @@ class Design:
             changes["inertia_given"] = jnp.asarray(self.inertia_given).at[..., spec.index].set(True)
         return dataclasses.replace(self, **changes)
 
-    def astype(self, dtype: Any) -> Design:
-        """Cast every floating field to ``dtype`` (booleans stay boolean)."""
+    def astype(self, dtype: Any, host: bool = False) -> Design:
+        """Cast every floating field to ``dtype`` (booleans stay boolean).
+
+        With ``host=True`` the leaves are NumPy arrays (no device work).
+        """
+        xp = np if host else jnp
+
         def cast(x: Any) -> Any:
-            x = jnp.asarray(x)
-            return x if x.dtype == jnp.bool_ else x.astype(dtype)
+            x = xp.asarray(x)
+            return x if x.dtype == np.bool_ else x.astype(dtype)
 
         return jax.tree.map(cast, self)
 

@@ -115,11 +115,7 @@ def auto_chunk(devices: Sequence[Any], config: Config, trajectories: bool = Fals
 
 def numpy_design(design: Design, dtype: Any) -> Design:
     """``design`` with NumPy leaves, floats cast to ``dtype`` (no device work)."""
-    def cast(x: Any) -> np.ndarray:
-        x = np.asarray(x)
-        return x if x.dtype == np.bool_ else x.astype(dtype)
-
-    return jax.tree.map(cast, design)
+    return design.astype(dtype, host=True)
 
 
 def _simulate_row(values: jax.Array, base: Design, names: tuple[str, ...], config: Config,
