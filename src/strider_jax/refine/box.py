@@ -33,7 +33,6 @@ _ABSOLUTE_BOUNDS: dict[str, tuple[float, float]] = {
     "shank_angle0_deg": (-30.0, 30.0),
     "b_knee": (0.0, 1.0),
 }
-_NOT_FREE = ("w1", "w2", "w3", "w4")
 
 
 class Box(ParamBox):
@@ -56,7 +55,7 @@ class Box(ParamBox):
 
 def _check_bound(name: str, lo: float, hi: float) -> None:
     spec = param(name)
-    if name in _NOT_FREE:
+    if spec.field == "cost_weights":
         raise ValueError(f"{name} is a cost weight: it defines the objective and cannot be free")
     if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
         raise ValueError(f"bounds of {name} = {lo!r}:{hi!r} are invalid: need finite LO < HI")
