@@ -150,3 +150,16 @@ def test_params_module_loads_no_jax():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert int(out.stdout) == len(PARAMS)
+
+
+def test_refine_package_keeps_its_public_names():
+    import strider_jax.refine as refine
+
+    names = ("COST_TERMS", "PAPER_BOUNDS", "Box", "Evaluation", "Objective", "Refinement",
+             "RefineSettings", "Run", "Stop", "convergence_figure", "convergence_frame",
+             "default_bounds", "default_chunk", "gradient_config", "make_box", "minimize",
+             "parse_bounds", "parse_names", "refine", "refinement_table", "value_and_gradient")
+    assert set(names) <= set(refine.__all__)
+    for name in refine.__all__:
+        assert getattr(refine, name) is not None, name
+    assert refine.PAPER_BOUNDS["c4"] == (0.0, 0.75)
