@@ -69,8 +69,8 @@ def test_reference_loads_no_jax():
 
 # modules that still import JAX at import time (listed one by one, so that each one the
 # plots / CLI boundary work frees turns its xfail into a strict failure to flip): JAX
-# through design.py / config.py / settings.py, which import it at module level, and
-# plots/step.py's own vmap
+# through design.py / config.py, which import it at module level, and plots/step.py's
+# own vmap (plots/refine.py imports none, but plots/__init__ imports plots/step.py)
 _BOUNDARY = "owned by the plots/cli boundary work"
 _JAX_AT_IMPORT = {
     module: _BOUNDARY for module in [
@@ -81,16 +81,9 @@ _JAX_AT_IMPORT = {
         "strider_jax.plots.heatmap",
         "strider_jax.plots.oat",
         "strider_jax.plots.pairs",
+        "strider_jax.plots.refine",
         "strider_jax.plots.sensitivity",
         "strider_jax.plots.step",
-        "strider_jax.cli._common",
-        "strider_jax.cli.calibrate",
-        "strider_jax.cli.crosscheck",
-        "strider_jax.cli.plot",
-        "strider_jax.cli.refine",
-        "strider_jax.cli.sensitivity",
-        "strider_jax.cli.simulate",
-        "strider_jax.cli.view3d",
     ]
 }
 
@@ -105,7 +98,6 @@ def test_plots_and_cli_import_no_jax(module):
     assert "jax" not in _loaded_after(f"import {module}")
 
 
-@pytest.mark.xfail(strict=True, reason=_BOUNDARY + ": the parser imports every command")
 def test_cli_help_loads_no_jax_or_pandas():
     loaded = _loaded_after(
         "import contextlib, io\n"
