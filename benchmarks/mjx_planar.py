@@ -97,7 +97,7 @@ def bench(batch: int, precision: str, repeats: int, seed: int,
     rows = []
     n_steps = 0
     for engine in ("xla", "fused"):
-        config = Config(precision=precision, engine=engine)
+        config = Config(contact="lenient", precision=precision, engine=engine)
         first, run = _timed(lambda c=config: simulate(design, c).result.step_time, repeats)
         step_time = simulate(design, config).result.step_time
         n_steps = max(n_steps, int(np.ceil(float(np.max(step_time)) / config.dt)) + 1)

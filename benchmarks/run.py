@@ -191,7 +191,7 @@ def bench_grad(n: int, precision: str, repeat: int) -> dict[str, Any]:
     from strider_jax import Config, design_from_columns
     from strider_jax.simulate import simulate_step
 
-    config = Config(precision=precision, early_exit=False)
+    config = Config(contact="lenient", precision=precision, early_exit=False)
     cols = paper_box(n)
     names = ("l3", "l4", "c4", "k")
     base = design_from_columns(cols, n, dtype=config.dtype)

@@ -175,20 +175,24 @@ def test_invalid_mask_ranges() -> None:
 def test_shipped_specs_are_valid() -> None:
     files = sorted(SWEEPS.glob("*.toml"))
     names = {f.stem for f in files}
-    assert {"paper_grid", "oat_l3", "oat_l4", "oat_c4", "k_map", "gpu_1m",
-            "gpu_100m", "paper_grid_liftoff"} <= names
+    assert {"paper_grid_lenient", "oat_l3", "oat_l4", "oat_c4", "k_map", "gpu_1m",
+            "gpu_100m", "paper_grid_liftoff", "valid_steps"} <= names
     from strider_jax.sweep import load_spec
 
     specs = {f.stem: load_spec(f) for f in files}
-    assert set(specs["paper_grid"].axis_names) == {"l3", "l4", "c4", "k"}
+    assert set(specs["paper_grid_lenient"].axis_names) == {"l3", "l4", "c4", "k"}
     assert specs["gpu_1m"].n_designs == 10**6
     assert specs["gpu_100m"].n_designs == 10**8
     for stem in ("oat_l3", "oat_l4", "oat_c4"):
         assert specs[stem].trajectories and specs[stem].axis_names == (stem[4:],)
     assert set(specs["k_map"].axis_names) == {"k", "c4"}
-    lift, paper = specs["paper_grid_liftoff"], specs["paper_grid"]
+    lift, paper = specs["paper_grid_liftoff"], specs["paper_grid_lenient"]
     assert lift.config().contact.value == "liftoff" and paper.config().contact.value == "lenient"
     assert lift.n_designs == paper.n_designs and lift.axis_names == paper.axis_names
+    # the main job: the release pose is part of the design, in the physical (default) model
+    main = specs["valid_steps"]
+    assert set(main.axis_names) == {"l3", "l4", "c4", "k", "shank_angle0_deg", "cg_offset"}
+    assert main.config().contact.value == "liftoff" and main.n_designs == 1024
 
 
 # ---------------------------------------------------------------- results files
@@ -221,7 +225,7 @@ def fake_dir(tmp_path: Path) -> Path:
 def test_load_round_trip(fake_dir: Path) -> None:
     df = load(fake_dir)
     assert df["design_id"].tolist() == [0, 1, 2, 3, 4, 5, 7]
-    assert list(df.columns) == ["design_id", *PARAM_NAMES, *METRIC_NAMES, "failure"]
+    assert list(df.columns) == ["design_id", *PARAM_NAMES, *METRIC_NAMES, "valid", "failure"]
     assert df["failure"].dtype == FAILURE_DTYPE
     assert df["failure"].tolist() == ["ok", "ok", "ok", "fell", "ok", "ok", "ok"]
     sub = load(fake_dir, columns=["cost", "failure"])
@@ -311,9 +315,9 @@ def test_auto_chunk_evens_out_chunks() -> None:
     from strider_jax.sweep import auto_chunk
 
     cpu = jax.devices("cpu")[:1]
-    cap = auto_chunk(cpu, Config())
+    cap = auto_chunk(cpu, Config(contact="lenient"))
     assert cap & (cap - 1) == 0  # a power of two
-    assert auto_chunk(cpu, Config(), n_designs=10) == 10
-    chunk = auto_chunk(cpu, Config(), n_designs=4 * cap + 3)
+    assert auto_chunk(cpu, Config(contact="lenient"), n_designs=10) == 10
+    chunk = auto_chunk(cpu, Config(contact="lenient"), n_designs=4 * cap + 3)
     assert chunk <= cap and -(-(4 * cap + 3) // chunk) == 5
     assert 5 * chunk - (4 * cap + 3) < 5  # the padded last chunk wastes < 1 design/chunk

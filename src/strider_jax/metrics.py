@@ -16,11 +16,55 @@ from strider_jax.cost import cost_terms, total_cost
 from strider_jax.design import Design
 from strider_jax.failure import Failure
 from strider_jax.model import com_position, foot_position, foot_velocity
-from strider_jax.types import METRIC_NAMES, State, StepResult
+from strider_jax.start import release_margin
+from strider_jax.types import MARGIN_NAMES, METRIC_NAMES, State, StepResult
 
-__all__ = ["StepResult", "METRIC_NAMES", "step_result"]
+__all__ = ["StepResult", "METRIC_NAMES", "MARGIN_NAMES", "FAILED_MARGIN", "step_result"]
 
 _RPM = 60.0 / (2.0 * jnp.pi)
+
+FAILED_MARGIN = 1e-9
+"""A failed step's covering margin is at most ``-FAILED_MARGIN`` (in its own unit)."""
+
+# the margin that covers each failure code (it is <= -FAILED_MARGIN for that code)
+_COVERS: dict[str, tuple[Failure, ...]] = {
+    "margin_release": (Failure.INFEASIBLE_START,),
+    "margin_floor": (Failure.IMMEDIATE_CONTACT,),
+    "margin_clearance": (Failure.NO_LIFTOFF,),
+    "margin_ahead": (Failure.LANDED_BEHIND,),
+    "margin_fall": (Failure.FELL,),
+    "margin_time": (Failure.NO_TOUCHDOWN, Failure.DIVERGED),
+}
+
+
+def _margins(design: Design, final: State, config: Config, step_time: jax.Array,
+             x_foot: jax.Array, hip_height: jax.Array,
+             end_lean_deg: jax.Array) -> dict[str, jax.Array]:
+    """The signed margins of one step (docs/model.md, *Valid step*), each () and finite.
+
+    Without a release pose every step margin equals ``margin_release`` (negative): the step
+    it would measure does not exist.
+    """
+    raw = {
+        "margin_release": release_margin(design),
+        "margin_floor": config.penetration_tol + final.lowest_unarmed,
+        "margin_clearance": final.clearance - design.min_clearance,
+        "margin_ahead": x_foot,
+        "margin_upright": design.max_end_lean_deg - jnp.abs(end_lean_deg),
+        "margin_fall": hip_height,
+        "margin_time": config.t_max - step_time,
+    }
+    out = {}
+    for name, value in raw.items():
+        covered = jnp.zeros((), bool)
+        for code in _COVERS.get(name, ()):
+            covered = covered | (final.failure == int(code))
+        out[name] = jnp.where(covered, jnp.minimum(value, -FAILED_MARGIN), value)
+    started = final.failure != int(Failure.INFEASIBLE_START)
+    release = out["margin_release"]
+    return {name: value if name == "margin_release" else jnp.where(started, value, release)
+            for name, value in out.items()}
+
 
 
 @jax.named_scope("step_result")
@@ -42,6 +86,8 @@ def step_result(design: Design, start: State, final: State, config: Config) -> S
     terms = cost_terms(design.cost_weights, start_ratio, end_ratio, v_foot[0], v_foot[1],
                        cg_change, stride, start_spacing)
     ok = final.failure == int(Failure.OK)
+    end_lean_deg = jnp.rad2deg(jnp.pi - q1[0])
+    margins = _margins(design, final, config, step_time, foot1[0], hip1, end_lean_deg)
     if final.contact is None:
         liftoff_time = slide_distance = jnp.zeros_like(step_time)
     else:
@@ -57,7 +103,7 @@ def step_result(design: Design, start: State, final: State, config: Config) -> S
         impact_vy=v_foot[1],
         cg_height_change=cg_change,
         start_lean_deg=jnp.rad2deg(jnp.pi - q0[0]),
-        end_lean_deg=jnp.rad2deg(jnp.pi - q1[0]),
+        end_lean_deg=end_lean_deg,
         start_spacing=start_spacing,
         end_spacing=end_spacing,
         start_ratio=start_ratio,
@@ -76,4 +122,6 @@ def step_result(design: Design, start: State, final: State, config: Config) -> S
         cost_stride=terms.stride,
         liftoff_time=liftoff_time,
         slide_distance=slide_distance,
+        **margins,
+        valid=jnp.all(jnp.stack(list(margins.values())) > 0.0),
     )

@@ -34,6 +34,7 @@ __all__ = [
     "Trajectory",
     "StepResult",
     "METRIC_NAMES",
+    "MARGIN_NAMES",
     "Solution",
 ]
 
@@ -255,6 +256,18 @@ class StepResult:
             release) [s].
         slide_distance: path length the swing foot slid along the ground before lift-off
             (liftoff mode; 0 in the other modes) [m].
+        margin_release: a release pose exists: ``(l2 + l3) min(a - eps, 1 - eps - a)``,
+            :func:`strider_jax.start.release_margin` [m].
+        margin_floor: the swing foot never below the floor before arming:
+            ``penetration_tol + min y_F`` before arming [m].
+        margin_clearance: ``max_clearance - min_clearance`` [m].
+        margin_ahead: touchdown ahead of the stance pin: ``x_F(T)`` [m].
+        margin_upright: ``max_end_lean_deg - |end_lean_deg|`` [deg].
+        margin_fall: hip height above the ground at T, ``l1 cos(lean(T))`` [m].
+        margin_time: ``t_max - T`` [s].
+        valid: every margin > 0, () bool; implies ``failure == ok`` (each failure code
+            forces the margin that covers it to ``<= -FAILED_MARGIN``, docs/model.md
+            *Valid step*).
     """
 
     failure: jax.Array
@@ -286,6 +299,14 @@ class StepResult:
     cost_stride: jax.Array
     liftoff_time: jax.Array
     slide_distance: jax.Array
+    margin_release: jax.Array
+    margin_floor: jax.Array
+    margin_clearance: jax.Array
+    margin_ahead: jax.Array
+    margin_upright: jax.Array
+    margin_fall: jax.Array
+    margin_time: jax.Array
+    valid: jax.Array
 
     def to_dict(self) -> dict[str, jax.Array]:
         """``{field: value}`` in declaration order."""
@@ -293,9 +314,13 @@ class StepResult:
 
 
 METRIC_NAMES: tuple[str, ...] = tuple(
-    f.name for f in dataclasses.fields(StepResult) if f.name != "failure"
+    f.name for f in dataclasses.fields(StepResult) if f.name not in ("failure", "valid")
 )
-"""Every :class:`StepResult` field but ``failure``, in declaration order."""
+"""Every (float) :class:`StepResult` field but ``failure`` and ``valid``, in declaration
+order."""
+
+MARGIN_NAMES: tuple[str, ...] = tuple(n for n in METRIC_NAMES if n.startswith("margin_"))
+"""The signed step-quality margins; ``valid == all(margin > 0)`` (docs/model.md, Valid step)."""
 
 
 @jax.tree_util.register_dataclass

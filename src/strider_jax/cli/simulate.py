@@ -34,8 +34,8 @@ def _jax_run(settings: dict[str, Any], need_trajectory: bool) -> tuple[dict[str,
 
     design, config = design_and_config(settings, save_trajectory=need_trajectory)
     solution = simulate(design, config)
-    values = {name: float(v) for name, v in solution.result.to_dict().items()
-              if name != "failure"}
+    values = {name: bool(v) if name == "valid" else float(v)
+              for name, v in solution.result.to_dict().items() if name != "failure"}
     failure = Failure(int(solution.result.failure))
     values.update(failure=failure.label, message=failure.message, engine="jax",
                   precision=config.precision.value, dt=config.dt,
@@ -52,7 +52,11 @@ def _reference_run(settings: dict[str, Any]) -> dict[str, Any]:
         raise ValueError("the reference engine runs in f64 with continuous control only")
     if "dt" in config:
         raise ValueError("the reference engine is adaptive (DOP853): dt does not apply")
-    params = {**design, **{k: v for k, v in config.items() if k in ("contact", "t_max")}}
+    from strider_jax.config import Config
+
+    # the reference's own default contact is lenient; the CLI's is Config's (liftoff)
+    params = {**design, "contact": Config().contact.value,
+              **{k: v for k, v in config.items() if k in ("contact", "t_max")}}
     ref = simulate_reference(params)
     values = dict(ref.metrics)
     values.update(failure=ref.failure, engine="reference", precision="f64")
