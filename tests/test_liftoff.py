@@ -300,13 +300,14 @@ def test_batch_order_does_not_matter(runs):
 
 
 def test_contact_force_figure(runs):
+    from strider_jax.kinematics_table import step_frames
     from strider_jax.plots.contact import contact_force_figure
     from strider_jax.simulate import Solution
 
     design, solution, _, _, _ = runs
     i = 1  # slides, lifts off, steps
     one = Solution(result=_row(solution.result, i), trajectory=_row(solution.trajectory, i))
-    fig = contact_force_figure(_row(design, i), one)
+    fig = contact_force_figure(step_frames(_row(design, i), one))
     forces, foot = fig.axes
     s = _valid(solution, i)
     np.testing.assert_array_equal(forces.lines[0].get_ydata(), s["contact_force"][:, 1])
@@ -314,9 +315,9 @@ def test_contact_force_figure(runs):
     assert "lift-off" in forces.get_title() and forces.patches  # the slide is shaded
     assert len(foot.lines) >= 2
     with pytest.raises(ValueError, match="save_trajectory"):
-        contact_force_figure(_row(design, i), Solution(result=one.result, trajectory=None))
+        step_frames(_row(design, i), Solution(result=one.result, trajectory=None))
     with pytest.raises(ValueError, match="one design"):
-        contact_force_figure(design, solution)
+        step_frames(design, solution)
 
 
 def test_lenient_mode_reports_no_contact():

@@ -11,12 +11,13 @@ import pytest
 from matplotlib.collections import PatchCollection, QuadMesh
 
 from strider_jax import Config, design_from_columns, make_design, simulate
+from strider_jax.kinematics_table import step_frames, trajectory_frame
 from strider_jax.model import joint_positions
 from strider_jax.plots._common import METRIC_UNITS, swept_axes
 from strider_jax.plots.heatmap import heatmap_figure, reduce_grid
 from strider_jax.plots.oat import foot_vertical_velocity, oat_figure, oat_rows
 from strider_jax.plots.pairs import pairs_figure
-from strider_jax.plots.step import step_animation, step_figure, step_frames, trajectory_frame
+from strider_jax.plots.step import step_animation, step_figure
 from strider_jax.table import results_frame
 
 L3 = (0.5, 1.0, 1.5)
@@ -296,7 +297,7 @@ def test_sweep_trajectories_end_at_touchdown(oat_study):
 
 def test_step_figure_data(one_step, tmp_path):
     design, sol = one_step
-    fig = step_figure(design, sol)
+    fig = step_figure(step_frames(design, sol))
     fig.savefig(tmp_path / "step.png")
     assert (tmp_path / "step.png").stat().st_size > 1000
     frames = step_frames(design, sol)
@@ -322,7 +323,8 @@ def test_step_animation_writes_gif(one_step, tmp_path):
     from PIL import Image
 
     design, sol = one_step
-    path = step_animation(design, sol, tmp_path / "step.gif", frame_dt=0.05, fps=10)
+    path = step_animation(step_frames(design, sol), tmp_path / "step.gif", frame_dt=0.05,
+                          fps=10)
     with Image.open(path) as im:
         assert im.n_frames == int(np.ceil(float(sol.result.step_time) / 0.05)) + 1
 
@@ -332,8 +334,8 @@ def test_step_needs_a_trajectory(one_step):
     from strider_jax import Solution
 
     with pytest.raises(ValueError, match="save_trajectory=True"):
-        step_figure(design, Solution(result=sol.result, trajectory=None))
+        step_frames(design, Solution(result=sol.result, trajectory=None))
     with pytest.raises(ValueError, match="interval"):
-        step_figure(design, sol, interval=0.0)
+        step_figure(step_frames(design, sol), interval=0.0)
     with pytest.raises(ValueError, match="fps"):
-        step_animation(design, sol, "x.gif", fps=0)
+        step_animation(step_frames(design, sol), "x.gif", fps=0)

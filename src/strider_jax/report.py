@@ -1,27 +1,16 @@
-"""A one-page, self-contained HTML report of a sweep, with the paper comparison.
+"""A one-page, self-contained HTML report of a sweep: the answer first, then the evidence.
 
-The page holds: the sweep summary (manifest, counts per failure code, axis ranges), cost
-heatmaps over pairs of swept axes, the corner figure of every pair, the best designs
-with their cost terms, Sobol indices over the sweep's box, and a table that checks each
-qualitative claim of the paper's parametric study against this model, with the numbers
-that decide it. Every figure is embedded as a base64 PNG; the file needs nothing else.
-
-The paper comparison re-runs the paper's one-at-a-time studies (l3 in [0.5, 1.5] m,
-l4 in [0.5, 1.5] m, c4 in [0, 0.75] m, every other parameter at Table 2) in the three
-contact modes: ``lenient`` (paper-compatible: the foot may pass below the ground before
-touchdown is armed), ``strict`` (any such dip fails) and ``liftoff`` (the foot stays on
-the ground until its normal force vanishes). Decision rules, over the successful designs
-of a study (``rho``: Spearman rank correlation of the metric with the parameter):
-
-- *increases* / *decreases*: ``rho >= RHO`` / ``rho <= -RHO`` (:data:`RHO` = 0.5);
-- *fairly constant* / *insensitive*: relative range ``(max - min) / |mean|`` at most
-  :data:`CONSTANT_REL` = 0.15 / :data:`INSENSITIVE_REL` = 0.25;
-- *decreases slightly*: decreases, with a relative range at most :data:`SLIGHT_REL` = 0.5;
-- *fails below X (the foot immediately impacts the ground)*: every design below X fails
-  with ``immediate_contact`` and the smallest successful value is within one grid step
-  of X (failures above X are listed in the evidence, not held against the claim).
-
-Vertical impact velocity is compared by magnitude, ``|impact_vy|`` (it is negative).
+The page opens with **the answer**: the best designs (valid steps first) with their
+step-quality margins, their robustness to tolerances (``p_valid``, ``robust_cost``, from a
+``strider robust`` table or evaluated here, :mod:`strider_jax.robust`) and a strobe picture
+of the best step; it says which model (contact mode) every number comes from. Then **the
+paper comparison** (:mod:`strider_jax.studies`: the paper's one-at-a-time studies in the
+lenient, strict and liftoff contact modes and a table that checks each of its qualitative
+claims). Then **the metadata and the sweep itself**: the manifest, counts per failure code,
+axis ranges, heatmaps (``p_valid`` and ``robust_cost`` where the sweep has them, the valid
+region outlined), the corner figure of every pair, the best designs with their cost terms,
+Sobol indices over the sweep's box, and a comparison with sweeps of the same designs under
+other models. Every figure is embedded as a base64 PNG; the file needs nothing else.
 """
 
 from __future__ import annotations
@@ -31,7 +20,6 @@ import html
 import io
 import itertools
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -39,9 +27,20 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from strider_jax.config import Config
-from strider_jax.design import PARAM_NAMES, default_design, design_to_columns
-from strider_jax.failure import Failure
+from strider_jax.config import Config, Contact
+from strider_jax.studies import (
+    CONSTANT_REL,
+    CONTACTS,
+    INSENSITIVE_REL,
+    PAPER_RANGES,
+    RHO,
+    SLIGHT_REL,
+    Claim,
+    fixed_settings,
+    paper_claims,
+    paper_studies,
+    sweep_config,
+)
 from strider_jax.table import ok_mask
 
 __all__ = [
@@ -56,293 +55,20 @@ __all__ = [
     "fixed_settings",
     "paper_studies",
     "paper_claims",
+    "MODEL_WORDS",
     "build_report",
     "model_name",
 ]
 
-RHO = 0.5
-"""|Spearman rho| above which a trend counts as increasing or decreasing."""
-CONSTANT_REL = 0.15
-"""Largest relative range of a 'fairly constant' quantity."""
-INSENSITIVE_REL = 0.25
-"""Largest relative range of an 'insensitive' quantity."""
-SLIGHT_REL = 0.5
-"""Largest relative range of a 'slight' decrease."""
+MODEL_WORDS: dict[Contact, str] = {
+    Contact.LIFTOFF: "liftoff contact (the physical model: the swing foot stays on the "
+                     "ground until its normal force vanishes)",
+    Contact.LENIENT: "lenient contact (the paper-compatible model: the swing foot may pass "
+                     "below the floor before touchdown is armed)",
+    Contact.STRICT: "strict contact (any dip of the swing foot below the floor fails)",
+}
+"""How the report names each model (contact mode)."""
 
-CONTACTS: tuple[str, ...] = ("lenient", "strict", "liftoff")
-"""Contact modes of the paper comparison (:class:`~strider_jax.config.Contact`)."""
-
-PAPER_RANGES: dict[str, tuple[float, float]] = {"l3": (0.5, 1.5), "l4": (0.5, 1.5),
-                                                 "c4": (0.0, 0.75)}
-"""The paper's one-at-a-time ranges (its optimisation ranges) [m]."""
-
-
-@dataclass(frozen=True)
-class Claim:
-    """One qualitative claim of the paper and whether this model reproduces it.
-
-    Attributes:
-        source: where the paper says it (figure or section).
-        claim: the claim, in words.
-        contact: contact mode of the evidence.
-        reproduced: True / False, or None where the data cannot decide.
-        evidence: the numbers that decide it.
-        rule: the decision rule applied.
-    """
-
-    source: str
-    claim: str
-    contact: str
-    reproduced: bool | None
-    evidence: str
-    rule: str
-
-
-# --------------------------------------------------------------------------- helpers
-
-
-_MANIFEST_CONFIG = ("dt", "t_max", "contact", "control_hold", "precision", "block_size",
-                    "failure_penalty")
-
-
-def sweep_config(manifest: Mapping[str, Any]) -> Config:
-    """The :class:`Config` a sweep manifest records (its top level and ``"config"``)."""
-    nested = manifest.get("config") if isinstance(manifest.get("config"), dict) else {}
-    source = {**manifest, **nested}
-    return Config(**{k: source[k] for k in _MANIFEST_CONFIG if k in source})
-
-
-def fixed_settings(frame: pd.DataFrame, axes: Sequence[str]) -> dict[str, float]:
-    """Design parameters that are constant in a sweep and differ from the defaults.
-
-    Rod inertias that follow the constant lengths and masses are left to the formula.
-    """
-    defaults = {k: float(v) for k, v in design_to_columns(default_design()).items()}
-    fixed: dict[str, float] = {}
-    for name in PARAM_NAMES:
-        if name in axes or name not in frame.columns or frame[name].nunique() != 1:
-            continue
-        value = float(frame[name].iloc[0])
-        if name.startswith("I") or np.isclose(value, defaults[name], rtol=1e-12, atol=0.0):
-            continue
-        fixed[name] = value
-    for name in PARAM_NAMES:
-        if name.startswith("I") and name in frame.columns and frame[name].nunique() == 1:
-            n = name[1:]
-            rod = (frame["inertia_scale"] * frame[f"m{n}"] * frame[f"l{n}"] ** 2 / 12.0).iloc[0]
-            if not np.isclose(float(frame[name].iloc[0]), float(rod), rtol=1e-9):
-                fixed[name] = float(frame[name].iloc[0])
-    return fixed
-
-
-def _spearman(x: np.ndarray, y: np.ndarray) -> float:
-    from scipy.stats import spearmanr
-
-    if len(x) < 3 or np.ptp(y) == 0.0:
-        return float("nan")
-    return float(spearmanr(x, y).statistic)
-
-
-def _rel_range(y: np.ndarray) -> float:
-    mean = float(np.mean(np.abs(y)))
-    return float(np.ptp(y) / mean) if mean > 0 else float("nan")
-
-
-def _fmt_points(x: np.ndarray, y: np.ndarray, name: str, metric: str, unit: str) -> str:
-    i, j = int(np.argmin(x)), int(np.argmax(x))
-    return (f"{metric} {y[i]:.4g} {unit} at {name} = {x[i]:g} m, {y[j]:.4g} {unit} at "
-            f"{name} = {x[j]:g} m")
-
-
-# --------------------------------------------------------------------------- paper
-
-
-def paper_studies(config: Config | None = None, n: int = 21, trajectories: bool = True,
-                  contacts: Sequence[str] = CONTACTS,
-                  ) -> dict[str, tuple[pd.DataFrame, Any]]:
-    """Run the paper's one-at-a-time studies around Table 2, in each contact mode.
-
-    Args:
-        config: settings (dt, t_max, precision); contact is set per study.
-        n: designs per study (evenly spaced over :data:`PAPER_RANGES`), >= 3.
-        trajectories: keep the lenient studies' trajectories (for the figures).
-        contacts: contact modes to run (:class:`~strider_jax.config.Contact` values).
-
-    Returns:
-        ``{"<param>/<contact>": (results table, long trajectories or None)}``.
-    """
-    from strider_jax.design import design_from_columns
-    from strider_jax.simulate import simulate
-    from strider_jax.table import results_frame
-
-    if not (isinstance(n, int) and n >= 3):
-        raise ValueError(f"n = {n!r} is invalid; the paper studies need an int >= 3")
-    config = config or Config()
-    params = list(PAPER_RANGES)
-    values = {p: np.linspace(*PAPER_RANGES[p], n) for p in params}
-    base = design_to_columns(default_design(config.dtype))
-    cols = {p: np.concatenate([values[q] if q == p else np.full(n, float(base[p]))
-                               for q in params]) for p in params}
-    design = design_from_columns(cols, n * len(params), dtype=config.dtype)
-    ids = np.arange(n * len(params))
-    out: dict[str, tuple[pd.DataFrame, Any]] = {}
-    for contact in contacts:
-        keep = trajectories and contact == "lenient"
-        cfg = config.replace(contact=contact, save_trajectory=keep)
-        sol = simulate(design, cfg)
-        frame = results_frame(design, sol.result, design_id=ids)
-        traj = None
-        if keep:
-            from strider_jax.plots.step import trajectory_frame
-
-            traj = trajectory_frame(design, sol, design_id=ids)
-        for k, p in enumerate(params):
-            part = frame.iloc[k * n:(k + 1) * n].reset_index(drop=True)
-            tpart = None if traj is None else traj[traj["design_id"].isin(part["design_id"])]
-            out[f"{p}/{contact}"] = (part, tpart)
-    return out
-
-
-def _ok(frame: pd.DataFrame, param: str, lo: float = -np.inf,
-        hi: float = np.inf) -> pd.DataFrame:
-    rows = frame[(frame["failure"].astype(str) == "ok") & (frame[param] >= lo - 1e-12)
-                 & (frame[param] <= hi + 1e-12)]
-    return rows.sort_values(param)
-
-
-def _trend(frame: pd.DataFrame, param: str, metric: str, sign: int, source: str, claim: str,
-           contact: str, lo: float = -np.inf, hi: float = np.inf, magnitude: bool = False,
-           slight: bool = False) -> Claim:
-    rows = _ok(frame, param, lo, hi)
-    name = f"|{metric}|" if magnitude else metric
-    unit = "m/s" if "v" in metric else ("s" if "time" in metric else "m")
-    rule = (f"Spearman rho({name}, {param}) {'>=' if sign > 0 else '<='} "
-            f"{'+' if sign > 0 else '-'}{RHO}" + (f", relative range <= {SLIGHT_REL}"
-                                                   if slight else ""))
-    if len(rows) < 3:
-        return Claim(source, claim, contact, None,
-                     f"only {len(rows)} successful design(s) in range", rule)
-    x = rows[param].to_numpy(float)
-    y = rows[metric].to_numpy(float)
-    y = np.abs(y) if magnitude else y
-    rho = _spearman(x, y)
-    ok = bool(rho * sign >= RHO) if np.isfinite(rho) else False
-    rel = _rel_range(y)
-    if slight:
-        ok = ok and rel <= SLIGHT_REL
-    ev = (f"rho = {rho:+.2f} over {len(rows)} ok designs ({param} in [{x.min():g}, "
-          f"{x.max():g}] m); {_fmt_points(x, y, param, name, unit)}"
-          + (f"; relative range {rel:.2f}" if slight else "") + _dip(rows))
-    return Claim(source, claim, contact, ok, ev, rule)
-
-
-def _dip(rows: pd.DataFrame) -> str:
-    """The deepest pre-arming dip of the swing foot among the designs used."""
-    if "initial_penetration" not in rows or not len(rows):
-        return ""
-    return (f"; the foot dips up to {rows['initial_penetration'].max():.3g} m below ground "
-            "before touchdown is armed")
-
-
-def _flat(frame: pd.DataFrame, param: str, metric: str, limit: float, source: str,
-          claim: str, contact: str, lo: float, hi: float, magnitude: bool = False) -> Claim:
-    rows = _ok(frame, param, lo, hi)
-    name = f"|{metric}|" if magnitude else metric
-    rule = f"relative range (max - min) / |mean| of {name} <= {limit}"
-    if len(rows) < 2:
-        return Claim(source, claim, contact, None,
-                     f"only {len(rows)} successful design(s) in range", rule)
-    y = rows[metric].to_numpy(float)
-    y = np.abs(y) if magnitude else y
-    rel = _rel_range(y)
-    x = rows[param].to_numpy(float)
-    ev = (f"relative range {rel:.2f} over {len(rows)} ok designs ({param} in [{x.min():g}, "
-          f"{x.max():g}] m): {name} from {y.min():.4g} to {y.max():.4g}" + _dip(rows))
-    return Claim(source, claim, contact, bool(rel <= limit), ev, rule)
-
-
-def _codes(labels: np.ndarray) -> str:
-    counts = pd.Series(labels).value_counts()
-    return ", ".join(f"{k} x{v}" for k, v in counts.items()) or "none"
-
-
-def _threshold(frame: pd.DataFrame, param: str, x0: float, source: str, claim: str,
-               contact: str) -> Claim:
-    x = frame[param].to_numpy(float)
-    labels = frame["failure"].astype(str).to_numpy()
-    ok = labels == Failure.OK.label
-    levels = np.unique(x)
-    step = float(np.min(np.diff(levels))) if len(levels) > 1 else 0.0
-    rule = (f"every design with {param} < {x0:g} m fails by immediate_contact, and the "
-            f"smallest successful {param} lies within one grid step ({step:.3g} m) of "
-            f"{x0:g} m")
-    below = x < x0 - 1e-12
-    ev = (f"{param} < {x0:g} m: {int((~ok[below]).sum())}/{int(below.sum())} fail "
-          f"({_codes(labels[below & ~ok])}); {param} >= {x0:g} m: "
-          f"{int(ok[~below].sum())}/{int((~below).sum())} succeed"
-          + (f" (failures: {_codes(labels[~below & ~ok])})" if (~ok[~below]).any() else ""))
-    if not ok.any():
-        return Claim(source, claim, contact, False, f"every design fails; {ev}", rule)
-    first_ok = float(x[ok].min())
-    ev += f"; smallest successful {param} = {first_ok:g} m"
-    reproduced = bool(below.any() and np.all(labels[below] == Failure.IMMEDIATE_CONTACT.label)
-                      and abs(first_ok - x0) <= step + 1e-9)
-    return Claim(source, claim, contact, reproduced, ev, rule)
-
-
-def paper_claims(studies: Mapping[str, tuple[pd.DataFrame, Any]]) -> list[Claim]:
-    """Decide each claim of the paper's parametric study (see the module doc).
-
-    Args:
-        studies: as returned by :func:`paper_studies`. For each contact mode present
-            (``<param>/<contact>`` for l3, l4 and c4) the failure claims are decided; the
-            trend claims for ``lenient`` and ``liftoff`` (in ``strict`` every step fails
-            at release, see the module doc).
-    """
-    out: list[Claim] = []
-    for contact in CONTACTS:
-        if f"l3/{contact}" not in studies:
-            continue
-        l3 = studies[f"l3/{contact}"][0]
-        l4 = studies[f"l4/{contact}"][0]
-        c4 = studies[f"c4/{contact}"][0]
-        if contact != "strict":
-            out += [
-                _trend(l3, "l3", "max_clearance", -1, "Fig. 8",
-                       "max foot clearance decreases as l3 increases", contact),
-                _trend(l3, "l3", "clearance_peak_time", -1, "Fig. 8",
-                       "the clearance peak occurs earlier as l3 increases", contact),
-                _trend(l3, "l3", "impact_vy", -1, "Fig. 9",
-                       "|impact vertical velocity| increases as l3 decreases, l3 in "
-                       "[0.5, 0.9] m", contact, 0.5, 0.9, magnitude=True),
-                _trend(l3, "l3", "impact_vy", -1, "Fig. 9",
-                       "|impact vertical velocity| decreases slightly as l3 increases, l3 "
-                       "in [0.9, 1.5] m", contact, 0.9, 1.5, magnitude=True, slight=True),
-                _trend(l4, "l4", "max_clearance", -1, "Fig. 10",
-                       "max foot clearance decreases as l4 increases, l4 in [1.1, 1.5] m",
-                       contact, 1.1, 1.5),
-                _flat(l4, "l4", "clearance_peak_time", CONSTANT_REL, "Fig. 10",
-                      "the timing of the clearance peak stays fairly constant, l4 in "
-                      "[1.1, 1.5] m", contact, 1.1, 1.5),
-                _flat(l4, "l4", "impact_vy", INSENSITIVE_REL, "Fig. 11",
-                      "the impact vertical velocity is insensitive to l4, l4 in [1.1, 1.5] m",
-                      contact, 1.1, 1.5, magnitude=True),
-                _trend(c4, "c4", "max_clearance", +1, "Fig. 12",
-                       "max foot clearance increases as c4 increases", contact),
-                _trend(c4, "c4", "impact_vy", +1, "Fig. 13",
-                       "|impact vertical velocity| increases as c4 increases", contact,
-                       magnitude=True),
-            ]
-        out += [
-            _threshold(l4, "l4", 1.1, "Sec. l4", "the step fails for l4 < 1.1 m (the swing "
-                       "foot immediately impacts the ground)", contact),
-            _threshold(c4, "c4", 0.15, "Sec. c4", "the step fails for c4 < 0.15 m (the swing "
-                       "foot immediately impacts the ground)", contact),
-        ]
-    return out
-
-
-# --------------------------------------------------------------------------- HTML
 
 _CSS = """
 body{font-family:system-ui,Arial,sans-serif;max-width:1200px;margin:2em auto;color:#222}
@@ -353,6 +79,7 @@ th{background:#f2f2f2}td.l,th.l{text-align:left}
 .yes{background:#dff0d8}.no{background:#f2dede}.na{background:#f5f5f5}
 img{max-width:100%;border:1px solid #eee;margin:.4em 0}
 .note{color:#555;font-size:.9em}
+.answer{background:#f7fbff;border:1px solid #cde;padding:.2em 1em}
 """
 
 
@@ -416,7 +143,9 @@ def build_report(directory: str | Path, out: str | Path, sobol_n: int = 128,
                  paper_n: int = 21, frame: pd.DataFrame | None = None,
                  manifest: Mapping[str, Any] | None = None,
                  evaluate: Evaluate | None = None, max_heatmaps: int = 3,
-                 compare: Mapping[str, pd.DataFrame] | None = None) -> Path:
+                 compare: Mapping[str, pd.DataFrame] | None = None,
+                 robust: pd.DataFrame | None = None, robust_samples: int = 0,
+                 robust_top: int = 5, strobe: bool = True) -> Path:
     """Write the one-page HTML report of a sweep directory.
 
     Args:
@@ -432,18 +161,32 @@ def build_report(directory: str | Path, out: str | Path, sobol_n: int = 128,
         compare: ``{model name: results table}`` of other sweeps of the same designs (same
             ``design_id`` and swept values), compared with this one in a section of their
             own; this sweep is the baseline, named by :func:`model_name`.
+        robust: a robustness table of this sweep's designs
+            (:func:`strider_jax.robust.robust_designs`, ``strider robust``'s
+            ``robust.parquet``) for the answer.
+        robust_samples: without ``robust``: perturbed copies per design to evaluate the
+            robustness of the ``robust_top`` best designs here (0: the answer lists the
+            nominal margins only).
+        robust_top: designs in the answer.
+        strobe: draw the strobe picture of the best step (simulates it again).
 
     Returns:
         The path written.
 
     Raises:
-        ValueError: an empty sweep, or a ``compare`` table of other designs.
+        ValueError: an empty sweep, a bad ``robust_samples``/``robust_top``, or a
+            ``compare`` table of other designs; checked before anything is written.
     """
     from strider_jax.plots._common import swept_axes
     from strider_jax.plots.heatmap import heatmap_figure
     from strider_jax.plots.oat import oat_figure
     from strider_jax.plots.pairs import pairs_figure
 
+    if not (isinstance(robust_samples, int) and robust_samples >= 0):
+        raise ValueError(f"robust_samples = {robust_samples!r} is invalid; allowed: an "
+                         "integer >= 0 (0 = no robustness evaluation)")
+    if not (isinstance(robust_top, int) and robust_top >= 1):
+        raise ValueError(f"robust_top = {robust_top!r} is invalid; allowed: an integer >= 1")
     if frame is None or manifest is None:
         from strider_jax import sweep
 
@@ -461,8 +204,28 @@ def build_report(directory: str | Path, out: str | Path, sobol_n: int = 128,
         models = compare_models({model_name(directory, manifest): frame, **compare}, axes)
     parts: list[str] = [f"<h1>STriDER sweep report: {html.escape(str(directory))}</h1>",
                         f"<p class=note>generated {datetime.now(UTC):%Y-%m-%d %H:%M} "
-                        "UTC by strider_jax</p>", "<h2>Sweep summary</h2>",
-                        _summary(frame, manifest, axes)]
+                        "UTC by strider_jax</p>", "<h2>Answer</h2>",
+                        _answer_section(frame, axes, config, robust, robust_samples,
+                                        robust_top, strobe)]
+    parts.append("<h2>Paper comparison</h2>")
+    if paper_n:
+        studies = paper_studies(config, paper_n)
+        parts.append(
+            "<p class=note>The paper's one-at-a-time studies re-run around Table 2 "
+            f"({paper_n} designs each) in the lenient (paper-compatible), strict and "
+            "liftoff (physical) contact modes; the contact column says which model each "
+            "verdict comes from; figures: lenient. |impact_vy| is the magnitude of the "
+            "(negative) vertical impact velocity. Decision rules: see the last column and "
+            "the strider_jax.studies module.</p>")
+        parts.append(_claims_html(paper_claims(studies)))
+        for p in PAPER_RANGES:
+            f, t = studies[f"{p}/lenient"]
+            parts.append(_png(oat_figure(f, p, t, axes=[p]), dpi=70))
+    else:
+        parts.append("<p>skipped</p>")
+    parts += ["<h2>Sweep summary</h2>",
+              f"<p class=note>Every number below comes from {html.escape(_model(config))}."
+              "</p>", _summary(frame, manifest, axes)]
     parts.append("<h2>Heatmaps</h2>")
     pairs = list(itertools.combinations(axes, 2))[:max_heatmaps]
     if not pairs:
@@ -472,6 +235,9 @@ def build_report(directory: str | Path, out: str | Path, sobol_n: int = 128,
     if pairs:
         x, y = pairs[0]
         parts.append(_png(heatmap_figure(frame, x, y, "max_clearance", "best", others=axes)))
+        for metric, how in (("p_valid", "max"), ("robust_cost", "min")):
+            if metric in frame.columns:
+                parts.append(_png(heatmap_figure(frame, x, y, metric, how, others=axes)))
     if axes:
         parts.append("<h2>Every pair of swept axes</h2>")
         parts.append(_png(pairs_figure(frame, axes, "cost"), dpi=70))
@@ -480,21 +246,6 @@ def build_report(directory: str | Path, out: str | Path, sobol_n: int = 128,
     parts.append(_table(best) if len(best) else "<p>no design succeeded</p>")
     parts.append("<h2>Sobol indices</h2>")
     parts.append(_sobol_section(frame, axes, config, sobol_n, evaluate))
-    parts.append("<h2>Paper comparison</h2>")
-    if paper_n:
-        studies = paper_studies(config, paper_n)
-        parts.append(
-            "<p class=note>The paper's one-at-a-time studies re-run around Table 2 "
-            f"({paper_n} designs each) in the lenient (paper-compatible), strict and "
-            "liftoff contact modes; figures: lenient. |impact_vy| is the magnitude of the "
-            "(negative) vertical impact velocity. Decision rules: see the last column and "
-            "the strider_jax.report module.</p>")
-        parts.append(_claims_html(paper_claims(studies)))
-        for p in PAPER_RANGES:
-            f, t = studies[f"{p}/lenient"]
-            parts.append(_png(oat_figure(f, p, t, axes=[p]), dpi=70))
-    else:
-        parts.append("<p>skipped</p>")
     if models is not None:
         parts.append("<h2>Models compared</h2>")
         parts.append(_models_section(models))
@@ -505,6 +256,85 @@ def build_report(directory: str | Path, out: str | Path, sobol_n: int = 128,
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(page)
     return out
+
+
+def _model(config: Config) -> str:
+    return MODEL_WORDS[config.contact]
+
+
+_MARGINS = ("margin_release", "margin_floor", "margin_clearance", "margin_ahead",
+            "margin_upright", "margin_fall", "margin_time")
+
+
+def _answer_section(frame: pd.DataFrame, axes: Sequence[str], config: Config,
+                    robust: pd.DataFrame | None, samples: int, top: int,
+                    strobe: bool) -> str:
+    """The best designs (valid first) with margins, p_valid and the best step's strobe."""
+    from strider_jax.plots._common import valid_mask
+    from strider_jax.robust import best_designs
+
+    model = _model(config)
+    if robust is None and samples:
+        from strider_jax.robust import robust_designs
+
+        robust = robust_designs(frame, config, top, samples)
+    if robust is not None and len(robust):
+        rows = robust.head(top)
+        s = robust.attrs.get("samples", "?")
+        how = (f"p_valid: the fraction of {s} perturbed copies (tolerances "
+               f"{_tolerance_words(robust.attrs.get('tolerances'))}) that make a valid step; "
+               "robust_cost: their mean Table 1 cost plus the margin penalty of "
+               "strider_jax.robust" + (f" (CVaR {robust.attrs['cvar_alpha']:g})"
+                                       if robust.attrs.get("cvar_alpha", 1.0) < 1 else ""))
+        lead = ["p_valid", "robust_cost", "cost", "valid"]
+        margins = [m for m in _MARGINS if m in rows] + [f"{m}_min" for m in _MARGINS
+                                                      if f"{m}_min" in rows]
+    else:
+        rows = best_designs(frame, top)
+        valid = valid_mask(rows)
+        if valid is not None:
+            rows = rows.assign(valid=valid)
+        how = ("no robustness evaluation (run strider robust, or strider report "
+               "--robust-samples S): nominal margins only")
+        lead = ["cost", "valid"]
+        margins = [m for m in _MARGINS if m in rows]
+    if not len(rows):
+        return f"<div class=answer><p>No design makes a step in {html.escape(model)}.</p></div>"
+    cols = ["design_id", *[a for a in axes if a in rows], *[c for c in lead if c in rows],
+            *margins]
+    best = rows.iloc[0]
+    is_valid = bool(best["valid"]) if "valid" in rows else None
+    verdict = {True: "a valid step", False: "not a valid step (no design of the sweep "
+               "makes one)", None: "a step"}[is_valid]
+    params = ", ".join(f"{a} = {float(best[a]):.4g}" for a in axes if a in rows)
+    head = (f"<p><b>Best design: {int(best['design_id'])}</b> ({params}): {verdict}"
+            + (f", p_valid {float(best['p_valid']):.2f}, robust_cost "
+               f"{float(best['robust_cost']):.4g}" if "p_valid" in rows else "")
+            + f", cost {float(best['cost']):.4g}.</p>"
+            f"<p class=note>Model: {html.escape(model)}. Margins: > 0 where each condition "
+            "of a valid step holds (docs/model.md), in m, deg (margin_upright) or s "
+            "(margin_time); <i>_min</i>: the worst perturbed copy. "
+            f"{html.escape(how)}.</p>")
+    picture = ""
+    if strobe:
+        from strider_jax.kinematics_table import row_design, simulate_frames
+        from strider_jax.plots.step import step_figure
+
+        frames = simulate_frames(row_design(best, config.dtype), config)
+        picture = (f"<p class=note>The best step (design {int(best['design_id'])}, "
+                   f"{html.escape(config.contact.value)} contact):</p>"
+                   + _png(step_figure(frames), dpi=80))
+    return (f"<div class=answer>{head}{_table(rows[[c for c in cols if c in rows]])}"
+            f"{picture}</div>")
+
+
+def _tolerance_words(tol: Mapping[str, Any] | None) -> str:
+    if not tol:
+        return "default"
+    return (f"+-{tol['length'] * 1e3:g} mm lengths, +-{tol['cg'] * 1e3:g} mm CGs, "
+            f"+-{tol['mass']:.0%} masses, +-{tol['inertia']:.0%} inertias, +-{tol['k']:.0%} k, "
+            f"+-{tol['shank_angle0_deg']:g} deg shank, +-{tol['phi0_deg']:g} deg phi0, "
+            f"mu {tol['mu_low']:g}..{tol['mu_high']:g}")
 
 
 def model_name(directory: str | Path, manifest: Mapping[str, Any]) -> str:

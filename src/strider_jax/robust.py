@@ -56,6 +56,7 @@ __all__ = [
     "evaluate_robust",
     "robust_frame",
     "best_designs",
+    "robust_designs",
     "robust_designs_of_sweep",
     "write_robust",
     "check_cvar",
@@ -298,19 +299,47 @@ def best_designs(frame: pd.DataFrame, n: int) -> pd.DataFrame:
     return rows.head(int(n)).drop(columns="_invalid").reset_index(drop=True)
 
 
+def robust_designs(frame: pd.DataFrame, config: Config, top: int = 10,
+                   samples: int = DEFAULT_SAMPLES, seed: int = 0, cvar_alpha: float = 1.0,
+                   tolerances: Tolerances | None = None, weight: float = 1.0) -> pd.DataFrame:
+    """Robustness of the ``top`` best designs of a results table (see :func:`best_designs`).
+
+    Returns:
+        :func:`robust_frame` of those designs, most robust first (valid nominal designs
+        first, then by ``robust_cost``); ``attrs`` hold ``samples``, ``seed``,
+        ``cvar_alpha``, ``tolerances`` and ``contact``. Empty if no design succeeded.
+
+    Raises:
+        ValueError: a bad argument, before anything compiles.
+    """
+    check_samples(samples)
+    check_cvar(cvar_alpha)
+    _check_weight(weight)
+    rows = best_designs(frame, top)
+    tolerances = Tolerances() if tolerances is None else tolerances
+    if not len(rows):
+        empty = pd.DataFrame(columns=["design_id", "p_valid", "robust_cost"])
+        empty.attrs.update(samples=samples, seed=seed, cvar_alpha=cvar_alpha,
+                           tolerances=tolerances.to_dict(), contact=config.contact.value)
+        return empty
+    cols = {name: rows[name].to_numpy(float) for name in PARAM_NAMES if name in rows}
+    design = design_from_columns(cols, len(rows), dtype=config.dtype)
+    result = evaluate_robust(design, tolerances, samples, seed, config, cvar_alpha, weight)
+    out = robust_frame(design, result, rows["design_id"].to_numpy())
+    out = out.sort_values(["valid", "robust_cost"], ascending=[False, True], kind="stable")
+    out = out.reset_index(drop=True)
+    out.attrs.update(result_attrs(result), contact=config.contact.value)
+    return out
+
+
 def robust_designs_of_sweep(directory: str | Path, top: int = 10,
                             samples: int = DEFAULT_SAMPLES, seed: int = 0,
                             cvar_alpha: float = 1.0, tolerances: Tolerances | None = None,
                             weight: float = 1.0) -> pd.DataFrame:
-    """Robustness of a sweep's ``top`` best designs (see :func:`best_designs`).
+    """:func:`robust_designs` of a sweep directory, in the sweep's config (contact mode).
 
     The tolerances default to the sweep spec's ``[tolerances]`` table, else
-    :class:`Tolerances`; the config is the sweep's (its contact mode included).
-
-    Returns:
-        :func:`robust_frame` of those designs, ranked by ``robust_cost`` (most robust
-        first, valid nominal designs first); ``attrs`` hold ``samples``, ``seed``,
-        ``cvar_alpha``, ``tolerances``, ``contact`` and ``source``.
+    :class:`Tolerances`; ``attrs`` also hold ``source`` (the directory).
 
     Raises:
         ValueError: a bad argument (before anything compiles), not a sweep directory, or a
@@ -328,18 +357,11 @@ def robust_designs_of_sweep(directory: str | Path, top: int = 10,
     manifest = sweep.load_manifest(directory)
     if tolerances is None:
         tolerances = _spec_tolerances(directory) or Tolerances()
-    config = sweep_config(manifest)
-    rows = best_designs(sweep.load(directory), top)
-    if not len(rows):
+    frame = robust_designs(sweep.load(directory), sweep_config(manifest), top, samples, seed,
+                           cvar_alpha, tolerances, weight)
+    if not len(frame):
         raise ValueError(f"sweep {str(directory)!r} has no successful design to perturb")
-    cols = {name: rows[name].to_numpy(float) for name in PARAM_NAMES if name in rows}
-    design = design_from_columns(cols, len(rows), dtype=config.dtype)
-    result = evaluate_robust(design, tolerances, samples, seed, config, cvar_alpha, weight)
-    frame = robust_frame(design, result, rows["design_id"].to_numpy())
-    frame = frame.sort_values(["valid", "robust_cost"], ascending=[False, True], kind="stable")
-    frame = frame.reset_index(drop=True)
-    frame.attrs.update(result_attrs(result), contact=config.contact.value,
-                       source=str(directory))
+    frame.attrs["source"] = str(directory)
     return frame
 
 
@@ -393,8 +415,14 @@ def write_robust(frame: pd.DataFrame, out: str | Path, force: bool = False) -> P
 
 
 def load_robust(out: str | Path) -> pd.DataFrame:
-    """Read back a table written by :func:`write_robust` (``attrs`` restored)."""
+    """Read back a table written by :func:`write_robust` (``attrs`` restored).
+
+    Raises:
+        ValueError: ``out`` holds no ``robust.parquet``.
+    """
     out = Path(out)
+    if not (out / RESULT_NAME).is_file():
+        raise ValueError(f"{str(out)!r} holds no {RESULT_NAME} (the output of strider robust)")
     frame = pd.read_parquet(out / RESULT_NAME)
     meta = out / META_NAME
     if meta.is_file():

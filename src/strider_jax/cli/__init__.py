@@ -23,6 +23,7 @@ _COMMANDS = (
     "sensitivity",
     "report",
     "refine",
+    "robust",
     "calibrate",
     "crosscheck",
     "view3d",

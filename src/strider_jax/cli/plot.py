@@ -96,29 +96,6 @@ def load_trajectories(directory: str) -> Any | None:
     return traj if traj is not None and len(traj) else None
 
 
-def simulate_rows(rows: Any, config: Any) -> Any:
-    """Simulate table rows again with trajectories, in the sweep's long format.
-
-    The batch is padded (repeating the last row) to the next power of two, so a few
-    batch shapes cover every call and the compiled function is reused.
-    """
-    import jax
-    import numpy as np
-
-    from strider_jax.design import PARAM_NAMES, design_from_columns
-    from strider_jax.plots.step import trajectory_frame
-    from strider_jax.simulate import simulate
-
-    n = len(rows)
-    size = 1 << max(n - 1, 0).bit_length()
-    cols = {name: rows[name].to_numpy(float) for name in PARAM_NAMES if name in rows}
-    cols = {k: np.concatenate([v, np.repeat(v[-1:], size - n)]) for k, v in cols.items()}
-    design = design_from_columns(cols, size, dtype=config.dtype)
-    sol = simulate(design, config.replace(save_trajectory=True))
-    head = jax.tree.map(lambda x: x[:n], (design, sol))
-    return trajectory_frame(*head, design_id=np.asarray(rows["design_id"]))
-
-
 def _save(fig: Any, out: str, dpi: int) -> None:
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -167,21 +144,24 @@ def _oat(args: argparse.Namespace, frame: Any, manifest: dict[str, Any], axes: l
         ids = curve_ids(rows, rows[["design_id"]], args.curves)
         picked = rows[rows["design_id"].isin(ids)]
         print(f"no stored trajectories for this study: simulating {len(picked)} designs again")
-        from strider_jax.report import sweep_config
+        from strider_jax.kinematics_table import simulate_rows
+        from strider_jax.studies import sweep_config
 
         traj = simulate_rows(picked, sweep_config(manifest))
     return oat_figure(frame, args.param, traj, at, args.curves, axes=axes)
 
 
 def _run_step(args: argparse.Namespace) -> int:
+    from strider_jax.kinematics_table import simulate_frames
     from strider_jax.plots.step import step_animation, step_figure
     from strider_jax.settings import design_and_config
-    from strider_jax.simulate import simulate
 
-    design, config = design_and_config(settings_from_args(args), save_trajectory=True)
-    sol = simulate(design, config)
-    _save(step_figure(design, sol, args.interval), args.out, args.dpi)
+    if args.gif and not (1 <= args.fps <= 100):
+        raise ValueError(f"fps = {args.fps!r} is invalid; allowed: int in [1, 100]")
+    design, config = design_and_config(settings_from_args(args))
+    frames = simulate_frames(design, config)
+    _save(step_figure(frames, args.interval), args.out, args.dpi)
     if args.gif:
         Path(args.gif).parent.mkdir(parents=True, exist_ok=True)
-        print(f"wrote {step_animation(design, sol, args.gif, args.frame_dt, args.fps)}")
+        print(f"wrote {step_animation(frames, args.gif, args.frame_dt, args.fps)}")
     return 0

@@ -1,9 +1,12 @@
 """``strider report DIR --out report.html``: one self-contained HTML page of a sweep.
 
-The page embeds (base64 PNG) the sweep summary, cost heatmaps, the pairs figure, the best
-designs, Sobol indices over the sweep's box and the paper-comparison table; with
-``--compare DIR2`` (repeatable) also the comparison with sweeps of the same designs under
-another model, e.g. ``sweeps/paper_grid.toml`` against ``sweeps/paper_grid_liftoff.toml``.
+The page opens with the answer (the best designs, valid steps first, with their margins,
+``p_valid`` and ``robust_cost`` from ``--robust DIR2`` (a ``strider robust`` output) or
+evaluated with ``--robust-samples S``, and a strobe picture of the best step), then the
+paper comparison, then the sweep summary, heatmaps, the pairs figure, the best designs and
+Sobol indices over the sweep's box (all embedded, base64 PNG); with ``--compare DIR2``
+(repeatable) also the comparison with sweeps of the same designs under another model, e.g.
+``sweeps/paper_grid.toml`` against ``sweeps/paper_grid_liftoff.toml``.
 """
 
 from __future__ import annotations
@@ -28,6 +31,15 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument("--compare", action="append", default=[], metavar="DIR2",
                         help="a sweep of the same designs under another model (e.g. "
                              "contact=liftoff) to compare with; repeatable")
+    parser.add_argument("--robust", metavar="DIR2",
+                        help="output directory of strider robust for the answer")
+    parser.add_argument("--robust-samples", type=int, default=0, metavar="S",
+                        help="without --robust: perturbed copies per design evaluated for "
+                             "the answer (default 0: nominal margins only)")
+    parser.add_argument("--robust-top", type=int, default=5, metavar="N",
+                        help="designs in the answer (default 5)")
+    parser.add_argument("--no-strobe", action="store_true",
+                        help="leave out the strobe picture of the best step")
     parser.set_defaults(run=run)
 
 
@@ -40,10 +52,16 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--sobol-n = {args.sobol_n} is invalid; allowed: 0 or a power of two")
     if args.paper_n != 0 and args.paper_n < 3:
         raise ValueError(f"--paper-n = {args.paper_n} is invalid; allowed: 0 or >= 3")
+    if args.robust_samples < 0:
+        raise ValueError(f"--robust-samples = {args.robust_samples} is invalid; allowed: >= 0")
+    if args.robust_top < 1:
+        raise ValueError(f"--robust-top = {args.robust_top} is invalid; allowed: >= 1")
     from strider_jax.cli.plot import load_sweep
     from strider_jax.report import build_report, model_name
+    from strider_jax.robust import load_robust
 
     frame, manifest = load_sweep(args.dir)
+    robust = load_robust(args.robust) if args.robust else None
     others = {}
     for directory in args.compare:
         other, other_manifest = load_sweep(directory)
@@ -52,6 +70,8 @@ def run(args: argparse.Namespace) -> int:
             name = f"{name} [{len(others) + 1}]"
         others[name] = other
     path = build_report(args.dir, args.out, args.sobol_n, args.paper_n, frame=frame,
-                        manifest=manifest, compare=others or None)
+                        manifest=manifest, compare=others or None, robust=robust,
+                        robust_samples=args.robust_samples, robust_top=args.robust_top,
+                        strobe=not args.no_strobe)
     print(f"wrote {path}")
     return 0

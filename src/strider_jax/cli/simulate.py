@@ -71,10 +71,12 @@ def run(args: argparse.Namespace) -> int:
     else:
         values, (design, solution) = _jax_run(settings, wants_figures)
         if wants_figures:
+            from strider_jax.kinematics_table import step_frames
             from strider_jax.plots.step import step_animation, step_figure
 
+            frames = step_frames(design, solution)
             if args.plot:
-                step_figure(design, solution).savefig(args.plot, dpi=120)
+                step_figure(frames).savefig(args.plot, dpi=120)
                 if values.get("contact") == "liftoff":
                     from pathlib import Path
 
@@ -82,9 +84,9 @@ def run(args: argparse.Namespace) -> int:
 
                     path = Path(args.plot)
                     contact_path = path.with_name(f"{path.stem}_contact{path.suffix}")
-                    contact_force_figure(design, solution).savefig(contact_path, dpi=120)
+                    contact_force_figure(frames).savefig(contact_path, dpi=120)
             if args.animate:
-                step_animation(design, solution, args.animate)
+                step_animation(frames, args.animate)
     if args.json:
         print_json(values)
     else:

@@ -1,8 +1,9 @@
 """Figures of single steps and of sweep results (matplotlib, Agg backend, never shown).
 
-``step`` draws one simulated step (it uses the model's JAX kinematics); ``heatmap``,
-``pairs``, ``oat`` and ``sensitivity`` read result tables only and compute nothing with
-JAX. Every figure function returns a :class:`matplotlib.figure.Figure`; artists carry
+Every module takes tables and arrays and imports no JAX: ``step`` and ``contact`` draw one
+step from a :class:`strider_jax.kinematics_table.StepFrames`; ``heatmap``, ``pairs``,
+``oat``, ``sensitivity`` and ``compare`` read result tables. Every figure function
+returns a :class:`matplotlib.figure.Figure`; artists carry
 ``gid`` tags so tests can compare the plotted data with the tables.
 """
 
@@ -14,7 +15,6 @@ from strider_jax.plots.sensitivity import elasticity_figure as elasticity_figure
 from strider_jax.plots.sensitivity import sobol_figure as sobol_figure
 from strider_jax.plots.step import step_animation as step_animation
 from strider_jax.plots.step import step_figure as step_figure
-from strider_jax.plots.step import trajectory_frame as trajectory_frame
 
 __all__ = [
     "elasticity_figure",
@@ -25,5 +25,4 @@ __all__ = [
     "sobol_figure",
     "step_animation",
     "step_figure",
-    "trajectory_frame",
 ]

@@ -28,6 +28,7 @@ __all__ = [
     "label_of",
     "check_column",
     "ok_mask",
+    "valid_mask",
     "failure_codes",
     "failure_legend",
     "swept_axes",
@@ -62,6 +63,10 @@ METRIC_UNITS: dict[str, str] = {
     "cost_stride": "-",
     "liftoff_time": "s",
     "slide_distance": "m",
+    "p_valid": "-",
+    "robust_cost": "-",
+    "mean_cost": "-",
+    "penalty": "-",
     "margin_release": "m",
     "margin_floor": "m",
     "margin_clearance": "m",
@@ -70,7 +75,8 @@ METRIC_UNITS: dict[str, str] = {
     "margin_fall": "m",
     "margin_time": "s",
 }
-"""SI unit of every metric of :data:`strider_jax.METRIC_NAMES` (``-``: dimensionless)."""
+"""SI unit of every metric of :data:`strider_jax.METRIC_NAMES` and of the robustness
+columns of :mod:`strider_jax.robust` (``-``: dimensionless)."""
 
 FAILURE_STYLE: dict[Failure, dict[str, Any]] = {
     Failure.INFEASIBLE_START: {"color": "0.55", "hatch": "xx"},
@@ -114,6 +120,20 @@ def check_column(frame: pd.DataFrame, name: str, what: str) -> None:
         known = [c for c in frame.columns if c not in ("design_id", "failure")]
         raise ValueError(f"{what} {name!r} is not a column of the results; "
                          f"known: {', '.join(known)}")
+
+
+def valid_mask(frame: pd.DataFrame) -> np.ndarray | None:
+    """True where the step is valid, (B,) bool, or None where the table cannot say.
+
+    The ``valid`` column where there is one, else every ``margin_*`` column > 0 where the
+    table has all of them, else None (an older table without margins).
+    """
+    if "valid" in frame.columns:
+        return frame["valid"].to_numpy(dtype=bool)
+    margins = [m for m in METRIC_UNITS if m.startswith("margin_")]
+    if all(m in frame.columns for m in margins):
+        return np.all(frame[margins].to_numpy(dtype=float) > 0.0, axis=1)
+    return None
 
 
 def failure_codes(frame: pd.DataFrame) -> np.ndarray:

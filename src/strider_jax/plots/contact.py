@@ -1,10 +1,10 @@
 """The swing foot's ground contact over one step (``contact="liftoff"``).
 
-Reads the saved :class:`~strider_jax.Trajectory` of one design (``Config(save_trajectory=
-True)``) and draws, against time, the normal and tangential ground force with the friction
-cone ``+-mu F_n``, the stick and slide intervals, the lift-off time, and the foot's height
-and horizontal travel. Host-only (NumPy, matplotlib): the foot position is
-``F = sum_i l_i (sin q_i, -cos q_i)`` from the saved angles.
+Reads one step's :class:`~strider_jax.kinematics_table.StepFrames` (host arrays, from
+:func:`strider_jax.kinematics_table.step_frames` of a solution simulated with
+``Config(save_trajectory=True)``) and draws, against time, the normal and tangential ground
+force with the friction cone ``+-mu F_n``, the stick and slide intervals, the lift-off time,
+and the foot's height and horizontal travel. Host-only (NumPy, matplotlib): no JAX.
 """
 
 from __future__ import annotations
@@ -13,25 +13,25 @@ import matplotlib
 
 matplotlib.use("Agg")
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from matplotlib.figure import Figure
 
-from strider_jax.contact import Phase
-from strider_jax.design import Design
-from strider_jax.failure import Failure
-from strider_jax.simulate import Solution
+if TYPE_CHECKING:
+    from strider_jax.kinematics_table import StepFrames
 
 __all__ = ["contact_force_figure"]
 
 _PHASE_STYLE = {
-    Phase.STICK: ("tab:green", "stick"),
-    Phase.SLIDE_FORWARD: ("tab:orange", "slide +x"),
-    Phase.SLIDE_BACKWARD: ("tab:red", "slide -x"),
+    "stick": ("tab:green", "stick"),
+    "slide_forward": ("tab:orange", "slide +x"),
+    "slide_backward": ("tab:red", "slide -x"),
 }
 
 
-def _spans(t: np.ndarray, phase: np.ndarray, code: int) -> list[tuple[float, float]]:
-    """Time intervals ``[t_a, t_b]`` over which the sample phase equals ``code``.
+def _spans(t: np.ndarray, phase: np.ndarray, code: str) -> list[tuple[float, float]]:
+    """Time intervals ``[t_a, t_b]`` over which the sample phase label equals ``code``.
 
     The phase of sample ``k`` is the phase from ``t_k`` to ``t_{k+1}``.
     """
@@ -40,45 +40,35 @@ def _spans(t: np.ndarray, phase: np.ndarray, code: int) -> list[tuple[float, flo
     return [(float(t[a]), float(t[b])) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
-def contact_force_figure(design: Design, solution: Solution) -> Figure:
+def contact_force_figure(frames: StepFrames) -> Figure:
     """Ground force on the swing foot and the foot's motion against time.
 
     Args:
-        design: the single design that was simulated (no batch axis).
-        solution: its :class:`~strider_jax.Solution`, simulated with
-            ``save_trajectory=True`` (in ``contact="liftoff"``; in the other modes the foot
-            is never modelled in contact and the force panel says so).
+        frames: the step's samples with the contact force and phase (in
+            ``contact="liftoff"``; in the other modes the foot is never modelled in contact
+            and the force panel says so).
 
     Returns:
         A two-panel :class:`~matplotlib.figure.Figure`: forces [N] with the friction cone
         and phase shading, and the foot height and horizontal travel [m].
 
     Raises:
-        ValueError: no saved trajectory, or a batched design.
+        ValueError: frames without the contact force and phase.
     """
-    traj = solution.trajectory
-    if traj is None or traj.contact_force is None:
-        raise ValueError("contact_force_figure needs a solution simulated with "
-                         "Config(save_trajectory=True)")
-    if np.ndim(traj.t) != 1:
-        raise ValueError("contact_force_figure draws one design; index the batch first")
-    valid = np.asarray(traj.valid)
-    t = np.asarray(traj.t)[valid]
-    q = np.asarray(traj.q)[valid]
-    force = np.asarray(traj.contact_force)[valid]
-    phase = np.asarray(traj.contact_phase)[valid]
-    lengths = np.asarray(design.length, dtype=float)
-    foot = np.stack([np.sin(q) @ lengths, -np.cos(q) @ lengths], axis=-1)
-    mu = float(np.asarray(design.mu))
-    result = solution.result
-    failure = Failure(int(np.asarray(result.failure)))
-    t_lift = float(np.asarray(result.liftoff_time))
+    if frames.force is None or frames.phase is None:
+        raise ValueError("contact_force_figure needs frames with the contact force: simulate "
+                         "with Config(save_trajectory=True)")
+    t, force, phase = frames.t, frames.force, np.asarray(frames.phase)
+    foot = frames.points[:, 4, :]
+    mu = frames.mu
+    failure = frames.failure
+    t_lift = frames.liftoff_time
 
     fig = Figure(figsize=(8.0, 6.0), constrained_layout=True)
     ax_f, ax_x = fig.subplots(2, 1, sharex=True)
-    in_contact = phase != int(Phase.FREE)
+    in_contact = phase != "free"
     for code, (color, label) in _PHASE_STYLE.items():
-        for k, (a, b) in enumerate(_spans(t, phase, int(code))):
+        for k, (a, b) in enumerate(_spans(t, phase, code)):
             ax_f.axvspan(a, b, color=color, alpha=0.12, lw=0, label=label if k == 0 else None)
     ax_f.plot(t, force[:, 1], color="k", lw=1.5, label="normal $F_n$")
     ax_f.plot(t, force[:, 0], color="tab:blue", lw=1.2, label="tangential $F_t$")
@@ -86,7 +76,7 @@ def contact_force_figure(design: Design, solution: Solution) -> Figure:
         cone = np.where(in_contact, mu * force[:, 1], np.nan)
         ax_f.plot(t, cone, "--", color="0.5", lw=0.8, label=rf"$\pm\mu F_n$ ($\mu$ = {mu:g})")
         ax_f.plot(t, -cone, "--", color="0.5", lw=0.8)
-        if 0.0 < t_lift < t[-1] and phase[-1] == int(Phase.FREE):
+        if 0.0 < t_lift < t[-1] and phase[-1] == "free":
             for ax in (ax_f, ax_x):
                 ax.axvline(t_lift, color="tab:purple", lw=1.0, ls=":")
             ax_f.annotate(f"lift-off {t_lift:.3f} s", (t_lift, 0.0), xytext=(4, 8),
@@ -98,7 +88,7 @@ def contact_force_figure(design: Design, solution: Solution) -> Figure:
     ax_f.axhline(0.0, color="0.7", lw=0.6)
     ax_f.set_ylabel("ground force on the foot [N]")
     ax_f.legend(loc="best", fontsize=8, ncols=2)
-    slid = float(np.asarray(result.slide_distance))
+    slid = frames.slide_distance
     ax_f.set_title(f"{failure.label}: lift-off {t_lift:.4f} s, slide {slid:.4f} m",
                    fontsize=10)
 

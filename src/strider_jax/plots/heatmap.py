@@ -13,8 +13,13 @@ over the successful designs only:
 
 A cell without any ok design is *failed*; it shows its most frequent failure code (grey
 shade and hatch, with a legend) instead of a value. A cell holding no design at all (left
-out of the sweep, e.g. as invalid) is white with a light cross-hatch. The best design
-(lowest cost among the ok designs of the selection) is marked with a star.
+out of the sweep, e.g. as invalid) is white with a light cross-hatch. Where the table says
+which steps are *valid* (a ``valid`` column, or every ``margin_*`` column), the cells
+holding at least one valid design are outlined (the valid region). The best design
+(lowest cost among the valid designs of the selection, else among the ok ones) is marked
+with a star. A Sobol- or randomly-sampled sweep works the same: its axes are binned.
+For the robustness columns of :mod:`strider_jax.robust` use ``reduce="max"`` for
+``p_valid`` (the most robust design of a cell) and ``"min"`` for ``robust_cost``.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ matplotlib.use("Agg")
 import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
-from matplotlib.collections import PatchCollection
+from matplotlib.collections import LineCollection, PatchCollection
 from matplotlib.colors import LogNorm, Normalize
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
@@ -44,6 +49,7 @@ from strider_jax.plots._common import (
     label_of,
     ok_mask,
     swept_axes,
+    valid_mask,
 )
 
 __all__ = [
@@ -54,6 +60,7 @@ __all__ = [
     "axis_bins",
     "select",
     "reduce_grid",
+    "valid_outline",
     "default_log",
     "draw_grid",
     "heatmap_figure",
@@ -164,6 +171,7 @@ class Best:
         y: its y-axis value (None for a 1-D reduction).
         value: its metric value.
         cost: its cost [-].
+        valid: whether its step is valid (None: the table cannot say).
     """
 
     design_id: int
@@ -171,6 +179,7 @@ class Best:
     y: float | None
     value: float
     cost: float
+    valid: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -188,7 +197,10 @@ class Grid:
             and where the cell is empty, same shape, int.
         n_ok: ok designs per cell, same shape, int.
         n_total: designs per cell, same shape, int.
-        best: the lowest-cost ok design of the selection, or None if none succeeded.
+        best: the lowest-cost valid design of the selection (else the lowest-cost ok
+            one), or None if none succeeded.
+        n_valid: valid designs per cell, same shape, int, or None where the table does
+            not say which steps are valid.
     """
 
     metric: str
@@ -200,6 +212,7 @@ class Grid:
     n_ok: np.ndarray
     n_total: np.ndarray
     best: Best | None
+    n_valid: np.ndarray | None = None
 
     @property
     def failed(self) -> np.ndarray:
@@ -269,15 +282,43 @@ def reduce_grid(frame: pd.DataFrame, x: str, y: str | None, metric: str = "cost"
         mode = counts.drop_duplicates("cell")
         failure[mode["cell"].to_numpy()] = mode["code"].to_numpy()
     failure[n_ok > 0] = int(Failure.OK)
+    valid = valid_mask(rows)
+    n_valid = None
+    if valid is not None:
+        valid = valid & ok
+        n_valid = np.bincount(flat[valid], minlength=size).reshape(shape)
     best = None
-    if ok.any():
-        i = int(np.flatnonzero(ok)[np.argmin(cost[ok])])
+    pool = valid if valid is not None and valid.any() else ok
+    if pool.any():
+        i = int(np.flatnonzero(pool)[np.argmin(cost[pool])])
         best = Best(design_id=int(rows["design_id"].iloc[i]) if "design_id" in rows else i,
                     x=float(rows[x].iloc[i]), y=float(rows[y].iloc[i]) if y else None,
-                    value=float(vals[i]), cost=float(cost[i]))
+                    value=float(vals[i]), cost=float(cost[i]),
+                    valid=None if valid is None else bool(valid[i]))
     return Grid(metric=metric, reduce=reduce, x=xb, y=yb, value=value.reshape(shape),
                 failure=failure.reshape(shape), n_ok=n_ok.reshape(shape),
-                n_total=n_total.reshape(shape), best=best)
+                n_total=n_total.reshape(shape), best=best, n_valid=n_valid)
+
+
+def valid_outline(grid: Grid) -> np.ndarray:
+    """Segments ``((x0, y0), (x1, y1))`` of the boundary of the cells holding a valid
+    design, (K, 2, 2); empty without valid cells or validity information."""
+    if grid.y is None or grid.n_valid is None:
+        return np.zeros((0, 2, 2))
+    inside = np.pad(grid.n_valid > 0, 1)
+    xe, ye = grid.x.edges, grid.y.edges
+    segments = []
+    for j, i in zip(*np.nonzero(inside[1:-1, 1:-1]), strict=True):
+        x0, x1, y0, y1 = xe[i], xe[i + 1], ye[j], ye[j + 1]
+        if not inside[j, i + 1]:
+            segments.append(((x0, y0), (x1, y0)))
+        if not inside[j + 2, i + 1]:
+            segments.append(((x0, y1), (x1, y1)))
+        if not inside[j + 1, i]:
+            segments.append(((x0, y0), (x0, y1)))
+        if not inside[j + 1, i + 2]:
+            segments.append(((x1, y0), (x1, y1)))
+    return np.asarray(segments, dtype=float).reshape(-1, 2, 2)
 
 
 def empty_patch() -> Patch:
@@ -317,7 +358,8 @@ def reduce_label(grid: Grid, others: Sequence[str]) -> str:
 
 def draw_grid(ax: Axes, grid: Grid, norm: Normalize, cmap: str = "viridis",
               mark_best: bool = True):
-    """Draw a 2-D grid on ``ax``: values, hatched failed cells, best design.
+    """Draw a 2-D grid on ``ax``: values, hatched failed cells, the valid region's outline
+    (``gid="valid-outline"``), best design.
 
     Returns:
         The value mesh (``gid="heatmap-values"``), for a colour bar.
@@ -344,6 +386,10 @@ def draw_grid(ax: Axes, grid: Grid, norm: Normalize, cmap: str = "viridis",
         rects = [Rectangle((xe[i], ye[j]), xe[i + 1] - xe[i], ye[j + 1] - ye[j])
                  for j, i in zip(iy, ix, strict=True)]
         ax.add_collection(PatchCollection(rects, gid="empty-cells", **EMPTY_STYLE))
+    outline = valid_outline(grid)
+    if len(outline):
+        ax.add_collection(LineCollection(outline, colors="red", linewidths=2.0,
+                                         gid="valid-outline", zorder=3))
     if mark_best and grid.best is not None:
         ax.plot([grid.best.x], [grid.best.y], marker="*", ms=14, color="red", mec="white",
                 mew=1.0, ls="none", gid="best-design")
@@ -372,7 +418,8 @@ def heatmap_figure(frame: pd.DataFrame, x: str, y: str, metric: str = "cost",
 
     Returns:
         The figure; the value mesh has ``gid="heatmap-values"``, failed cells are
-        ``PatchCollection`` s with ``gid="failed-<label>"``, the star ``gid="best-design"``.
+        ``PatchCollection`` s with ``gid="failed-<label>"``, the valid region's outline a
+        ``LineCollection`` with ``gid="valid-outline"``, the star ``gid="best-design"``.
     """
     grid = reduce_grid(frame, x, y, metric, reduce, max_levels, bins)
     others = [o for o in (swept_axes(frame) if others is None else others) if o not in (x, y)]
@@ -388,10 +435,16 @@ def heatmap_figure(frame: pd.DataFrame, x: str, y: str, metric: str = "cost",
     handles = failure_legend(grid.failure[grid.failed])
     if np.any(grid.n_total == 0):
         handles.append(empty_patch())
+    if len(valid_outline(grid)):
+        handles.append(Line2D([], [], color="red", lw=2.0,
+                              label="valid region (cells with a valid step)"))
+    elif grid.n_valid is not None:
+        handles.append(Line2D([], [], color="none", label="no valid step in the selection"))
     if grid.best is not None:
         b = grid.best
+        kind = {True: "best valid", False: "best (not valid)", None: "best"}[b.valid]
         handles.append(Line2D([], [], marker="*", ms=12, color="red", ls="none",
-                              label=f"best: {x}={b.x:.4g}, {y}={b.y:.4g}, cost={b.cost:.4g}"))
+                              label=f"{kind}: {x}={b.x:.4g}, {y}={b.y:.4g}, cost={b.cost:.4g}"))
     if handles:
         ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.12),
                   ncol=2, fontsize=8, frameon=False)

@@ -31,6 +31,9 @@ A spec::
     trajectories = false                 # true: keep every design's trajectory
     best = 0                             # keep the trajectories of the best N by cost
 
+    [tolerances]                         # optional: bands of `strider robust`
+    length = 0.002                       # (strider_jax.tolerances.Tolerances fields)
+
 Design ids and the meaning of each axis kind: :mod:`strider_jax.sweep.axes`.
 
 Validity is settled on the host before the run: every value of an axis and every sampled
@@ -56,13 +59,15 @@ from strider_jax.design import PARAMS, Design, make_design
 from strider_jax.settings import CONFIG_KEYS, split_settings
 from strider_jax.sweep._checks import SpecError, boolean, check_keys, choice, integer, number
 from strider_jax.sweep.axes import DesignSpace, GridAxis, SampleBlock, parse_axis, parse_sample
+from strider_jax.tolerances import Tolerances
 
 __all__ = ["SweepSpec", "SpecError", "load_spec", "parse_spec", "MAX_TRAJECTORY_DESIGNS"]
 
 MAX_DESIGNS = 10**12
 MAX_TRAJECTORY_DESIGNS = 10_000
 MAX_BEST = 1_000
-_TOP_KEYS = ("name", "description", "settings", "axes", "sample", "run", "output")
+_TOP_KEYS = ("name", "description", "settings", "axes", "sample", "run", "output",
+             "tolerances")
 _STRING_SETTINGS = ("contact", "control_hold", "precision")
 
 
@@ -81,6 +86,7 @@ class SweepSpec:
         block_size: RK4 steps per block of the early-exit loop.
         trajectories: keep every design's trajectory.
         best: keep the trajectories of the best ``best`` designs by cost.
+        tolerances: the ``[tolerances]`` table, or None (robustness only; not hashed).
         text: the spec as given (copied into the results directory).
         source: where it came from (a path, or ``"<string>"``).
     """
@@ -95,6 +101,7 @@ class SweepSpec:
     block_size: int
     trajectories: bool
     best: int
+    tolerances: Tolerances | None = None
     text: str = ""
     source: str = "<string>"
     _space: list[DesignSpace] = field(default_factory=list, repr=False)
@@ -223,9 +230,16 @@ def _parse(raw: dict[str, Any], text: str, source: str, default_name: str) -> Sw
     trajectories = boolean(output.get("trajectories", False), "output.trajectories")
     best = integer(output.get("best", 0), "output.best", 0, MAX_BEST)
 
+    try:
+        tolerances = (Tolerances.from_mapping(raw["tolerances"]) if "tolerances" in raw
+                      else None)
+    except ValueError as err:
+        raise SpecError(str(err)) from None
+
     spec = SweepSpec(name=name, description=description, settings=settings, axes=axes,
                      sample=sample, chunk=chunk, invalid=invalid, block_size=block_size,
-                     trajectories=trajectories, best=best, text=text, source=source)
+                     trajectories=trajectories, best=best, tolerances=tolerances, text=text,
+                     source=source)
     if spec.n_designs > MAX_DESIGNS:
         raise SpecError(f"the spec has {spec.n_designs:.3g} designs; at most {MAX_DESIGNS:.0e}")
     if trajectories and spec.n_designs > MAX_TRAJECTORY_DESIGNS:
