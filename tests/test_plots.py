@@ -339,3 +339,65 @@ def test_step_needs_a_trajectory(one_step):
         step_figure(step_frames(design, sol), interval=0.0)
     with pytest.raises(ValueError, match="fps"):
         step_animation(step_frames(design, sol), "x.gif", fps=0)
+
+
+def test_heatmap_of_a_sobol_sample_outlines_the_valid_region():
+    from scipy.stats import qmc
+
+    from strider_jax.plots.heatmap import valid_outline
+
+    n = 512  # a 5-D Sobol sample over the default spec's axes, with made-up results
+    u = qmc.Sobol(5, seed=0).random(n)
+    lo, hi = np.array([0.5, 0.8, 0.1, 1.0, -20.0]), np.array([1.5, 1.5, 0.75, 10.0, 0.0])
+    x = lo + u * (hi - lo)
+    frame = pd.DataFrame(dict(zip(["l3", "l4", "c4", "k", "shank_angle0_deg"], x.T,
+                                  strict=True)))
+    frame.insert(0, "design_id", np.arange(n))
+    valid = (x[:, 0] < 1.0) & (x[:, 4] < -10.0)
+    frame["cost"] = 1.0 + x[:, 0] + 0.01 * x[:, 3]
+    frame["p_valid"] = np.where(valid, 1.0 - x[:, 0] / 2, 0.0)
+    frame["valid"] = valid
+    frame["failure"] = pd.Categorical(["ok"] * n)
+    g = reduce_grid(frame, "l3", "shank_angle0_deg", "p_valid", "max", bins=10)
+    assert not g.x.levels and not g.y.levels and g.value.shape == (10, 10)
+    assert g.n_valid.sum() == valid.sum() and g.n_total.sum() == n
+    best = frame[valid].loc[frame[valid]["cost"].idxmin()]
+    assert g.best.valid and g.best.design_id == int(best["design_id"])
+    # the outline encloses exactly the cells with a valid design: l3 < 1, shank < -10
+    seg = valid_outline(g)
+    assert len(seg) > 0
+    assert seg[..., 0].max() <= g.x.edges[np.searchsorted(g.x.edges, 1.0)] + 1e-12
+    assert seg[..., 1].max() <= g.y.edges[np.searchsorted(g.y.edges, -10.0)] + 1e-12
+    fig = heatmap_figure(frame, "l3", "shank_angle0_deg", "p_valid", "max", bins=10)
+    (outline,) = [c for c in fig.axes[0].collections if c.get_gid() == "valid-outline"]
+    assert len(outline.get_segments()) == len(seg)
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert any(t.startswith("best valid:") for t in labels)
+    assert "(binned)" in fig.axes[0].get_xlabel()
+
+
+def test_plots_import_neither_jax_nor_the_simulation():
+    """No plots module imports JAX or a module that computes with it (the model, the
+    integrator, the simulation, the kinematics tables), outside ``TYPE_CHECKING``."""
+    import ast
+    import pkgutil
+    from pathlib import Path
+
+    import strider_jax.plots
+
+    banned = ("jax", "strider_jax.model", "strider_jax.simulate", "strider_jax.integrate",
+              "strider_jax.contact", "strider_jax.kinematics_table", "strider_jax.robust",
+              "strider_jax.metrics", "strider_jax.sensitivity", "strider_jax.sweep")
+    folder = Path(strider_jax.plots.__file__).parent
+    for info in pkgutil.iter_modules([str(folder)]):
+        tree = ast.parse((folder / f"{info.name}.py").read_text())
+        guarded = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If)
+                   and "TYPE_CHECKING" in ast.unparse(node.test) for n in ast.walk(node)}
+        for node in ast.walk(tree):
+            if id(node) in guarded or not isinstance(node, ast.Import | ast.ImportFrom):
+                continue
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""])
+            for name in names:
+                assert not any(name == b or name.startswith(b + ".") for b in banned), (
+                    f"plots/{info.name}.py imports {name}")

@@ -178,11 +178,16 @@ def test_build_report_is_self_contained(grid_frame, studies, tmp_path, monkeypat
                        evaluate=_fake_evaluate)
     text = out.read_text()
     assert text.startswith("<!DOCTYPE html>")
-    for section in ("Sweep summary", "Heatmaps", "Every pair of swept axes", "Best designs",
-                    "Sobol indices", "Paper comparison"):
-        assert f"<h2>{section}</h2>" in text
+    sections = ("Answer", "Paper comparison", "Sweep summary", "Heatmaps",
+                "Every pair of swept axes", "Best designs", "Sobol indices")
+    where = [text.index(f"<h2>{section}</h2>") for section in sections]
+    assert where == sorted(where)  # the answer first, then the paper, then the metadata
+    answer = text[where[0]:where[1]]
+    assert "lenient contact (the paper-compatible model" in answer
+    assert "nominal margins only" in answer and "margin_clearance" in answer
     imgs = re.findall(r'<img alt="figure" src="data:image/png;base64,([A-Za-z0-9+/=]+)"', text)
-    assert len(imgs) == 3 + 1 + 1 + 1 + 3  # heatmaps, clearance, pairs, Sobol, three OATs
+    # the best step's strobe, heatmaps, clearance, pairs, Sobol, three OATs
+    assert len(imgs) == 1 + 3 + 1 + 1 + 1 + 3
     assert all(base64.b64decode(b)[:4] == b"\x89PNG" for b in imgs)
     assert not re.search(r'(src|href)="(?!data:)', text)  # nothing outside the page
     ok = grid_frame[grid_frame["failure"] == "ok"]
@@ -190,7 +195,7 @@ def test_build_report_is_self_contained(grid_frame, studies, tmp_path, monkeypat
     best_table = text[text.index("<h2>Best designs</h2>"):text.index("<h2>Sobol indices</h2>")]
     first_row = re.search(r"<tbody>\s*<tr>\s*<td>(\d+)</td>", best_table)
     assert int(first_row.group(1)) == int(best["design_id"])
-    paper = text[text.index("<h2>Paper comparison</h2>"):]
+    paper = text[text.index("<h2>Paper comparison</h2>"):text.index("<h2>Sweep summary</h2>")]
     decisions = re.findall(r"<td class=(yes|no|na)>", paper)
     assert len(decisions) == 11  # the lenient claims (strict studies not run here)
     counts = grid_frame["failure"].astype(str).value_counts()
@@ -212,8 +217,32 @@ def test_cli_report_on_a_sweep(tmp_path, capsys):
     assert "wrote" in capsys.readouterr().out
     text = html.read_text()
     assert "20 designs sampled (Saltelli, n = 4)" in text and "18 designs" in text
-    assert text.count("data:image/png;base64,") == 3 + 1 + 1 + 1
+    assert text.count("data:image/png;base64,") == 1 + 3 + 1 + 1 + 1  # strobe first
     assert main(["report", str(tmp_path / "out"), "--out", str(html), "--paper-n", "2"]) == 2
     assert "--paper-n = 2 is invalid" in capsys.readouterr().err
     assert main(["report", str(tmp_path / "none"), "--out", str(html)]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_answer_uses_a_robustness_table(grid_frame, tmp_path):
+    rows = grid_frame[grid_frame["failure"] == "ok"].head(3)
+    robust = rows.assign(p_valid=[0.75, 0.5, 0.25], robust_cost=[1.0, 2.0, 3.0],
+                         valid=[True, True, False])
+    for m in ("margin_release", "margin_clearance"):
+        robust[f"{m}_min"] = robust[m] - 0.01
+    robust.attrs.update(samples=8, cvar_alpha=1.0,
+                        tolerances={"length": 0.002, "cg": 0.005, "mass": 0.03,
+                                    "inertia": 0.1, "k": 0.05, "shank_angle0_deg": 0.5,
+                                    "phi0_deg": 0.5, "mu_low": 0.5, "mu_high": 1.0})
+    out = build_report("demo", tmp_path / "r.html", sobol_n=0, paper_n=0, frame=grid_frame,
+                       manifest={"axes": AXES}, robust=robust, strobe=False)
+    text = out.read_text()
+    answer = text[text.index("<h2>Answer</h2>"):text.index("<h2>Paper comparison</h2>")]
+    first = int(robust["design_id"].iloc[0])
+    assert f"Best design: {first}</b>" in answer and "p_valid 0.75" in answer
+    assert "fraction of 8 perturbed copies" in answer and "+-2 mm lengths" in answer
+    assert "margin_clearance_min" in answer and "data:image" not in answer
+    with pytest.raises(ValueError, match="robust_samples = -1 is invalid"):
+        build_report("demo", tmp_path / "x.html", frame=grid_frame, manifest={"axes": AXES},
+                     robust_samples=-1)
+    assert not (tmp_path / "x.html").exists()
