@@ -13,6 +13,7 @@ import pytest
 from strider_jax import Config, design_from_columns, simulate
 from strider_jax.cli import main
 from strider_jax.report import (
+    MODEL_WORDS,
     PAPER_RANGES,
     build_report,
     fixed_settings,
@@ -183,7 +184,7 @@ def test_build_report_is_self_contained(grid_frame, studies, tmp_path, monkeypat
     where = [text.index(f"<h2>{section}</h2>") for section in sections]
     assert where == sorted(where)  # the answer first, then the paper, then the metadata
     answer = text[where[0]:where[1]]
-    assert "lenient contact (the paper-compatible model" in answer
+    assert MODEL_WORDS[sweep_config({}).contact] in answer  # the manifest's (default) model
     assert "nominal margins only" in answer and "margin_clearance" in answer
     imgs = re.findall(r'<img alt="figure" src="data:image/png;base64,([A-Za-z0-9+/=]+)"', text)
     # the best step's strobe, heatmaps, clearance, pairs, Sobol, three OATs

@@ -41,7 +41,6 @@ from strider_jax.studies import (
     paper_studies,
     sweep_config,
 )
-from strider_jax.table import ok_mask
 
 __all__ = [
     "RHO",
@@ -130,10 +129,13 @@ def _summary(frame: pd.DataFrame, manifest: Mapping[str, Any], axes: Sequence[st
 
 
 def _best(frame: pd.DataFrame, axes: Sequence[str], n: int = 10) -> pd.DataFrame:
-    ok = frame[ok_mask(frame)]
-    cols = ["design_id", *axes, "cost", "cost_ratio", "cost_velocity", "cost_cg",
+    """The ``n`` best steps, valid ones first (:func:`strider_jax.table.best_rows`)."""
+    from strider_jax.table import best_rows
+
+    rows = best_rows(frame, n)
+    cols = ["design_id", *axes, "valid", "cost", "cost_ratio", "cost_velocity", "cost_cg",
             "cost_stride", "step_time", "stride", "step_speed", "max_clearance", "impact_vy"]
-    return ok.nsmallest(n, "cost")[[c for c in cols if c in ok.columns]]
+    return rows[[c for c in cols if c in rows.columns]]
 
 
 Evaluate = Callable[[dict[str, np.ndarray], dict[str, Any], Config, int], pd.DataFrame]

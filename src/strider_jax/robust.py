@@ -279,24 +279,17 @@ def robust_frame(design: Design, result: RobustResult,
 
 
 def best_designs(frame: pd.DataFrame, n: int) -> pd.DataFrame:
-    """The ``n`` best rows of a results table: valid steps first (or ``ok`` ones where the
-    table has no ``valid`` column), then by cost; failed steps never.
+    """The ``n`` best rows of a results table (:func:`strider_jax.table.best_rows`: valid
+    steps first, then by cost; failed steps never).
 
     Raises:
         ValueError: ``n < 1``.
     """
-    from strider_jax.table import ok_mask
+    from strider_jax.table import best_rows
 
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
         raise ValueError(f"top = {n!r} is invalid; allowed: an integer >= 1")
-    ok = ok_mask(frame)
-    rows = frame[ok]
-    if "valid" in rows.columns:
-        rows = rows.assign(_invalid=~rows["valid"].astype(bool))
-    else:
-        rows = rows.assign(_invalid=False)
-    rows = rows.sort_values(["_invalid", "cost", "design_id"], kind="stable")
-    return rows.head(int(n)).drop(columns="_invalid").reset_index(drop=True)
+    return best_rows(frame, int(n)).reset_index(drop=True)
 
 
 def robust_designs(frame: pd.DataFrame, config: Config, top: int = 10,

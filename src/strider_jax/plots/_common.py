@@ -19,6 +19,7 @@ from matplotlib.patches import Patch
 from strider_jax.design import PARAM_NAMES, PARAMS
 from strider_jax.failure import Failure
 from strider_jax.table import ok_mask
+from strider_jax.table import valid_mask as table_valid_mask
 
 __all__ = [
     "METRIC_UNITS",
@@ -123,17 +124,13 @@ def check_column(frame: pd.DataFrame, name: str, what: str) -> None:
 
 
 def valid_mask(frame: pd.DataFrame) -> np.ndarray | None:
-    """True where the step is valid, (B,) bool, or None where the table cannot say.
-
-    The ``valid`` column where there is one, else every ``margin_*`` column > 0 where the
-    table has all of them, else None (an older table without margins).
-    """
-    if "valid" in frame.columns:
-        return frame["valid"].to_numpy(dtype=bool)
+    """:func:`strider_jax.table.valid_mask` (True where the step is valid, (B,) bool), or
+    None where the table has neither a ``valid`` column nor every ``margin_*`` column (a
+    sweep written before the margins existed), so a figure can say it does not know."""
     margins = [m for m in METRIC_UNITS if m.startswith("margin_")]
-    if all(m in frame.columns for m in margins):
-        return np.all(frame[margins].to_numpy(dtype=float) > 0.0, axis=1)
-    return None
+    if "valid" not in frame.columns and not all(m in frame.columns for m in margins):
+        return None
+    return table_valid_mask(frame)
 
 
 def failure_codes(frame: pd.DataFrame) -> np.ndarray:
