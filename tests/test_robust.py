@@ -109,6 +109,7 @@ def test_bad_arguments_before_compiling(kwargs, match, monkeypatch):
         evaluate_robust(make_design(), Tolerances(length=-1))
 
 
+@pytest.mark.slow
 def test_gradients_match_central_differences():
     """d/d(l3, c4, k) of robust_cost (mean and CVaR) and of the copies' mean margins
     (forward mode, through the early-exit loop)."""
