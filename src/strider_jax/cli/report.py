@@ -6,7 +6,7 @@ evaluated with ``--robust-samples S``, and a strobe picture of the best step), t
 paper comparison, then the sweep summary, heatmaps, the pairs figure, the best designs and
 Sobol indices over the sweep's box (all embedded, base64 PNG); with ``--compare DIR2``
 (repeatable) also the comparison with sweeps of the same designs under another model, e.g.
-``sweeps/paper_grid.toml`` against ``sweeps/paper_grid_liftoff.toml``.
+``sweeps/paper_grid_lenient.toml`` against ``sweeps/paper_grid_liftoff.toml``.
 """
 
 from __future__ import annotations
