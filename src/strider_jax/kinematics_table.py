@@ -141,7 +141,7 @@ def step_frames(design: Design, solution: Solution) -> StepFrames:
         initial_penetration=float(r.initial_penetration), force=force, phase=phase,
         mu=float(np.asarray(design.mu)), liftoff_time=float(r.liftoff_time),
         slide_distance=float(r.slide_distance),
-        valid=bool(r.valid) if hasattr(r, "valid") else None)
+        valid=bool(r.valid))
 
 
 def trajectory_frame(design: Design, solution: Solution,

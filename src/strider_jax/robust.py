@@ -202,7 +202,7 @@ def evaluate_robust(design: Design, tolerances: Tolerances | None = None,
     copies together.
 
     Args:
-        design: one design or a batch (N,).
+        design: one design (treated as N = 1) or a batch (N,).
         tolerances: the bands (default :class:`Tolerances`).
         samples: copies per design ``S`` >= 1 (ignored when ``draws`` is given).
         seed: seed of the unit draws.
