@@ -107,7 +107,7 @@ def step_figure(frames: StepFrames, interval: float = 0.1) -> Figure:
     ax_y.axvline(peak, color="0.5", ls="--", lw=1, label=f"clearance peak {peak:.3f} s")
     ax_y.axhline(0.0, color="k", lw=0.8)
     dip = frames.initial_penetration
-    if dip > 0.0:
+    if dip > 1e-4:  # a visible dip (liftoff contact holds the foot within ~1e-6 m)
         ax_y.annotate(f"dip below ground before arming: {dip * 100:.1f} cm",
                       (frames.t[np.argmin(frames.foot_height)], -dip), fontsize=7,
                       xytext=(8, 4), textcoords="offset points", va="bottom")
