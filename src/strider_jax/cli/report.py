@@ -28,6 +28,7 @@ def add_parser(subparsers: Any) -> None:
                              "(default 128; 0 skips)")
     parser.add_argument("--paper-n", type=int, default=21,
                         help="designs per paper one-at-a-time study (default 21; 0 skips)")
+    parser.add_argument("--force", action="store_true", help="overwrite an existing F.html")
     parser.add_argument("--compare", action="append", default=[], metavar="DIR2",
                         help="a sweep of the same designs under another model (e.g. "
                              "contact=liftoff) to compare with; repeatable")
@@ -59,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
     from strider_jax.cli.plot import load_sweep
     from strider_jax.report import build_report, model_name
     from strider_jax.robust import load_robust
+    from strider_jax.sweep.output import claim_output
 
     frame, manifest = load_sweep(args.dir)
     robust = load_robust(args.robust) if args.robust else None
@@ -69,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
         if name in others or name == model_name(args.dir, manifest):
             name = f"{name} [{len(others) + 1}]"
         others[name] = other
+    claim_output(args.out, force=args.force)
     path = build_report(args.dir, args.out, args.sobol_n, args.paper_n, frame=frame,
                         manifest=manifest, compare=others or None, robust=robust,
                         robust_samples=args.robust_samples, robust_top=args.robust_top,
