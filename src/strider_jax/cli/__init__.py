@@ -24,6 +24,7 @@ _COMMANDS = (
     "sensitivity",
     "report",
     "refine",
+    "robust",
     "calibrate",
     "crosscheck",
     "view3d",

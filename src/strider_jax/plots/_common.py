@@ -19,6 +19,7 @@ from matplotlib.patches import Patch
 from strider_jax.design import PARAM_NAMES, PARAMS
 from strider_jax.failure import Failure
 from strider_jax.table import ok_mask
+from strider_jax.table import valid_mask as table_valid_mask
 
 __all__ = [
     "METRIC_UNITS",
@@ -28,6 +29,7 @@ __all__ = [
     "label_of",
     "check_column",
     "ok_mask",
+    "valid_mask",
     "failure_codes",
     "failure_legend",
     "swept_axes",
@@ -62,6 +64,10 @@ METRIC_UNITS: dict[str, str] = {
     "cost_stride": "-",
     "liftoff_time": "s",
     "slide_distance": "m",
+    "p_valid": "-",
+    "robust_cost": "-",
+    "mean_cost": "-",
+    "penalty": "-",
     "margin_release": "m",
     "margin_floor": "m",
     "margin_clearance": "m",
@@ -70,7 +76,8 @@ METRIC_UNITS: dict[str, str] = {
     "margin_fall": "m",
     "margin_time": "s",
 }
-"""SI unit of every metric of :data:`strider_jax.METRIC_NAMES` (``-``: dimensionless)."""
+"""SI unit of every metric of :data:`strider_jax.METRIC_NAMES` and of the robustness
+columns of :mod:`strider_jax.robust` (``-``: dimensionless)."""
 
 FAILURE_STYLE: dict[Failure, dict[str, Any]] = {
     Failure.INFEASIBLE_START: {"color": "0.55", "hatch": "xx"},
@@ -114,6 +121,16 @@ def check_column(frame: pd.DataFrame, name: str, what: str) -> None:
         known = [c for c in frame.columns if c not in ("design_id", "failure")]
         raise ValueError(f"{what} {name!r} is not a column of the results; "
                          f"known: {', '.join(known)}")
+
+
+def valid_mask(frame: pd.DataFrame) -> np.ndarray | None:
+    """:func:`strider_jax.table.valid_mask` (True where the step is valid, (B,) bool), or
+    None where the table has neither a ``valid`` column nor every ``margin_*`` column (a
+    sweep written before the margins existed), so a figure can say it does not know."""
+    margins = [m for m in METRIC_UNITS if m.startswith("margin_")]
+    if "valid" not in frame.columns and not all(m in frame.columns for m in margins):
+        return None
+    return table_valid_mask(frame)
 
 
 def failure_codes(frame: pd.DataFrame) -> np.ndarray:
