@@ -67,35 +67,19 @@ def test_reference_loads_no_jax():
         m for m in loaded if m.startswith("strider_jax.reference")}
 
 
-# modules that still import JAX at import time (listed one by one, so that each one the
-# plots / CLI boundary work frees turns its xfail into a strict failure to flip): JAX
-# through design.py / config.py, which import it at module level, and plots/step.py's
-# own vmap (plots/refine.py imports none, but plots/__init__ imports plots/step.py)
-_BOUNDARY = "owned by the plots/cli boundary work"
-_JAX_AT_IMPORT = {
-    module: _BOUNDARY for module in [
-        "strider_jax.plots",
-        "strider_jax.plots._common",
-        "strider_jax.plots.compare",
-        "strider_jax.plots.contact",
-        "strider_jax.plots.heatmap",
-        "strider_jax.plots.oat",
-        "strider_jax.plots.pairs",
-        "strider_jax.plots.refine",
-        "strider_jax.plots.sensitivity",
-        "strider_jax.plots.step",
-    ]
-}
-
-
-def _boundary_params(subpackage: str) -> list:
-    return [pytest.param(m, marks=pytest.mark.xfail(strict=True, reason=_JAX_AT_IMPORT[m]))
-            if m in _JAX_AT_IMPORT else m for m in _modules(subpackage)]
-
-
-@pytest.mark.parametrize("module", _boundary_params("plots") + _boundary_params("cli"))
+@pytest.mark.parametrize("module", _modules("plots") + _modules("cli"))
 def test_plots_and_cli_import_no_jax(module):
     assert "jax" not in _loaded_after(f"import {module}")
+
+
+def test_table_masks_import_no_jax_and_agree_with_the_metrics():
+    loaded = _loaded_after(
+        "from strider_jax.masks import MARGIN_NAMES\n"
+        "assert len(MARGIN_NAMES) == 7")
+    assert "jax" not in loaded
+    from strider_jax.masks import MARGIN_NAMES
+    from strider_jax.types import MARGIN_NAMES as TYPES_MARGIN_NAMES
+    assert MARGIN_NAMES == TYPES_MARGIN_NAMES
 
 
 def test_cli_help_loads_no_jax_or_pandas():

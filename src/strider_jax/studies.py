@@ -33,6 +33,7 @@ import pandas as pd
 from strider_jax.config import Config
 from strider_jax.design import PARAM_NAMES, default_design, design_to_columns
 from strider_jax.failure import Failure
+from strider_jax.params import rod_inertia
 
 __all__ = [
     "RHO",
@@ -117,7 +118,7 @@ def fixed_settings(frame: pd.DataFrame, axes: Sequence[str]) -> dict[str, float]
     for name in PARAM_NAMES:
         if name.startswith("I") and name in frame.columns and frame[name].nunique() == 1:
             n = name[1:]
-            rod = (frame["inertia_scale"] * frame[f"m{n}"] * frame[f"l{n}"] ** 2 / 12.0).iloc[0]
+            rod = rod_inertia(frame[f"m{n}"], frame[f"l{n}"], frame["inertia_scale"]).iloc[0]
             if not np.isclose(float(frame[name].iloc[0]), float(rod), rtol=1e-9):
                 fixed[name] = float(frame[name].iloc[0])
     return fixed

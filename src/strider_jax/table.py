@@ -13,7 +13,8 @@ import pandas as pd
 
 from strider_jax.design import PARAM_NAMES, Design, design_to_columns
 from strider_jax.failure import Failure
-from strider_jax.types import MARGIN_NAMES, METRIC_NAMES, StepResult
+from strider_jax.masks import ok_mask, valid_from_margins, valid_mask
+from strider_jax.types import METRIC_NAMES, StepResult
 
 __all__ = ["FAILURE_DTYPE", "results_frame", "failure_categorical", "ok_mask", "valid_mask",
            "valid_from_margins", "rank_order", "best_rows"]
@@ -25,33 +26,6 @@ def failure_categorical(codes: Any) -> pd.Categorical:
     """Integer failure codes (B,) -> categorical of labels."""
     codes = np.asarray(codes, dtype=np.int64)
     return pd.Categorical.from_codes(codes, dtype=FAILURE_DTYPE)
-
-
-def ok_mask(frame: pd.DataFrame) -> np.ndarray:
-    """True where the step succeeded (``failure == "ok"``), (B,) bool."""
-    return frame["failure"].astype(str).to_numpy() == Failure.OK.label
-
-
-def valid_from_margins(margins: dict[str, Any]) -> np.ndarray:
-    """``all(margin > 0)`` over :data:`~strider_jax.metrics.MARGIN_NAMES`, (B,) bool.
-
-    ``margins``: ``{name: (B,)}`` holding every margin name (NaN counts as not > 0).
-    """
-    values = [np.asarray(margins[name], dtype=np.float64) > 0.0 for name in MARGIN_NAMES]
-    return np.logical_and.reduce(values)
-
-
-def valid_mask(frame: pd.DataFrame) -> np.ndarray:
-    """True where the step is valid (every margin > 0, docs/model.md *Valid step*), (B,) bool.
-
-    Uses the ``valid`` column if the table has one, else the margin columns; a table with
-    neither (a sweep written before the margins existed) has no valid rows.
-    """
-    if "valid" in frame.columns:
-        return frame["valid"].to_numpy(dtype=bool)
-    if all(name in frame.columns for name in MARGIN_NAMES):
-        return valid_from_margins({name: frame[name] for name in MARGIN_NAMES})
-    return np.zeros(len(frame), dtype=bool)
 
 
 def rank_order(frame: pd.DataFrame, by: str = "cost", ascending: bool = True,

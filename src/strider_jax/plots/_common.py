@@ -16,10 +16,10 @@ import numpy as np
 import pandas as pd
 from matplotlib.patches import Patch
 
-from strider_jax.design import PARAM_NAMES, PARAMS
 from strider_jax.failure import Failure
-from strider_jax.table import ok_mask
-from strider_jax.table import valid_mask as table_valid_mask
+from strider_jax.masks import ok_mask
+from strider_jax.masks import valid_mask as table_valid_mask
+from strider_jax.params import PARAM_NAMES, PARAMS, rod_inertia
 
 __all__ = [
     "METRIC_UNITS",
@@ -124,7 +124,7 @@ def check_column(frame: pd.DataFrame, name: str, what: str) -> None:
 
 
 def valid_mask(frame: pd.DataFrame) -> np.ndarray | None:
-    """:func:`strider_jax.table.valid_mask` (True where the step is valid, (B,) bool), or
+    """:func:`strider_jax.masks.valid_mask` (True where the step is valid, (B,) bool), or
     None where the table has neither a ``valid`` column nor every ``margin_*`` column (a
     sweep written before the margins existed), so a figure can say it does not know."""
     margins = [m for m in METRIC_UNITS if m.startswith("margin_")]
@@ -173,12 +173,13 @@ def swept_axes(frame: pd.DataFrame, manifest: Mapping[str, Any] | None = None) -
 
 
 def _rod_inertia(frame: pd.DataFrame, name: str) -> bool:
-    """True if column ``I<n>`` only follows the rod formula ``s m_n l_n^2 / 12``."""
+    """True if column ``I<n>`` only follows the rod formula ``s m_n l_n^2 / 12``
+    (:func:`strider_jax.params.rod_inertia`)."""
     if not (name.startswith("I") and name[1:].isdigit()):
         return False
     n = name[1:]
     needed = ("inertia_scale", f"m{n}", f"l{n}")
     if any(c not in frame.columns for c in needed):
         return False
-    rod = frame["inertia_scale"] * frame[f"m{n}"] * frame[f"l{n}"] ** 2 / 12.0
+    rod = rod_inertia(frame[f"m{n}"], frame[f"l{n}"], frame["inertia_scale"])
     return bool(np.allclose(frame[name].to_numpy(float), rod.to_numpy(float), rtol=1e-6))

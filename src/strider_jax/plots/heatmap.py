@@ -51,6 +51,7 @@ from strider_jax.plots._common import (
     swept_axes,
     valid_mask,
 )
+from strider_jax.settings import parse_number, split_assignment
 
 __all__ = [
     "REDUCERS",
@@ -124,17 +125,12 @@ def _parse_slices(reduce: str, frame: pd.DataFrame,
     body = reduce[len("at:"):]
     slices: dict[str, float] = {}
     for item in body.split(","):
-        name, sep, text = item.partition("=")
-        name = name.strip()
-        if not sep or not name:
-            raise ValueError(f"reduce {reduce!r}: expected at:NAME=VALUE[,NAME=VALUE...]")
+        name, text = split_assignment(item, f"reduce {reduce!r}:",
+                                      "at:NAME=VALUE[,NAME=VALUE...]")
         check_column(frame, name, "slice parameter")
         if name in plotted:
             raise ValueError(f"reduce {reduce!r}: {name} is a plotted axis and cannot be sliced")
-        try:
-            slices[name] = float(text)
-        except ValueError:
-            raise ValueError(f"reduce {reduce!r}: {name} = {text!r} is not a number") from None
+        slices[name] = parse_number(text, f"reduce {reduce!r}: {name}")
     return slices
 
 
