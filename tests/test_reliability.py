@@ -22,6 +22,7 @@ import pytest
 from strider_jax import METRIC_NAMES, Config, Failure, make_design, simulate, simulate_step
 from strider_jax.cli import main
 from strider_jax.design import stack_designs
+from strider_jax.metrics import FAILED_MARGIN, MARGIN_NAMES
 from strider_jax.sweep import (
     failure_counts,
     load,
@@ -277,9 +278,11 @@ def test_non_finite_input_under_jit_gives_a_failure_code_and_finite_cost(l3: flo
     assert np.isfinite(float(result.cost))
 
 
-@pytest.mark.xfail(strict=True, reason="NaN inputs leak NaN into the metrics of the failed "
-                   "design (step_result in metrics.py / integrate.py, owned elsewhere)")
-@pytest.mark.parametrize(("l3", "k"), [(np.nan, 1.0), (0.9, np.nan)])
+@pytest.mark.parametrize(("l3", "k"), [(np.nan, 1.0), (np.inf, 1.0), (0.9, np.nan),
+                                       (0.9, np.inf)])
 def test_non_finite_input_under_jit_gives_no_nan_metric(l3: float, k: float) -> None:
     result = _STEP(l3, k)
     assert not [m for m in METRIC_NAMES if np.isnan(float(getattr(result, m)))]
+    assert not [m for m in METRIC_NAMES if not np.isfinite(float(getattr(result, m)))]
+    assert min(float(getattr(result, m)) for m in MARGIN_NAMES) <= -FAILED_MARGIN
+    assert not bool(result.valid)

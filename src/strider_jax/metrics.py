@@ -1,7 +1,9 @@
 """Per-step metrics: what the paper reports and scores, computed from the final state.
 
 All metrics are SI except where the name says otherwise (``_deg``, ``_rpm``). For a
-failed step they are evaluated at the frozen final state (finite, but not a step).
+failed step they are evaluated at the frozen final state (not a step); a non-finite value
+of a failed step (a NaN or inf design input, a diverged state) is reported as 0, a
+non-finite margin as ``-FAILED_MARGIN``, so a failed design never carries NaN metrics.
 :class:`~strider_jax.types.StepResult` and :data:`~strider_jax.types.METRIC_NAMES` live
 in :mod:`strider_jax.types` (re-exported here).
 """
@@ -67,6 +69,11 @@ def _margins(design: Design, final: State, config: Config, step_time: jax.Array,
 
 
 
+def _finite_if(failed: jax.Array, value: jax.Array, fill: float) -> jax.Array:
+    """``fill`` where ``failed`` and ``value`` is not finite, else ``value`` (bit for bit)."""
+    return jnp.where(failed & ~jnp.isfinite(value), fill, value)
+
+
 @jax.named_scope("step_result")
 def step_result(design: Design, start: State, final: State, config: Config) -> StepResult:
     """Metrics and cost of one design from its release and final states."""
@@ -92,8 +99,7 @@ def step_result(design: Design, start: State, final: State, config: Config) -> S
         liftoff_time = slide_distance = jnp.zeros_like(step_time)
     else:
         liftoff_time, slide_distance = final.contact.liftoff_time, final.contact.slide_distance
-    return StepResult(
-        failure=final.failure,
+    metrics = dict(
         step_time=step_time,
         stride=stride,
         step_speed=stride / jnp.where(step_time > 0.0, step_time, 1.0),
@@ -122,6 +128,17 @@ def step_result(design: Design, start: State, final: State, config: Config) -> S
         cost_stride=terms.stride,
         liftoff_time=liftoff_time,
         slide_distance=slide_distance,
+    )
+    # a failed design (a NaN or inf input, a diverged state) reports finite numbers: each
+    # non-finite metric becomes 0 and each non-finite margin -FAILED_MARGIN; a finite value
+    # (every value of a step that succeeded) passes through unchanged, gradient included
+    failed = ~ok
+    metrics = {name: _finite_if(failed, value, 0.0) for name, value in metrics.items()}
+    margins = {name: _finite_if(failed, value, -FAILED_MARGIN)
+               for name, value in margins.items()}
+    return StepResult(
+        failure=final.failure,
+        **metrics,
         **margins,
         valid=jnp.all(jnp.stack(list(margins.values())) > 0.0),
     )

@@ -99,7 +99,10 @@ def initial_state(design: Design, consts: ChainConstants, config: Config) -> Sta
                           redecide=True)
     foot = foot_height_rate(design, y0[:4], y0[4:8])
     values, _ = actuator_channels(design, y0[:4], y0[4:8], ev.f[4:8])
+    # a non-finite start (a NaN or inf input) diverged before the contact test can decide
+    finite = jnp.all(jnp.isfinite(y0)) & jnp.all(jnp.isfinite(ev.f))
     failure = outcome([(~pose.feasible, Failure.INFEASIBLE_START),
+                       (~finite, Failure.DIVERGED),
                        (~ev.consistent, Failure.NO_LIFTOFF)])
     zero = jnp.zeros((), dtype)
     contact = ContactState(phase=ev.phase, anchor=anchor, signals=ev.signals, a_x=ev.a_x,
