@@ -26,7 +26,12 @@ __all__ = ["Solution", "simulate", "simulate_step"]
 
 
 def simulate_step(design: Design, config: Config) -> Solution:
-    """Simulate one design (no batch axis); pure and traceable.
+    """Simulate one design (no batch axis).
+
+    Pure and traceable: it does no validation (for jit/vmap/grad); an invalid design gives
+    a failure code and the penalty cost, not an error. Check a design with
+    :func:`~strider_jax.design.validate_design`, or call :func:`simulate`, which validates
+    on the host before compiling.
 
     Args:
         design: a single :class:`Design` in ``config.dtype``.
