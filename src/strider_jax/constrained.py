@@ -1,0 +1,484 @@
+"""Inequality-constrained minimisation over the unit box, many starts at once.
+
+**Problem.** For each start, independently,
+
+$$\\min_{u \\in [0, 1]^P} f(u) \\quad \\text{s.t.} \\quad c_j(u) \\ge 0,\\ j = 1..M,$$
+
+with ``f`` and ``c`` smooth almost everywhere and the constraints scaled to O(1) by the
+caller. The box is kept by projection ``clip(., 0, 1)``; the constraints by an
+**augmented Lagrangian** in the Powell-Hestenes-Rockafellar (PHR) form for inequalities
+(Birgin & Martinez, *Practical Augmented Lagrangian Methods*, 2014, eq. 4.3):
+
+$$L_\\rho(u, \\lambda) = f(u) + \\frac{1}{2\\rho} \\sum_j
+  \\left[\\max(0, \\lambda_j - \\rho c_j(u))^2 - \\lambda_j^2\\right],$$
+
+$$\\nabla_u L_\\rho = \\nabla f - \\sum_j \\mu_j \\nabla c_j, \\qquad
+  \\mu_j = \\max(0, \\lambda_j - \\rho c_j(u)) \\ge 0.$$
+
+``L`` is C^1 in ``u``, equals ``f - lambda^T c + rho/2 |c|^2`` where ``lambda_j > rho c_j``
+and ``f - lambda_j^2 / (2 rho)`` (no ``c_j`` dependence) where the constraint is slack.
+Its gradient is the gradient of the ordinary Lagrangian ``f - mu^T c`` at the first-order
+multiplier estimate ``mu``, which is what the outer loop adopts: ``lambda <- mu``.
+
+**Inner solver.** Spectral projected gradient with a non-monotone Armijo search (SPG,
+Birgin, Martinez & Raydan 2000), the inner solver of ALGENCAN's box subproblems:
+``d = clip(u - s g, 0, 1) - u`` with the Barzilai-Borwein step ``s = (dx.dx) / (dx.dg)``
+(clipped to ``[s_min, s_max]``), trial ``u + alpha d``, accepted when
+``L(u + alpha d) <= max(last M_nm accepted L) + gamma alpha g.d``; else ``alpha`` halves.
+A non-finite trial counts as a rejection, so the search backs off from where the model
+breaks down. Every trial is **one evaluation**: one ``jax.value_and_grad`` of ``L`` (one
+forward and one reverse pass through ``f`` and all ``c``, whatever ``M`` is).
+
+**Outer loop.** When the projected gradient ``||u - clip(u - grad L, 0, 1)||_inf`` falls
+below the inner tolerance ``eps_k`` (or the line search fails): ``lambda <- min(mu,
+lambda_max)``; ``rho <- rho_growth rho`` unless the infeasibility-complementarity measure
+``V = max_j |min(c_j, lambda_j / rho)|`` fell to ``tau`` times its last value;
+``eps_{k+1} = max(tol, eps_shrink eps_k)``; the next evaluation is at ``u`` itself (the
+new ``L`` needs a new gradient).
+
+**Stopping.** Each start stops on its own, frozen while the others go on (:class:`Stop`):
+``kkt`` when its KKT residual
+
+$$r = \\max\\left(\\|u - \\mathrm{clip}(u - \\nabla_u(f - \\mu^T c), 0, 1)\\|_\\infty,\\;
+  \\max_j \\max(0, -c_j),\\; \\max_j |\\min(\\mu_j, c_j)|\\right)$$
+
+(stationarity on the box, feasibility, complementarity) is at most ``tol``; ``budget``
+when its evaluations reach ``max_evals``; ``nonfinite`` when ``f``, ``c`` or the gradient
+is not finite at the start.
+
+The solver is pure functions over a pytree (optax style): :func:`init` evaluates the
+starts, :func:`update` does one evaluation per start, :func:`minimize` loops them on the
+host. ``fun(u, aux) -> (f, c)`` is written for one start, ``u`` of shape (P,), and
+``vmap``-ped over the starts (``aux``: per-start data, a pytree with the start axis, or
+``None``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "ALSettings",
+    "ALState",
+    "ALResult",
+    "Stop",
+    "al_value",
+    "init",
+    "update",
+    "minimize",
+    "kkt_residual",
+]
+
+Fun = Callable[[jax.Array, Any], tuple[jax.Array, jax.Array]]
+"""``fun(u (P,), aux) -> (f (), c (M,))`` for one start."""
+
+
+class Stop(enum.IntEnum):
+    """Why a start stopped (``RUNNING`` while it has not)."""
+
+    RUNNING = -1
+    KKT = 0
+    BUDGET = 1
+    NONFINITE = 2
+
+    @property
+    def label(self) -> str:
+        """Lower-case name used in tables and JSON."""
+        return self.name.lower()
+
+
+@dataclass(frozen=True)
+class ALSettings:
+    """Static settings of the augmented-Lagrangian solver (module docstring).
+
+    Attributes:
+        tol: KKT residual at which a start stops (``kkt``) [unit of u and c].
+        max_evals: value-and-gradient evaluations per start at most (``budget``).
+        rho0: initial penalty ``rho``.
+        rho_growth: factor of ``rho`` when ``V`` did not fall enough.
+        rho_max: largest ``rho``.
+        tau: ``V`` must fall to ``tau`` times its last value to keep ``rho``.
+        lambda_max: largest multiplier (safeguard of the PHR update).
+        eps0: first inner tolerance on the projected gradient of ``L``.
+        eps_shrink: factor of the inner tolerance per outer iteration.
+        step0: length of the first step, ``||alpha d||_inf`` (fraction of the box).
+        step_min, step_max: bounds of the spectral step ``s``.
+        gamma: Armijo constant.
+        nonmonotone: ``M_nm``, accepted values the Armijo test compares against.
+        alpha_min: the line search fails (and forces an outer update) below this ``alpha``.
+    """
+
+    tol: float = 1e-5
+    max_evals: int = 200
+    rho0: float = 10.0
+    rho_growth: float = 10.0
+    rho_max: float = 1e8
+    tau: float = 0.5
+    lambda_max: float = 1e8
+    eps0: float = 1e-2
+    eps_shrink: float = 0.1
+    step0: float = 0.05
+    step_min: float = 1e-10
+    step_max: float = 1e10
+    gamma: float = 1e-4
+    nonmonotone: int = 5
+    alpha_min: float = 1e-8
+
+    def __post_init__(self) -> None:
+        for name in ("max_evals", "nonmonotone"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"{name} = {value!r} is invalid; allowed: int >= 1")
+        for f in dataclasses.fields(self):
+            if f.name in ("max_evals", "nonmonotone"):
+                continue
+            value = getattr(self, f.name)
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+            if not (ok and math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{f.name} = {value!r} is invalid; allowed: finite > 0")
+        for name in ("tau", "eps_shrink", "gamma"):
+            if not getattr(self, name) < 1.0:
+                raise ValueError(f"{name} = {getattr(self, name)!r} is invalid; allowed (0, 1)")
+        if self.rho_growth <= 1.0:
+            raise ValueError(f"rho_growth = {self.rho_growth!r} is invalid; allowed: > 1")
+
+    def replace(self, **changes: Any) -> ALSettings:
+        """A copy with fields replaced (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+
+def al_value(f: jax.Array, c: jax.Array, lam: jax.Array, rho: jax.Array) -> jax.Array:
+    """PHR augmented Lagrangian ``f + sum_j [max(0, lam_j - rho c_j)^2 - lam_j^2] / (2 rho)``.
+
+    Args:
+        f: objective, ().
+        c: constraints (>= 0 when satisfied), (M,).
+        lam: multipliers >= 0, (M,).
+        rho: penalty > 0, ().
+    """
+    mu = jnp.maximum(0.0, lam - rho * c)
+    return f + jnp.sum(mu**2 - lam**2) / (2.0 * rho)
+
+
+def _pg(u: jax.Array, g: jax.Array) -> jax.Array:
+    """Projected-gradient norm ``||u - clip(u - g, 0, 1)||_inf``."""
+    return jnp.max(jnp.abs(u - jnp.clip(u - g, 0.0, 1.0)), axis=-1)
+
+
+def kkt_residual(u: jax.Array, grad_lagrangian: jax.Array, c: jax.Array,
+                 mu: jax.Array) -> jax.Array:
+    """KKT residual ``max(stationarity, infeasibility, complementarity)`` (module docstring).
+
+    Args:
+        u: point in the box, (..., P).
+        grad_lagrangian: ``grad f - sum_j mu_j grad c_j`` at ``u``, (..., P).
+        c: constraints, (..., M).
+        mu: multipliers >= 0, (..., M).
+    """
+    stat = _pg(u, grad_lagrangian)
+    if c.shape[-1] == 0:
+        return stat
+    infeas = jnp.max(jnp.maximum(0.0, -c), axis=-1)
+    comp = jnp.max(jnp.abs(jnp.minimum(mu, c)), axis=-1)
+    return jnp.maximum(stat, jnp.maximum(infeas, comp))
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class ALState:
+    """Per-start solver state; every field has the leading start axis N.
+
+    Attributes:
+        u: accepted iterate, (N, P). f, c: objective and constraints there, (N,), (N, M).
+        value: ``L_rho(u, lam)``, (N,). grad: its gradient, (N, P).
+        mu: ``max(0, lam - rho c)`` at ``u``, (N, M). lam: multipliers, (N, M).
+        rho: penalty, (N,). eps: inner tolerance, (N,). violation: last ``V``, (N,).
+        direction: search direction ``d``, (N, P). alpha: its multiplier, (N,).
+        spectral: spectral step ``s``, (N,). recent: last accepted ``L`` values, (N, M_nm).
+        refresh: the next evaluation is at ``u`` (after an outer update), (N,) bool.
+        best_u, best_f: lowest ``f`` at a feasible accepted point (``inf`` if none).
+        kkt: KKT residual at ``u``, (N,). iterations: accepted points, (N,).
+        evaluations: value-and-gradient evaluations, (N,). outer: outer updates, (N,).
+        stop: :class:`Stop` codes, (N,) int32.
+    """
+
+    u: jax.Array
+    f: jax.Array
+    c: jax.Array
+    value: jax.Array
+    grad: jax.Array
+    mu: jax.Array
+    lam: jax.Array
+    rho: jax.Array
+    eps: jax.Array
+    violation: jax.Array
+    direction: jax.Array
+    alpha: jax.Array
+    spectral: jax.Array
+    recent: jax.Array
+    refresh: jax.Array
+    best_u: jax.Array
+    best_f: jax.Array
+    kkt: jax.Array
+    iterations: jax.Array
+    evaluations: jax.Array
+    outer: jax.Array
+    stop: jax.Array
+
+
+def _evaluate(fun: Fun, u: jax.Array, aux: Any, lam: jax.Array,
+              rho: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """``(L, grad L, f, c)`` of N starts, one ``value_and_grad`` each."""
+
+    def one(x: jax.Array, a: Any, lm: jax.Array, r: jax.Array):
+        def lagr(y: jax.Array):
+            f, c = fun(y, a)
+            return al_value(f, c, lm, r), (f, c)
+
+        (value, (f, c)), g = jax.value_and_grad(lagr, has_aux=True)(x)
+        return value, g, f, c
+
+    return jax.vmap(one)(u, aux, lam, rho)
+
+
+def _rows(mask: jax.Array, new: jax.Array, old: jax.Array) -> jax.Array:
+    return jnp.where(mask.reshape(mask.shape + (1,) * (new.ndim - 1)), new, old)
+
+
+def _direction(u: jax.Array, g: jax.Array, spectral: jax.Array) -> jax.Array:
+    return jnp.clip(u - spectral[:, None] * g, 0.0, 1.0) - u
+
+
+def _finite_rows(*arrays: jax.Array) -> jax.Array:
+    ok = None
+    for x in arrays:
+        fin = jnp.isfinite(x) if x.ndim == 1 else jnp.all(jnp.isfinite(x), axis=-1)
+        ok = fin if ok is None else ok & fin
+    return ok
+
+
+def init(fun: Fun, u0: jax.Array, aux: Any = None, settings: ALSettings | None = None,
+         lam0: jax.Array | None = None) -> ALState:
+    """Evaluate N starts and set up the solver (one evaluation per start).
+
+    Args:
+        fun: ``fun(u, aux) -> (f, c)`` for one start.
+        u0: start points, (N, P); clipped into the box.
+        aux: per-start data with leading axis N (or None).
+        settings: solver settings.
+        lam0: initial multipliers, (N, M) (default 0).
+    """
+    settings = settings or ALSettings()
+    u = jnp.clip(jnp.asarray(u0), 0.0, 1.0)
+    n = u.shape[0]
+    dtype = u.dtype
+    f_shape = jax.eval_shape(lambda x, a: jax.vmap(fun)(x, a), u, aux)
+    m = f_shape[1].shape[-1]
+    lam = jnp.zeros((n, m), dtype) if lam0 is None else jnp.asarray(lam0, dtype)
+    rho = jnp.full((n,), settings.rho0, dtype)
+    value, g, f, c = _evaluate(fun, u, aux, lam, rho)
+    finite = _finite_rows(value, g, f, c)
+    mu = jnp.maximum(0.0, lam - rho[:, None] * c)
+    gnorm = jnp.max(jnp.abs(g), axis=-1)
+    spectral = settings.step0 / jnp.maximum(gnorm, 1e-12)
+    spectral = jnp.clip(spectral, settings.step_min, settings.step_max)
+    kkt = kkt_residual(u, g, c, mu)
+    feasible = finite & (jnp.all(c >= 0.0, axis=-1) if m else True)
+    stop = jnp.where(~finite, int(Stop.NONFINITE),
+                     jnp.where(kkt <= settings.tol, int(Stop.KKT), int(Stop.RUNNING)))
+    stop = jnp.where((stop == int(Stop.RUNNING)) & (settings.max_evals <= 1), int(Stop.BUDGET),
+                     stop).astype(jnp.int32)
+    inf = jnp.full((n,), jnp.inf, dtype)
+    viol = jnp.max(jnp.abs(jnp.minimum(c, lam / rho[:, None])), axis=-1) if m else inf * 0
+    return ALState(
+        u=u, f=f, c=c, value=value, grad=g, mu=mu, lam=lam, rho=rho,
+        eps=jnp.full((n,), settings.eps0, dtype), violation=jnp.where(finite, viol, jnp.inf),
+        direction=_direction(u, g, spectral), alpha=jnp.ones((n,), dtype), spectral=spectral,
+        recent=jnp.broadcast_to(value[:, None], (n, settings.nonmonotone)),
+        refresh=jnp.zeros((n,), bool), best_u=u, best_f=jnp.where(feasible, f, inf),
+        kkt=kkt, iterations=jnp.zeros((n,), jnp.int32),
+        evaluations=jnp.ones((n,), jnp.int32), outer=jnp.zeros((n,), jnp.int32), stop=stop,
+    )
+
+
+def update(fun: Fun, state: ALState, aux: Any = None,
+           settings: ALSettings | None = None) -> ALState:
+    """One evaluation per running start: a line-search trial or a refresh after an outer
+    update (module docstring). Stopped starts are returned unchanged."""
+    s = settings or ALSettings()
+    running = state.stop == int(Stop.RUNNING)
+    trial = jnp.where(state.refresh[:, None], state.u,
+                      jnp.clip(state.u + state.alpha[:, None] * state.direction, 0.0, 1.0))
+    value, g, f, c = _evaluate(fun, trial, aux, state.lam, state.rho)
+    finite = _finite_rows(value, g, f, c)
+    slope = jnp.sum(state.grad * state.direction, axis=-1)
+    reference = jnp.max(state.recent, axis=-1)
+    armijo = finite & (value <= reference + s.gamma * state.alpha * slope)
+    accept = running & jnp.where(state.refresh, finite, armijo)
+    failed_search = running & ~accept & (0.5 * state.alpha < s.alpha_min)
+
+    # accepted point, its spectral step
+    dx = trial - state.u
+    dg = g - state.grad
+    sy = jnp.sum(dx * dg, axis=-1)
+    ss = jnp.sum(dx * dx, axis=-1)
+    bb = jnp.where(sy > 0.0, ss / jnp.where(sy > 0.0, sy, 1.0), s.step_max)
+    spectral = jnp.where(accept & ~state.refresh, jnp.clip(bb, s.step_min, s.step_max),
+                         state.spectral)
+    u = _rows(accept, trial, state.u)
+    f_new = jnp.where(accept, f, state.f)
+    c_new = _rows(accept, c, state.c)
+    value_new = jnp.where(accept, value, state.value)
+    g_new = _rows(accept, g, state.grad)
+    mu = jnp.maximum(0.0, state.lam - state.rho[:, None] * c_new)
+    recent = jnp.where(
+        state.refresh[:, None], value[:, None],
+        jnp.concatenate([state.recent[:, 1:], value[:, None]], axis=-1))
+    recent = _rows(accept, recent, state.recent)
+    kkt = kkt_residual(u, g_new, c_new, mu)
+    m = c_new.shape[-1]
+    feasible = accept & (jnp.all(c_new >= 0.0, axis=-1) if m else True)
+    better = feasible & (f_new < state.best_f)
+
+    # outer update where the inner problem is solved (or cannot be solved further)
+    pg = _pg(u, g_new)
+    converged = running & (kkt <= s.tol) & (accept | state.refresh)
+    outer = running & ~converged & ((accept & (pg <= state.eps)) | failed_search)
+    lam_new = jnp.minimum(mu, s.lambda_max)
+    viol = (jnp.max(jnp.abs(jnp.minimum(c_new, lam_new / state.rho[:, None])), axis=-1)
+            if m else jnp.zeros_like(state.rho))
+    grow = viol > s.tau * state.violation
+    rho_new = jnp.where(outer & grow, jnp.minimum(state.rho * s.rho_growth, s.rho_max),
+                        state.rho)
+
+    evaluations = state.evaluations + running.astype(jnp.int32)
+    stop = jnp.where(converged, int(Stop.KKT),
+                     jnp.where(running & (evaluations >= s.max_evals), int(Stop.BUDGET),
+                               state.stop)).astype(jnp.int32)
+
+    direction = _rows(accept & ~outer, _direction(u, g_new, spectral), state.direction)
+    alpha = jnp.where(accept, 1.0, jnp.where(running, 0.5 * state.alpha, state.alpha))
+    alpha = jnp.where(outer, 1.0, alpha)
+    return ALState(
+        u=u, f=f_new, c=c_new, value=value_new, grad=g_new, mu=mu,
+        lam=_rows(outer, lam_new, state.lam), rho=rho_new,
+        eps=jnp.where(outer, jnp.maximum(s.tol, s.eps_shrink * state.eps), state.eps),
+        violation=jnp.where(outer, viol, state.violation), direction=direction, alpha=alpha,
+        spectral=spectral, recent=recent, refresh=outer,
+        best_u=_rows(better, u, state.best_u), best_f=jnp.where(better, f_new, state.best_f),
+        kkt=jnp.where(running, kkt, state.kkt),
+        iterations=state.iterations + accept.astype(jnp.int32), evaluations=evaluations,
+        outer=state.outer + outer.astype(jnp.int32), stop=stop,
+    )
+
+
+@dataclass(frozen=True)
+class ALResult:
+    """Host-side outcome of :func:`minimize` for N starts.
+
+    Attributes:
+        u: last accepted points, (N, P). f, c: objective and constraints there.
+        multipliers: ``mu`` at ``u`` (the KKT multipliers estimate), (N, M).
+        kkt: KKT residual at ``u``, (N,).
+        best_u, best_f: lowest ``f`` at a feasible accepted point, ``inf`` where none.
+        feasible_found: whether a start visited a feasible point, (N,) bool.
+        iterations: accepted points after the start, (N,).
+        evaluations: value-and-gradient evaluations including the start's, (N,).
+        outer: outer (multiplier) updates, (N,).
+        stop: :class:`Stop` codes, (N,).
+        history: per step ``{f, kkt, max_violation}`` arrays (T + 1, N).
+        wall_s: wall time including compilation [s].
+    """
+
+    u: np.ndarray
+    f: np.ndarray
+    c: np.ndarray
+    multipliers: np.ndarray
+    kkt: np.ndarray
+    best_u: np.ndarray
+    best_f: np.ndarray
+    feasible_found: np.ndarray
+    iterations: np.ndarray
+    evaluations: np.ndarray
+    outer: np.ndarray
+    stop: np.ndarray
+    history: dict[str, np.ndarray]
+    wall_s: float
+
+    @property
+    def stop_labels(self) -> list[str]:
+        """:class:`Stop` labels per start."""
+        return [Stop(int(x)).label for x in self.stop]
+
+
+def minimize(fun: Fun, u0: Any, aux: Any = None, settings: ALSettings | None = None,
+             log: Callable[[str], None] | None = None, log_every: int = 10) -> ALResult:
+    """Run :func:`init` and :func:`update` until every start has stopped.
+
+    Args:
+        fun: ``fun(u, aux) -> (f, c)`` for one start, traceable.
+        u0: start points, (N, P).
+        aux: per-start data with leading axis N (or None).
+        settings: solver settings.
+        log: called with a progress line every ``log_every`` evaluations.
+        log_every: evaluations between progress lines.
+
+    Returns:
+        An :class:`ALResult`.
+
+    Example:
+        >>> import jax.numpy as jnp
+        >>> fun = lambda u, _: (jnp.sum((u - 0.9) ** 2), 1.0 - u[:1] - u[1:])
+        >>> res = minimize(fun, jnp.zeros((1, 2)))
+        >>> res.stop_labels, res.u.round(3)  # doctest: +SKIP
+        (['kkt'], array([[0.5, 0.5]]))
+    """
+    t0 = time.perf_counter()
+    settings = settings or ALSettings()
+    u0 = jnp.asarray(u0)
+    if u0.ndim != 2:
+        raise ValueError(f"u0 must have shape (N, P), got {u0.shape}")
+    state = jax.jit(init, static_argnums=(0, 3))(fun, u0, aux, settings)
+    step = jax.jit(update, static_argnums=(0, 3))
+    hist: dict[str, list[np.ndarray]] = {"f": [], "kkt": [], "max_violation": []}
+
+    def record(st: ALState) -> None:
+        h = jax.device_get({"f": st.f, "kkt": st.kkt,
+                            "max_violation": jnp.max(jnp.maximum(0.0, -st.c), axis=-1,
+                                                     initial=0.0)})
+        for key, val in h.items():
+            hist[key].append(np.asarray(val))
+
+    record(state)
+    for it in range(1, settings.max_evals):
+        if not np.any(np.asarray(state.stop) == int(Stop.RUNNING)):
+            break
+        state = step(fun, state, aux, settings)
+        record(state)
+        if log is not None and it % log_every == 0:
+            running = int(np.sum(np.asarray(state.stop) == int(Stop.RUNNING)))
+            log(f"eval {it:4d}: running {running}/{u0.shape[0]}, "
+                f"median kkt {float(np.median(np.asarray(state.kkt))):.3g}, "
+                f"{time.perf_counter() - t0:.1f} s")
+    out = jax.device_get(state)
+    stop = np.asarray(out.stop).copy()
+    stop[stop == int(Stop.RUNNING)] = int(Stop.BUDGET)
+    best_f = np.asarray(out.best_f)
+    return ALResult(
+        u=np.asarray(out.u), f=np.asarray(out.f), c=np.asarray(out.c),
+        multipliers=np.asarray(out.mu), kkt=np.asarray(out.kkt), best_u=np.asarray(out.best_u),
+        best_f=best_f, feasible_found=np.isfinite(best_f),
+        iterations=np.asarray(out.iterations), evaluations=np.asarray(out.evaluations),
+        outer=np.asarray(out.outer), stop=stop,
+        history={k: np.stack(v) for k, v in hist.items()}, wall_s=time.perf_counter() - t0,
+    )

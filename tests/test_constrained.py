@@ -1,0 +1,98 @@
+"""The augmented-Lagrangian box solver (strider_jax.constrained) on analytic problems."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from strider_jax import constrained as C
+
+TIGHT = C.ALSettings(tol=1e-8, max_evals=300)
+
+
+def _quadratic(u, _):
+    """min |u - (0.9, 0.8)|^2 s.t. u0 + u1 <= 1: KKT point (0.55, 0.45), lambda = 0.7."""
+    return jnp.sum((u - jnp.array([0.9, 0.8])) ** 2), jnp.array([1.0 - u[0] - u[1]])
+
+
+def test_quadratic_with_active_linear_constraint_reaches_known_kkt_point():
+    starts = jnp.array([[0.0, 0.0], [1.0, 1.0], [0.2, 0.9], [0.6, 0.1]])
+    res = C.minimize(_quadratic, starts, settings=TIGHT)
+    assert res.stop_labels == ["kkt"] * 4
+    np.testing.assert_allclose(res.u, np.tile([0.55, 0.45], (4, 1)), atol=1e-6)
+    np.testing.assert_allclose(res.multipliers[:, 0], 0.7, atol=1e-5)
+    assert np.all(res.kkt <= 1e-8)
+    assert np.all(res.evaluations <= TIGHT.max_evals)
+    assert np.all(res.feasible_found)
+    np.testing.assert_allclose(res.best_f, 0.35**2 + 0.35**2, atol=1e-4)  # c >= 0 exactly
+
+
+def test_infeasible_start_reaches_feasibility_and_the_box_corner_optimum():
+    """min u0 + u1 s.t. u0^2 + u1^2 >= 1/2 in [0,1]^2: the minimum sits on a bound,
+    (0, 1/sqrt 2) or (1/sqrt 2, 0), lambda = 1/sqrt 2; both starts are infeasible."""
+
+    def fun(u, _):
+        return u[0] + u[1], jnp.array([u[0] ** 2 + u[1] ** 2 - 0.5])
+
+    starts = jnp.array([[0.1, 0.3], [0.3, 0.1]])
+    assert np.all(np.asarray(jax.vmap(fun)(starts, None)[1]) < 0.0)
+    res = C.minimize(fun, starts, settings=TIGHT)
+    assert res.stop_labels == ["kkt", "kkt"]
+    r = 1.0 / np.sqrt(2.0)
+    np.testing.assert_allclose(res.u, [[0.0, r], [r, 0.0]], atol=1e-6)
+    assert np.all(res.c >= -1e-8)
+    np.testing.assert_allclose(res.multipliers[:, 0], r, atol=1e-5)
+    # started infeasible, so the first feasible point was reached by the iteration
+    assert np.all(res.history["max_violation"][0] > 0.1)
+    assert np.all(res.feasible_found)
+
+
+def test_inactive_constraint_gets_zero_multiplier_and_interior_optimum():
+    def fun(u, _):
+        return jnp.sum((u - 0.3) ** 2), jnp.array([u[0] - 0.1, 0.9 - u[1]])
+
+    res = C.minimize(fun, jnp.array([[0.8, 0.05]]), settings=TIGHT)
+    assert res.stop_labels == ["kkt"]
+    np.testing.assert_allclose(res.u, [[0.3, 0.3]], atol=1e-6)
+    np.testing.assert_allclose(res.multipliers, 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("lam", [0.0, 0.4, 2.0])
+def test_al_gradient_matches_central_differences(lam):
+    """grad_u L_rho at points where the constraint is active, slack and violated."""
+
+    def lagrangian(u):
+        f, c = _quadratic(u, None)
+        c = jnp.concatenate([c, jnp.array([u[0] ** 2 - 0.2])])
+        return C.al_value(f, c, jnp.array([lam, 0.5 * lam]), jnp.asarray(7.0))
+
+    grad = jax.grad(lagrangian)
+    h = 1e-6
+    for point in ([0.55, 0.4501], [0.55, 0.4499], [0.2, 0.3], [0.9, 0.7], [0.46, 0.1]):
+        u = jnp.asarray(point)
+        fd = np.array([(lagrangian(u + h * e) - lagrangian(u - h * e)) / (2 * h)
+                       for e in np.eye(2)])
+        np.testing.assert_allclose(grad(u), fd, rtol=1e-6, atol=1e-8)
+
+
+def test_per_start_stop_reasons_budget_and_nonfinite():
+    def fun(u, bad):
+        f = jnp.sum((u - 0.9) ** 2) + jnp.where(bad > 0, jnp.nan, 0.0)
+        return f, jnp.array([1.0 - u[0] - u[1]])
+
+    settings = C.ALSettings(tol=1e-12, max_evals=6)
+    res = C.minimize(fun, jnp.array([[0.0, 0.0], [0.1, 0.1]]), jnp.array([0.0, 1.0]), settings)
+    assert res.stop_labels == ["budget", "nonfinite"]
+    assert res.evaluations[0] == 6
+    assert res.evaluations[1] == 1
+
+
+def test_settings_reject_bad_values():
+    with pytest.raises(ValueError, match="max_evals"):
+        C.ALSettings(max_evals=0)
+    with pytest.raises(ValueError, match="tau"):
+        C.ALSettings(tau=1.5)
+    with pytest.raises(ValueError, match="tol"):
+        C.ALSettings(tol=-1.0)
