@@ -221,7 +221,7 @@ def fake_dir(tmp_path: Path) -> Path:
 def test_load_round_trip(fake_dir: Path) -> None:
     df = load(fake_dir)
     assert df["design_id"].tolist() == [0, 1, 2, 3, 4, 5, 7]
-    assert list(df.columns) == ["design_id", *PARAM_NAMES, *METRIC_NAMES, "failure"]
+    assert list(df.columns) == ["design_id", *PARAM_NAMES, *METRIC_NAMES, "valid", "failure"]
     assert df["failure"].dtype == FAILURE_DTYPE
     assert df["failure"].tolist() == ["ok", "ok", "ok", "fell", "ok", "ok", "ok"]
     sub = load(fake_dir, columns=["cost", "failure"])
@@ -311,9 +311,9 @@ def test_auto_chunk_evens_out_chunks() -> None:
     from strider_jax.sweep import auto_chunk
 
     cpu = jax.devices("cpu")[:1]
-    cap = auto_chunk(cpu, Config())
+    cap = auto_chunk(cpu, Config(contact="lenient"))
     assert cap & (cap - 1) == 0  # a power of two
-    assert auto_chunk(cpu, Config(), n_designs=10) == 10
-    chunk = auto_chunk(cpu, Config(), n_designs=4 * cap + 3)
+    assert auto_chunk(cpu, Config(contact="lenient"), n_designs=10) == 10
+    chunk = auto_chunk(cpu, Config(contact="lenient"), n_designs=4 * cap + 3)
     assert chunk <= cap and -(-(4 * cap + 3) // chunk) == 5
     assert 5 * chunk - (4 * cap + 3) < 5  # the padded last chunk wastes < 1 design/chunk
