@@ -48,6 +48,11 @@ def add_parser(subparsers: Any) -> None:
                         help="3d: lateral stance-foot offset (default: equilateral triangle)")
     parser.add_argument("--no-swing-contact", action="store_true",
                         help="3d: the swing foot passes through the floor (planar assumption)")
+    parser.add_argument("--from", dest="source", metavar="DIR", default=None,
+                        help="3d: the best designs of a refine, robust or sweep output "
+                        "directory (release pose included) instead of --set/--n")
+    parser.add_argument("--top", type=int, default=20, metavar="N",
+                        help="with --from: how many of its best designs (default 20)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--plot", metavar="FILE.png", help="overlay plots of design 0")
     parser.set_defaults(run=run)
@@ -171,6 +176,38 @@ def _run_tripod(args: argparse.Namespace, design: Any, config: Any) -> dict[str,
     return report.to_json()
 
 
+def _run_from(args: argparse.Namespace, settings: dict[str, Any]) -> int:
+    import time
+
+    import jax
+
+    from strider_jax.crosscheck.confirm import crosscheck_from_dir
+    from strider_jax.crosscheck.mjcf_tripod import TripodOptions
+
+    start = time.perf_counter()
+    options = TripodOptions(dt=args.dt_3d, t_max=args.t_max_3d, foot_radius=args.foot_radius,
+                            friction=args.friction, stance_half_width=args.stance_half_width,
+                            max_lean_deg=args.max_lean_deg,
+                            swing_contact=not args.no_swing_contact)
+    engine = args.engine
+    if engine == "auto":
+        engine = "mjx64" if jax.devices()[0].platform == "gpu" else "c"
+    js = crosscheck_from_dir(args.source, args.top, options, engine, settings)
+    js["wall_s"] = time.perf_counter() - start
+    js["device"] = _device()
+    if args.json:
+        print_json(js)
+        return 0
+    print(_tripod_table(js))
+    s = js["confirm"]["summary"]
+    print(f"valid in 3D: {s['valid_3d']}/{s['designs']} ({js['source']['kind']} "
+          f"{js['source']['path']}, planar contact {js['source']['contact']}); planar valid "
+          f"{s['planar_valid']}; max |dT|/T {_f(s['max_step_time_rel_diff'] or math.nan)}, "
+          f"max |ds|/s {_f(s['max_stride_rel_diff'] or math.nan)}")
+    print(f"[{js['device']['platform']} {js['device']['device_kind']}, {js['wall_s']:.1f} s]")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the subcommand."""
     enable_x64()
@@ -179,6 +216,10 @@ def run(args: argparse.Namespace) -> int:
     from strider_jax.settings import design_and_config
 
     settings = settings_from_args(args)
+    if args.source is not None:
+        if args.model != "3d":
+            raise ValueError("--from is for --model 3d")
+        return _run_from(args, settings)
     base, config = design_and_config(settings)
     design = _designs(args, base, config.dtype)
     start = time.perf_counter()

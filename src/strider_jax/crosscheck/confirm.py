@@ -1,0 +1,233 @@
+"""3D confirmation of chosen designs: a refinement's or a sweep's best designs, release pose
+included, in the 3D tripod with ground contact, against the planar lift-off model.
+
+Sources (:func:`designs_from_dir`), tried in this order in ``DIR``:
+
+* ``refine.parquet`` (``strider refine --out DIR``): the refined designs, the ``final_<p>``
+  columns; ranked valid first (``valid`` column if present, else ``failure == ok``), then
+  by ``robust_cost`` (if present) else ``final_cost``;
+* ``robust.parquet`` (``strider robust --out DIR``): its designs, ranked valid first, then
+  by ``robust_cost``;
+* a sweep results directory: :func:`strider_jax.sweep.top_designs` (valid steps first,
+  then by cost), simulated with the sweep's dt, t_max, contact and control hold.
+
+Every design parameter is read from the table, so the release pose (``shank_angle0_deg``,
+``cg_offset``, ``phi0``) is the design's own: the 3D model is built in the planar model's
+start pose (:func:`strider_jax.crosscheck.planar.start_angles`) and released from it.
+
+A design **steps validly in 3D** when the 3D step is ``ok`` (touchdown ahead of the stance
+line within ``t_max``, not a fall), ``|end_lean_deg| <= max_end_lean_deg`` and the swing
+foot's highest point ``max_clearance >= min_clearance`` (the design's own limits, as in
+the planar ``margin_upright`` and ``margin_clearance``). Per design the report gives the
+3D and planar step time ``T``, stride ``s`` and landing lean, and the relative differences
+``|T_3d - T_2d| / T_2d`` and ``|s_3d - s_2d| / |s_2d|`` where both step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["designs_from_dir", "design_from_frame", "confirm_3d", "crosscheck_from_dir"]
+
+_SOURCES = ("refine.parquet", "robust.parquet")
+
+
+def design_from_frame(frame: Any, prefix: str = "", base: Any = None, dtype: Any = None) -> Any:
+    """A batch of designs from a table with one column per flat parameter name.
+
+    Args:
+        frame: pandas DataFrame; column ``prefix + name`` for each parameter given.
+        prefix: ``"final_"`` for a refinement table, ``""`` for a sweep or robust table.
+        base: single design for parameters without a column (default: the paper's).
+        dtype: floating dtype.
+
+    An ``I_i`` column counts as a given inertia only where it differs from the rod
+    formula ``inertia_scale m_i l_i^2 / 12`` (so ``inertia_scale`` stays meaningful).
+    """
+    import jax.numpy as jnp
+
+    from strider_jax.design import PARAM_NAMES, design_from_columns
+
+    n = len(frame)
+    cols = {name: frame[prefix + name].to_numpy(float) for name in PARAM_NAMES
+            if prefix + name in frame and not name.startswith("I")}
+    design = design_from_columns(cols, n, base=base, dtype=dtype)
+    inertia = np.array(design.inertia, dtype=float)
+    given = np.array(design.inertia_given, dtype=bool)
+    rod = (np.asarray(design.inertia_scale)[:, None] * np.asarray(design.mass)
+           * np.asarray(design.length) ** 2 / 12.0)
+    for i in range(4):
+        name = f"{prefix}I{i + 1}"
+        if name in frame:
+            value = frame[name].to_numpy(float)
+            differs = ~given[:, i] & ~np.isclose(value, rod[:, i], rtol=1e-9, atol=0.0)
+            inertia[:, i] = np.where(differs | given[:, i], value, inertia[:, i])
+            given[:, i] |= differs
+    return design.replace(inertia=jnp.asarray(inertia, design.length.dtype),
+                          inertia_given=jnp.asarray(given))
+
+
+def _rank(frame: Any, cost: str) -> Any:
+    if "valid" in frame:
+        good = frame["valid"].astype(bool)
+    elif "failure" in frame:
+        good = frame["failure"].astype(str) == "ok"
+    else:
+        good = np.ones(len(frame), bool)
+    order = frame.assign(_bad=~np.asarray(good), _cost=frame[cost].astype(float))
+    return order.sort_values(["_bad", "_cost"], kind="stable").drop(columns=["_bad", "_cost"])
+
+
+def designs_from_dir(source: str | Path, top: int = 20) -> tuple[Any, np.ndarray, dict, str]:
+    """The ``top`` best designs of a refinement, robustness or sweep directory.
+
+    Returns:
+        ``(Design (N,), design_id (N,), {config key: value} of the source, kind)`` with
+        ``kind`` one of ``refine``, ``robust``, ``sweep``.
+
+    Raises:
+        ValueError: ``top < 1``, no such directory, or nothing readable in it.
+    """
+    import json
+
+    import pandas as pd
+
+    if isinstance(top, bool) or not isinstance(top, int) or top < 1:
+        raise ValueError(f"--top = {top!r} is invalid; allowed: int >= 1")
+    path = Path(source)
+    if not path.is_dir():
+        raise ValueError(f"--from {str(source)!r}: no such directory")
+    config: dict[str, Any] = {}
+    meta = path / "refine.json"
+    if meta.is_file():
+        config = dict(json.loads(meta.read_text()).get("config", {}))
+    if (path / "refine.parquet").is_file():
+        frame = pd.read_parquet(path / "refine.parquet")
+        cost = "final_robust_cost" if "final_robust_cost" in frame else "final_cost"
+        if "valid" not in frame and "final_valid" in frame:
+            frame = frame.assign(valid=frame["final_valid"])
+        elif "valid" not in frame and "failure" in frame:
+            frame = frame.assign(valid=frame["failure"].astype(str) == "ok")
+        rows = _rank(frame, cost).head(top)
+        ids = rows.get("design_id", rows.index).to_numpy()
+        return design_from_frame(rows, "final_"), np.asarray(ids), config, "refine"
+    if (path / "robust.parquet").is_file():
+        frame = pd.read_parquet(path / "robust.parquet")
+        rows = _rank(frame, "robust_cost").head(top)
+        return design_from_frame(rows), rows["design_id"].to_numpy(), config, "robust"
+    from strider_jax.sweep import load_manifest, top_designs
+
+    try:
+        rows = top_designs(path, top, by="cost", ok_only=True)
+        manifest = load_manifest(path)
+    except (ValueError, FileNotFoundError, OSError) as err:
+        raise ValueError(f"--from {str(source)!r}: not a refinement, robustness or sweep "
+                         f"directory ({err})") from None
+    if not len(rows):
+        raise ValueError(f"--from {str(source)!r}: the sweep has no successful design")
+    keys = ("dt", "t_max", "contact", "control_hold")
+    config = {k: manifest["config"][k] for k in keys if k in manifest.get("config", {})}
+    if "precision" in manifest:
+        config["precision"] = manifest["precision"]
+    return design_from_frame(rows), rows["design_id"].to_numpy(), config, "sweep"
+
+
+def _rel(a: float, b: float) -> float:
+    return abs(a - b) / abs(b) if math.isfinite(a) and math.isfinite(b) and b != 0 else math.nan
+
+
+def confirm_3d(report: Any, design_id: Any = None) -> dict[str, Any]:
+    """Per design and in summary: 3D validity and the 3D step against the planar one.
+
+    Args:
+        report: a :class:`~strider_jax.crosscheck.tripod.TripodCrosscheck`.
+        design_id: ids of the designs (default 0..N-1).
+
+    Returns:
+        ``{"designs": [...], "summary": {...}}``: per design ``valid_3d``, ``stepped_3d``,
+        ``failure_3d``, 3D and planar ``step_time``, ``stride``, ``end_lean_deg``,
+        ``max_clearance``, the planar ``valid`` and the relative differences
+        ``step_time_rel_diff``, ``stride_rel_diff``; the summary holds ``designs``,
+        ``valid_3d`` (count), ``fraction_valid_3d``, ``planar_valid``, ``both_valid``,
+        ``max_step_time_rel_diff``, ``max_stride_rel_diff`` and ``max_end_lean_diff_deg``
+        (over designs stepping in both models; None where there is none).
+    """
+    from strider_jax.failure import Failure
+
+    planar = report.planar
+    n = len(report.steps)
+    ids = np.arange(n) if design_id is None else np.asarray(design_id)
+    limits_lean = np.broadcast_to(np.asarray(report.design.max_end_lean_deg, float), (n,))
+    limits_clear = np.broadcast_to(np.asarray(report.design.min_clearance, float), (n,))
+    pf = np.asarray(planar.failure, int)
+    p_valid = (np.asarray(planar.valid, bool) if hasattr(planar, "valid")
+               else pf == int(Failure.OK))
+    rows, dt, ds, dl = [], [], [], []
+    for b, st in enumerate(report.steps):
+        valid3 = bool(st.stepped and abs(st.end_lean_deg) <= limits_lean[b]
+                      and st.max_clearance >= limits_clear[b])
+        p = {k: float(np.asarray(getattr(planar, k))[b])
+             for k in ("step_time", "stride", "end_lean_deg", "max_clearance", "cost")}
+        both = st.stepped and pf[b] == int(Failure.OK)
+        row = {
+            "design_id": int(ids[b]), "valid_3d": valid3, "stepped_3d": bool(st.stepped),
+            "failure_3d": Failure(st.failure).label, "step_time_3d": st.step_time,
+            "stride_3d": st.stride, "end_lean_deg_3d": st.end_lean_deg,
+            "max_clearance_3d": st.max_clearance, "cost_3d": st.cost,
+            "planar_valid": bool(p_valid[b]), "planar_failure": Failure(int(pf[b])).label,
+            **{f"{k}_planar": v for k, v in p.items()},
+            "step_time_rel_diff": _rel(st.step_time, p["step_time"]) if both else math.nan,
+            "stride_rel_diff": _rel(st.stride, p["stride"]) if both else math.nan,
+        }
+        if both:
+            dt.append(row["step_time_rel_diff"])
+            ds.append(row["stride_rel_diff"])
+            dl.append(abs(st.end_lean_deg - p["end_lean_deg"]))
+        rows.append({k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                     for k, v in row.items()})
+    valid3 = np.array([r["valid_3d"] for r in rows], bool)
+    summary = {
+        "designs": n, "valid_3d": int(valid3.sum()),
+        "fraction_valid_3d": float(valid3.mean()) if n else None,
+        "planar_valid": int(p_valid.sum()), "both_valid": int((valid3 & p_valid).sum()),
+        "max_step_time_rel_diff": float(np.nanmax(dt)) if dt else None,
+        "max_stride_rel_diff": float(np.nanmax(ds)) if ds else None,
+        "max_end_lean_diff_deg": float(np.nanmax(dl)) if dl else None,
+    }
+    return {"designs": rows, "summary": summary}
+
+
+def crosscheck_from_dir(source: str | Path, top: int, options: Any, engine: str = "c",
+                        settings: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """``strider crosscheck --model 3d --from DIR``: the 3D check of a directory's designs.
+
+    Args:
+        source: refinement, robustness or sweep directory (:func:`designs_from_dir`).
+        top: how many of its best designs.
+        options: :class:`~strider_jax.crosscheck.mjcf_tripod.TripodOptions`.
+        engine: ``c``, ``mjx64`` or ``mjx32`` (:func:`~.tripod.crosscheck_tripod`).
+        settings: flat ``NAME=VALUE`` overrides of the planar config (``--set``); they win
+            over the source's own settings.
+
+    Returns:
+        :meth:`TripodCrosscheck.to_json` with ``confirm`` (:func:`confirm_3d`) and
+        ``source`` ``{path, kind}`` added; ``designs[i].design_id`` are the source's ids.
+    """
+    from strider_jax.crosscheck.tripod import crosscheck_tripod
+    from strider_jax.settings import design_and_config
+
+    design, ids, source_config, kind = designs_from_dir(source, top)
+    _, config = design_and_config({**source_config, **dict(settings or {})})
+    report = crosscheck_tripod(design.astype(config.dtype), options, engine=engine,
+                               planar_config=config)
+    js = report.to_json()
+    for row, i in zip(js["designs"], ids, strict=True):
+        row["design_id"] = int(i)
+    js["confirm"] = confirm_3d(report, ids)
+    js["source"] = {"path": str(source), "kind": kind, "contact": config.contact.value}
+    return js

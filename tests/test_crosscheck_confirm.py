@@ -1,0 +1,71 @@
+"""``strider crosscheck --model 3d --from DIR``: chosen designs, release pose included, in the
+3D tripod with ground contact against the planar lift-off model (issue 15, item 5)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from strider_jax.cli import main
+from strider_jax.crosscheck.confirm import designs_from_dir
+from strider_jax.design import PARAM_NAMES, default_design, design_to_columns
+
+pytest.importorskip("mujoco")
+
+
+def _table(shank: list[float], prefix: str = "") -> pd.DataFrame:
+    cols = design_to_columns(default_design())
+    n = len(shank)
+    frame = pd.DataFrame({prefix + k: np.repeat(np.atleast_1d(cols[k]), n) for k in PARAM_NAMES})
+    frame[prefix + "shank_angle0_deg"] = shank
+    return frame
+
+
+def test_refine_source_ranks_valid_first_and_keeps_the_release_pose(tmp_path):
+    frame = _table([-5.0, -14.0, -13.0], prefix="final_")
+    frame["design_id"] = [11, 12, 13]
+    frame["valid"] = [False, True, True]
+    frame["final_robust_cost"] = [0.1, 3.0, 2.0]
+    frame["final_cg_offset"] = [0.0, 0.02, 0.01]
+    frame.to_parquet(tmp_path / "refine.parquet")
+    design, ids, _, kind = designs_from_dir(tmp_path, top=2)
+    assert kind == "refine"
+    assert list(ids) == [13, 12]
+    np.testing.assert_allclose(np.asarray(design.shank_angle0_deg), [-13.0, -14.0])
+    np.testing.assert_allclose(np.asarray(design.cg_offset), [0.01, 0.02])
+    with pytest.raises(ValueError, match="--top"):
+        designs_from_dir(tmp_path, top=0)
+    with pytest.raises(ValueError, match="no such directory"):
+        designs_from_dir(tmp_path / "missing")
+
+
+def test_trailing_shank_design_steps_validly_in_3d_like_the_planar_liftoff_model(
+        capsys, tmp_path):
+    """Table 2 with a trailing shank (-14 deg) steps upright under lift-off contact
+    (docs/liftoff.md, section 3); released from that pose in 3D it steps too, with step time
+    and stride within 5 %."""
+    frame = _table([-14.0])
+    frame["design_id"] = [5]
+    frame["robust_cost"] = [1.0]
+    frame["valid"] = [True]
+    frame.to_parquet(tmp_path / "robust.parquet")
+    assert main(["crosscheck", "--model", "3d", "--from", str(tmp_path), "--top", "1",
+                 "--t-max-3d", "0.9", "--set", "t_max=0.9", "--json"]) == 0
+    js = json.loads(capsys.readouterr().out)
+    assert js["source"] == {"path": str(tmp_path), "kind": "robust", "contact": "liftoff"}
+    row = js["confirm"]["designs"][0]
+    assert row["design_id"] == 5 and js["designs"][0]["design_id"] == 5
+    assert row["planar_valid"] and row["valid_3d"], row
+    assert row["step_time_rel_diff"] < 0.05 and row["stride_rel_diff"] < 0.05
+    assert abs(row["end_lean_deg_3d"]) <= 10.0
+    summary = js["confirm"]["summary"]
+    assert summary["fraction_valid_3d"] == 1.0
+    assert summary["max_step_time_rel_diff"] == pytest.approx(row["step_time_rel_diff"])
+
+
+def test_from_is_for_the_3d_model(capsys, tmp_path):
+    assert main(["crosscheck", "--from", str(tmp_path)]) != 0
+    assert "--from is for --model 3d" in capsys.readouterr().err
