@@ -61,6 +61,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import jax
@@ -206,7 +207,8 @@ class ALState:
         direction: search direction ``d``, (N, P). alpha: its multiplier, (N,).
         spectral: spectral step ``s``, (N,). recent: last accepted ``L`` values, (N, M_nm).
         refresh: the next evaluation is at ``u`` (after an outer update), (N,) bool.
-        best_u, best_f: lowest ``f`` at a feasible accepted point (``inf`` if none).
+        best_u, best_f: lowest ``f`` at an accepted point with ``c >= -tol`` (``inf`` if
+            none).
         kkt: KKT residual at ``u``, (N,). iterations: accepted points, (N,).
         evaluations: value-and-gradient evaluations, (N,). outer: outer updates, (N,).
         stop: :class:`Stop` codes, (N,) int32.
@@ -279,21 +281,30 @@ def init(fun: Fun, u0: jax.Array, aux: Any = None, settings: ALSettings | None =
         lam0: initial multipliers, (N, M) (default 0).
     """
     settings = settings or ALSettings()
+    u, lam, rho = _start(fun, u0, aux, settings, lam0)
+    return _init_state(u, lam, rho, *_evaluate(fun, u, aux, lam, rho), settings)
+
+
+def _start(fun: Fun, u0: Any, aux: Any, settings: ALSettings,
+           lam0: Any) -> tuple[jax.Array, jax.Array, jax.Array]:
     u = jnp.clip(jnp.asarray(u0), 0.0, 1.0)
     n = u.shape[0]
+    m = jax.eval_shape(lambda x, a: jax.vmap(fun)(x, a), u, aux)[1].shape[-1]
+    lam = jnp.zeros((n, m), u.dtype) if lam0 is None else jnp.asarray(lam0, u.dtype)
+    return u, lam, jnp.full((n,), settings.rho0, u.dtype)
+
+
+def _init_state(u: jax.Array, lam: jax.Array, rho: jax.Array, value: jax.Array, g: jax.Array,
+                f: jax.Array, c: jax.Array, settings: ALSettings) -> ALState:
+    n, m = lam.shape
     dtype = u.dtype
-    f_shape = jax.eval_shape(lambda x, a: jax.vmap(fun)(x, a), u, aux)
-    m = f_shape[1].shape[-1]
-    lam = jnp.zeros((n, m), dtype) if lam0 is None else jnp.asarray(lam0, dtype)
-    rho = jnp.full((n,), settings.rho0, dtype)
-    value, g, f, c = _evaluate(fun, u, aux, lam, rho)
     finite = _finite_rows(value, g, f, c)
     mu = jnp.maximum(0.0, lam - rho[:, None] * c)
     gnorm = jnp.max(jnp.abs(g), axis=-1)
     spectral = settings.step0 / jnp.maximum(gnorm, 1e-12)
     spectral = jnp.clip(spectral, settings.step_min, settings.step_max)
     kkt = kkt_residual(u, g, c, mu)
-    feasible = finite & (jnp.all(c >= 0.0, axis=-1) if m else True)
+    feasible = finite & (jnp.all(c >= -settings.tol, axis=-1) if m else True)
     stop = jnp.where(~finite, int(Stop.NONFINITE),
                      jnp.where(kkt <= settings.tol, int(Stop.KKT), int(Stop.RUNNING)))
     stop = jnp.where((stop == int(Stop.RUNNING)) & (settings.max_evals <= 1), int(Stop.BUDGET),
@@ -315,11 +326,20 @@ def update(fun: Fun, state: ALState, aux: Any = None,
            settings: ALSettings | None = None) -> ALState:
     """One evaluation per running start: a line-search trial or a refresh after an outer
     update (module docstring). Stopped starts are returned unchanged."""
-    s = settings or ALSettings()
+    trial = _trial(state)
+    return _accept(state, trial, *_evaluate(fun, trial, aux, state.lam, state.rho),
+                   settings or ALSettings())
+
+
+def _trial(state: ALState) -> jax.Array:
+    """The point the next evaluation is at, (N, P)."""
+    return jnp.where(state.refresh[:, None], state.u,
+                     jnp.clip(state.u + state.alpha[:, None] * state.direction, 0.0, 1.0))
+
+
+def _accept(state: ALState, trial: jax.Array, value: jax.Array, g: jax.Array, f: jax.Array,
+            c: jax.Array, s: ALSettings) -> ALState:
     running = state.stop == int(Stop.RUNNING)
-    trial = jnp.where(state.refresh[:, None], state.u,
-                      jnp.clip(state.u + state.alpha[:, None] * state.direction, 0.0, 1.0))
-    value, g, f, c = _evaluate(fun, trial, aux, state.lam, state.rho)
     finite = _finite_rows(value, g, f, c)
     slope = jnp.sum(state.grad * state.direction, axis=-1)
     reference = jnp.max(state.recent, axis=-1)
@@ -347,7 +367,7 @@ def update(fun: Fun, state: ALState, aux: Any = None,
     recent = _rows(accept, recent, state.recent)
     kkt = kkt_residual(u, g_new, c_new, mu)
     m = c_new.shape[-1]
-    feasible = accept & (jnp.all(c_new >= 0.0, axis=-1) if m else True)
+    feasible = accept & (jnp.all(c_new >= -s.tol, axis=-1) if m else True)
     better = feasible & (f_new < state.best_f)
 
     # outer update where the inner problem is solved (or cannot be solved further)
@@ -390,7 +410,8 @@ class ALResult:
         u: last accepted points, (N, P). f, c: objective and constraints there.
         multipliers: ``mu`` at ``u`` (the KKT multipliers estimate), (N, M).
         kkt: KKT residual at ``u``, (N,).
-        best_u, best_f: lowest ``f`` at a feasible accepted point, ``inf`` where none.
+        best_u, best_f: lowest ``f`` at an accepted point with ``c >= -tol``, ``inf``
+            where none.
         feasible_found: whether a start visited a feasible point, (N,) bool.
         iterations: accepted points after the start, (N,).
         evaluations: value-and-gradient evaluations including the start's, (N,).
@@ -448,8 +469,13 @@ def minimize(fun: Fun, u0: Any, aux: Any = None, settings: ALSettings | None = N
     u0 = jnp.asarray(u0)
     if u0.ndim != 2:
         raise ValueError(f"u0 must have shape (N, P), got {u0.shape}")
-    state = jax.jit(init, static_argnums=(0, 3))(fun, u0, aux, settings)
-    step = jax.jit(update, static_argnums=(0, 3))
+    # one compiled evaluation serves the start, every trial and every refresh
+    evaluate = jax.jit(partial(_evaluate, fun))
+    accept = jax.jit(_accept, static_argnums=6)
+    u, lam, rho = _start(fun, u0, aux, settings, None)
+    state = jax.jit(_init_state, static_argnums=7)(u, lam, rho, *evaluate(u, aux, lam, rho),
+                                                   settings)
+    trial_of = jax.jit(_trial)
     hist: dict[str, list[np.ndarray]] = {"f": [], "kkt": [], "max_violation": []}
 
     def record(st: ALState) -> None:
@@ -463,7 +489,8 @@ def minimize(fun: Fun, u0: Any, aux: Any = None, settings: ALSettings | None = N
     for it in range(1, settings.max_evals):
         if not np.any(np.asarray(state.stop) == int(Stop.RUNNING)):
             break
-        state = step(fun, state, aux, settings)
+        trial = trial_of(state)
+        state = accept(state, trial, *evaluate(trial, aux, state.lam, state.rho), settings)
         record(state)
         if log is not None and it % log_every == 0:
             running = int(np.sum(np.asarray(state.stop) == int(Stop.RUNNING)))

@@ -34,8 +34,9 @@ def add_parser(subparsers: Any) -> None:
                         help="without --from: the --set design plus N-1 random box points")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random starts")
     add_design_arguments(parser)
-    parser.add_argument("--params", default="l3,l4,c4,k", metavar="A,B,...",
-                        help="free parameters (default l3,l4,c4,k)")
+    parser.add_argument("--params", default=None, metavar="A,B,...",
+                        help="free parameters (default l3,l4,c4,k; with --method constrained "
+                        "l3,l4,c4,k,shank_angle0_deg,cg_offset)")
     parser.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI",
                         help="box of a free parameter (repeatable; defaults documented in "
                         "strider_jax.refine.default_bounds)")
@@ -51,6 +52,17 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument("--out", default="refine", metavar="DIR",
                         help="output directory (default ./refine)")
     parser.add_argument("--json", action="store_true", help="print a JSON summary")
+    parser.add_argument("--method", choices=("cost", "constrained"), default="cost",
+                        help="cost: the Table 1 cost of the nominal design (optimizer adam or "
+                        "lbfgs); constrained: robust_cost over --samples perturbed copies "
+                        "with every copy's margins as constraints (augmented Lagrangian; "
+                        "strider_jax.refine_robust)")
+    parser.add_argument("--samples", type=int, default=16, metavar="S",
+                        help="constrained: perturbed copies per design (default 16)")
+    parser.add_argument("--cvar", type=float, default=1.0, metavar="ALPHA",
+                        help="constrained: CVaR level of robust_cost (default 1 = mean)")
+    parser.add_argument("--tol", type=float, default=1e-4,
+                        help="constrained: KKT residual at which a start stops (default 1e-4)")
     parser.set_defaults(run=run)
 
 
@@ -159,6 +171,10 @@ def run(args: argparse.Namespace) -> int:
     """Run ``strider refine``."""
     from strider_jax.cli._common import enable_x64, print_json, settings_from_args
 
+    if args.method == "constrained":
+        from strider_jax.cli.refine_robust import run_constrained
+
+        return run_constrained(args)
     enable_x64()
     import time
 
@@ -180,7 +196,7 @@ def run(args: argparse.Namespace) -> int:
     from strider_jax.settings import design_and_config
 
     t0 = time.perf_counter()
-    names = parse_names(args.params)
+    names = parse_names(args.params or "l3,l4,c4,k")
     bounds = parse_bounds(args.bounds)
     flat = settings_from_args(args)
     settings = RefineSettings(optimizer=args.optimizer, steps=args.steps,

@@ -1,0 +1,312 @@
+"""Robust refinement by gradients against derivative-free baselines: one script, one run,
+one machine, the same problem and the same budget (issue 15, item 4).
+
+**Problem** (:mod:`strider_jax.refine_robust`): over the free parameters (default
+``l3, l4, c4, k, shank_angle0_deg, cg_offset`` in :data:`~strider_jax.refine_robust.ROBUST_BOUNDS`,
+normalised to ``[0, 1]``), minimise ``robust_cost`` over ``S`` perturbed copies (common
+random numbers) subject to every scaled margin of the nominal design and of every copy
+``>= delta`` and every CG on its link; the same JAX forward model for every method.
+
+**Methods**, the same N starts each:
+
+* ``gradient``: :func:`~strider_jax.refine_robust.refine_robust` (augmented Lagrangian,
+  spectral projected gradient; all starts vmapped);
+* ``nelder_mead``: SciPy Nelder-Mead with bounds, one start after another;
+* ``cma``: CMA-ES (the ``cma`` package), ``sigma0 = 0.1`` of the box, bounds [0, 1], its
+  population evaluated in one batched call;
+* ``random``: uniform random search over the box, all starts batched.
+
+The derivative-free methods minimise the exact-penalty merit
+``robust_cost + PENALTY sum_j max(0, -c_j)`` (a point meeting every constraint has merit
+``robust_cost``) on the jitted, ``early_exit`` forward; each returns its lowest-merit point
+among those meeting every constraint, else its lowest-merit point.
+
+**Budget**, per start, in forward-simulation equivalents ``B``: a derivative-free method
+gets ``B`` merit evaluations; the gradient method ``floor(B / r)`` value-and-gradient
+evaluations, with ``r`` the measured wall time of one value-and-gradient call of all N
+starts over that of one forward call of all N starts (both compiled, same batch).
+
+**Scoring**: every returned design is evaluated by
+:func:`~strider_jax.robust.evaluate_robust` with the same draws; per method the median and
+best ``robust_cost``, median and lowest ``p_valid``, the fraction of valid nominal steps
+and the wall time (compilation included). The JSON's ``summary`` holds
+``gradient_median_robust_cost``, ``best_baseline_median_robust_cost`` (the lowest median
+among the baselines), ``gradient_wall_s``, ``best_baseline_wall_s`` (that baseline's),
+``min_p_valid`` (the lowest ``p_valid`` of the gradient method's designs) and the ratio
+``r``.
+
+Usage::
+
+    PYTHONPATH=src python benchmarks/refine_robust_baselines.py --starts 8 --samples 16 \\
+        --budget 120 --t-max 1.2 --device cpu
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import math
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+PENALTY = 10.0
+METHODS = ("gradient", "nelder_mead", "cma", "random")
+
+
+def _starts(args: argparse.Namespace, box: Any, config: Any, rs: Any) -> Any:
+    """N starts: a sweep's best designs re-ranked by robust cost, else random valid points."""
+    from strider_jax import make_design
+    from strider_jax.refine_robust import random_valid_starts, starts_by_robust_cost
+
+    if args.source:
+        from strider_jax.crosscheck.confirm import designs_from_dir
+
+        cand, _, _, _ = designs_from_dir(args.source, top=4 * args.starts)
+        design, _ = starts_by_robust_cost(cand.astype(config.dtype), args.starts, config=config,
+                                          settings=rs)
+        return design
+    base = make_design({}, dtype=config.dtype)
+    return random_valid_starts(box, base, args.starts, seed=args.seed, config=config)
+
+
+def _timeit(fn: Any, *a: Any, repeat: int = 2) -> float:
+    import jax
+
+    jax.block_until_ready(fn(*a))
+    best = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*a))
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _summ(cost: np.ndarray, p_valid: np.ndarray, valid: np.ndarray, wall: float,
+          evals: Any) -> dict[str, Any]:
+    return {"median_robust_cost": float(np.median(cost)), "best_robust_cost": float(cost.min()),
+            "median_p_valid": float(np.median(p_valid)), "min_p_valid": float(p_valid.min()),
+            "fraction_valid": float(np.mean(valid)), "wall_s": float(wall),
+            "evaluations_per_start": evals, "robust_cost": cost.tolist(),
+            "p_valid": p_valid.tolist()}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--starts", type=int, default=64)
+    ap.add_argument("--samples", type=int, default=16)
+    ap.add_argument("--budget", type=int, default=200, help="forward equivalents per start")
+    ap.add_argument("--t-max", type=float, default=1.5)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--source", default=None, help="sweep/robust/refine directory of starts")
+    ap.add_argument("--methods", default=",".join(METHODS))
+    ap.add_argument("--device", default=None, help="label of the results file (cpu, h100..)")
+    ap.add_argument("--out", default=None, help="JSON path (default benchmarks/results/...)")
+    args = ap.parse_args()
+
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jax.numpy as jnp
+
+    from strider_jax import constrained
+    from strider_jax.config import Config
+    from strider_jax.refine import gradient_config
+    from strider_jax.refine_robust import (
+        RobustSettings,
+        refine_robust,
+        robust_box,
+        robust_problem,
+    )
+    from strider_jax.robust import evaluate_robust
+    from strider_jax.tolerances import Tolerances, unit_draws
+
+    t_all = time.perf_counter()
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    config = Config(t_max=args.t_max)
+    rs = RobustSettings(samples=args.samples, seed=args.seed)
+    tol = Tolerances()
+    box = robust_box()
+    starts = _starts(args, box, config, rs)
+    n = starts.batch_shape[0]
+    dtype = config.dtype
+    u0 = np.clip(box.to_unit(box.values(starts)), 0.0, 1.0)
+    draws = unit_draws(rs.samples, rs.seed, dtype)
+    forward_fun = robust_problem(box, tol, draws, config.replace(early_exit=True), rs)
+    grad_fun = robust_problem(box, tol, draws, gradient_config(config), rs)
+
+    def merit_one(u: Any, base: Any) -> Any:
+        f, c = forward_fun(jnp.clip(u, 0.0, 1.0), base)
+        viol = jnp.sum(jnp.maximum(0.0, -c))
+        return f + PENALTY * viol, viol
+
+    merit = jax.jit(jax.vmap(merit_one))
+    u0j = jnp.asarray(u0, dtype)
+    t_fwd = _timeit(merit, u0j, starts)
+    lam = jnp.zeros((n, jax.eval_shape(lambda: grad_fun(u0j[0], jax.tree.map(
+        lambda x: x[0], starts)))[1].shape[0]), dtype)
+    vg = jax.jit(lambda u, b, lm: constrained._evaluate(grad_fun, u, b, lm,
+                                                        jnp.full((n,), 10.0, dtype)))
+    t_vg = _timeit(vg, u0j, starts, lam)
+    ratio = t_vg / t_fwd
+    grad_evals = max(2, int(args.budget // ratio))
+    print(f"{n} starts, S = {rs.samples}: forward {t_fwd:.3f} s, value-and-grad {t_vg:.3f} s "
+          f"per call of all starts; r = {ratio:.2f}; gradient budget {grad_evals} evaluations",
+          flush=True)
+
+    def score(u: np.ndarray) -> Any:
+        design = box.apply(starts, jnp.asarray(u, dtype))
+        return evaluate_robust(design, tol, config=config, cvar_alpha=rs.cvar_alpha,
+                               weight=rs.weight, draws=draws)
+
+    results: dict[str, Any] = {}
+    start_score = score(u0)
+    results["start"] = _summ(start_score.robust_cost, start_score.p_valid,
+                             np.asarray(start_score.nominal.valid), 0.0, 0)
+
+    def one_start(i: int) -> Any:
+        return jax.tree.map(lambda x: x[i:i + 1], starts)
+
+    # every baseline evaluates through the same compiled merit (batch of N: a single start
+    # is padded into a batch of N so that nothing recompiles)
+    def merit_rows(points: np.ndarray, base_rows: Any) -> tuple[np.ndarray, np.ndarray]:
+        m = points.shape[0]
+        out_m, out_v = np.empty(m), np.empty(m)
+        for k in range(0, m, n):
+            chunk = points[k:k + n]
+            pad = np.concatenate([chunk, np.repeat(chunk[-1:], n - len(chunk), 0)])
+            b = jax.tree.map(lambda x, k=k: x[k:k + n], base_rows)
+            if b.batch_shape[0] < n:
+                b = jax.tree.map(lambda x: jnp.concatenate(
+                    [x, jnp.repeat(x[-1:], n - x.shape[0], 0)]), b)
+            mv, vv = jax.device_get(merit(jnp.asarray(pad, dtype), b))
+            out_m[k:k + len(chunk)], out_v[k:k + len(chunk)] = mv[:len(chunk)], vv[:len(chunk)]
+        return out_m, out_v
+
+    def rep(i: int, m: int) -> Any:
+        return jax.tree.map(lambda x: jnp.repeat(x[i:i + 1], m, 0), starts)
+
+    if "gradient" in methods:
+        t0 = time.perf_counter()
+        settings = rs.replace(solver=rs.solver.replace(max_evals=grad_evals))
+        ref = refine_robust(starts, box.names, dict(zip(box.names, zip(box.low, box.high,
+                                                                         strict=True),
+                                                        strict=True)),
+                            config, tol, settings)
+        wall = time.perf_counter() - t0
+        fr = ref.final_robust
+        results["gradient"] = _summ(fr.robust_cost, fr.p_valid, np.asarray(fr.nominal.valid),
+                                    wall, grad_evals)
+        results["gradient"]["stop"] = ref.solver.stop_labels
+        results["gradient"]["evaluations"] = ref.solver.evaluations.tolist()
+        print("gradient", {k: v for k, v in results["gradient"].items()
+                           if not isinstance(v, list)}, flush=True)
+
+    def finish(name: str, best_u: np.ndarray, wall: float) -> None:
+        sc = score(best_u)
+        results[name] = _summ(sc.robust_cost, sc.p_valid, np.asarray(sc.nominal.valid), wall,
+                              args.budget)
+        print(name, {k: v for k, v in results[name].items() if not isinstance(v, list)},
+              flush=True)
+
+    if "nelder_mead" in methods:
+        from scipy.optimize import minimize
+
+        t0 = time.perf_counter()
+        best_u = u0.copy()
+        for i in range(n):
+            base = rep(i, n)
+            seen: list[tuple[float, float, np.ndarray]] = []
+
+            def fn(x: np.ndarray, base: Any = base, seen: list = seen) -> float:
+                m, v = merit_rows(x[None], base)
+                seen.append((float(m[0]), float(v[0]), np.clip(x, 0, 1)))
+                return float(m[0])
+
+            minimize(fn, u0[i], method="Nelder-Mead", bounds=[(0.0, 1.0)] * box.size,
+                     options={"maxfev": args.budget, "xatol": 1e-6, "fatol": 1e-9})
+            best_u[i] = _pick(seen)
+        finish("nelder_mead", best_u, time.perf_counter() - t0)
+
+    if "cma" in methods:
+        import cma
+
+        t0 = time.perf_counter()
+        best_u = u0.copy()
+        for i in range(n):
+            es = cma.CMAEvolutionStrategy(u0[i], 0.1, {"bounds": [0.0, 1.0], "seed": 1 + i,
+                                                       "verbose": -9,
+                                                       "maxfevals": args.budget})
+            seen = []
+            used = 0
+            while not es.stop() and used < args.budget:
+                pts = np.asarray(es.ask())
+                pts = pts[: args.budget - used]
+                m, v = merit_rows(pts, rep(i, len(pts)))
+                used += len(pts)
+                seen.extend(zip(m, v, pts, strict=True))
+                if len(pts) == es.popsize:
+                    es.tell(list(pts), list(m))
+            best_u[i] = _pick(seen)
+        finish("cma", best_u, time.perf_counter() - t0)
+
+    if "random" in methods:
+        t0 = time.perf_counter()
+        rng = np.random.default_rng(args.seed + 7)
+        best_u = u0.copy()
+        for i in range(n):
+            pts = np.concatenate([u0[i:i + 1], rng.uniform(size=(args.budget - 1, box.size))])
+            m, v = merit_rows(pts, rep(i, len(pts)))
+            best_u[i] = _pick(list(zip(m, v, pts, strict=True)))
+        finish("random", best_u, time.perf_counter() - t0)
+
+    baselines = {k: v for k, v in results.items() if k in ("nelder_mead", "cma", "random")}
+    best_name = min(baselines, key=lambda k: baselines[k]["median_robust_cost"]) \
+        if baselines else None
+    g = results.get("gradient")
+    summary = {
+        "gradient_median_robust_cost": g["median_robust_cost"] if g else None,
+        "best_baseline": best_name,
+        "best_baseline_median_robust_cost":
+            baselines[best_name]["median_robust_cost"] if best_name else None,
+        "gradient_wall_s": g["wall_s"] if g else None,
+        "best_baseline_wall_s": baselines[best_name]["wall_s"] if best_name else None,
+        "min_p_valid": g["min_p_valid"] if g else None,
+        "value_and_grad_in_forwards": ratio,
+    }
+    dev = jax.devices()[0]
+    label = args.device or dev.platform
+    out = {
+        "summary": summary, "methods": results,
+        "setup": {"starts": n, "samples": rs.samples, "budget_forwards": args.budget,
+                  "gradient_evaluations": grad_evals, "t_max": args.t_max,
+                  "names": list(box.names), "low": list(box.low), "high": list(box.high),
+                  "penalty": PENALTY, "margin_offset": rs.margin_offset,
+                  "source": args.source or "random valid points",
+                  "forward_call_s": t_fwd, "value_and_grad_call_s": t_vg},
+        "machine": {"platform": dev.platform, "device_kind": getattr(dev, "device_kind", ""),
+                    "host": platform.node(), "python": platform.python_version(),
+                    "jax": jax.__version__},
+        "wall_s": time.perf_counter() - t_all,
+    }
+    path = Path(args.out) if args.out else (
+        Path(__file__).parent / "results" / f"{dt.date.today().isoformat()}-{label}-refine.json")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=2))
+    print(json.dumps(summary, indent=2))
+    print(f"wrote {path}")
+
+
+def _pick(seen: list) -> np.ndarray:
+    """The lowest-merit point among those meeting every constraint, else the lowest merit."""
+    feasible = [s for s in seen if s[1] <= 0.0 and math.isfinite(s[0])]
+    pool = feasible or [s for s in seen if math.isfinite(s[0])] or seen
+    return np.asarray(min(pool, key=lambda s: s[0])[2], float)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,176 @@
+"""``strider refine --method constrained``: robust refinement (:mod:`strider_jax.refine_robust`).
+
+Starts: with ``--from DIR`` (a sweep, ``strider robust`` or ``strider refine`` output) the
+``--top`` designs with the lowest ``robust_cost`` among its ``4 --top`` best; else the
+``--set`` design plus ``--starts N - 1`` random box points with a valid nominal step.
+Writes ``refine.parquet`` (one row per start), ``refine.json`` (settings, for
+``strider crosscheck --model 3d --from``), ``convergence.parquet`` and ``convergence.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["run_constrained"]
+
+
+def _parse_bounds(items: list[str]) -> dict[str, tuple[float, float]]:
+    try:
+        from strider_jax.settings import parse_bounds
+    except ImportError:
+        from strider_jax.refine import parse_bounds
+    return parse_bounds(items)
+
+
+def _names(text: str | None) -> tuple[str, ...]:
+    from strider_jax.refine_robust import ROBUST_NAMES
+
+    if text is None:
+        return ROBUST_NAMES
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names:
+        raise ValueError(f"--params {text!r}: name at least one design parameter")
+    return names
+
+
+def _figure(frame: Any, best: int | None) -> Any:
+    try:
+        from strider_jax.plots.refine import convergence_figure
+    except ImportError:
+        from strider_jax.refine import convergence_figure
+    return convergence_figure(frame, best, title="refine (constrained, robust)")
+
+
+def run_constrained(args: argparse.Namespace) -> int:
+    """Run ``strider refine --method constrained`` (flags of ``strider refine``)."""
+    from strider_jax.cli._common import enable_x64, print_json, settings_from_args
+
+    enable_x64()
+    import numpy as np
+
+    from strider_jax import constrained
+    from strider_jax.design import stack_designs
+    from strider_jax.refine_robust import (
+        RobustSettings,
+        best_summary,
+        random_valid_starts,
+        refine_robust,
+        robust_box,
+        robust_convergence_frame,
+        robust_refinement_table,
+        starts_by_robust_cost,
+    )
+    from strider_jax.settings import design_and_config
+
+    t0 = time.perf_counter()
+    names = _names(args.params)
+    bounds = _parse_bounds(args.bounds)
+    flat = settings_from_args(args)
+    settings = RobustSettings(samples=args.samples, seed=args.seed, cvar_alpha=args.cvar,
+                              solver=constrained.ALSettings(max_evals=args.steps, tol=args.tol))
+    log = (lambda msg: print(msg, file=sys.stderr)) if args.json else print
+    if args.source:
+        from strider_jax.crosscheck.confirm import designs_from_dir
+
+        if args.starts != 1:
+            raise ValueError("--starts is for --set starts; with --from use --top")
+        if not (isinstance(args.top, int) and args.top >= 1):
+            raise ValueError(f"--top = {args.top!r} is invalid; allowed: int >= 1")
+        candidates, ids, source_config, _ = designs_from_dir(args.source, 4 * args.top)
+        base, config = design_and_config({**source_config, **flat})
+        robust_box(names, bounds, base)  # bad names or bounds fail before any simulation
+        starts, order = starts_by_robust_cost(candidates.astype(config.dtype), args.top,
+                                              config=config, settings=settings)
+        design_id = np.asarray(ids)[order]
+    else:
+        base, config = design_and_config(flat)
+        if not (isinstance(args.starts, int) and args.starts >= 1):
+            raise ValueError(f"--starts = {args.starts!r} is invalid; allowed: int >= 1")
+        box = robust_box(names, bounds, base)
+        singles = [base]
+        if args.starts > 1:
+            extra = random_valid_starts(box, base, args.starts - 1, args.seed, config)
+            singles += [jax_row(extra, i) for i in range(args.starts - 1)]
+        starts = stack_designs(singles)
+        design_id = np.arange(args.starts)
+    log(f"refining {len(design_id)} start(s) over {', '.join(names)}: robust cost over "
+        f"{settings.samples} copies, every copy's margins as constraints")
+    ref = refine_robust(starts, names, bounds, config, settings=settings, log=log)
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    table = robust_refinement_table(ref, design_id)
+    table.to_parquet(out / "refine.parquet")
+    frame = robust_convergence_frame(ref)
+    frame.to_parquet(out / "convergence.parquet")
+    best = ref.best
+    _figure(frame, best).savefig(out / "convergence.png", dpi=120)
+    config_out = {k: getattr(getattr(config, k), "value", getattr(config, k))
+                  for k in ("dt", "t_max", "contact", "control_hold", "precision")}
+    (out / "refine.json").write_text(json.dumps({
+        "method": "constrained", "params": list(names), "samples": settings.samples,
+        "seed": settings.seed, "cvar_alpha": settings.cvar_alpha,
+        "tolerances": ref.tolerances.to_dict(), "config": config_out}, indent=2, default=str))
+    summary: dict[str, Any] = {
+        "method": "constrained",
+        "optimizer": "augmented_lagrangian",
+        "params": list(names),
+        "bounds": {n: [lo, hi] for n, lo, hi in zip(ref.box.names, ref.box.low, ref.box.high,
+                                                     strict=True)},
+        "samples": settings.samples,
+        "starts": int(len(table)),
+        "ok_starts": int((table["start_failure"] == "ok").sum()),
+        "valid_starts": int(table["start_valid"].sum()),
+        "valid": int(table["valid"].sum()),
+        "improved": int(table["improved"].sum()),
+        "stops": {k: int(v) for k, v in table["stop"].value_counts().items()},
+        "table": str(out / "refine.parquet"),
+        "log": str(out / "convergence.parquet"),
+        "plot": str(out / "convergence.png"),
+        "wall_s": time.perf_counter() - t0,
+        "best": None if best is None else best_summary(table, best, names),
+    }
+    summary["per_start"] = [
+        {"start_id": int(r["start_id"]), "design_id": int(r["design_id"]),
+         "valid": bool(r["valid"]), "p_valid": float(r["final_p_valid"]),
+         "robust_cost": float(r["final_robust_cost"]),
+         "start_robust_cost": float(r["start_robust_cost"]), "stop": str(r["stop"]),
+         "kkt": float(r["kkt"]), "evaluations": int(r["evaluations"])}
+        for _, r in table.iterrows()]
+    if args.json:
+        print_json(summary)
+    else:
+        _print(summary)
+    return 0 if best is not None else 1
+
+
+def jax_row(design: Any, i: int) -> Any:
+    """Row ``i`` of a batched design."""
+    import jax
+
+    return jax.tree.map(lambda x: x[i], design)
+
+
+def _print(summary: dict[str, Any]) -> None:
+    print(f"starts: {summary['starts']} ({summary['valid_starts']} valid), valid after: "
+          f"{summary['valid']}, improved: {summary['improved']}, stops {summary['stops']}, "
+          f"wall {summary['wall_s']:.1f} s")
+    best = summary["best"]
+    if best is None:
+        print("no finite design")
+    else:
+        print(f"best: start {best['start_id']} (design {best['design_id']}), robust cost "
+              f"{best['start_robust_cost']:.6g} -> {best['robust_cost']:.6g}, p_valid "
+              f"{best['start_p_valid']:.3g} -> {best['p_valid']:.3g}, valid {best['valid']}, "
+              f"{best['evaluations']} evaluations ({best['stop']}, kkt {best['kkt']:.2g})")
+        for name in best["free"]:
+            print(f"  {name:>18s} = {best['design'][name]:.6g}   "
+                  f"(start {best['start_design'][name]:.6g})")
+        for name, m in best["margins"].items():
+            print(f"  {name:>18s} = {m['nominal']:.4g}   (worst copy {m['min']:.4g})")
+    print(f"wrote {summary['table']}, {summary['log']}, {summary['plot']}")

@@ -1,0 +1,450 @@
+"""Robust refinement: minimise ``robust_cost`` subject to every perturbed copy making a valid
+step, by gradients, from many starts at once (issue 15).
+
+**Problem.** For each start, over the free parameters ``theta`` in their box (normalised to
+``u in [0, 1]^P``, :class:`strider_jax.refine.Box`):
+
+$$\\min_u\\ R(u) = \\mathrm{robust\\_cost}(\\theta(u)) \\quad \\text{s.t.}\\quad
+  \\frac{m_{sj}(\\theta(u))}{s_j} - \\delta \\ge 0 \\ \\ \\forall s \\in \\{0..S\\},\\ j, \\qquad
+  \\frac{l_i - c_i}{0.01\\,\\mathrm{m}} \\ge 0,$$
+
+with ``R`` of :func:`strider_jax.robust.robust_objective` (mean, or CVaR, over the ``S``
+perturbed copies of the raw Table 1 cost plus the Huber-hinge margin penalty; common
+random numbers, so every start sees the same copies), ``m_sj`` the seven signed margins of
+the nominal design (``s = 0``) and of each copy, ``s_j`` their scales
+(:data:`~strider_jax.robust.MARGIN_SCALES`) and ``delta`` a safety offset
+(:attr:`RobustSettings.margin_offset`, default 0.05 scales: e.g. 0.25 mm of floor margin,
+0.05 deg of upright margin). A point meeting every constraint has ``p_valid = 1`` and a
+valid nominal step. The last constraints keep each CG on its link.
+
+**Method.** The augmented Lagrangian of :mod:`strider_jax.constrained` (PHR, spectral
+projected gradient on the box, one ``value_and_grad`` per trial, whatever the number of
+constraints ``7 (S + 1) + 4``): a failed or invalid trial still has finite margins and a
+gradient, so the iterate moves back along the boundary instead of stopping at it. Each
+start stops on its KKT residual (``kkt``) or its evaluation budget (``budget``).
+
+**Which design a start returns.** The feasible point visited with the lowest ``R``
+(constraints met to ``tol``); where none was, the last iterate; and where that is not a
+valid step but the start was, the start itself. So :attr:`RobustRefinement.best` is a valid
+design whenever a start was valid.
+
+**Starts** come from a sweep's (or a robustness table's, or an earlier refinement's) best
+designs, re-ranked by ``robust_cost`` (:func:`starts_by_robust_cost`), or from random box
+points whose nominal step is valid (:func:`random_valid_starts`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from functools import partial
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from strider_jax import constrained
+from strider_jax.config import Config
+from strider_jax.design import PARAM_NAMES, Design, validate_design
+from strider_jax.metrics import MARGIN_NAMES
+from strider_jax.robust import (
+    MARGIN_SCALES,
+    RobustResult,
+    aggregate,
+    check_cvar,
+    copy_costs,
+    evaluate_robust,
+)
+from strider_jax.simulate import simulate, simulate_step
+from strider_jax.tolerances import Tolerances, UnitDraws, perturb, unit_draws
+
+__all__ = [
+    "ROBUST_NAMES",
+    "ROBUST_BOUNDS",
+    "RobustSettings",
+    "RobustRefinement",
+    "robust_problem",
+    "robust_box",
+    "refine_robust",
+    "starts_by_robust_cost",
+    "random_valid_starts",
+    "robust_refinement_table",
+    "robust_convergence_frame",
+    "best_summary",
+]
+
+ROBUST_NAMES: tuple[str, ...] = ("l3", "l4", "c4", "k", "shank_angle0_deg", "cg_offset")
+"""Free parameters by default: the paper's three lengths, the rotator gain and the release
+pose."""
+
+ROBUST_BOUNDS: dict[str, tuple[float, float]] = {
+    "l3": (0.5, 1.5),
+    "l4": (0.8, 1.5),
+    "c4": (0.1, 0.75),
+    "k": (1.0, 10.0),
+    "shank_angle0_deg": (-20.0, 0.0),
+    "cg_offset": (-0.1, 0.15),
+}
+"""Default boxes of :data:`ROBUST_NAMES` (issue 14's Sobol sample; ``cg_offset`` the range
+where Table 2 steps at all, docs/liftoff.md section 3); other names take
+:func:`strider_jax.refine.default_bounds`."""
+
+_CG_SCALE = 0.01  # m, scale of the CG-on-link constraint
+
+
+@dataclass(frozen=True)
+class RobustSettings:
+    """Static settings of :func:`refine_robust`.
+
+    Attributes:
+        samples: perturbed copies ``S`` per design (common random numbers).
+        seed: seed of the unit draws.
+        cvar_alpha: CVaR level of ``robust_cost`` in (0, 1] (1 = the mean).
+        weight: margin-penalty weight ``w`` of ``robust_cost`` (>= 0).
+        margin_offset: ``delta``, the constraints ask ``m / s >= delta`` [scales], >= 0.
+        solver: the augmented-Lagrangian settings (``max_evals`` is the budget per start in
+            value-and-gradient evaluations).
+    """
+
+    samples: int = 16
+    seed: int = 0
+    cvar_alpha: float = 1.0
+    weight: float = 1.0
+    margin_offset: float = 0.05
+    solver: constrained.ALSettings = dataclasses.field(
+        default_factory=lambda: constrained.ALSettings(tol=1e-4, max_evals=60))
+
+    def __post_init__(self) -> None:
+        s = self.samples
+        if isinstance(s, bool) or not isinstance(s, int) or s < 1:
+            raise ValueError(f"samples = {s!r} is invalid; allowed: an integer >= 1")
+        check_cvar(self.cvar_alpha)
+        for name in ("weight", "margin_offset"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} = {value!r} is invalid; allowed: finite >= 0")
+        if not isinstance(self.solver, constrained.ALSettings):
+            raise ValueError(f"solver = {self.solver!r} is invalid; expected ALSettings")
+
+    def replace(self, **changes: Any) -> RobustSettings:
+        """A copy with fields replaced (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+
+def robust_box(names: Sequence[str] = ROBUST_NAMES,
+               bounds: Mapping[str, tuple[float, float]] | None = None,
+               base: Design | None = None) -> Any:
+    """A box of ``names``: ``bounds`` where given, else :data:`ROBUST_BOUNDS`, else
+    :func:`strider_jax.refine.default_bounds`."""
+    from strider_jax.refine import make_box
+
+    names = tuple(names)
+    merged = {n: ROBUST_BOUNDS[n] for n in names if n in ROBUST_BOUNDS}
+    merged.update(bounds or {})
+    return make_box(names, merged, base)
+
+
+def _margin_matrix(result: Any) -> jax.Array:
+    """Margins ``(..., 7)`` in MARGIN_NAMES order, divided by their scales."""
+    return jnp.stack([getattr(result, n) / MARGIN_SCALES[n] for n in MARGIN_NAMES], axis=-1)
+
+
+def robust_problem(box: Any, tolerances: Tolerances, draws: UnitDraws, config: Config,
+                   settings: RobustSettings) -> Callable[[jax.Array, Design],
+                                                         tuple[jax.Array, jax.Array]]:
+    """``fun(u, base) -> (robust_cost, c)`` of one start for :mod:`strider_jax.constrained`.
+
+    ``c`` is ``(7 (S + 1) + 4,)``: the scaled margins minus ``delta`` of the nominal design
+    and of each copy, then ``(l_i - c_i) / 0.01 m``. ``config`` must be differentiable
+    (``early_exit=False``).
+    """
+    cvar, weight, offset = settings.cvar_alpha, settings.weight, settings.margin_offset
+    step = partial(simulate_step, config=config)
+
+    def fun(u: jax.Array, base: Design) -> tuple[jax.Array, jax.Array]:
+        design = box.apply(base, u)
+        copies = perturb(design, tolerances, draws)
+        # the nominal design and its S copies in one vmapped simulation (one traced program)
+        both = jax.tree.map(lambda x, y: jnp.concatenate([jnp.asarray(x)[None], y]),
+                            design, copies)
+        everything = jax.vmap(step)(both).result
+        result = jax.tree.map(lambda x: x[1:], everything)
+        raw, penalty = copy_costs(result, config.failure_penalty, weight)
+        margins = _margin_matrix(everything)
+        cg = (design.length - design.cg) / _CG_SCALE
+        c = jnp.concatenate([jnp.ravel(margins) - offset, cg])
+        return aggregate(raw + penalty, cvar), c
+
+    return fun
+
+
+@dataclass(frozen=True)
+class RobustRefinement:
+    """Outcome of :func:`refine_robust` for N starts.
+
+    Attributes:
+        box: the free parameters and their bounds.
+        solver: the :class:`~strider_jax.constrained.ALResult`.
+        start, final: start and returned designs (N,) (module docstring: which design).
+        start_robust, final_robust: :func:`~strider_jax.robust.evaluate_robust` of them
+            (the same draws).
+        source: per start, where ``final`` comes from: ``feasible``, ``last`` or ``start``.
+        config: the (differentiable) simulation settings; settings: the refinement's.
+        tolerances: the tolerance bands.
+        wall_s: wall time including compilation and the final evaluations [s].
+    """
+
+    box: Any
+    solver: constrained.ALResult
+    start: Design
+    final: Design
+    start_robust: RobustResult
+    final_robust: RobustResult
+    source: np.ndarray
+    config: Config
+    settings: RobustSettings
+    tolerances: Tolerances
+    wall_s: float
+
+    @property
+    def valid(self) -> np.ndarray:
+        """Nominal validity of the final designs, (N,) bool."""
+        return np.asarray(self.final_robust.nominal.valid, bool)
+
+    @property
+    def best(self) -> int | None:
+        """The start whose final design is best: valid nominal steps first, then the lowest
+        ``robust_cost``; None if no final design is finite."""
+        cost = np.asarray(self.final_robust.robust_cost, float)
+        if not np.any(np.isfinite(cost)):
+            return None
+        key = np.where(np.isfinite(cost), cost, np.inf)
+        order = np.lexsort((key, ~self.valid))
+        return int(order[0])
+
+
+def _batch(design: Design) -> Design:
+    if not design.batch_shape:
+        return jax.tree.map(lambda x: jnp.asarray(x)[None], design)
+    return design
+
+
+def refine_robust(starts: Design, names: Sequence[str] = ROBUST_NAMES,
+                  bounds: Mapping[str, tuple[float, float]] | None = None,
+                  config: Config | None = None, tolerances: Tolerances | None = None,
+                  settings: RobustSettings | None = None,
+                  log: Callable[[str], None] | None = None) -> RobustRefinement:
+    """Lower ``robust_cost`` of N starts subject to valid steps of every copy (module doc).
+
+    Args:
+        starts: start designs (N,) (a single design is one start).
+        names: free parameters (default :data:`ROBUST_NAMES`); any design field by name.
+        bounds: ``{name: (lo, hi)}`` overrides of :func:`robust_box`.
+        config: simulation settings (made differentiable).
+        tolerances: the bands (default :class:`~strider_jax.tolerances.Tolerances`).
+        settings: refinement settings.
+        log: progress callback.
+
+    Raises:
+        ValueError: bad settings, names or bounds, or an invalid start: before compiling.
+    """
+    from strider_jax.refine import gradient_config
+
+    t0 = time.perf_counter()
+    settings = settings or RobustSettings()
+    tolerances = tolerances or Tolerances()
+    if not isinstance(tolerances, Tolerances):
+        raise ValueError(f"tolerances = {tolerances!r} is invalid; expected a Tolerances")
+    starts = _batch(starts)
+    validate_design(starts)
+    box = robust_box(names, bounds, starts)
+    grad_config = gradient_config(config)
+    grad_config.check_runtime()
+    dtype = grad_config.dtype
+    starts = starts.astype(dtype)
+    u0 = np.clip(box.to_unit(box.values(starts)), 0.0, 1.0)
+    start = box.apply(starts, jnp.asarray(u0, dtype))
+    draws = unit_draws(settings.samples, settings.seed, dtype)
+    fun = robust_problem(box, tolerances, draws, grad_config, settings)
+    res = constrained.minimize(fun, jnp.asarray(u0, dtype), starts, settings.solver, log=log)
+
+    forward = (config or Config()).replace(early_exit=True, save_trajectory=False)
+
+    def robust_of(design: Design) -> RobustResult:
+        return evaluate_robust(design, tolerances, config=forward, cvar_alpha=settings.cvar_alpha,
+                               weight=settings.weight, draws=draws)
+
+    start_robust = robust_of(start)
+    chosen = np.where(res.feasible_found[:, None], res.best_u, res.u)
+    source = np.where(res.feasible_found, "feasible", "last").astype(object)
+    final = box.apply(starts, jnp.asarray(chosen, dtype))
+    final_robust = robust_of(final)
+    start_valid = np.asarray(start_robust.nominal.valid, bool)
+    back = start_valid & ~np.asarray(final_robust.nominal.valid, bool)
+    if np.any(back):
+        chosen = np.where(back[:, None], u0, chosen)
+        source = np.where(back, "start", source)
+        final = box.apply(starts, jnp.asarray(chosen, dtype))
+        final_robust = robust_of(final)
+    return RobustRefinement(box=box, solver=res, start=start, final=final,
+                            start_robust=start_robust, final_robust=final_robust,
+                            source=np.asarray(source, dtype=str), config=grad_config,
+                            settings=settings, tolerances=tolerances,
+                            wall_s=time.perf_counter() - t0)
+
+
+def starts_by_robust_cost(candidates: Design, n: int, tolerances: Tolerances | None = None,
+                          config: Config | None = None,
+                          settings: RobustSettings | None = None
+                          ) -> tuple[Design, np.ndarray]:
+    """The ``n`` candidates with the lowest ``robust_cost`` (valid nominal steps first).
+
+    Returns:
+        ``(designs (n,), their indices in candidates)``.
+    """
+    settings = settings or RobustSettings()
+    candidates = _batch(candidates)
+    res = evaluate_robust(candidates, tolerances, settings.samples, settings.seed, config,
+                          settings.cvar_alpha, settings.weight)
+    order = np.lexsort((res.robust_cost, ~np.asarray(res.nominal.valid, bool)))[:n]
+    return jax.tree.map(lambda x: x[order], candidates), order
+
+
+def random_valid_starts(box: Any, base: Design, n: int, seed: int = 0,
+                        config: Config | None = None, tries: int = 8,
+                        batch: int = 256) -> Design:
+    """``n`` uniform points of the box (over the single design ``base``) whose nominal step
+    is valid, each with every CG on its link.
+
+    Raises:
+        ValueError: fewer than ``n`` found in ``tries`` batches of ``batch`` points.
+    """
+    config = (config or Config()).replace(early_exit=True, save_trajectory=False)
+    if base.batch_shape:
+        base = jax.tree.map(lambda x: x[0], base)
+    rng = np.random.default_rng(seed)
+    found: list[np.ndarray] = []
+    for _ in range(tries):
+        u = rng.uniform(size=(batch, box.size))
+        design = box.apply(jax.tree.map(lambda x: jnp.broadcast_to(x, (batch, *jnp.shape(x))),
+                                        base.astype(config.dtype)), jnp.asarray(u, config.dtype))
+        inside = np.all(np.asarray(design.cg) <= np.asarray(design.length), axis=-1)
+        valid = np.asarray(simulate(design, config).result.valid, bool) & inside
+        found.extend(u[valid])
+        if len(found) >= n:
+            break
+    if len(found) < n:
+        raise ValueError(f"found {len(found)} valid designs in {tries * batch} random box "
+                         f"points, fewer than the {n} starts asked for: widen the box or start "
+                         "from a sweep")
+    u = np.asarray(found[:n])
+    stacked = jax.tree.map(lambda x: jnp.broadcast_to(x, (n, *jnp.shape(x))),
+                           base.astype(config.dtype))
+    return box.apply(stacked, jnp.asarray(u, config.dtype))
+
+
+def robust_refinement_table(ref: RobustRefinement, design_id: Any | None = None) -> Any:
+    """One row per start: the columns of :func:`strider_jax.refine.refinement_table` that
+    apply (``start_<p>``/``final_<p>`` for every parameter, ``start_<c>``/``final_<c>`` for
+    the cost and its terms, ``start_failure``, ``failure``, ``iterations``, ``pg_norm`` (the
+    KKT residual), ``stop``, ``improved``, ``best``), plus ``start_robust_cost``,
+    ``final_robust_cost``, ``start_p_valid``, ``final_p_valid``, ``start_valid``, ``valid``,
+    ``final_<margin>`` (nominal) and ``final_<margin>_min`` (worst copy), ``kkt``,
+    ``evaluations``, ``outer`` and ``source``.
+    """
+    import pandas as pd
+
+    from strider_jax.design import design_to_columns
+    from strider_jax.refine import COST_TERMS
+    from strider_jax.table import failure_categorical
+
+    res = ref.solver
+    n = len(res.stop)
+    data: dict[str, Any] = {"start_id": np.arange(n, dtype=np.int64)}
+    data["design_id"] = (np.arange(n) if design_id is None else np.asarray(design_id)).astype(
+        np.int64)
+    start_cols, final_cols = design_to_columns(ref.start), design_to_columns(ref.final)
+    for name in PARAM_NAMES:
+        data[f"start_{name}"] = np.asarray(start_cols[name], float)
+    for name in PARAM_NAMES:
+        data[f"final_{name}"] = np.asarray(final_cols[name], float)
+    s, f = ref.start_robust, ref.final_robust
+    for name in COST_TERMS:
+        data[f"start_{name}"] = np.asarray(getattr(s.nominal, name), float)
+        data[f"final_{name}"] = np.asarray(getattr(f.nominal, name), float)
+    data["start_failure"] = failure_categorical(np.asarray(s.nominal.failure))
+    data["failure"] = failure_categorical(np.asarray(f.nominal.failure))
+    data["start_robust_cost"] = np.asarray(s.robust_cost, float)
+    data["final_robust_cost"] = np.asarray(f.robust_cost, float)
+    data["start_p_valid"] = np.asarray(s.p_valid, float)
+    data["final_p_valid"] = np.asarray(f.p_valid, float)
+    data["start_valid"] = np.asarray(s.nominal.valid, bool)
+    data["valid"] = np.asarray(f.nominal.valid, bool)
+    for name, stats in f.margin_summary().items():
+        data[f"final_{name}"] = stats["nominal"]
+        data[f"final_{name}_min"] = stats["min"]
+    data["iterations"] = res.iterations.astype(np.int64)
+    data["evaluations"] = res.evaluations.astype(np.int64)
+    data["outer"] = res.outer.astype(np.int64)
+    data["kkt"] = res.kkt.astype(float)
+    data["pg_norm"] = res.kkt.astype(float)
+    labels = [x.label for x in constrained.Stop if x is not constrained.Stop.RUNNING]
+    data["stop"] = pd.Categorical(res.stop_labels, categories=labels)
+    data["source"] = ref.source
+    data["improved"] = data["valid"] & (data["final_robust_cost"] < data["start_robust_cost"])
+    best = np.zeros(n, bool)
+    if ref.best is not None:
+        best[ref.best] = True
+    data["best"] = best
+    return pd.DataFrame(data)
+
+
+def robust_convergence_frame(ref: RobustRefinement) -> Any:
+    """The solver log in long form: ``step``, ``start_id``, ``value`` (robust cost at the
+    iterate), ``best_value`` (running minimum), ``pg_norm`` (KKT residual) and
+    ``max_violation`` (largest scaled constraint violation)."""
+    import pandas as pd
+
+    h = ref.solver.history
+    t, n = h["f"].shape
+    best = np.minimum.accumulate(np.where(np.isfinite(h["f"]), h["f"], np.inf), axis=0)
+    return pd.DataFrame({
+        "step": np.repeat(np.arange(t), n).astype(np.int64),
+        "start_id": np.tile(np.arange(n), t).astype(np.int64),
+        "value": h["f"].ravel().astype(float), "best_value": best.ravel().astype(float),
+        "pg_norm": h["kkt"].ravel().astype(float),
+        "max_violation": h["max_violation"].ravel().astype(float),
+    })
+
+
+def best_summary(table: Any, index: int, names: Sequence[str]) -> dict[str, Any]:
+    """The JSON ``best`` record of ``strider refine --method constrained``: the keys of the
+    cost method (``start_id``, ``design_id``, ``cost``, ``start_cost``, ``terms``,
+    ``design``, ``start_design``, ``iterations``, ``pg_norm``, ``stop``, ``failure``) with
+    ``design``/``start_design`` holding every parameter (release pose included), plus
+    ``valid``, ``p_valid``, ``robust_cost``, ``start_robust_cost``, ``start_p_valid``,
+    ``margins`` ``{name: {nominal, min}}``, ``kkt``, ``evaluations``, ``free`` (the names)."""
+    from strider_jax.refine import COST_TERMS
+
+    row = table.iloc[index]
+    return {
+        "start_id": int(row["start_id"]), "design_id": int(row["design_id"]),
+        "cost": float(row["final_cost"]), "start_cost": float(row["start_cost"]),
+        "terms": {t: float(row[f"final_{t}"]) for t in COST_TERMS[1:]},
+        "design": {p: float(row[f"final_{p}"]) for p in PARAM_NAMES},
+        "start_design": {p: float(row[f"start_{p}"]) for p in PARAM_NAMES},
+        "free": list(names),
+        "iterations": int(row["iterations"]), "pg_norm": float(row["pg_norm"]),
+        "kkt": float(row["kkt"]), "evaluations": int(row["evaluations"]),
+        "stop": str(row["stop"]), "failure": str(row["failure"]),
+        "valid": bool(row["valid"]), "p_valid": float(row["final_p_valid"]),
+        "start_p_valid": float(row["start_p_valid"]),
+        "robust_cost": float(row["final_robust_cost"]),
+        "start_robust_cost": float(row["start_robust_cost"]),
+        "margins": {m: {"nominal": float(row[f"final_{m}"]), "min": float(row[f"final_{m}_min"])}
+                    for m in MARGIN_NAMES},
+    }
