@@ -71,7 +71,8 @@ def _starts(args: argparse.Namespace, box: Any, config: Any, rs: Any) -> Any:
                                           settings=rs)
         return design
     base = make_design({}, dtype=config.dtype)
-    return random_valid_starts(box, base, args.starts, seed=args.seed, config=config)
+    return random_valid_starts(box, base, args.starts, seed=args.seed, config=config,
+                               tries=args.tries, batch=256)
 
 
 def _timeit(fn: Any, *a: Any, repeat: int = 2) -> float:
@@ -103,6 +104,8 @@ def main() -> None:
     ap.add_argument("--t-max", type=float, default=1.5)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--source", default=None, help="sweep/robust/refine directory of starts")
+    ap.add_argument("--tries", type=int, default=16,
+                    help="random valid starts: batches of 256 box points at most")
     ap.add_argument("--methods", default=",".join(METHODS))
     ap.add_argument("--device", default=None, help="label of the results file (cpu, h100..)")
     ap.add_argument("--out", default=None, help="JSON path (default benchmarks/results/...)")
@@ -118,9 +121,9 @@ def main() -> None:
     from strider_jax.refine import gradient_config
     from strider_jax.refine_robust import (
         RobustSettings,
+        cached_problem,
         refine_robust,
         robust_box,
-        robust_problem,
     )
     from strider_jax.robust import evaluate_robust
     from strider_jax.tolerances import Tolerances, unit_draws
@@ -133,11 +136,13 @@ def main() -> None:
     box = robust_box()
     starts = _starts(args, box, config, rs)
     n = starts.batch_shape[0]
+    print(f"[{time.perf_counter() - t_all:.0f} s] {n} starts", flush=True)
     dtype = config.dtype
     u0 = np.clip(box.to_unit(box.values(starts)), 0.0, 1.0)
     draws = unit_draws(rs.samples, rs.seed, dtype)
-    forward_fun = robust_problem(box, tol, draws, config.replace(early_exit=True), rs)
-    grad_fun = robust_problem(box, tol, draws, gradient_config(config), rs)
+    key = rs.replace(solver=constrained.ALSettings())
+    forward_fun = cached_problem(box, tol, config.replace(early_exit=True), key)
+    grad_fun = cached_problem(box, tol, gradient_config(config), key)
 
     def merit_one(u: Any, base: Any) -> Any:
         f, c = forward_fun(jnp.clip(u, 0.0, 1.0), base)
@@ -149,13 +154,13 @@ def main() -> None:
     t_fwd = _timeit(merit, u0j, starts)
     lam = jnp.zeros((n, jax.eval_shape(lambda: grad_fun(u0j[0], jax.tree.map(
         lambda x: x[0], starts)))[1].shape[0]), dtype)
-    vg = jax.jit(lambda u, b, lm: constrained._evaluate(grad_fun, u, b, lm,
-                                                        jnp.full((n,), 10.0, dtype)))
-    t_vg = _timeit(vg, u0j, starts, lam)
+    vg = constrained.compiled_evaluate(grad_fun)  # the program refine_robust runs
+    t_vg = _timeit(vg, u0j, starts, lam, jnp.full((n,), 10.0, dtype))
     ratio = t_vg / t_fwd
     grad_evals = max(2, int(args.budget // ratio))
-    print(f"{n} starts, S = {rs.samples}: forward {t_fwd:.3f} s, value-and-grad {t_vg:.3f} s "
-          f"per call of all starts; r = {ratio:.2f}; gradient budget {grad_evals} evaluations",
+    print(f"[{time.perf_counter() - t_all:.0f} s] {n} starts, S = {rs.samples}: forward "
+          f"{t_fwd:.3f} s, value-and-grad {t_vg:.3f} s per call of all starts; r = {ratio:.2f}; "
+          f"gradient budget {grad_evals} evaluations",
           flush=True)
 
     def score(u: np.ndarray) -> Any:
@@ -164,6 +169,33 @@ def main() -> None:
                                weight=rs.weight, draws=draws)
 
     results: dict[str, Any] = {}
+    dev = jax.devices()[0]
+    path = Path(args.out) if args.out else (
+        Path(__file__).parent / "results"
+        / f"{dt.date.today().isoformat()}-{args.device or dev.platform}-refine.json")
+
+    def write(final: bool = False) -> None:
+        """Write the JSON (after every method, so a run cut short keeps what it measured)."""
+        out = {
+            "summary": _summary_of(results, ratio), "methods": results, "complete": final,
+            "setup": {"starts": n, "samples": rs.samples, "budget_forwards": args.budget,
+                      "gradient_evaluations": grad_evals, "t_max": args.t_max,
+                      "names": list(box.names), "low": list(box.low), "high": list(box.high),
+                      "penalty": PENALTY, "margin_offset": rs.margin_offset,
+                      "source": args.source or "random valid points",
+                      "forward_call_s": t_fwd, "value_and_grad_call_s": t_vg},
+            "machine": {"platform": dev.platform,
+                        "device_kind": getattr(dev, "device_kind", ""),
+                        "host": platform.node(), "python": platform.python_version(),
+                        "jax": jax.__version__},
+            "wall_s": time.perf_counter() - t_all,
+        }
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(out, indent=2))
+        if final:
+            print(json.dumps(out["summary"], indent=2))
+            print(f"wrote {path}")
+
     start_score = score(u0)
     results["start"] = _summ(start_score.robust_cost, start_score.p_valid,
                              np.asarray(start_score.nominal.valid), 0.0, 0)
@@ -171,21 +203,11 @@ def main() -> None:
     def one_start(i: int) -> Any:
         return jax.tree.map(lambda x: x[i:i + 1], starts)
 
-    # every baseline evaluates through the same compiled merit (batch of N: a single start
-    # is padded into a batch of N so that nothing recompiles)
+    # the baselines call the same jitted merit; each batch size compiles once (1 for
+    # Nelder-Mead, the population for CMA-ES, N for random search)
     def merit_rows(points: np.ndarray, base_rows: Any) -> tuple[np.ndarray, np.ndarray]:
-        m = points.shape[0]
-        out_m, out_v = np.empty(m), np.empty(m)
-        for k in range(0, m, n):
-            chunk = points[k:k + n]
-            pad = np.concatenate([chunk, np.repeat(chunk[-1:], n - len(chunk), 0)])
-            b = jax.tree.map(lambda x, k=k: x[k:k + n], base_rows)
-            if b.batch_shape[0] < n:
-                b = jax.tree.map(lambda x: jnp.concatenate(
-                    [x, jnp.repeat(x[-1:], n - x.shape[0], 0)]), b)
-            mv, vv = jax.device_get(merit(jnp.asarray(pad, dtype), b))
-            out_m[k:k + len(chunk)], out_v[k:k + len(chunk)] = mv[:len(chunk)], vv[:len(chunk)]
-        return out_m, out_v
+        mv, vv = jax.device_get(merit(jnp.asarray(points, dtype), base_rows))
+        return np.asarray(mv, float), np.asarray(vv, float)
 
     def rep(i: int, m: int) -> Any:
         return jax.tree.map(lambda x: jnp.repeat(x[i:i + 1], m, 0), starts)
@@ -205,6 +227,7 @@ def main() -> None:
         results["gradient"]["evaluations"] = ref.solver.evaluations.tolist()
         print("gradient", {k: v for k, v in results["gradient"].items()
                            if not isinstance(v, list)}, flush=True)
+        write()
 
     def finish(name: str, best_u: np.ndarray, wall: float) -> None:
         sc = score(best_u)
@@ -212,6 +235,7 @@ def main() -> None:
                               args.budget)
         print(name, {k: v for k, v in results[name].items() if not isinstance(v, list)},
               flush=True)
+        write()
 
     if "nelder_mead" in methods:
         from scipy.optimize import minimize
@@ -219,7 +243,7 @@ def main() -> None:
         t0 = time.perf_counter()
         best_u = u0.copy()
         for i in range(n):
-            base = rep(i, n)
+            base = rep(i, 1)
             seen: list[tuple[float, float, np.ndarray]] = []
 
             def fn(x: np.ndarray, base: Any = base, seen: list = seen) -> float:
@@ -243,14 +267,13 @@ def main() -> None:
                                                        "maxfevals": args.budget})
             seen = []
             used = 0
-            while not es.stop() and used < args.budget:
+            pop_base = rep(i, es.popsize)
+            while not es.stop() and used + es.popsize <= args.budget:
                 pts = np.asarray(es.ask())
-                pts = pts[: args.budget - used]
-                m, v = merit_rows(pts, rep(i, len(pts)))
+                m, v = merit_rows(pts, pop_base)
                 used += len(pts)
                 seen.extend(zip(m, v, pts, strict=True))
-                if len(pts) == es.popsize:
-                    es.tell(list(pts), list(m))
+                es.tell(list(pts), list(m))
             best_u[i] = _pick(seen)
         finish("cma", best_u, time.perf_counter() - t0)
 
@@ -258,17 +281,26 @@ def main() -> None:
         t0 = time.perf_counter()
         rng = np.random.default_rng(args.seed + 7)
         best_u = u0.copy()
+        pts = rng.uniform(size=(n, args.budget - 1, box.size))
+        pts = np.concatenate([u0[:, None], pts], axis=1)
+        seen_all: list[list] = [[] for _ in range(n)]
+        for k in range(args.budget):  # one batched call of all N starts per sample
+            m, v = merit_rows(pts[:, k], starts)
+            for i in range(n):
+                seen_all[i].append((m[i], v[i], pts[i, k]))
         for i in range(n):
-            pts = np.concatenate([u0[i:i + 1], rng.uniform(size=(args.budget - 1, box.size))])
-            m, v = merit_rows(pts, rep(i, len(pts)))
-            best_u[i] = _pick(list(zip(m, v, pts, strict=True)))
+            best_u[i] = _pick(seen_all[i])
         finish("random", best_u, time.perf_counter() - t0)
 
+    write(final=True)
+
+
+def _summary_of(results: dict[str, Any], ratio: float) -> dict[str, Any]:
     baselines = {k: v for k, v in results.items() if k in ("nelder_mead", "cma", "random")}
     best_name = min(baselines, key=lambda k: baselines[k]["median_robust_cost"]) \
         if baselines else None
     g = results.get("gradient")
-    summary = {
+    return {
         "gradient_median_robust_cost": g["median_robust_cost"] if g else None,
         "best_baseline": best_name,
         "best_baseline_median_robust_cost":
@@ -278,27 +310,6 @@ def main() -> None:
         "min_p_valid": g["min_p_valid"] if g else None,
         "value_and_grad_in_forwards": ratio,
     }
-    dev = jax.devices()[0]
-    label = args.device or dev.platform
-    out = {
-        "summary": summary, "methods": results,
-        "setup": {"starts": n, "samples": rs.samples, "budget_forwards": args.budget,
-                  "gradient_evaluations": grad_evals, "t_max": args.t_max,
-                  "names": list(box.names), "low": list(box.low), "high": list(box.high),
-                  "penalty": PENALTY, "margin_offset": rs.margin_offset,
-                  "source": args.source or "random valid points",
-                  "forward_call_s": t_fwd, "value_and_grad_call_s": t_vg},
-        "machine": {"platform": dev.platform, "device_kind": getattr(dev, "device_kind", ""),
-                    "host": platform.node(), "python": platform.python_version(),
-                    "jax": jax.__version__},
-        "wall_s": time.perf_counter() - t_all,
-    }
-    path = Path(args.out) if args.out else (
-        Path(__file__).parent / "results" / f"{dt.date.today().isoformat()}-{label}-refine.json")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(out, indent=2))
-    print(json.dumps(summary, indent=2))
-    print(f"wrote {path}")
 
 
 def _pick(seen: list) -> np.ndarray:

@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -78,6 +79,7 @@ __all__ = [
     "update",
     "minimize",
     "kkt_residual",
+    "compiled_evaluate",
 ]
 
 Fun = Callable[[jax.Array, Any], tuple[jax.Array, jax.Array]]
@@ -251,6 +253,14 @@ def _evaluate(fun: Fun, u: jax.Array, aux: Any, lam: jax.Array,
         return value, g, f, c
 
     return jax.vmap(one)(u, aux, lam, rho)
+
+
+@functools.lru_cache(maxsize=16)
+def compiled_evaluate(fun: Fun) -> Callable[..., tuple[jax.Array, ...]]:
+    """``jit(evaluate)(u, aux, lam, rho) -> (L, grad L, f, c)`` of N starts for ``fun``,
+    cached per function object (so a caller that times it shares its compilation with
+    :func:`minimize`)."""
+    return jax.jit(partial(_evaluate, fun))
 
 
 def _rows(mask: jax.Array, new: jax.Array, old: jax.Array) -> jax.Array:
@@ -470,7 +480,7 @@ def minimize(fun: Fun, u0: Any, aux: Any = None, settings: ALSettings | None = N
     if u0.ndim != 2:
         raise ValueError(f"u0 must have shape (N, P), got {u0.shape}")
     # one compiled evaluation serves the start, every trial and every refresh
-    evaluate = jax.jit(partial(_evaluate, fun))
+    evaluate = compiled_evaluate(fun)
     accept = jax.jit(_accept, static_argnums=6)
     u, lam, rho = _start(fun, u0, aux, settings, None)
     state = jax.jit(_init_state, static_argnums=7)(u, lam, rho, *evaluate(u, aux, lam, rho),

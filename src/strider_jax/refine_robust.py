@@ -13,8 +13,9 @@ perturbed copies of the raw Table 1 cost plus the Huber-hinge margin penalty; co
 random numbers, so every start sees the same copies), ``m_sj`` the seven signed margins of
 the nominal design (``s = 0``) and of each copy, ``s_j`` their scales
 (:data:`~strider_jax.robust.MARGIN_SCALES`) and ``delta`` a safety offset
-(:attr:`RobustSettings.margin_offset`, default 0.05 scales: e.g. 0.25 mm of floor margin,
-0.05 deg of upright margin). A point meeting every constraint has ``p_valid = 1`` and a
+(:attr:`RobustSettings.margin_offset`, default 0.05 scales: e.g. 0.25 mm of clearance,
+0.05 deg of upright margin; 0 for ``margin_floor``, which lift-off contact holds at the
+constant ``penetration_tol``). A point meeting every constraint has ``p_valid = 1`` and a
 valid nominal step. The last constraints keep each CG on its link.
 
 **Method.** The augmented Lagrangian of :mod:`strider_jax.constrained` (PHR, spectral
@@ -36,6 +37,7 @@ points whose nominal step is valid (:func:`random_valid_starts`).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -68,6 +70,7 @@ __all__ = [
     "RobustSettings",
     "RobustRefinement",
     "robust_problem",
+    "cached_problem",
     "robust_box",
     "refine_robust",
     "starts_by_robust_cost",
@@ -94,6 +97,10 @@ where Table 2 steps at all, docs/liftoff.md section 3); other names take
 :func:`strider_jax.refine.default_bounds`."""
 
 _CG_SCALE = 0.01  # m, scale of the CG-on-link constraint
+# the offset applies to every margin but margin_floor: under lift-off contact the swing foot
+# never dips, so margin_floor is the constant penetration_tol (1e-6 m), valid but never
+# 0.05 scales away from its boundary
+_OFFSET_MASK = np.array([0.0 if n == "margin_floor" else 1.0 for n in MARGIN_NAMES])
 
 
 @dataclass(frozen=True)
@@ -174,12 +181,22 @@ def robust_problem(box: Any, tolerances: Tolerances, draws: UnitDraws, config: C
         everything = jax.vmap(step)(both).result
         result = jax.tree.map(lambda x: x[1:], everything)
         raw, penalty = copy_costs(result, config.failure_penalty, weight)
-        margins = _margin_matrix(everything)
+        margins = _margin_matrix(everything) - offset * _OFFSET_MASK
         cg = (design.length - design.cg) / _CG_SCALE
-        c = jnp.concatenate([jnp.ravel(margins) - offset, cg])
+        c = jnp.concatenate([jnp.ravel(margins), cg])
         return aggregate(raw + penalty, cvar), c
 
     return fun
+
+
+@functools.lru_cache(maxsize=8)
+def cached_problem(box: Any, tolerances: Tolerances, config: Config,
+                   settings: RobustSettings) -> Callable[[jax.Array, Design],
+                                                         tuple[jax.Array, jax.Array]]:
+    """:func:`robust_problem` with the draws of ``settings``, one function object per
+    argument set (so its compiled evaluation is reused across calls)."""
+    draws = unit_draws(settings.samples, settings.seed, config.dtype)
+    return robust_problem(box, tolerances, draws, config, settings)
 
 
 @dataclass(frozen=True)
@@ -269,7 +286,8 @@ def refine_robust(starts: Design, names: Sequence[str] = ROBUST_NAMES,
     u0 = np.clip(box.to_unit(box.values(starts)), 0.0, 1.0)
     start = box.apply(starts, jnp.asarray(u0, dtype))
     draws = unit_draws(settings.samples, settings.seed, dtype)
-    fun = robust_problem(box, tolerances, draws, grad_config, settings)
+    fun = cached_problem(box, tolerances, grad_config,
+                         settings.replace(solver=constrained.ALSettings()))
     res = constrained.minimize(fun, jnp.asarray(u0, dtype), starts, settings.solver, log=log)
 
     forward = (config or Config()).replace(early_exit=True, save_trajectory=False)

@@ -1,0 +1,101 @@
+"""Robust refinement with the margins as constraints (strider_jax.refine_robust, issue 15).
+
+Every test uses the same problem (free shank_angle0_deg and k over Table 2, S = 2 copies,
+two starts, t_max = 1 s), so one compiled value-and-gradient program serves them all.
+Table 2 steps upright under lift-off contact only for a trailing shank in about
+-16.25 .. -13.75 deg (docs/liftoff.md, section 3): -10 deg steps, but lands leaning more
+than 10 deg (invalid); -14.5 deg is valid.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from strider_jax import constrained
+from strider_jax.config import Config
+from strider_jax.design import make_design, stack_designs
+from strider_jax.refine import gradient_config
+from strider_jax.refine_robust import (
+    RobustSettings,
+    cached_problem,
+    refine_robust,
+    robust_box,
+    robust_refinement_table,
+)
+from strider_jax.tolerances import Tolerances
+
+NAMES = ("shank_angle0_deg", "k")
+CONFIG = Config(t_max=1.0)
+SETTINGS = RobustSettings(samples=2, solver=constrained.ALSettings(tol=1e-4, max_evals=30))
+TOL = Tolerances()
+
+# one reverse-mode compilation of the lift-off model over S + 1 copies: ~1-2 min on two idle
+# cores (6-7 min measured on the shared, loaded 2-core CPU)
+pytestmark = pytest.mark.slow
+
+
+def _starts(*shanks: float):
+    return stack_designs([make_design({"shank_angle0_deg": s}) for s in shanks])
+
+
+@pytest.fixture(scope="module")
+def refined():
+    return refine_robust(_starts(-10.0, -14.5), NAMES, config=CONFIG, tolerances=TOL,
+                         settings=SETTINGS)
+
+
+def test_a_start_outside_the_valid_region_is_refined_into_it(refined):
+    table = robust_refinement_table(refined)
+    assert not table["start_valid"][0], "the -10 deg start must be invalid"
+    assert table["valid"][0], table.iloc[0].to_dict()
+    assert table["final_robust_cost"][0] < table["start_robust_cost"][0]
+    assert table["final_margin_upright"][0] > 0.0
+    assert table["final_shank_angle0_deg"][0] < -12.0  # a trailing shank, as the study found
+    assert set(table["stop"]) <= {"kkt", "budget"}
+    assert np.all(table["evaluations"] <= SETTINGS.solver.max_evals)
+
+
+def test_best_is_valid_when_a_valid_start_exists(refined):
+    table = robust_refinement_table(refined)
+    assert table["start_valid"][1]
+    best = refined.best
+    assert best is not None and table["best"][best]
+    assert table["valid"][best]
+    # every valid start stays valid
+    assert np.all(table["valid"][table["start_valid"]])
+    # best: the lowest robust cost among valid final designs
+    valid_costs = table["final_robust_cost"][table["valid"]]
+    assert table["final_robust_cost"][best] == valid_costs.min()
+
+
+@pytest.mark.parametrize("shank", [-13.8, -13.7, -16.2])
+def test_gradient_of_the_constrained_objective_matches_central_differences(shank):
+    """grad_u of the augmented Lagrangian of the robust problem, next to the upright
+    boundary (-13.75 deg) and the lower edge of the stepping range (-16.25 deg)."""
+    box = robust_box(NAMES)
+    fun = cached_problem(box, TOL, gradient_config(CONFIG),
+                         SETTINGS.replace(solver=constrained.ALSettings()))
+    evaluate = constrained.compiled_evaluate(fun)
+    base = _starts(shank, shank)
+    u = np.clip(box.to_unit(box.values(base)), 0.0, 1.0)
+    m = jax.eval_shape(fun, jnp.asarray(u[0]), _row(base))[1].shape[0]
+    lam, rho = jnp.ones((2, m)), jnp.full((2,), 10.0)
+    _, grad, _, c = evaluate(jnp.asarray(u), base, lam, rho)
+    assert np.all(np.isfinite(np.asarray(grad)))
+    assert np.min(np.abs(np.asarray(c[0]))) < 2.0, "the point must be near a boundary"
+    h = 1e-6
+    fd = []
+    for j in range(box.size):
+        e = np.zeros(box.size)
+        e[j] = h
+        value, _, _, _ = evaluate(jnp.asarray(np.stack([u[0] + e, u[0] - e])), base, lam, rho)
+        fd.append((float(value[0]) - float(value[1])) / (2 * h))
+    np.testing.assert_allclose(np.asarray(grad[0]), fd, rtol=2e-3, atol=1e-3 * np.max(
+        np.abs(fd)))
+
+
+def _row(design):
+    return jax.tree.map(lambda x: x[0], design)
