@@ -106,6 +106,8 @@ def main() -> None:
     ap.add_argument("--source", default=None, help="sweep/robust/refine directory of starts")
     ap.add_argument("--tries", type=int, default=16,
                     help="random valid starts: batches of 256 box points at most")
+    ap.add_argument("--derivatives", choices=("forward", "reverse"), default="forward",
+                    help="the gradient method's derivatives (default forward)")
     ap.add_argument("--methods", default=",".join(METHODS))
     ap.add_argument("--device", default=None, help="label of the results file (cpu, h100..)")
     ap.add_argument("--out", default=None, help="JSON path (default benchmarks/results/...)")
@@ -118,10 +120,11 @@ def main() -> None:
 
     from strider_jax import constrained
     from strider_jax.config import Config
-    from strider_jax.refine import gradient_config
     from strider_jax.refine_robust import (
         RobustSettings,
         cached_problem,
+        derivative_config,
+        problem_key,
         refine_robust,
         robust_box,
     )
@@ -140,9 +143,11 @@ def main() -> None:
     dtype = config.dtype
     u0 = np.clip(box.to_unit(box.values(starts)), 0.0, 1.0)
     draws = unit_draws(rs.samples, rs.seed, dtype)
-    key = rs.replace(solver=constrained.ALSettings())
+    key = problem_key(rs)
+    mode = args.derivatives
+    rs = rs.replace(solver=rs.solver.replace(derivatives=mode))
     forward_fun = cached_problem(box, tol, config.replace(early_exit=True), key)
-    grad_fun = cached_problem(box, tol, gradient_config(config), key)
+    grad_fun = cached_problem(box, tol, derivative_config(config, mode), key)
 
     def merit_one(u: Any, base: Any) -> Any:
         f, c = forward_fun(jnp.clip(u, 0.0, 1.0), base)
@@ -154,7 +159,7 @@ def main() -> None:
     t_fwd = _timeit(merit, u0j, starts)
     lam = jnp.zeros((n, jax.eval_shape(lambda: grad_fun(u0j[0], jax.tree.map(
         lambda x: x[0], starts)))[1].shape[0]), dtype)
-    vg = constrained.compiled_evaluate(grad_fun)  # the program refine_robust runs
+    vg = constrained.compiled_evaluate(grad_fun, mode)  # the program refine_robust runs
     t_vg = _timeit(vg, u0j, starts, lam, jnp.full((n,), 10.0, dtype))
     ratio = t_vg / t_fwd
     grad_evals = max(2, int(args.budget // ratio))
@@ -224,6 +229,7 @@ def main() -> None:
         results["gradient"] = _summ(fr.robust_cost, fr.p_valid, np.asarray(fr.nominal.valid),
                                     wall, grad_evals)
         results["gradient"]["stop"] = ref.solver.stop_labels
+        results["gradient"]["derivatives"] = mode
         results["gradient"]["evaluations"] = ref.solver.evaluations.tolist()
         print("gradient", {k: v for k, v in results["gradient"].items()
                            if not isinstance(v, list)}, flush=True)
@@ -309,6 +315,7 @@ def _summary_of(results: dict[str, Any], ratio: float) -> dict[str, Any]:
         "best_baseline_wall_s": baselines[best_name]["wall_s"] if best_name else None,
         "min_p_valid": g["min_p_valid"] if g else None,
         "value_and_grad_in_forwards": ratio,
+        "derivatives": results.get("gradient", {}).get("derivatives"),
     }
 
 

@@ -17,9 +17,10 @@ def _quadratic(u, _):
     return jnp.sum((u - jnp.array([0.9, 0.8])) ** 2), jnp.array([1.0 - u[0] - u[1]])
 
 
-def test_quadratic_with_active_linear_constraint_reaches_known_kkt_point():
+@pytest.mark.parametrize("derivatives", ["reverse", "forward"])
+def test_quadratic_with_active_linear_constraint_reaches_known_kkt_point(derivatives):
     starts = jnp.array([[0.0, 0.0], [1.0, 1.0], [0.2, 0.9], [0.6, 0.1]])
-    res = C.minimize(_quadratic, starts, settings=TIGHT)
+    res = C.minimize(_quadratic, starts, settings=TIGHT.replace(derivatives=derivatives))
     assert res.stop_labels == ["kkt"] * 4
     np.testing.assert_allclose(res.u, np.tile([0.55, 0.45], (4, 1)), atol=1e-6)
     np.testing.assert_allclose(res.multipliers[:, 0], 0.7, atol=1e-5)
@@ -29,7 +30,8 @@ def test_quadratic_with_active_linear_constraint_reaches_known_kkt_point():
     np.testing.assert_allclose(res.best_f, 0.35**2 + 0.35**2, atol=1e-4)  # c >= 0 exactly
 
 
-def test_infeasible_start_reaches_feasibility_and_the_box_corner_optimum():
+@pytest.mark.parametrize("derivatives", ["reverse", "forward"])
+def test_infeasible_start_reaches_feasibility_and_the_box_corner_optimum(derivatives):
     """min u0 + u1 s.t. u0^2 + u1^2 >= 1/2 in [0,1]^2: the minimum sits on a bound,
     (0, 1/sqrt 2) or (1/sqrt 2, 0), lambda = 1/sqrt 2; both starts are infeasible."""
 
@@ -38,7 +40,7 @@ def test_infeasible_start_reaches_feasibility_and_the_box_corner_optimum():
 
     starts = jnp.array([[0.1, 0.3], [0.3, 0.1]])
     assert np.all(np.asarray(jax.vmap(fun)(starts, None)[1]) < 0.0)
-    res = C.minimize(fun, starts, settings=TIGHT)
+    res = C.minimize(fun, starts, settings=TIGHT.replace(derivatives=derivatives))
     assert res.stop_labels == ["kkt", "kkt"]
     r = 1.0 / np.sqrt(2.0)
     np.testing.assert_allclose(res.u, [[0.0, r], [r, 0.0]], atol=1e-6)
@@ -96,3 +98,20 @@ def test_settings_reject_bad_values():
         C.ALSettings(tau=1.5)
     with pytest.raises(ValueError, match="tol"):
         C.ALSettings(tol=-1.0)
+    with pytest.raises(ValueError, match="derivatives"):
+        C.ALSettings(derivatives="sideways")
+
+
+def test_forward_and_reverse_evaluations_agree():
+    """The two derivative modes give the same L and grad L (constraints active and slack)."""
+
+    def fun(u, _):
+        return jnp.sum(jnp.sin(3 * u)), jnp.array([u[0] ** 2 - 0.2, 1.0 - u[0] - u[1], u[1]])
+
+    u = jnp.array([[0.3, 0.6], [0.9, 0.05]])
+    lam = jnp.array([[0.5, 1.0, 0.0], [2.0, 0.0, 0.3]])
+    rho = jnp.array([3.0, 10.0])
+    rev = C.compiled_evaluate(fun, "reverse")(u, None, lam, rho)
+    fwd = C.compiled_evaluate(fun, "forward")(u, None, lam, rho)
+    for a, b in zip(rev[:4], fwd[:4], strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)

@@ -17,10 +17,11 @@ import pytest
 from strider_jax import constrained
 from strider_jax.config import Config
 from strider_jax.design import make_design, stack_designs
-from strider_jax.refine import gradient_config
 from strider_jax.refine_robust import (
     RobustSettings,
     cached_problem,
+    derivative_config,
+    problem_key,
     refine_robust,
     robust_box,
     robust_refinement_table,
@@ -29,7 +30,8 @@ from strider_jax.tolerances import Tolerances
 
 NAMES = ("shank_angle0_deg", "k")
 CONFIG = Config(t_max=1.0)
-SETTINGS = RobustSettings(samples=2, solver=constrained.ALSettings(tol=1e-4, max_evals=30))
+SETTINGS = RobustSettings(samples=2, solver=constrained.ALSettings(tol=1e-4, max_evals=30,
+                                                                  derivatives="forward"))
 TOL = Tolerances()
 
 # one reverse-mode compilation of the lift-off model over S + 1 copies: ~1-2 min on two idle
@@ -76,14 +78,13 @@ def test_gradient_of_the_constrained_objective_matches_central_differences(shank
     """grad_u of the augmented Lagrangian of the robust problem, next to the upright
     boundary (-13.75 deg) and the lower edge of the stepping range (-16.25 deg)."""
     box = robust_box(NAMES)
-    fun = cached_problem(box, TOL, gradient_config(CONFIG),
-                         SETTINGS.replace(solver=constrained.ALSettings()))
-    evaluate = constrained.compiled_evaluate(fun)
+    fun = cached_problem(box, TOL, derivative_config(CONFIG, "forward"), problem_key(SETTINGS))
+    evaluate = constrained.compiled_evaluate(fun, "forward")
     base = _starts(shank, shank)
     u = np.clip(box.to_unit(box.values(base)), 0.0, 1.0)
     m = jax.eval_shape(fun, jnp.asarray(u[0]), _row(base))[1].shape[0]
     lam, rho = jnp.ones((2, m)), jnp.full((2,), 10.0)
-    _, grad, _, c = evaluate(jnp.asarray(u), base, lam, rho)
+    _, grad, _, c, _, _ = evaluate(jnp.asarray(u), base, lam, rho)
     assert np.all(np.isfinite(np.asarray(grad)))
     assert np.min(np.abs(np.asarray(c[0]))) < 2.0, "the point must be near a boundary"
     h = 1e-6
@@ -91,7 +92,7 @@ def test_gradient_of_the_constrained_objective_matches_central_differences(shank
     for j in range(box.size):
         e = np.zeros(box.size)
         e[j] = h
-        value, _, _, _ = evaluate(jnp.asarray(np.stack([u[0] + e, u[0] - e])), base, lam, rho)
+        value = evaluate(jnp.asarray(np.stack([u[0] + e, u[0] - e])), base, lam, rho)[0]
         fd.append((float(value[0]) - float(value[1])) / (2 * h))
     np.testing.assert_allclose(np.asarray(grad[0]), fd, rtol=2e-3, atol=1e-3 * np.max(
         np.abs(fd)))
@@ -99,3 +100,43 @@ def test_gradient_of_the_constrained_objective_matches_central_differences(shank
 
 def _row(design):
     return jax.tree.map(lambda x: x[0], design)
+
+
+def test_cli_constrained_json_keeps_the_cost_keys_and_adds_robustness(tmp_path, capsys):
+    """``strider refine --method constrained --from DIR --json`` on the same problem (so the
+    compiled program is shared): the cost method's keys, plus validity, robustness, margins,
+    the full design with its release pose, and the stop reason."""
+    import json
+
+    import pandas as pd
+
+    from strider_jax.cli import main
+    from strider_jax.design import PARAM_NAMES, design_to_columns
+
+    cols = design_to_columns(_starts(-10.0, -14.5))
+    frame = pd.DataFrame({k: np.asarray(cols[k]) for k in PARAM_NAMES})
+    frame["design_id"] = [3, 4]
+    frame["robust_cost"] = [1.0, 2.0]
+    frame.to_parquet(tmp_path / "robust.parquet")
+    out = tmp_path / "out"
+    code = main(["refine", "--method", "constrained", "--from", str(tmp_path), "--top", "2",
+                 "--params", ",".join(NAMES), "--samples", "2", "--steps", "30",
+                 "--set", "t_max=1.0", "--out", str(out), "--json"])
+    js = json.loads(capsys.readouterr().out)
+    assert code == 0
+    for key in ("optimizer", "params", "bounds", "starts", "ok_starts", "improved", "table",
+                "log", "plot", "wall_s", "best"):
+        assert key in js
+    best = js["best"]
+    for key in ("start_id", "design_id", "cost", "start_cost", "terms", "design",
+                "start_design", "iterations", "pg_norm", "stop", "failure", "valid", "p_valid",
+                "robust_cost", "start_robust_cost", "margins"):
+        assert key in best
+    assert best["valid"] and best["stop"] in ("kkt", "budget")
+    assert best["design_id"] in (3, 4)
+    assert {"shank_angle0_deg", "cg_offset", "l1", "k"} <= set(best["design"])
+    assert set(best["margins"]) >= {"margin_upright", "margin_clearance", "margin_time"}
+    assert len(js["per_start"]) == 2
+    assert {r["stop"] for r in js["per_start"]} <= {"kkt", "budget"}
+    table = pd.read_parquet(out / "refine.parquet")
+    assert table["valid"].any() and (out / "refine.json").is_file()

@@ -26,15 +26,20 @@ Birgin, Martinez & Raydan 2000), the inner solver of ALGENCAN's box subproblems:
 (clipped to ``[s_min, s_max]``), trial ``u + alpha d``, accepted when
 ``L(u + alpha d) <= max(last M_nm accepted L) + gamma alpha g.d``; else ``alpha`` halves.
 A non-finite trial counts as a rejection, so the search backs off from where the model
-breaks down. Every trial is **one evaluation**: one ``jax.value_and_grad`` of ``L`` (one
-forward and one reverse pass through ``f`` and all ``c``, whatever ``M`` is).
+breaks down. Every trial is **one evaluation**: in ``reverse`` mode one
+``jax.value_and_grad`` of ``L`` (one forward and one reverse pass through ``f`` and all
+``c``, whatever ``M`` is); in ``forward`` mode one ``jax.jacfwd`` of ``(f, c)`` (``P``
+tangents carried through one forward pass, so it needs no reverse pass and runs through
+an early-exit ``while_loop``; cheaper when ``P`` is small and the reverse pass must run
+a fixed horizon).
 
 **Outer loop.** When the projected gradient ``||u - clip(u - grad L, 0, 1)||_inf`` falls
 below the inner tolerance ``eps_k`` (or the line search fails): ``lambda <- min(mu,
 lambda_max)``; ``rho <- rho_growth rho`` unless the infeasibility-complementarity measure
 ``V = max_j |min(c_j, lambda_j / rho)|`` fell to ``tau`` times its last value;
-``eps_{k+1} = max(tol, eps_shrink eps_k)``; the next evaluation is at ``u`` itself (the
-new ``L`` needs a new gradient).
+``eps_{k+1} = max(tol, eps_shrink eps_k)``. In reverse mode the next evaluation is at
+``u`` itself (the new ``L`` needs a new gradient); forward mode keeps the Jacobian of
+``(f, c)`` at ``u`` and forms the new gradient from it.
 
 **Stopping.** Each start stops on its own, frozen while the others go on (:class:`Stop`):
 ``kkt`` when its KKT residual
@@ -119,6 +124,11 @@ class ALSettings:
         gamma: Armijo constant.
         nonmonotone: ``M_nm``, accepted values the Armijo test compares against.
         alpha_min: the line search fails (and forces an outer update) below this ``alpha``.
+        derivatives: ``reverse`` (one ``value_and_grad`` of ``L``: one forward and one
+            reverse pass, whatever ``M``) or ``forward`` (``jacfwd`` of ``(f, c)``: P
+            tangents in one forward pass, which also works through an early-exit
+            ``while_loop``; the Jacobian is kept, so an outer update needs no new
+            evaluation).
     """
 
     tol: float = 1e-5
@@ -136,14 +146,18 @@ class ALSettings:
     gamma: float = 1e-4
     nonmonotone: int = 5
     alpha_min: float = 1e-8
+    derivatives: str = "reverse"
 
     def __post_init__(self) -> None:
+        if self.derivatives not in ("reverse", "forward"):
+            raise ValueError(f"derivatives = {self.derivatives!r} is invalid; allowed: "
+                             "reverse|forward")
         for name in ("max_evals", "nonmonotone"):
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
                 raise ValueError(f"{name} = {value!r} is invalid; allowed: int >= 1")
         for f in dataclasses.fields(self):
-            if f.name in ("max_evals", "nonmonotone"):
+            if f.name in ("max_evals", "nonmonotone", "derivatives"):
                 continue
             value = getattr(self, f.name)
             ok = isinstance(value, int | float) and not isinstance(value, bool)
@@ -214,6 +228,8 @@ class ALState:
         kkt: KKT residual at ``u``, (N,). iterations: accepted points, (N,).
         evaluations: value-and-gradient evaluations, (N,). outer: outer updates, (N,).
         stop: :class:`Stop` codes, (N,) int32.
+        jac_f, jac_c: ``grad f`` (N, P) and ``dc/du`` (N, M, P) at ``u`` (``derivatives =
+            forward``; zeros, (N, P) and (N, M, 0), in reverse mode).
     """
 
     u: jax.Array
@@ -238,29 +254,52 @@ class ALState:
     evaluations: jax.Array
     outer: jax.Array
     stop: jax.Array
+    jac_f: jax.Array
+    jac_c: jax.Array
 
 
-def _evaluate(fun: Fun, u: jax.Array, aux: Any, lam: jax.Array,
-              rho: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
-    """``(L, grad L, f, c)`` of N starts, one ``value_and_grad`` each."""
+def _evaluate(fun: Fun, u: jax.Array, aux: Any, lam: jax.Array, rho: jax.Array,
+              derivatives: str = "reverse") -> tuple[jax.Array, ...]:
+    """``(L, grad L, f, c, jac_f, jac_c)`` of N starts (one evaluation each)."""
 
-    def one(x: jax.Array, a: Any, lm: jax.Array, r: jax.Array):
+    def reverse(x: jax.Array, a: Any, lm: jax.Array, r: jax.Array):
         def lagr(y: jax.Array):
             f, c = fun(y, a)
             return al_value(f, c, lm, r), (f, c)
 
         (value, (f, c)), g = jax.value_and_grad(lagr, has_aux=True)(x)
-        return value, g, f, c
+        return value, g, f, c, jnp.zeros_like(g), jnp.zeros((c.shape[0], 0), g.dtype)
 
+    def forward(x: jax.Array, a: Any, lm: jax.Array, r: jax.Array):
+        def stacked(y: jax.Array):
+            f, c = fun(y, a)
+            out = jnp.concatenate([jnp.reshape(f, (1,)), c])
+            return out, out
+
+        jac, out = jax.jacfwd(stacked, has_aux=True)(x)
+        f, c, jf, jc = out[0], out[1:], jac[0], jac[1:]
+        value, g = _lagrangian(f, c, jf, jc, lm, r)
+        return value, g, f, c, jf, jc
+
+    one = forward if derivatives == "forward" else reverse
     return jax.vmap(one)(u, aux, lam, rho)
 
 
+def _lagrangian(f: jax.Array, c: jax.Array, jf: jax.Array, jc: jax.Array, lam: jax.Array,
+                rho: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``L`` and ``grad L = grad f - jc^T mu`` from the Jacobian (one start or a batch)."""
+    mu = jnp.maximum(0.0, lam - rho[..., None] * c)
+    value = f + jnp.sum(mu**2 - lam**2, axis=-1) / (2.0 * rho)
+    return value, jf - jnp.einsum("...m,...mp->...p", mu, jc)
+
+
 @functools.lru_cache(maxsize=16)
-def compiled_evaluate(fun: Fun) -> Callable[..., tuple[jax.Array, ...]]:
-    """``jit(evaluate)(u, aux, lam, rho) -> (L, grad L, f, c)`` of N starts for ``fun``,
-    cached per function object (so a caller that times it shares its compilation with
-    :func:`minimize`)."""
-    return jax.jit(partial(_evaluate, fun))
+def compiled_evaluate(fun: Fun, derivatives: str = "reverse"
+                      ) -> Callable[..., tuple[jax.Array, ...]]:
+    """``jit(evaluate)(u, aux, lam, rho) -> (L, grad L, f, c, jac_f, jac_c)`` of N starts
+    for ``fun``, cached per function object and mode (so a caller that times it shares its
+    compilation with :func:`minimize`)."""
+    return jax.jit(partial(_evaluate, fun, derivatives=derivatives))
 
 
 def _rows(mask: jax.Array, new: jax.Array, old: jax.Array) -> jax.Array:
@@ -292,7 +331,8 @@ def init(fun: Fun, u0: jax.Array, aux: Any = None, settings: ALSettings | None =
     """
     settings = settings or ALSettings()
     u, lam, rho = _start(fun, u0, aux, settings, lam0)
-    return _init_state(u, lam, rho, *_evaluate(fun, u, aux, lam, rho), settings)
+    return _init_state(u, lam, rho, *_evaluate(fun, u, aux, lam, rho, settings.derivatives),
+                       settings)
 
 
 def _start(fun: Fun, u0: Any, aux: Any, settings: ALSettings,
@@ -305,7 +345,8 @@ def _start(fun: Fun, u0: Any, aux: Any, settings: ALSettings,
 
 
 def _init_state(u: jax.Array, lam: jax.Array, rho: jax.Array, value: jax.Array, g: jax.Array,
-                f: jax.Array, c: jax.Array, settings: ALSettings) -> ALState:
+                f: jax.Array, c: jax.Array, jac_f: jax.Array, jac_c: jax.Array,
+                settings: ALSettings) -> ALState:
     n, m = lam.shape
     dtype = u.dtype
     finite = _finite_rows(value, g, f, c)
@@ -329,6 +370,7 @@ def _init_state(u: jax.Array, lam: jax.Array, rho: jax.Array, value: jax.Array, 
         refresh=jnp.zeros((n,), bool), best_u=u, best_f=jnp.where(feasible, f, inf),
         kkt=kkt, iterations=jnp.zeros((n,), jnp.int32),
         evaluations=jnp.ones((n,), jnp.int32), outer=jnp.zeros((n,), jnp.int32), stop=stop,
+        jac_f=jac_f, jac_c=jac_c,
     )
 
 
@@ -336,9 +378,10 @@ def update(fun: Fun, state: ALState, aux: Any = None,
            settings: ALSettings | None = None) -> ALState:
     """One evaluation per running start: a line-search trial or a refresh after an outer
     update (module docstring). Stopped starts are returned unchanged."""
+    settings = settings or ALSettings()
     trial = _trial(state)
-    return _accept(state, trial, *_evaluate(fun, trial, aux, state.lam, state.rho),
-                   settings or ALSettings())
+    return _accept(state, trial, *_evaluate(fun, trial, aux, state.lam, state.rho,
+                                            settings.derivatives), settings)
 
 
 def _trial(state: ALState) -> jax.Array:
@@ -348,7 +391,7 @@ def _trial(state: ALState) -> jax.Array:
 
 
 def _accept(state: ALState, trial: jax.Array, value: jax.Array, g: jax.Array, f: jax.Array,
-            c: jax.Array, s: ALSettings) -> ALState:
+            c: jax.Array, jac_f: jax.Array, jac_c: jax.Array, s: ALSettings) -> ALState:
     running = state.stop == int(Stop.RUNNING)
     finite = _finite_rows(value, g, f, c)
     slope = jnp.sum(state.grad * state.direction, axis=-1)
@@ -396,19 +439,35 @@ def _accept(state: ALState, trial: jax.Array, value: jax.Array, g: jax.Array, f:
                      jnp.where(running & (evaluations >= s.max_evals), int(Stop.BUDGET),
                                state.stop)).astype(jnp.int32)
 
-    direction = _rows(accept & ~outer, _direction(u, g_new, spectral), state.direction)
+    jf = _rows(accept, jac_f, state.jac_f)
+    jc = _rows(accept, jac_c, state.jac_c)
+    lam_out = _rows(outer, lam_new, state.lam)
+    refresh = outer
+    if s.derivatives == "forward":
+        # the Jacobian at u is known: the new L and its gradient need no new evaluation
+        value_o, g_o = _lagrangian(f_new, c_new, jf, jc, lam_out, rho_new)
+        value_new = jnp.where(outer, value_o, value_new)
+        g_new = _rows(outer, g_o, g_new)
+        mu = _rows(outer, jnp.maximum(0.0, lam_out - rho_new[:, None] * c_new), mu)
+        recent = _rows(outer, jnp.broadcast_to(value_o[:, None], recent.shape), recent)
+        refresh = jnp.zeros_like(outer)
+    new_direction = _direction(u, g_new, spectral)
+    if s.derivatives == "forward":
+        direction = _rows(accept | outer, new_direction, state.direction)
+    else:
+        direction = _rows(accept & ~outer, new_direction, state.direction)
     alpha = jnp.where(accept, 1.0, jnp.where(running, 0.5 * state.alpha, state.alpha))
     alpha = jnp.where(outer, 1.0, alpha)
     return ALState(
         u=u, f=f_new, c=c_new, value=value_new, grad=g_new, mu=mu,
-        lam=_rows(outer, lam_new, state.lam), rho=rho_new,
+        lam=lam_out, rho=rho_new,
         eps=jnp.where(outer, jnp.maximum(s.tol, s.eps_shrink * state.eps), state.eps),
         violation=jnp.where(outer, viol, state.violation), direction=direction, alpha=alpha,
-        spectral=spectral, recent=recent, refresh=outer,
+        spectral=spectral, recent=recent, refresh=refresh,
         best_u=_rows(better, u, state.best_u), best_f=jnp.where(better, f_new, state.best_f),
         kkt=jnp.where(running, kkt, state.kkt),
         iterations=state.iterations + accept.astype(jnp.int32), evaluations=evaluations,
-        outer=state.outer + outer.astype(jnp.int32), stop=stop,
+        outer=state.outer + outer.astype(jnp.int32), stop=stop, jac_f=jf, jac_c=jc,
     )
 
 
@@ -480,10 +539,10 @@ def minimize(fun: Fun, u0: Any, aux: Any = None, settings: ALSettings | None = N
     if u0.ndim != 2:
         raise ValueError(f"u0 must have shape (N, P), got {u0.shape}")
     # one compiled evaluation serves the start, every trial and every refresh
-    evaluate = compiled_evaluate(fun)
-    accept = jax.jit(_accept, static_argnums=6)
+    evaluate = compiled_evaluate(fun, settings.derivatives)
+    accept = jax.jit(_accept, static_argnums=8)
     u, lam, rho = _start(fun, u0, aux, settings, None)
-    state = jax.jit(_init_state, static_argnums=7)(u, lam, rho, *evaluate(u, aux, lam, rho),
+    state = jax.jit(_init_state, static_argnums=9)(u, lam, rho, *evaluate(u, aux, lam, rho),
                                                    settings)
     trial_of = jax.jit(_trial)
     hist: dict[str, list[np.ndarray]] = {"f": [], "kkt": [], "max_violation": []}

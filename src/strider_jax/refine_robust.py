@@ -71,6 +71,8 @@ __all__ = [
     "RobustRefinement",
     "robust_problem",
     "cached_problem",
+    "derivative_config",
+    "problem_key",
     "robust_box",
     "refine_robust",
     "starts_by_robust_cost",
@@ -114,7 +116,9 @@ class RobustSettings:
         weight: margin-penalty weight ``w`` of ``robust_cost`` (>= 0).
         margin_offset: ``delta``, the constraints ask ``m / s >= delta`` [scales], >= 0.
         solver: the augmented-Lagrangian settings (``max_evals`` is the budget per start in
-            value-and-gradient evaluations).
+            value-and-gradient evaluations); ``derivatives = forward`` by default: ``P``
+            tangents through the early-exit simulation cost less than a reverse pass over
+            the fixed ``t_max`` horizon (the benchmark measures both against a forward).
     """
 
     samples: int = 16
@@ -123,7 +127,8 @@ class RobustSettings:
     weight: float = 1.0
     margin_offset: float = 0.05
     solver: constrained.ALSettings = dataclasses.field(
-        default_factory=lambda: constrained.ALSettings(tol=1e-4, max_evals=60))
+        default_factory=lambda: constrained.ALSettings(tol=1e-4, max_evals=60,
+                                                       derivatives="forward"))
 
     def __post_init__(self) -> None:
         s = self.samples
@@ -166,8 +171,8 @@ def robust_problem(box: Any, tolerances: Tolerances, draws: UnitDraws, config: C
     """``fun(u, base) -> (robust_cost, c)`` of one start for :mod:`strider_jax.constrained`.
 
     ``c`` is ``(7 (S + 1) + 4,)``: the scaled margins minus ``delta`` of the nominal design
-    and of each copy, then ``(l_i - c_i) / 0.01 m``. ``config`` must be differentiable
-    (``early_exit=False``).
+    and of each copy, then ``(l_i - c_i) / 0.01 m``. For reverse mode ``config`` needs
+    ``early_exit=False`` (:func:`derivative_config`).
     """
     cvar, weight, offset = settings.cvar_alpha, settings.weight, settings.margin_offset
     step = partial(simulate_step, config=config)
@@ -187,6 +192,22 @@ def robust_problem(box: Any, tolerances: Tolerances, draws: UnitDraws, config: C
         return aggregate(raw + penalty, cvar), c
 
     return fun
+
+
+def derivative_config(config: Config | None, derivatives: str) -> Config:
+    """The simulation settings for ``derivatives``: reverse mode needs the fixed-horizon
+    scan (``early_exit=False``, :func:`strider_jax.refine.gradient_config`); forward mode
+    runs through the early-exit loop as given."""
+    from strider_jax.refine import gradient_config
+
+    if derivatives == "reverse":
+        return gradient_config(config)
+    return (config or Config()).replace(save_trajectory=False)
+
+
+def problem_key(settings: RobustSettings) -> RobustSettings:
+    """``settings`` with the solver settings reset: what :func:`cached_problem` depends on."""
+    return settings.replace(solver=constrained.ALSettings())
 
 
 @functools.lru_cache(maxsize=8)
@@ -269,8 +290,6 @@ def refine_robust(starts: Design, names: Sequence[str] = ROBUST_NAMES,
     Raises:
         ValueError: bad settings, names or bounds, or an invalid start: before compiling.
     """
-    from strider_jax.refine import gradient_config
-
     t0 = time.perf_counter()
     settings = settings or RobustSettings()
     tolerances = tolerances or Tolerances()
@@ -279,15 +298,14 @@ def refine_robust(starts: Design, names: Sequence[str] = ROBUST_NAMES,
     starts = _batch(starts)
     validate_design(starts)
     box = robust_box(names, bounds, starts)
-    grad_config = gradient_config(config)
+    grad_config = derivative_config(config, settings.solver.derivatives)
     grad_config.check_runtime()
     dtype = grad_config.dtype
     starts = starts.astype(dtype)
     u0 = np.clip(box.to_unit(box.values(starts)), 0.0, 1.0)
     start = box.apply(starts, jnp.asarray(u0, dtype))
     draws = unit_draws(settings.samples, settings.seed, dtype)
-    fun = cached_problem(box, tolerances, grad_config,
-                         settings.replace(solver=constrained.ALSettings()))
+    fun = cached_problem(box, tolerances, grad_config, problem_key(settings))
     res = constrained.minimize(fun, jnp.asarray(u0, dtype), starts, settings.solver, log=log)
 
     forward = (config or Config()).replace(early_exit=True, save_trajectory=False)

@@ -72,7 +72,8 @@ def run_constrained(args: argparse.Namespace) -> int:
     bounds = _parse_bounds(args.bounds)
     flat = settings_from_args(args)
     settings = RobustSettings(samples=args.samples, seed=args.seed, cvar_alpha=args.cvar,
-                              solver=constrained.ALSettings(max_evals=args.steps, tol=args.tol))
+                              solver=constrained.ALSettings(max_evals=args.steps, tol=args.tol,
+                                                            derivatives="forward"))
     log = (lambda msg: print(msg, file=sys.stderr)) if args.json else print
     if args.source:
         from strider_jax.crosscheck.confirm import designs_from_dir
