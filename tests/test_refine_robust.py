@@ -80,7 +80,7 @@ def test_gradient_of_the_constrained_objective_matches_central_differences(shank
     box = robust_box(NAMES)
     fun = cached_problem(box, TOL, derivative_config(CONFIG, "forward"), problem_key(SETTINGS))
     evaluate = constrained.compiled_evaluate(fun, "forward")
-    base = _starts(shank, shank)
+    base = _starts(shank, shank).astype(jnp.float64)  # as refine_robust casts its starts
     u = np.clip(box.to_unit(box.values(base)), 0.0, 1.0)
     m = jax.eval_shape(fun, jnp.asarray(u[0]), _row(base))[1].shape[0]
     lam, rho = jnp.ones((2, m)), jnp.full((2,), 10.0)
