@@ -229,6 +229,7 @@ def main() -> None:
         results["gradient"] = _summ(fr.robust_cost, fr.p_valid, np.asarray(fr.nominal.valid),
                                     wall, grad_evals)
         results["gradient"]["stop"] = ref.solver.stop_labels
+        results["gradient"]["designs"] = _designs(ref.final, box)
         results["gradient"]["derivatives"] = mode
         results["gradient"]["evaluations"] = ref.solver.evaluations.tolist()
         print("gradient", {k: v for k, v in results["gradient"].items()
@@ -239,6 +240,7 @@ def main() -> None:
         sc = score(best_u)
         results[name] = _summ(sc.robust_cost, sc.p_valid, np.asarray(sc.nominal.valid), wall,
                               args.budget)
+        results[name]["designs"] = _designs(box.apply(starts, jnp.asarray(best_u, dtype)), box)
         print(name, {k: v for k, v in results[name].items() if not isinstance(v, list)},
               flush=True)
         write()
@@ -317,6 +319,11 @@ def _summary_of(results: dict[str, Any], ratio: float) -> dict[str, Any]:
         "value_and_grad_in_forwards": ratio,
         "derivatives": results.get("gradient", {}).get("derivatives"),
     }
+
+
+def _designs(design: Any, box: Any) -> dict[str, list[float]]:
+    """The free parameters of the returned designs, per start (for a 3D check)."""
+    return {name: np.asarray(design.get(name), float).tolist() for name in box.names}
 
 
 def _pick(seen: list) -> np.ndarray:
