@@ -14,30 +14,19 @@ the Newton residual is small.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 
 from strider_jax.design import Design
 from strider_jax.model import com_position
+from strider_jax.types import StartPose
 
 __all__ = ["StartPose", "start_pose", "release_margin"]
 
 _NEWTON_STEPS = 12
 _A_EPS = 1e-6  # a must lie in (eps, 1 - eps)
-
-
-class StartPose(NamedTuple):
-    """The solved release pose.
-
-    Attributes:
-        q: absolute link angles, (4,) [rad].
-        feasible: whether the pose exists, () bool.
-    """
-
-    q: jax.Array
-    feasible: jax.Array
 
 
 def _pose(design: Design, lean: jax.Array) -> tuple[jax.Array, jax.Array]:
