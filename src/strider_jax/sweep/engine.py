@@ -37,11 +37,12 @@ from typing import Any
 import jax
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from strider_jax.config import Config, Contact, Engine
-from strider_jax.design import Design, make_design
+from strider_jax.design import Design, design_from_columns, make_design
 from strider_jax.engines import fused
 from strider_jax.failure import Failure
 from strider_jax.metrics import METRIC_NAMES
@@ -49,9 +50,11 @@ from strider_jax.model import foot_position
 from strider_jax.params import PARAM_NAMES, PARAMS, invalid_rows, param
 from strider_jax.settings import split_settings
 from strider_jax.simulate import simulate_step
+from strider_jax.tolerances import Tolerances
 from strider_jax.sweep import distributed, results
 from strider_jax.sweep.lock import LOCK_FILE, FolderLock, join_run
-from strider_jax.sweep.spec import SweepSpec, load_spec
+from strider_jax.sweep.results import ROBUST_COLUMNS
+from strider_jax.sweep.spec import RobustSettings, SweepSpec, load_spec
 from strider_jax.sweep.summary import SweepSummary
 
 __all__ = ["Kernel", "run_sweep", "evaluate", "evaluate_iter", "auto_chunk", "select_devices",
@@ -289,13 +292,52 @@ class _Batch:
 class _Pipeline:
     """Dispatch batches to a :class:`Kernel` and turn collected outputs into tables."""
 
-    def __init__(self, kernel: Kernel, base: Design, invalid: str = "error") -> None:
+    def __init__(self, kernel: Kernel, base: Design, invalid: str = "error",
+                 robust: RobustSettings | None = None,
+                 tolerances: Tolerances | None = None) -> None:
         self.kernel = kernel
         self.dtype = np.dtype(kernel.config.dtype)
         self.base = numpy_design(base, self.dtype)
         self.base_dev = kernel.put_base(self.base)
         self.invalid = invalid
         self.const = {name: self.base.get(name) for name in PARAM_NAMES}
+        self.robust = robust
+        self.tolerances = tolerances or Tolerances()
+        self._draws: Any = None
+
+    def robust_columns(self, batch: _Batch) -> dict[str, np.ndarray]:
+        """``{p_valid, robust_cost, mean_cost, penalty}`` (R,) of the batch's designs.
+
+        :func:`strider_jax.robust.evaluate_robust` (the spec's ``[robust]`` and
+        tolerances, the kernel's config) on ``base`` with the swept values set, in
+        sub-batches of ``n = max(1, B // (S + 1))`` designs (``n (S + 1)`` simulations, no
+        more than one kernel batch ``B``), each padded to ``n`` rows with copies of its
+        first so that it compiles once. Every design sees the same unit draws, so a row's
+        values do not depend on its neighbours, its chunk or the padding.
+        """
+        from strider_jax.robust import evaluate_robust
+        from strider_jax.tolerances import unit_draws
+
+        rb, config = self.robust, self.kernel.config
+        assert rb is not None
+        if self._draws is None:
+            self._draws = unit_draws(rb.samples, rb.seed, config.dtype)
+        r, names = len(batch.ids), self.kernel.names
+        n = max(1, self.kernel.batch // (rb.samples + 1))
+        parts: dict[str, list[np.ndarray]] = {k: [] for k in ROBUST_COLUMNS}
+        for start in range(0, r, n):
+            stop = min(start + n, r)
+            rows = np.arange(start, stop)
+            values = padded_values({k: batch.values[:, j] for j, k in enumerate(names)},
+                                   names, rows, n, self.dtype)
+            design = design_from_columns({k: values[:, j] for j, k in enumerate(names)}, n,
+                                         base=self.base, dtype=config.dtype)
+            res = evaluate_robust(design, self.tolerances, config=config, cvar_alpha=rb.cvar,
+                                  weight=rb.weight, draws=self._draws, seed=rb.seed)
+            for k in ROBUST_COLUMNS:
+                parts[k].append(np.asarray(getattr(res, k), dtype=self.dtype)[:stop - start])
+        return {k: (np.concatenate(v) if v else np.empty(0, self.dtype))
+                for k, v in parts.items()}
 
     def dispatch(self, index: int, start: int, ids: np.ndarray,
                  columns: Mapping[str, np.ndarray]) -> _Batch:
@@ -326,6 +368,8 @@ class _Pipeline:
                 "inertia": np.asarray(host["inertia"])[:r]}
         if self.kernel.trajectories:
             data.update({k: np.asarray(host[k])[:r] for k in _TRAJECTORY_KEYS if k in host})
+        if self.robust is not None:
+            data["robust"] = self.robust_columns(batch)
         return data
 
     def table(self, batch: _Batch, data: dict[str, Any], meta: Mapping[str, Any]) -> Any:
@@ -347,7 +391,16 @@ class _Pipeline:
         meta = {**meta, "chunk": batch.index, "start": batch.start, "stop": batch.stop,
                 "rows": r, "invalid": batch.invalid, "invalid_by": batch.invalid_by,
                 "failures": {lab: int(c) for lab, c in zip(_LABELS, counts, strict=False)}}
-        return results.chunk_table(batch.ids, params, metrics, failure, meta, self.dtype)
+        if self.robust is not None:
+            meta["robust"] = self.robust.table()
+        table = results.chunk_table(batch.ids, params, metrics, failure, meta, self.dtype)
+        if self.robust is not None:
+            robust = data.get("robust") or {k: np.empty(0, self.dtype) for k in ROBUST_COLUMNS}
+            schema_meta = table.schema.metadata
+            for k in ROBUST_COLUMNS:
+                table = table.append_column(k, pa.array(np.asarray(robust[k], self.dtype)))
+            table = table.replace_schema_metadata(schema_meta)
+        return table
 
     def trajectory_table(self, batch: _Batch, data: dict[str, Any]) -> Any:
         """The batch's trajectories (long format)."""
@@ -673,7 +726,7 @@ def run_sweep(spec_or_path: SweepSpec | str | Path, out_dir: str | Path, *,
         mine = distributed.share(missing, info)
         names = tuple(spec.axis_names)
         kernel = Kernel(config, names, devs, chunk_size, trajectories=spec.trajectories)
-        pipe = _Pipeline(kernel, base, spec.invalid)
+        pipe = _Pipeline(kernel, base, spec.invalid, spec.robust, spec.tolerances)
         space = spec.space
         meta = {"spec_hash": spec_hash, "precision": config.precision.value}
         started, t0 = results.now(), time.perf_counter()

@@ -101,6 +101,8 @@ foot (tangential, normal) [N] and the :class:`~strider_jax.contact.Phase` code."
 _CHUNK_RE = re.compile(r"^chunk-(\d{8})\.parquet$")
 _LABELS = [m.label for m in Failure]
 _COLUMNS = ("design_id", *PARAM_NAMES, *METRIC_NAMES, "valid", "failure")
+ROBUST_COLUMNS = ("p_valid", "robust_cost", "mean_cost", "penalty")
+"""Columns of a sweep whose spec has a ``[robust]`` table (after ``failure``)."""
 
 
 def now() -> str:
@@ -371,10 +373,11 @@ def read_chunk(path: Path, columns: Sequence[str] | None = None,
         columns: only these columns (default all).
         design_ids: only these rows.
     """
-    wanted = list(columns) if columns is not None else list(_COLUMNS)
     filters = [("design_id", "in", list(design_ids))] if design_ids is not None else None
     try:
         stored = set(pq.read_schema(path).names)
+        wanted = (list(columns) if columns is not None else
+                  [*_COLUMNS, *(c for c in ROBUST_COLUMNS if c in stored)])
         table = pq.read_table(path, columns=[c for c in wanted if c in stored], filters=filters)
         meta = chunk_meta(path)
     except (OSError, pa.ArrowException) as err:
@@ -524,7 +527,7 @@ def load(out: str | Path, columns: Sequence[str] | None = None) -> pd.DataFrame:
     """
     out = _require_sweep(Path(out))
     if columns is not None:
-        unknown = [c for c in columns if c not in _COLUMNS]
+        unknown = [c for c in columns if c not in (*_COLUMNS, *ROBUST_COLUMNS)]
         if unknown:
             raise ValueError(f"unknown column(s) {', '.join(unknown)}; known: "
                              f"{', '.join(_COLUMNS)}")
@@ -626,7 +629,7 @@ def top_designs(out: str | Path, n: int = 10, by: str = "cost", ascending: bool 
     out = _require_sweep(Path(out))
     if n < 1:
         raise ValueError(f"n = {n} is invalid; allowed: integer >= 1")
-    if by not in (*METRIC_NAMES, *PARAM_NAMES):
+    if by not in (*METRIC_NAMES, *PARAM_NAMES, *ROBUST_COLUMNS):
         raise ValueError(f"unknown column {by!r} to rank by; metrics: {', '.join(METRIC_NAMES)}")
     sign = 1.0 if ascending else -1.0
     keys, invalids, ids, files = [], [], [], []

@@ -62,13 +62,61 @@ from strider_jax.sweep._checks import SpecError, boolean, check_keys, choice, in
 from strider_jax.sweep.axes import DesignSpace, GridAxis, SampleBlock, parse_axis, parse_sample
 from strider_jax.tolerances import Tolerances
 
-__all__ = ["SweepSpec", "SpecError", "load_spec", "parse_spec", "MAX_TRAJECTORY_DESIGNS"]
+__all__ = ["SweepSpec", "SpecError", "RobustSettings", "parse_robust", "load_spec", "parse_spec", "MAX_TRAJECTORY_DESIGNS"]
 
 MAX_DESIGNS = 10**12
 MAX_TRAJECTORY_DESIGNS = 10_000
 MAX_BEST = 1_000
 _TOP_KEYS = ("name", "description", "settings", "axes", "sample", "run", "output",
-             "tolerances")
+             "tolerances", "robust")
+MAX_ROBUST_SAMPLES = 1_000_000
+
+
+@dataclass(frozen=True)
+class RobustSettings:
+    """The ``[robust]`` table: robustness of every design of the sweep.
+
+    Every chunk also gets ``p_valid``, ``robust_cost``, ``mean_cost`` and ``penalty``
+    (:func:`strider_jax.robust.evaluate_robust` over ``samples`` perturbed copies of each
+    design, the spec's ``[tolerances]``, the sweep's config).
+
+    Attributes:
+        samples: perturbed copies per design ``S``, in [1, 10^6].
+        seed: seed of the common unit draws (an integer, default 0).
+        cvar: CVaR level ``alpha`` in (0, 1] (default 1: the mean over the copies).
+        weight: margin penalty weight ``w`` > 0 (default 1).
+    """
+
+    samples: int
+    seed: int = 0
+    cvar: float = 1.0
+    weight: float = 1.0
+
+    def table(self) -> dict[str, Any]:
+        """As JSON types (hashed)."""
+        return {"samples": self.samples, "seed": self.seed, "cvar": self.cvar,
+                "weight": self.weight}
+
+
+def parse_robust(raw: Any) -> RobustSettings:
+    """Validate a ``[robust]`` table.
+
+    Raises:
+        SpecError: not a table, an unknown or missing key, or a value outside its range
+            (the message names ``robust.<key>`` and the allowed range).
+    """
+    table = check_keys(raw, "robust", ("samples", "seed", "cvar", "weight"),
+                       required=("samples",))
+    samples = integer(table["samples"], "robust.samples", 1, MAX_ROBUST_SAMPLES)
+    seed = integer(table.get("seed", 0), "robust.seed", -(2**63), 2**63 - 1)
+    cvar = number(table.get("cvar", 1.0), "robust.cvar")
+    if not 0.0 < cvar <= 1.0:
+        raise SpecError(f"robust.cvar = {cvar!r} is invalid; allowed range (0, 1] "
+                        "(1 = the mean over the copies)")
+    weight = number(table.get("weight", 1.0), "robust.weight")
+    if not weight > 0.0:
+        raise SpecError(f"robust.weight = {weight!r} is invalid; allowed: a finite number > 0")
+    return RobustSettings(samples=samples, seed=seed, cvar=cvar, weight=weight)
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,7 +134,8 @@ class SweepSpec:
         block_size: RK4 steps per block of the early-exit loop.
         trajectories: keep every design's trajectory.
         best: keep the trajectories of the best ``best`` designs by cost.
-        tolerances: the ``[tolerances]`` table, or None (robustness only; not hashed).
+        tolerances: the ``[tolerances]`` table, or None (hashed only with ``robust``).
+        robust: the ``[robust]`` table, or None (no robustness columns).
         text: the spec as given (copied into the results directory).
         source: where it came from (a path, or ``"<string>"``).
     """
@@ -102,6 +151,7 @@ class SweepSpec:
     trajectories: bool
     best: int
     tolerances: Tolerances | None = None
+    robust: RobustSettings | None = None
     text: str = ""
     source: str = "<string>"
     _space: list[DesignSpace] = field(default_factory=list, repr=False)
@@ -147,7 +197,15 @@ class SweepSpec:
         return make_design(self.design_settings, dtype=self.config(precision).dtype)
 
     def normalized(self) -> dict[str, Any]:
-        """Everything that decides the results, as JSON types (hashed for resume)."""
+        """Everything that decides the results, as JSON types (hashed for resume).
+
+        ``robust`` and the effective ``tolerances`` enter only when the spec has a
+        ``[robust]`` table (so the hash of a spec without one is unchanged).
+        """
+        extra: dict[str, Any] = {}
+        if self.robust is not None:
+            extra = {"robust": self.robust.table(),
+                     "tolerances": (self.tolerances or Tolerances()).to_dict()}
         return {
             "settings": {k: self.settings[k] for k in sorted(self.settings)},
             "axes": [{"name": a.name, **a.table} for a in self.axes],
@@ -156,6 +214,7 @@ class SweepSpec:
             "block_size": self.block_size,
             "trajectories": self.trajectories,
             "best": self.best,
+            **extra,
         }
 
     def hash(self, precision: str | None = None) -> str:
@@ -235,11 +294,12 @@ def _parse(raw: dict[str, Any], text: str, source: str, default_name: str) -> Sw
                       else None)
     except ValueError as err:
         raise SpecError(str(err)) from None
+    robust = parse_robust(raw["robust"]) if "robust" in raw else None
 
     spec = SweepSpec(name=name, description=description, settings=settings, axes=axes,
                      sample=sample, chunk=chunk, invalid=invalid, block_size=block_size,
-                     trajectories=trajectories, best=best, tolerances=tolerances, text=text,
-                     source=source)
+                     trajectories=trajectories, best=best, tolerances=tolerances, robust=robust,
+                     text=text, source=source)
     if spec.n_designs > MAX_DESIGNS:
         raise SpecError(f"the spec has {spec.n_designs:.3g} designs; at most {MAX_DESIGNS:.0e}")
     if trajectories and spec.n_designs > MAX_TRAJECTORY_DESIGNS:
