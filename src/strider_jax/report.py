@@ -299,6 +299,10 @@ def _answer_section(frame: pd.DataFrame, axes: Sequence[str], config: Config,
         how = ("no robustness evaluation (run strider robust, or strider report "
                "--robust-samples S): nominal margins only")
         lead = ["cost", "valid"]
+        if "p_valid" in rows:  # the sweep's [robust] table gave every design's robustness
+            how = ("p_valid and robust_cost: the sweep's own [robust] table "
+                   "(strider_jax.robust, every design); nominal margins")
+            lead = ["p_valid", "robust_cost", "cost", "valid"]
         margins = [m for m in _MARGINS if m in rows]
     if not len(rows):
         return f"<div class=answer><p>No design makes a step in {html.escape(model)}.</p></div>"

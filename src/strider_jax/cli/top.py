@@ -41,8 +41,8 @@ def run(args: argparse.Namespace) -> int:
     if rows.empty:
         print(f"{args.dir}: no {'rows' if args.all else 'successful designs'} yet")
         return 0
-    cols = ["design_id", *axes, args.by, "p_valid", "robust_cost", *COST_COLUMNS, "step_time", "stride", "valid",
-            "failure"]
+    cols = ["design_id", *axes, args.by, "p_valid", "robust_cost", *COST_COLUMNS, "step_time",
+            "stride", "valid", "failure"]
     n_valid = int(rows["valid"].sum()) if "valid" in rows else 0
     print(f"{manifest.get('name')}: best {len(rows)} by {args.by} "
           f"({'largest' if args.desc else 'smallest'} first, valid steps first; "

@@ -50,12 +50,12 @@ from strider_jax.model import foot_position
 from strider_jax.params import PARAM_NAMES, PARAMS, invalid_rows, param
 from strider_jax.settings import split_settings
 from strider_jax.simulate import simulate_step
-from strider_jax.tolerances import Tolerances
 from strider_jax.sweep import distributed, results
 from strider_jax.sweep.lock import LOCK_FILE, FolderLock, join_run
 from strider_jax.sweep.results import ROBUST_COLUMNS
 from strider_jax.sweep.spec import RobustSettings, SweepSpec, load_spec
 from strider_jax.sweep.summary import SweepSummary
+from strider_jax.tolerances import Tolerances
 
 __all__ = ["Kernel", "run_sweep", "evaluate", "evaluate_iter", "auto_chunk", "select_devices",
            "invalid_mask"]

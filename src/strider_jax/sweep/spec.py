@@ -34,6 +34,12 @@ A spec::
     [tolerances]                         # optional: bands of `strider robust`
     length = 0.002                       # (strider_jax.tolerances.Tolerances fields)
 
+    [robust]                             # optional: robustness of every design (GPU)
+    samples = 64                         # perturbed copies S per design, >= 1
+    seed = 0                             # seed of the common unit draws
+    cvar = 1.0                           # CVaR level alpha in (0, 1]; 1 = the mean
+    weight = 1.0                         # margin penalty weight, > 0
+
 Design ids and the meaning of each axis kind: :mod:`strider_jax.sweep.axes`.
 
 Validity is settled on the host before the run: every value of an axis and every sampled
@@ -62,7 +68,8 @@ from strider_jax.sweep._checks import SpecError, boolean, check_keys, choice, in
 from strider_jax.sweep.axes import DesignSpace, GridAxis, SampleBlock, parse_axis, parse_sample
 from strider_jax.tolerances import Tolerances
 
-__all__ = ["SweepSpec", "SpecError", "RobustSettings", "parse_robust", "load_spec", "parse_spec", "MAX_TRAJECTORY_DESIGNS"]
+__all__ = ["SweepSpec", "SpecError", "RobustSettings", "parse_robust", "load_spec", "parse_spec",
+           "MAX_TRAJECTORY_DESIGNS"]
 
 MAX_DESIGNS = 10**12
 MAX_TRAJECTORY_DESIGNS = 10_000
