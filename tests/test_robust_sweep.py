@@ -79,10 +79,10 @@ def test_columns_are_in_range_and_match_evaluate_robust(swept) -> None:
                                    atol=1e-12, err_msg=col)
 
 
+@pytest.mark.parametrize("swept", ["liftoff"], indirect=True)
 def test_liftoff_sweep_separates_robust_designs(swept) -> None:
     spec, _, frame = swept
-    if spec.config().contact.value != "liftoff":
-        pytest.skip("lift-off contact only")
+    assert spec.config().contact.value == "liftoff"
     # the trailing-shank design steps validly in every copy, the vertical shank never
     p = frame.set_index(["l3", "shank_angle0_deg"])["p_valid"]
     assert p.loc[(0.505, -13.395)] == 1.0
