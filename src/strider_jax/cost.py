@@ -13,7 +13,7 @@ weights ``w1..w4`` (``Design.cost_weights``) are [-] in SI. A failed step costs
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
@@ -21,7 +21,9 @@ import jax.numpy as jnp
 __all__ = ["CostTerms", "cost_terms", "total_cost"]
 
 
-class CostTerms(NamedTuple):
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class CostTerms:
     """The four weighted Table 1 terms, each () [-].
 
     Attributes:

@@ -40,6 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from strider_jax.design import Design
+from strider_jax.params import rod_inertia
 
 __all__ = ["Tolerances", "UnitDraws", "unit_draws", "perturb", "check_samples"]
 
@@ -233,7 +234,7 @@ def perturb(design: Design, tolerances: Tolerances, draws: UnitDraws) -> Design:
     length = jnp.maximum(each(design.length, 1) + t.length * d.length, _MIN_LENGTH)
     cg = jnp.clip(each(design.cg, 1) + t.cg * d.cg, 0.0, length)
     mass = each(design.mass, 1) * (1.0 + t.mass * d.mass)
-    rod = each(design.inertia_scale, 0)[..., None] * mass * length**2 / 12.0
+    rod = rod_inertia(mass, length, each(design.inertia_scale, 0)[..., None])
     base_inertia = jnp.where(each(design.inertia_given, 1), each(design.inertia, 1), rod)
     inertia = base_inertia * (1.0 + t.inertia * d.inertia)
     shank = jnp.clip(each(design.shank_angle0_deg, 0) + t.shank_angle0_deg * d.shank_angle0,

@@ -148,11 +148,11 @@ class TripodRollout:
 
 
 def _controls_np(v: Any, options: TripodOptions, qpos: np.ndarray, qvel: np.ndarray,
-                 knee: np.ndarray, foot: np.ndarray, lay: _Layout) -> np.ndarray:
-    theta = np.array([qpos[i] for i in lay.qpos])
-    omega = np.array([qvel[i] for i in lay.dof])
+                 knee: np.ndarray, foot: np.ndarray, layout: _Layout) -> np.ndarray:
+    theta = np.array([qpos[i] for i in layout.qpos])
+    omega = np.array([qvel[i] for i in layout.dof])
     if options.mode == "hold":
-        return np.zeros(len(lay.qpos))
+        return np.zeros(len(layout.qpos))
     shank = math.atan2(foot[0] - knee[0], -(foot[2] - knee[2]))
     q = np.array([0.0, 0.0, theta[2], shank])
     qd = np.array([0.0, 0.0, omega[2], omega[2] + omega[3]])
@@ -178,16 +178,16 @@ def rollout_tripod_c(design: Design, options: TripodOptions | None = None,
     v = design_values(design)
     model = tripod_model(design, options, q0)
     data = mujoco.MjData(model)
-    lay = _layout(model)
-    sl = lay.slices()
+    layout = _layout(model)
+    sl = layout.slices()
     arm = v.scalar("arm_height")
     obs, qpos = [], []
     armed, stop_at = False, options.n_steps
     for k in range(options.n_steps):
         mujoco.mj_kinematics(model, data)
         qpos.append(data.qpos.copy())
-        data.ctrl[:] = _controls_np(v, options, data.qpos, data.qvel, data.site_xpos[lay.site_k],
-                                    data.site_xpos[lay.site_f], lay)
+        data.ctrl[:] = _controls_np(v, options, data.qpos, data.qvel, data.site_xpos[layout.site_k],
+                                    data.site_xpos[layout.site_f], layout)
         mujoco.mj_step(model, data)
         obs.append(data.sensordata.copy())
         z_foot, z_hip = obs[-1][sl["pos_F"]][2], obs[-1][sl["pos_H"]][2]
@@ -204,9 +204,9 @@ def rollout_tripod_c(design: Design, options: TripodOptions | None = None,
 
 
 def _controls_jnp(design: Design, options: TripodOptions, qpos: jax.Array, qvel: jax.Array,
-                  knee: jax.Array, foot: jax.Array, lay: _Layout) -> jax.Array:
-    theta = jnp.stack([qpos[i] for i in lay.qpos])
-    omega = jnp.stack([qvel[i] for i in lay.dof])
+                  knee: jax.Array, foot: jax.Array, layout: _Layout) -> jax.Array:
+    theta = jnp.stack([qpos[i] for i in layout.qpos])
+    omega = jnp.stack([qvel[i] for i in layout.dof])
     if options.mode == "hold":
         return jnp.zeros_like(theta)
     shank = jnp.arctan2(foot[0] - knee[0], -(foot[2] - knee[2]))
@@ -218,13 +218,13 @@ def _controls_jnp(design: Design, options: TripodOptions, qpos: jax.Array, qvel:
 
 
 def _mjx_tripod(model: Any, data: Any, design: Design, options: TripodOptions,
-                lay: _Layout) -> tuple[jax.Array, jax.Array]:
+                layout: _Layout) -> tuple[jax.Array, jax.Array]:
     mjx = import_mjx()
 
     def step(d: Any, _: Any) -> tuple[Any, tuple[jax.Array, jax.Array]]:
         d = mjx.kinematics(model, d)
-        ctrl = _controls_jnp(design, options, d.qpos, d.qvel, d.site_xpos[lay.site_k],
-                             d.site_xpos[lay.site_f], lay).astype(d.qpos.dtype)
+        ctrl = _controls_jnp(design, options, d.qpos, d.qvel, d.site_xpos[layout.site_k],
+                             d.site_xpos[layout.site_f], layout).astype(d.qpos.dtype)
         qpos = d.qpos
         d = mjx.step(model, d.replace(ctrl=ctrl))
         return d, (d.sensordata, qpos)
@@ -234,10 +234,10 @@ def _mjx_tripod(model: Any, data: Any, design: Design, options: TripodOptions,
     return obs, qpos
 
 
-@partial(jax.jit, static_argnames=("options", "lay", "axes"))
+@partial(jax.jit, static_argnames=("options", "layout", "axes"))
 def _mjx_tripod_batch(model: Any, data: Any, design: Design, options: TripodOptions,
-                      lay: _Layout, axes: tuple[int | None, ...]) -> tuple[jax.Array, jax.Array]:
-    fn = partial(_mjx_tripod, options=options, lay=lay)
+                      layout: _Layout, axes: tuple[int | None, ...]) -> tuple[jax.Array, jax.Array]:
+    fn = partial(_mjx_tripod, options=options, layout=layout)
     return jax.vmap(fn, in_axes=(model_axes(model, axes), None, 0))(model, data, design)
 
 
@@ -263,7 +263,7 @@ def rollout_tripod_mjx(design: Design, options: TripodOptions | None = None,
     if not ok:
         return out
     models = [tripod_model(singles[b], options, q0[b]) for b in ok]
-    lay = _layout(models[0])
+    layout = _layout(models[0])
     n = options.n_steps
     obs = np.zeros((len(ok), n, models[0].nsensordata))
     qpos = np.zeros((len(ok), n, models[0].nq))
@@ -275,11 +275,12 @@ def rollout_tripod_mjx(design: Design, options: TripodOptions | None = None,
         )
         for idx, model, axes in batched.groups:
             designs = stack_designs([singles[ok[i]] for i in idx]).astype(dtype)
-            o, qp = _mjx_tripod_batch(model, data, designs, options=options, lay=lay, axes=axes)
+            o, qp = _mjx_tripod_batch(model, data, designs, options=options, layout=layout,
+                                      axes=axes)
             obs[idx], qpos[idx] = np.asarray(o, np.float64), np.asarray(qp, np.float64)
     t = np.arange(n) * options.dt
     for i, b in enumerate(ok):
-        out[b] = TripodRollout(t=t, obs=obs[i], slices=lay.slices(), qpos=qpos[i],
+        out[b] = TripodRollout(t=t, obs=obs[i], slices=layout.slices(), qpos=qpos[i],
                                options=options)
     return out
 
