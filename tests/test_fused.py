@@ -88,7 +88,7 @@ def test_lane_count_does_not_change_results(reference, lanes: int) -> None:
 
 def test_sweep_kernel_uses_the_fused_engine(reference) -> None:
     cols = _designs()
-    frame = evaluate(cols, {"engine": "fused"}, chunk=16)
+    frame = evaluate(cols, {"engine": "fused", "contact": "lenient"}, chunk=16)
     ref = _xla(reference, "lenient")
     assert len(frame) == len(ref["failure"])
     labels = frame["failure"].astype(str).to_numpy()
@@ -119,7 +119,7 @@ def test_pallas_kernel_in_interpret_mode_agrees(reference) -> None:
     from strider_jax.engines.pallas import simulate_pallas
 
     cols = {k: v[:6] for k, v in _designs().items()}
-    config = Config(engine="xla")
+    config = Config(engine="xla", contact="lenient")
     result = simulate_pallas(design_from_columns(cols, 6), config, block=4, interpret=True)
     got = {k: np.asarray(v) for k, v in result.to_dict().items()}
     ref = {k: v[:6] for k, v in _xla(reference, "lenient").items()}
