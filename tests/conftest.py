@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
+import os
+
 import jax
 import pytest
 
 jax.config.update("jax_enable_x64", True)
+# Tests call the CLI's main() in-process, which would turn JAX's persistent compilation cache
+# on for the rest of the session (and write to the user's cache); with it on, writing the
+# reverse-mode sensitivity program crashed the test process (segfault in JAX 0.10's
+# compilation_cache.put_executable_and_time). Tests compile afresh.
+os.environ.setdefault("STRIDER_JAX_CACHE", "off")
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
