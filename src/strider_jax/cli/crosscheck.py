@@ -136,18 +136,10 @@ def _run_planar(args: argparse.Namespace, design: Any, config: Any) -> dict[str,
 
 
 def _run_tripod(args: argparse.Namespace, design: Any, config: Any) -> dict[str, Any]:
-    import jax
 
-    from strider_jax.crosscheck.mjcf_tripod import TripodOptions
     from strider_jax.crosscheck.tripod import crosscheck_tripod
 
-    options = TripodOptions(dt=args.dt_3d, t_max=args.t_max_3d, foot_radius=args.foot_radius,
-                            friction=args.friction, stance_half_width=args.stance_half_width,
-                            max_lean_deg=args.max_lean_deg,
-                            swing_contact=not args.no_swing_contact)
-    engine = args.engine
-    if engine == "auto":
-        engine = "mjx64" if jax.devices()[0].platform == "gpu" else "c"
+    options, engine = _tripod_options(args)
     report = crosscheck_tripod(design, options, engine=engine, planar_config=config)
     if args.plot:
         from strider_jax.crosscheck.plots import tripod_figure
@@ -156,15 +148,12 @@ def _run_tripod(args: argparse.Namespace, design: Any, config: Any) -> dict[str,
     return report.to_json()
 
 
-def _run_from(args: argparse.Namespace, settings: dict[str, Any]) -> int:
-    import time
-
+def _tripod_options(args: argparse.Namespace) -> tuple[Any, str]:
+    """The 3D tripod's options and engine (``auto``: MJX f64 on a GPU, else MuJoCo C)."""
     import jax
 
-    from strider_jax.crosscheck.confirm import crosscheck_from_dir
     from strider_jax.crosscheck.mjcf_tripod import TripodOptions
 
-    start = time.perf_counter()
     options = TripodOptions(dt=args.dt_3d, t_max=args.t_max_3d, foot_radius=args.foot_radius,
                             friction=args.friction, stance_half_width=args.stance_half_width,
                             max_lean_deg=args.max_lean_deg,
@@ -172,6 +161,16 @@ def _run_from(args: argparse.Namespace, settings: dict[str, Any]) -> int:
     engine = args.engine
     if engine == "auto":
         engine = "mjx64" if jax.devices()[0].platform == "gpu" else "c"
+    return options, engine
+
+
+def _run_from(args: argparse.Namespace, settings: dict[str, Any]) -> int:
+    import time
+
+    from strider_jax.crosscheck.confirm import crosscheck_from_dir
+
+    start = time.perf_counter()
+    options, engine = _tripod_options(args)
     js = crosscheck_from_dir(args.source, args.top, options, engine, settings)
     js["wall_s"] = time.perf_counter() - start
     js["device"] = _device()
