@@ -1,6 +1,9 @@
-"""Calibration: recovery of known parameters from synthetic targets, uncertainty, CLI JSON.
+"""Calibration: recovery of known parameters from synthetic targets, uncertainty, CLI JSON,
+under the paper-compatible contact (``lenient``) and the default lift-off contact.
 
-Uses the ``CONFIG`` and ``CHUNK`` of test_gradients.py (one shared compiled program).
+The lenient tests use ``CONFIG`` and ``CHUNK`` (one compiled reverse-mode program); the
+lift-off ones ``LIFTOFF`` and ``LIFTOFF_CHUNK`` (another one, shared by the fit, its
+Jacobian and the CLI call; slow: its reverse-mode program takes minutes to compile).
 """
 
 from __future__ import annotations
@@ -11,14 +14,28 @@ import numpy as np
 import pytest
 
 from strider_jax import Config, make_design, simulate
-from strider_jax.calibrate import calibrate, parse_targets, rounding_sigma
+from strider_jax.calibrate import (
+    LIFTOFF_BOUNDS,
+    calibrate,
+    inertia_ratios,
+    parse_targets,
+    rounding_sigma,
+)
 from strider_jax.cli import main
+from strider_jax.design import stack_designs
+from strider_jax.metrics import MARGIN_NAMES
 from strider_jax.refine import RefineSettings
 
 CONFIG = Config(contact="lenient", t_max=1.0)
 CHUNK = 4
 TRUE = {"inertia_scale": 1.25, "shank_angle0_deg": 3.0}
 FREE = tuple(TRUE)
+
+LIFTOFF = Config(contact="liftoff", t_max=1.0)
+LIFTOFF_CHUNK = 2
+# a valid lift-off step (trailing shank); the fit starts from another one (1.0, -14 deg)
+LIFTOFF_TRUE = {"inertia_scale": 1.5, "shank_angle0_deg": -16.0}
+LIFTOFF_START = {"shank_angle0_deg": -14.0}
 
 
 @pytest.fixture(scope="module")
@@ -75,6 +92,11 @@ def test_json_keys_from_the_cli(capsys):
     assert set(out["fitted"]) == {"inertia_scale"} and out["failure"] == "ok"
     assert out["targets"] == {"step_time": 0.62, "stride": 0.47}
     assert out["dof"] == 1
+    # the paper-compatible step is ok but not valid: its foot dips ~6 cm below the floor
+    assert out["contact"] == "lenient"
+    assert set(out["margins"]) == set(MARGIN_NAMES)
+    assert out["margins"]["margin_floor"] < -0.01
+    assert out["valid"] is False and out["physical"] is False
 
 
 def test_rounding_sigma_and_target_parsing():
@@ -95,3 +117,89 @@ def test_rounding_sigma_and_target_parsing():
         calibrate({}, FREE)
     with pytest.raises(ValueError, match="sigma of target stride"):
         calibrate({"stride": 0.5}, FREE, sigma={"stride": -1.0})
+
+
+def test_inertia_ratios_against_the_end_mass_bound():
+    """I / (m c (l - c)) is s l^2 / (12 c (l - c)) for rods; 1 at the largest reachable s."""
+    design = make_design(inertia_scale=1.5)
+    ratio = inertia_ratios(design)
+    length, cg = np.asarray(design.length), np.asarray(design.cg)
+    s_max = 12.0 * cg * (length - cg) / length**2
+    np.testing.assert_allclose([ratio[f"I{i + 1}"] for i in range(4)], 1.5 / s_max, rtol=1e-12)
+    # the thigh (c3 = 0.1 of l3 = 0.5) binds: s = 1.92 puts its whole mass at its two ends
+    assert np.argmin(s_max) == 2 and s_max[2] == pytest.approx(1.92)
+    at_limit = inertia_ratios(make_design(inertia_scale=float(s_max[2])))
+    assert at_limit["I3"] == pytest.approx(1.0) and max(at_limit.values()) == at_limit["I3"]
+    given = inertia_ratios(make_design(I4=1.30 * 0.42 * 0.88))  # m4 c4 (l4 - c4)
+    assert given["I4"] == pytest.approx(1.0)
+
+
+@pytest.fixture(scope="module")
+def liftoff_fit():
+    """Targets simulated at LIFTOFF_TRUE under lift-off contact; fit from LIFTOFF_START."""
+    result = simulate(make_design(**LIFTOFF_TRUE), LIFTOFF).result
+    assert bool(result.valid)
+    targets = {"step_time": float(result.step_time), "stride": float(result.stride)}
+    sigma = {"step_time": 1e-4, "stride": 1e-4}
+    fit = calibrate(targets, FREE, make_design(**LIFTOFF_START), sigma=sigma, config=LIFTOFF,
+                    settings=RefineSettings(steps=25, gtol=1e-10, ftol=1e-14,
+                                            chunk=LIFTOFF_CHUNK),
+                    starts=1)
+    return targets, fit
+
+
+@pytest.mark.slow
+def test_liftoff_recovers_known_parameters(liftoff_fit):
+    targets, fit = liftoff_fit
+    assert fit.contact == "liftoff" and fit.failure == "ok"
+    lo, hi = LIFTOFF_BOUNDS["shank_angle0_deg"]
+    assert fit.box.low[1] == lo and fit.box.high[1] == hi
+    for name, value in LIFTOFF_TRUE.items():
+        assert fit.fitted[name] == pytest.approx(value, rel=1e-4, abs=1e-4), name
+    for name, value in targets.items():
+        assert fit.achieved[name] == pytest.approx(value, abs=1e-7), name
+    assert fit.chi2 < 1e-3 and fit.at_bound == ()
+    # the recovered design is a valid step with reachable inertias: a physical fit
+    assert fit.valid and all(fit.margins[n] > 0.0 for n in MARGIN_NAMES)
+    assert fit.inertia_physical and fit.within_sigma and fit.physical
+    assert fit.solutions[0]["valid"] is True
+
+
+@pytest.mark.slow
+def test_liftoff_jacobian_matches_central_differences(liftoff_fit):
+    """dm_k/dtheta_j by reverse mode through the lift-off step against central differences."""
+    _, fit = liftoff_fit
+    assert fit.jacobian.shape == (2, 2) and np.all(np.isfinite(fit.jacobian))
+    steps = {"inertia_scale": 1e-5, "shank_angle0_deg": 1e-4}
+    rows = []
+    for name, h in steps.items():
+        for sign in (1.0, -1.0):
+            rows.append(make_design(**{**fit.fitted, name: fit.fitted[name] + sign * h}))
+    result = simulate(stack_designs(rows), LIFTOFF.replace(engine="xla")).result
+    assert np.all(np.asarray(result.failure) == 0)
+    for j, (name, h) in enumerate(steps.items()):
+        for k, metric in enumerate(("step_time", "stride")):
+            values = np.asarray(getattr(result, metric))
+            fd = (values[2 * j] - values[2 * j + 1]) / (2 * h)
+            assert fit.jacobian[k, j] == pytest.approx(fd, rel=1e-4), (metric, name)
+
+
+@pytest.mark.slow
+def test_liftoff_json_reports_validity(capsys, liftoff_fit):
+    """The CLI under the default contact reports validity, margins and the physical verdict."""
+    targets, _ = liftoff_fit
+    code = main(["calibrate", "--target", f"step_time={targets['step_time']:.4f}",
+                 "--target", f"stride={targets['stride']:.4f}",
+                 "--free", "inertia_scale,shank_angle0_deg", "--starts", "1", "--steps", "2",
+                 "--chunk", str(LIFTOFF_CHUNK), "--set", "t_max=1.0",
+                 "--set", "shank_angle0_deg=-14", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and out["contact"] == "liftoff" and out["failure"] == "ok"
+    assert set(out["margins"]) == set(MARGIN_NAMES)
+    assert out["valid"] == all(v > 0.0 for v in out["margins"].values())
+    assert out["bounds"]["shank_angle0_deg"] == list(LIFTOFF_BOUNDS["shank_angle0_deg"])
+    ratio = out["inertia_ratio"]
+    assert out["inertia_physical"] == all(0.0 < r <= 1.0 for r in ratio.values())
+    within = all(abs(out["residuals"][n]) <= out["sigma"][n] for n in out["targets"])
+    assert out["within_sigma"] == within
+    assert out["physical"] == (out["valid"] and within and out["inertia_physical"])

@@ -20,10 +20,26 @@ reported in ``at_bound``: its standard error then describes the unconstrained mo
 By default ``sigma_k`` is half a unit in the last digit of the target as written
 (:func:`rounding_sigma`: ``0.733`` -> ``0.0005``), the rounding uncertainty of a
 published number.
+
+**Physical fit.** The optimiser accepts every ``ok`` step; of the ok starts the fit is the
+one with the lowest ``chi2`` among the *valid* steps (all margins > 0, docs/model.md,
+*Valid step*), or among all ok starts if none is valid. A fit is ``physical`` when
+
+- ``valid``: the fitted step is a valid step;
+- ``within_sigma``: every ``|m_k - t_k| <= sigma_k`` (with the default rounding sigma: the
+  fitted metric rounds to the published number);
+- ``inertia_physical``: every link inertia is reachable with its mass, CG and length,
+  ``0 < I_i <= m_i c_i (l_i - c_i)`` (all the mass at the two ends of the link; a slender
+  rod has ``m l^2 / 12``, so ``inertia_scale <= 12 c_i (l_i - c_i) / l_i^2``: 1.92 for the
+  Table 2 thigh, 2.62 for its shank).
+
+Under lift-off contact the default box of ``shank_angle0_deg`` is :data:`LIFTOFF_BOUNDS`
+(a trailing shank: the valid lift-off steps of Table 2 release at -20 .. -14 deg).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import decimal
 import math
 from collections.abc import Callable, Mapping, Sequence
@@ -34,10 +50,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from strider_jax.config import Config
+from strider_jax.config import Config, Contact
 from strider_jax.design import Design, default_design, stack_designs, validate_design
 from strider_jax.failure import Failure
-from strider_jax.metrics import METRIC_NAMES
+from strider_jax.metrics import MARGIN_NAMES, METRIC_NAMES
 from strider_jax.refine import (
     Box,
     Objective,
@@ -51,9 +67,22 @@ from strider_jax.refine import (
 )
 from strider_jax.settings import parse_number, split_assignment
 
-__all__ = ["Calibration", "calibrate", "parse_sigma", "parse_targets", "rounding_sigma"]
+__all__ = [
+    "LIFTOFF_BOUNDS",
+    "Calibration",
+    "calibrate",
+    "inertia_ratios",
+    "parse_sigma",
+    "parse_targets",
+    "rounding_sigma",
+]
 
 _COND_LIMIT = 1e12
+
+LIFTOFF_BOUNDS: dict[str, tuple[float, float]] = {"shank_angle0_deg": (-25.0, -5.0)}
+"""Default boxes under ``contact=liftoff`` (where :func:`strider_jax.refine.default_bounds`
+would be too wide): a release pose with the shank trailing, where lift-off steps are ok
+(docs/liftoff.md)."""
 
 
 def rounding_sigma(value: str | float) -> float:
@@ -124,8 +153,14 @@ class Calibration:
         box: the free parameters and bounds.
         run: the optimiser run over every start.
         best: index of the winning start, or None.
-        solutions: every ok start's fit ``{"start", "fitted", "chi2"}``, best first (several
-            distinct fits with chi2 ~ 0 mean the targets do not pin the parameters down).
+        solutions: every ok start's fit ``{"start", "fitted", "chi2", "valid"}``, the
+            valid ones first, each group by chi2 (several distinct fits with chi2 ~ 0 mean
+            the targets do not pin the parameters down).
+        valid: the fitted step is a valid step (every margin > 0).
+        margins: ``{margin_*: value}`` of the fitted step [m, s or deg].
+        inertia_ratio: ``I_i / (m_i c_i (l_i - c_i))`` per link ``I1..I4`` of the fitted
+            design (<= 1 is physically reachable, :func:`inertia_ratios`).
+        contact: the contact model of the fit.
     """
 
     fitted: dict[str, float]
@@ -144,6 +179,28 @@ class Calibration:
     run: Run
     best: int | None
     solutions: tuple[dict[str, Any], ...] = ()
+    valid: bool = False
+    margins: dict[str, float] = dataclasses.field(default_factory=dict)
+    inertia_ratio: dict[str, float] = dataclasses.field(default_factory=dict)
+    contact: str = "liftoff"
+
+    @property
+    def within_sigma(self) -> bool:
+        """Every residual within its target's uncertainty, ``|m_k - t_k| <= sigma_k``."""
+        return self.best is not None and all(
+            abs(self.residuals[n]) <= self.sigma[n] for n in self.targets)
+
+    @property
+    def inertia_physical(self) -> bool:
+        """Every link inertia reachable with its mass, CG and length (ratio in (0, 1])."""
+        return bool(self.inertia_ratio) and all(
+            0.0 < r <= 1.0 for r in self.inertia_ratio.values())
+
+    @property
+    def physical(self) -> bool:
+        """``valid and within_sigma and inertia_physical`` (module docstring)."""
+        return self.best is not None and self.valid and self.within_sigma \
+            and self.inertia_physical
 
     def to_json(self) -> dict[str, Any]:
         """The JSON summary: fitted, targets, achieved, stderr, failure and diagnostics."""
@@ -165,6 +222,13 @@ class Calibration:
             "ok_starts": int(np.sum(np.asarray(self.run.result.failure) == int(Failure.OK))),
             "iterations": int(self.run.iterations[self.best]) if self.best is not None else 0,
             "solutions": list(self.solutions),
+            "contact": self.contact,
+            "valid": self.valid,
+            "margins": self.margins,
+            "within_sigma": self.within_sigma,
+            "inertia_ratio": self.inertia_ratio,
+            "inertia_physical": self.inertia_physical,
+            "physical": self.physical,
         }
 
 
@@ -173,6 +237,22 @@ def _correlation(cov: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         corr = cov / np.outer(d, d)
     return np.where(np.isfinite(corr), corr, np.nan)
+
+
+def inertia_ratios(design: Design) -> dict[str, float]:
+    """``I_i / (m_i c_i (l_i - c_i))`` per link of a single design, ``{"I1": .., "I4": ..}``.
+
+    ``m c (l - c)`` is the largest inertia about the CG of a mass ``m`` on ``[0, l]`` with
+    its CG at ``c`` (all of it at the two ends, ``m (l - c) / l`` at 0 and ``m c / l`` at
+    ``l``), so a ratio above 1 is not reachable with that mass, CG and length; inf where
+    the bound is 0 (a CG at a joint).
+    """
+    inertia = np.asarray(design.link_inertias(), dtype=float)
+    m, c, length = (np.asarray(x, dtype=float) for x in (design.mass, design.cg, design.length))
+    bound = m * c * (length - c)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(bound > 0.0, inertia / np.where(bound > 0.0, bound, 1.0), np.inf)
+    return {f"I{i + 1}": float(r) for i, r in enumerate(ratio)}
 
 
 def _start_points(box: Box, base: Design, n: int, seed: int) -> np.ndarray:
@@ -228,6 +308,11 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
         raise ValueError("calibrate takes a single base design (no batch axis)")
     validate_design(base)
     objective = Objective.least_squares(targets, sigma)
+    bounds = dict(bounds or {})
+    if config.contact is Contact.LIFTOFF:
+        for name, pair in LIFTOFF_BOUNDS.items():
+            if name in free and name not in bounds:
+                bounds[name] = pair
     box = make_box(tuple(free), bounds, base)
     settings = settings or RefineSettings(optimizer="lbfgs", steps=100, gtol=1e-9, ftol=1e-12)
     if settings.chunk is None:
@@ -237,7 +322,10 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
     run = minimize(bases, objective, box, u0, config, settings, log)
 
     ok = np.asarray(run.result.failure) == int(Failure.OK)
-    value = np.where(ok, run.value, np.inf)
+    valid = ok & np.asarray(run.result.valid, dtype=bool)
+    # the lowest chi2 among the valid steps, else among the ok ones
+    pool = valid if np.any(valid) else ok
+    value = np.where(pool, run.value, np.inf)
     best = int(np.argmin(value)) if np.any(ok) else None
     pick = best if best is not None else 0
     u = run.u[pick]
@@ -257,11 +345,13 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
     residuals = {n: achieved[n] - targets[n] for n in names}
     chi2 = float(sum((residuals[n] / sigma[n]) ** 2 for n in names))
     thetas = np.asarray(box.from_unit(run.u))
+    order = np.lexsort((run.value, ~valid))
     solutions = tuple(
-        {"start": int(i), "chi2": float(2.0 * run.value[i]),
+        {"start": int(i), "chi2": float(2.0 * run.value[i]), "valid": bool(valid[i]),
          "fitted": {p: float(t) for p, t in zip(box.names, thetas[i], strict=True)}}
-        for i in np.flatnonzero(ok)[np.argsort(run.value[ok], kind="stable")]
+        for i in order if ok[i]
     )
+    margins = {n: float(getattr(run.result, n)[pick]) for n in MARGIN_NAMES}
     tol = 1e-9
     at_bound = tuple(p for p, uj in zip(box.names, u, strict=True) if uj <= tol or uj >= 1 - tol)
     return Calibration(
@@ -270,7 +360,8 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
         stderr={p: float(s) for p, s in zip(box.names, stderr, strict=True)},
         covariance=cov, jacobian=jacobian, chi2=chi2, dof=len(names) - box.size,
         failure=Failure(int(run.result.failure[pick])).label, at_bound=at_bound, box=box,
-        run=run, best=best, solutions=solutions,
+        run=run, best=best, solutions=solutions, valid=bool(valid[pick]), margins=margins,
+        inertia_ratio=inertia_ratios(fitted_design), contact=config.contact.value,
     )
 
 

@@ -1,7 +1,8 @@
 """``strider calibrate``: fit model parameters to measured or published step metrics.
 
 Weighted least squares through the refinement machinery (:mod:`strider_jax.calibrate`);
-prints the fit with standard errors from the Jacobian, the achieved metrics and residuals.
+prints the fit with standard errors from the Jacobian, the achieved metrics and residuals,
+and whether the fit is physical (a valid step, residuals within sigma, reachable inertias).
 """
 
 from __future__ import annotations
@@ -82,3 +83,9 @@ def _print_fit(fit: Any) -> None:
         print(f"  {name:>18s}: target {target:.6g} (sigma {fit.sigma[name]:.2g}), achieved "
               f"{fit.achieved[name]:.6g}, residual {fit.residuals[name]:+.3g}")
     print(f"chi2 = {fit.chi2:.4g} with {fit.dof} degree(s) of freedom; failure: {fit.failure}")
+    low = min(fit.margins, key=fit.margins.get) if fit.margins else None
+    lowest = f" (lowest {low} = {fit.margins[low]:.3g})" if low else ""
+    ratios = ", ".join(f"{k} {v:.3g}" for k, v in fit.inertia_ratio.items())
+    print(f"contact {fit.contact}: valid step {fit.valid}{lowest}; within sigma "
+          f"{fit.within_sigma}; inertia / m c (l - c): {ratios} (physical "
+          f"{fit.inertia_physical}); physical fit: {fit.physical}")
