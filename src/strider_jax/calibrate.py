@@ -33,6 +33,10 @@ one with the lowest ``chi2`` among the *valid* steps (all margins > 0, docs/mode
   rod has ``m l^2 / 12``, so ``inertia_scale <= 12 c_i (l_i - c_i) / l_i^2``: 1.92 for the
   Table 2 thigh, 2.62 for its shank).
 
+With ``require_valid`` (``strider calibrate --valid``) a best fit that is not valid is
+followed by a constrained fit, ``min F`` subject to every margin ``>= VALID_MARGIN``
+(SLSQP), from the best valid point found: the best fit among the valid steps.
+
 Under lift-off contact the default box of ``shank_angle0_deg`` is :data:`LIFTOFF_BOUNDS`
 (a trailing shank: the valid lift-off steps of Table 2 release at -20 .. -14 deg).
 """
@@ -69,6 +73,7 @@ from strider_jax.settings import parse_number, split_assignment
 
 __all__ = [
     "LIFTOFF_BOUNDS",
+    "VALID_MARGIN",
     "Calibration",
     "calibrate",
     "inertia_ratios",
@@ -161,6 +166,9 @@ class Calibration:
         inertia_ratio: ``I_i / (m_i c_i (l_i - c_i))`` per link ``I1..I4`` of the fitted
             design (<= 1 is physically reachable, :func:`inertia_ratios`).
         contact: the contact model of the fit.
+        constrained: the constrained fit's report (``require_valid``): ``method``,
+            ``success``, ``message``, ``iterations``, ``evaluations``, ``start_valid``,
+            ``active_margins``; None without one.
     """
 
     fitted: dict[str, float]
@@ -183,6 +191,7 @@ class Calibration:
     margins: dict[str, float] = dataclasses.field(default_factory=dict)
     inertia_ratio: dict[str, float] = dataclasses.field(default_factory=dict)
     contact: str = "liftoff"
+    constrained: dict[str, Any] | None = None
 
     @property
     def within_sigma(self) -> bool:
@@ -229,6 +238,7 @@ class Calibration:
             "inertia_ratio": self.inertia_ratio,
             "inertia_physical": self.inertia_physical,
             "physical": self.physical,
+            "constrained": self.constrained,
         }
 
 
@@ -270,7 +280,8 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
               bounds: Mapping[str, tuple[float, float]] | None = None,
               sigma: Mapping[str, float] | None = None, config: Config | None = None,
               settings: RefineSettings | None = None, starts: int = 8, seed: int = 0,
-              log: Callable[[str], None] | None = None) -> Calibration:
+              log: Callable[[str], None] | None = None,
+              require_valid: bool = False) -> Calibration:
     """Fit the ``free`` parameters of ``base`` so that its step metrics match ``targets``.
 
     Args:
@@ -284,6 +295,11 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
         starts: number of starts: the base design, then a Latin hypercube over the box.
         seed: seed of the Latin hypercube.
         log: progress callback.
+        require_valid: if the best fit is not a valid step, go on with a constrained fit
+            from the best valid point found (a start or an end point): SLSQP
+            (:func:`scipy.optimize.minimize`) on ``F`` subject to every margin
+            ``>= VALID_MARGIN``, with the values and reverse-mode gradients of ``F`` and the
+            margins from the same compiled program, at most ``settings.steps`` iterations.
 
     Returns:
         A :class:`Calibration`.
@@ -329,15 +345,17 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
     best = int(np.argmin(value)) if np.any(ok) else None
     pick = best if best is not None else 0
     u = run.u[pick]
+    names = list(targets)
+    evaluate = _Evaluator(base, box, objective, names, config, settings.chunk)
+    constrained: dict[str, Any] | None = None
+    if require_valid and not (best is not None and valid[best]):
+        u, constrained = _constrained_fit(evaluate, run, settings.steps, log)
+    ev = evaluate(u)
     theta = np.asarray(box.from_unit(u))
     fitted_design = box.apply(base, jnp.asarray(u, dtype))
-    names = list(targets)
-    rows = stack_designs([fitted_design] * len(names))
-    rows_obj = jax.tree.map(lambda *xs: jnp.stack(xs),
-                            *[Objective.metric(n, dtype) for n in names])
-    jac_eval = value_and_gradient(rows, rows_obj, config, settings.chunk)
-    jacobian = np.stack([jac_eval.grad(p) for p in box.names], axis=-1)
-    achieved = {n: float(getattr(run.result, n)[pick]) for n in names}
+    jacobian = ev.grad_theta[1:1 + len(names)]
+    row = jax.tree.map(lambda x: x[0], ev.result)
+    achieved = {n: float(getattr(row, n)) for n in names}
     w = np.array([1.0 / sigma[n] ** 2 for n in names])
     info = jacobian.T @ (w[:, None] * jacobian)
     cov = _inverse(info)
@@ -351,7 +369,8 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
          "fitted": {p: float(t) for p, t in zip(box.names, thetas[i], strict=True)}}
         for i in order if ok[i]
     )
-    margins = {n: float(getattr(run.result, n)[pick]) for n in MARGIN_NAMES}
+    margins = {n: float(getattr(row, n)) for n in MARGIN_NAMES}
+    failure = Failure(int(row.failure))
     tol = 1e-9
     at_bound = tuple(p for p, uj in zip(box.names, u, strict=True) if uj <= tol or uj >= 1 - tol)
     return Calibration(
@@ -359,10 +378,94 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
         targets=targets, sigma=sigma, achieved=achieved, residuals=residuals,
         stderr={p: float(s) for p, s in zip(box.names, stderr, strict=True)},
         covariance=cov, jacobian=jacobian, chi2=chi2, dof=len(names) - box.size,
-        failure=Failure(int(run.result.failure[pick])).label, at_bound=at_bound, box=box,
-        run=run, best=best, solutions=solutions, valid=bool(valid[pick]), margins=margins,
+        failure=failure.label, at_bound=at_bound, box=box,
+        run=run, best=best, solutions=solutions,
+        valid=bool(row.valid) and failure is Failure.OK, margins=margins,
         inertia_ratio=inertia_ratios(fitted_design), contact=config.contact.value,
+        constrained=constrained,
     )
+
+
+VALID_MARGIN = 1e-7
+"""The least margin [its unit] of a constrained fit (``require_valid``): valid needs > 0."""
+
+
+@dataclass(frozen=True)
+class _Values:
+    value: np.ndarray  # (1 + M + len(MARGIN_NAMES),): F, the targets' metrics, the margins
+    grad_u: np.ndarray  # (rows, P) d/du
+    grad_theta: np.ndarray  # (rows, P) d/dtheta
+    result: Any  # StepResult rows
+
+
+class _Evaluator:
+    """``F``, the target metrics and the margins with their gradients at one point ``u``
+    (one :func:`value_and_gradient` call over ``1 + M + 7`` rows of the same design;
+    the last point is cached)."""
+
+    def __init__(self, base: Design, box: Box, objective: Objective, names: list[str],
+                 config: Config, chunk: int | None) -> None:
+        dtype = config.dtype
+        objs = [objective.astype(dtype)] + [Objective.metric(n, dtype)
+                                            for n in (*names, *MARGIN_NAMES)]
+        self.objectives = jax.tree.map(lambda *xs: jnp.stack(xs), *objs)
+        self.rows = len(objs)
+        self.base, self.box, self.config, self.chunk = base, box, config, chunk
+        self.names = names
+        self.calls = 0
+        self._key: bytes | None = None
+        self._values: _Values | None = None
+
+    def __call__(self, u: Any) -> _Values:
+        u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
+        if self._key != u.tobytes():
+            design = self.box.apply(self.base, jnp.asarray(u, self.config.dtype))
+            ev = value_and_gradient(stack_designs([design] * self.rows), self.objectives,
+                                    self.config, self.chunk)
+            grad_theta = np.stack([ev.grad(p) for p in self.box.names], axis=-1)
+            self._values = _Values(np.asarray(ev.value), grad_theta * self.box.width(),
+                                   grad_theta, ev.result)
+            self._key = u.tobytes()
+            self.calls += 1
+        assert self._values is not None
+        return self._values
+
+
+def _constrained_fit(evaluate: _Evaluator, run: Run, steps: int,
+                     log: Callable[[str], None] | None) -> tuple[np.ndarray, dict[str, Any]]:
+    """SLSQP on ``F`` with every margin ``>= VALID_MARGIN``, from the best valid point of
+    the run (its starts and end points; else the best ok end point)."""
+    from scipy.optimize import minimize as scipy_minimize
+
+    points = np.concatenate([run.u, run.u0])
+    values = np.concatenate([run.value, run.value0])
+    failure = np.concatenate([np.asarray(run.result.failure), np.asarray(run.result0.failure)])
+    valid = np.concatenate([np.asarray(run.result.valid), np.asarray(run.result0.valid)])
+    ok = failure == int(Failure.OK)
+    pool = valid & ok if np.any(valid & ok) else ok
+    start = points[int(np.argmin(np.where(pool, values, np.inf)))] if np.any(pool) \
+        else points[0]
+    m = 1 + len(evaluate.names)
+    scale = max(float(evaluate(start).value[0]), 1.0)
+    result = scipy_minimize(
+        lambda u: evaluate(u).value[0] / scale, start,
+        jac=lambda u: evaluate(u).grad_u[0] / scale, method="SLSQP",
+        bounds=[(0.0, 1.0)] * start.size,
+        constraints=[{"type": "ineq", "fun": lambda u: evaluate(u).value[m:] - VALID_MARGIN,
+                      "jac": lambda u: evaluate(u).grad_u[m:]}],
+        options={"maxiter": steps, "ftol": 1e-12},
+    )
+    u = np.clip(result.x, 0.0, 1.0)
+    end = evaluate(u)
+    margins = dict(zip(MARGIN_NAMES, end.value[m:].tolist(), strict=True))
+    active = [n for n, v in margins.items() if v <= 1e-6 * max(1.0, abs(v))]
+    info = {"method": "slsqp", "success": bool(result.success), "message": str(result.message),
+            "iterations": int(result.nit), "evaluations": evaluate.calls,
+            "start_valid": bool(np.any(valid & ok)), "active_margins": active}
+    if log is not None:
+        log(f"constrained fit: {result.message} after {result.nit} iterations, "
+            f"{evaluate.calls} evaluations; active margins {', '.join(active) or 'none'}")
+    return u, info
 
 
 def _inverse(info: np.ndarray) -> np.ndarray:

@@ -38,6 +38,9 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument("--optimizer", choices=("adam", "lbfgs"), default="lbfgs")
     parser.add_argument("--chunk", type=int, default=None, metavar="B",
                         help="designs per compiled call")
+    parser.add_argument("--valid", action="store_true",
+                        help="if the best fit is not a valid step, fit again subject to every "
+                        "margin > 0 (SLSQP from the best valid point found)")
     add_design_arguments(parser)
     parser.add_argument("--json", action="store_true", help="print the fit as JSON")
     parser.set_defaults(run=run)
@@ -62,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
                               ftol=1e-12, chunk=args.chunk)
     log = (lambda msg: print(msg, file=sys.stderr)) if args.json else print
     fit = calibrate(targets, free, base, bounds, sigma, config, settings, args.starts,
-                    args.seed, log=log)
+                    args.seed, log=log, require_valid=args.valid)
     if args.json:
         print_json(fit.to_json())
     else:
@@ -89,3 +92,7 @@ def _print_fit(fit: Any) -> None:
     print(f"contact {fit.contact}: valid step {fit.valid}{lowest}; within sigma "
           f"{fit.within_sigma}; inertia / m c (l - c): {ratios} (physical "
           f"{fit.inertia_physical}); physical fit: {fit.physical}")
+    if fit.constrained is not None:
+        c = fit.constrained
+        print(f"constrained fit (every margin > 0): {c['message']} after {c['iterations']} "
+              f"iterations; active margins: {', '.join(c['active_margins']) or 'none'}")
