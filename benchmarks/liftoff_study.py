@@ -370,6 +370,10 @@ def change_section(chunk: int, quick: bool) -> str:
     return "\n".join(lines)
 
 
+KEPT_HEADING = "## Calibration under lift-off contact"
+"""The section of the output file from this heading on is not this script's: it is kept."""
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="docs/liftoff.md")
@@ -388,15 +392,20 @@ def main() -> None:
     header = [
         "# The lift-off model against the paper-compatible model\n",
         "*Written by `benchmarks/liftoff_study.py`"
-        + (" --quick" if args.quick else "") + "; do not edit by hand. The model: "
+        + (" --quick" if args.quick else "") + "; do not edit sections 1-3 by hand. The model: "
         "`docs/model.md` (lift-off section).*\n",
         f"Run: {elapsed:.0f} s on {device.device_kind} ({device.platform}), JAX "
         f"{jax.__version__}, Python {platform.python_version()}, fp64, dt = 1 ms, "
         f"t_max = 2.5 s, chunks of {chunk} designs.\n",
     ]
     text = "\n".join([*header, t2_text, grid_text, change_text])
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(text)
+    out = Path(args.out)
+    if out.exists():  # hand-written sections after this script's (calibration) are kept
+        old = out.read_text()
+        if KEPT_HEADING in old:
+            text = text.rstrip("\n") + "\n\n" + old[old.index(KEPT_HEADING):]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
     print(text)
 
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import json
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -24,7 +26,7 @@ from strider_jax.calibrate import (
 from strider_jax.cli import main
 from strider_jax.design import stack_designs
 from strider_jax.metrics import MARGIN_NAMES
-from strider_jax.refine import RefineSettings
+from strider_jax.refine import Objective, RefineSettings, value_and_gradient
 
 CONFIG = Config(contact="lenient", t_max=1.0)
 CHUNK = 4
@@ -203,3 +205,37 @@ def test_liftoff_json_reports_validity(capsys, liftoff_fit):
     within = all(abs(out["residuals"][n]) <= out["sigma"][n] for n in out["targets"])
     assert out["within_sigma"] == within
     assert out["physical"] == (out["valid"] and within and out["inertia_physical"])
+
+
+@pytest.mark.slow
+def test_liftoff_constrained_fit_is_valid_and_stationary():
+    """Targets of an ok but invalid step (it ends leaning past max_end_lean_deg): with
+    require_valid the fit is a valid step on the boundary of the valid region, where the
+    gradient of F is a non-negative combination of the active margins' gradients (KKT)."""
+    truth = {"inertia_scale": 1.0, "shank_angle0_deg": -12.0}
+    result = simulate(make_design(**truth), LIFTOFF).result
+    assert int(result.failure) == 0 and not bool(result.valid)
+    targets = {"step_time": float(result.step_time), "stride": float(result.stride)}
+    sigma = {"step_time": 1e-3, "stride": 1e-3}
+    fit = calibrate(targets, FREE, make_design(**LIFTOFF_START), sigma=sigma, config=LIFTOFF,
+                    settings=RefineSettings(steps=10, chunk=LIFTOFF_CHUNK), starts=1,
+                    require_valid=True)
+    info = fit.constrained
+    assert info is not None and info["start_valid"] and info["success"], info
+    assert fit.valid and fit.failure == "ok"
+    assert all(fit.margins[n] > 0.0 for n in MARGIN_NAMES)
+    active = info["active_margins"]
+    assert active and all(fit.margins[n] <= 1e-5 for n in active)
+    assert fit.chi2 > 1.0  # the truth is outside the valid region
+    # KKT at the fit, from an independent reverse-mode evaluation
+    names = ("least_squares", *active)
+    objs = [Objective.least_squares(targets, sigma)] + [Objective.metric(n) for n in active]
+    design = make_design(**fit.fitted)
+    ev = value_and_gradient(stack_designs([design] * len(objs)),
+                            jax.tree.map(lambda *xs: jnp.stack(xs), *objs), LIFTOFF,
+                            LIFTOFF_CHUNK)
+    grads = np.stack([[ev.grad(p)[i] for p in FREE] for i in range(len(names))])
+    g_f, g_active = grads[0], grads[1:]
+    lam, *_ = np.linalg.lstsq(g_active.T, g_f, rcond=None)
+    assert np.all(lam > 0.0), lam
+    assert np.linalg.norm(g_f - g_active.T @ lam) <= 1e-3 * np.linalg.norm(g_f)
