@@ -21,9 +21,8 @@ By default ``sigma_k`` is half a unit in the last digit of the target as written
 (:func:`rounding_sigma`: ``0.733`` -> ``0.0005``), the rounding uncertainty of a
 published number.
 
-**Physical fit.** The optimiser accepts every ``ok`` step; of the ok starts the fit is the
-one with the lowest ``chi2`` among the *valid* steps (all margins > 0, docs/model.md,
-*Valid step*), or among all ok starts if none is valid. A fit is ``physical`` when
+**Physical fit.** The optimiser accepts every ``ok`` step; the fit is the ok start with the
+lowest ``chi2``. A fit is ``physical`` when
 
 - ``valid``: the fitted step is a valid step;
 - ``within_sigma``: every ``|m_k - t_k| <= sigma_k`` (with the default rounding sigma: the
@@ -33,9 +32,10 @@ one with the lowest ``chi2`` among the *valid* steps (all margins > 0, docs/mode
   rod has ``m l^2 / 12``, so ``inertia_scale <= 12 c_i (l_i - c_i) / l_i^2``: 1.92 for the
   Table 2 thigh, 2.62 for its shank).
 
-With ``require_valid`` (``strider calibrate --valid``) a best fit that is not valid is
-followed by a constrained fit, ``min F`` subject to every margin ``>= VALID_MARGIN``
-(SLSQP), from the best valid point found: the best fit among the valid steps.
+With ``require_valid`` (``strider calibrate --valid``) a best fit that is not a valid step
+(docs/model.md, *Valid step*) is followed by a constrained fit, ``min F`` subject to every
+margin ``>= VALID_MARGIN`` (SLSQP), from the best fit and from the valid point of lowest
+``F`` among the starts and end points: the best fit among the valid steps (a local one).
 
 Under lift-off contact the default box of ``shank_angle0_deg`` is :data:`LIFTOFF_BOUNDS`
 (a trailing shank: the valid lift-off steps of Table 2 release at -20 .. -14 deg).
@@ -158,9 +158,9 @@ class Calibration:
         box: the free parameters and bounds.
         run: the optimiser run over every start.
         best: index of the winning start, or None.
-        solutions: every ok start's fit ``{"start", "fitted", "chi2", "valid"}``, the
-            valid ones first, each group by chi2 (several distinct fits with chi2 ~ 0 mean
-            the targets do not pin the parameters down).
+        solutions: every ok start's fit ``{"start", "fitted", "chi2", "valid"}``, best
+            first (several distinct fits with chi2 ~ 0 mean the targets do not pin the
+            parameters down).
         valid: the fitted step is a valid step (every margin > 0).
         margins: ``{margin_*: value}`` of the fitted step [m, s or deg].
         inertia_ratio: ``I_i / (m_i c_i (l_i - c_i))`` per link ``I1..I4`` of the fitted
@@ -168,7 +168,8 @@ class Calibration:
         contact: the contact model of the fit.
         constrained: the constrained fit's report (``require_valid``): ``method``,
             ``success``, ``message``, ``iterations``, ``evaluations``, ``start_valid``,
-            ``active_margins``; None without one.
+            ``active_margins``, ``runs`` (each SLSQP run's ``value``, ``valid``, ``success``,
+            ``message``, ``iterations``); None without one.
     """
 
     fitted: dict[str, float]
@@ -296,7 +297,7 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
         seed: seed of the Latin hypercube.
         log: progress callback.
         require_valid: if the best fit is not a valid step, go on with a constrained fit
-            from the best valid point found (a start or an end point): SLSQP
+            from it and from the best valid point found (a start or an end point): SLSQP
             (:func:`scipy.optimize.minimize`) on ``F`` subject to every margin
             ``>= VALID_MARGIN``, with the values and reverse-mode gradients of ``F`` and the
             margins from the same compiled program, at most ``settings.steps`` iterations.
@@ -339,10 +340,7 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
 
     ok = np.asarray(run.result.failure) == int(Failure.OK)
     valid = ok & np.asarray(run.result.valid, dtype=bool)
-    # the lowest chi2 among the valid steps, else among the ok ones
-    pool = valid if np.any(valid) else ok
-    value = np.where(pool, run.value, np.inf)
-    best = int(np.argmin(value)) if np.any(ok) else None
+    best = int(np.argmin(np.where(ok, run.value, np.inf))) if np.any(ok) else None
     pick = best if best is not None else 0
     u = run.u[pick]
     names = list(targets)
@@ -363,11 +361,10 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
     residuals = {n: achieved[n] - targets[n] for n in names}
     chi2 = float(sum((residuals[n] / sigma[n]) ** 2 for n in names))
     thetas = np.asarray(box.from_unit(run.u))
-    order = np.lexsort((run.value, ~valid))
     solutions = tuple(
         {"start": int(i), "chi2": float(2.0 * run.value[i]), "valid": bool(valid[i]),
          "fitted": {p: float(t) for p, t in zip(box.names, thetas[i], strict=True)}}
-        for i in order if ok[i]
+        for i in np.flatnonzero(ok)[np.argsort(run.value[ok], kind="stable")]
     )
     margins = {n: float(getattr(row, n)) for n in MARGIN_NAMES}
     failure = Failure(int(row.failure))
@@ -433,8 +430,9 @@ class _Evaluator:
 
 def _constrained_fit(evaluate: _Evaluator, run: Run, steps: int,
                      log: Callable[[str], None] | None) -> tuple[np.ndarray, dict[str, Any]]:
-    """SLSQP on ``F`` with every margin ``>= VALID_MARGIN``, from the best valid point of
-    the run (its starts and end points; else the best ok end point)."""
+    """SLSQP on ``F`` with every margin ``>= VALID_MARGIN`` from the best ok point of the run
+    (not valid: SLSQP moves it onto the valid region) and from its valid point of lowest
+    ``F`` (starts and end points), if any; the valid end point of lowest ``F`` wins."""
     from scipy.optimize import minimize as scipy_minimize
 
     points = np.concatenate([run.u, run.u0])
@@ -442,30 +440,50 @@ def _constrained_fit(evaluate: _Evaluator, run: Run, steps: int,
     failure = np.concatenate([np.asarray(run.result.failure), np.asarray(run.result0.failure)])
     valid = np.concatenate([np.asarray(run.result.valid), np.asarray(run.result0.valid)])
     ok = failure == int(Failure.OK)
-    pool = valid & ok if np.any(valid & ok) else ok
-    start = points[int(np.argmin(np.where(pool, values, np.inf)))] if np.any(pool) \
-        else points[0]
+    starts = [points[int(np.argmin(np.where(ok, values, np.inf)))]] if np.any(ok) else []
+    if np.any(valid & ok):
+        starts.append(points[int(np.argmin(np.where(valid & ok, values, np.inf)))])
+    if not starts:
+        starts = [points[0]]
     m = 1 + len(evaluate.names)
-    scale = max(float(evaluate(start).value[0]), 1.0)
-    result = scipy_minimize(
-        lambda u: evaluate(u).value[0] / scale, start,
-        jac=lambda u: evaluate(u).grad_u[0] / scale, method="SLSQP",
-        bounds=[(0.0, 1.0)] * start.size,
-        constraints=[{"type": "ineq", "fun": lambda u: evaluate(u).value[m:] - VALID_MARGIN,
-                      "jac": lambda u: evaluate(u).grad_u[m:]}],
-        options={"maxiter": steps, "ftol": 1e-12},
-    )
-    u = np.clip(result.x, 0.0, 1.0)
-    end = evaluate(u)
+    scale = max(float(evaluate(starts[0]).value[0]), 1.0)
+    runs = []
+    for start in starts:
+        result = scipy_minimize(
+            lambda u: evaluate(u).value[0] / scale, start,
+            jac=lambda u: evaluate(u).grad_u[0] / scale, method="SLSQP",
+            bounds=[(0.0, 1.0)] * start.size,
+            constraints=[{"type": "ineq",
+                          "fun": lambda u: evaluate(u).value[m:] - VALID_MARGIN,
+                          "jac": lambda u: evaluate(u).grad_u[m:]}],
+            options={"maxiter": steps, "ftol": 1e-12},
+        )
+        u = np.clip(result.x, 0.0, 1.0)
+        end = evaluate(u)
+        is_valid = bool(np.asarray(end.result.valid)[0]) and int(end.result.failure[0]) == 0
+        runs.append({"u": u, "value": float(end.value[0]), "valid": is_valid,
+                     "success": bool(result.success), "message": str(result.message),
+                     "iterations": int(result.nit)})
+        if log is not None:
+            log(f"constrained fit: {result.message} after {result.nit} iterations, "
+                f"F = {end.value[0]:.6g}, valid {is_valid}")
+    good = [r for r in runs if r["valid"]]
+    if good:
+        pick = min(good, key=lambda r: r["value"])
+    elif np.any(valid & ok):  # no SLSQP end point is valid: the best valid point found
+        pick = {"u": starts[-1], "success": False, "message": "no valid SLSQP end point",
+                "iterations": 0}
+    else:
+        pick = {"u": starts[0], "success": False, "message": "no valid point found",
+                "iterations": 0}
+    end = evaluate(pick["u"])
     margins = dict(zip(MARGIN_NAMES, end.value[m:].tolist(), strict=True))
     active = [n for n, v in margins.items() if v <= 1e-6 * max(1.0, abs(v))]
-    info = {"method": "slsqp", "success": bool(result.success), "message": str(result.message),
-            "iterations": int(result.nit), "evaluations": evaluate.calls,
-            "start_valid": bool(np.any(valid & ok)), "active_margins": active}
-    if log is not None:
-        log(f"constrained fit: {result.message} after {result.nit} iterations, "
-            f"{evaluate.calls} evaluations; active margins {', '.join(active) or 'none'}")
-    return u, info
+    info = {"method": "slsqp", "success": pick["success"], "message": pick["message"],
+            "iterations": pick["iterations"], "evaluations": evaluate.calls,
+            "start_valid": bool(np.any(valid & ok)), "active_margins": active,
+            "runs": [{k: v for k, v in r.items() if k != "u"} for r in runs]}
+    return pick["u"], info
 
 
 def _inverse(info: np.ndarray) -> np.ndarray:
