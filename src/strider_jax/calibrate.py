@@ -168,8 +168,8 @@ class Calibration:
         contact: the contact model of the fit.
         constrained: the constrained fit's report (``require_valid``): ``method``,
             ``success``, ``message``, ``iterations``, ``evaluations``, ``start_valid``,
-            ``active_margins``, ``runs`` (each SLSQP run's ``value``, ``valid``, ``success``,
-            ``message``, ``iterations``); None without one.
+            ``active_margins`` (those ``<= 5 VALID_MARGIN``), ``runs`` (each SLSQP run's
+            ``value``, ``valid``, ``success``, ``message``, ``iterations``); None without one.
     """
 
     fitted: dict[str, float]
@@ -478,7 +478,7 @@ def _constrained_fit(evaluate: _Evaluator, run: Run, steps: int,
                 "iterations": 0}
     end = evaluate(pick["u"])
     margins = dict(zip(MARGIN_NAMES, end.value[m:].tolist(), strict=True))
-    active = [n for n, v in margins.items() if v <= 1e-6 * max(1.0, abs(v))]
+    active = [n for n, v in margins.items() if v <= 5.0 * VALID_MARGIN]
     info = {"method": "slsqp", "success": pick["success"], "message": pick["message"],
             "iterations": pick["iterations"], "evaluations": evaluate.calls,
             "start_valid": bool(np.any(valid & ok)), "active_margins": active,
