@@ -36,7 +36,9 @@ its point and optimiser state and halves ``alpha``. Each start stops on its own
 Modules, one concept each: :mod:`~strider_jax.refine.objective` (``F`` and its gradient),
 :mod:`~strider_jax.refine.box` (free parameters, default bounds, random starts),
 :mod:`~strider_jax.refine.loop` (the optimiser loop), :mod:`~strider_jax.refine.refinement`
-(the cost refinement), :mod:`~strider_jax.refine.tables` (result tables); the figure is
+(the cost refinement), :mod:`~strider_jax.refine.tables` (result tables),
+:mod:`~strider_jax.refine.robust` (robust refinement with the margins as constraints,
+:func:`refine_robust`; loaded on first use); the figure is
 :func:`strider_jax.plots.refine.convergence_figure`.
 """
 
@@ -67,6 +69,26 @@ from strider_jax.refine.tables import convergence_frame as convergence_frame
 from strider_jax.refine.tables import refinement_summary as refinement_summary
 from strider_jax.refine.tables import refinement_table as refinement_table
 
+# strider_jax.refine.robust, loaded on first use of a name (it pulls in the robust
+# objective and the constrained solver)
+_ROBUST_NAMES = (
+    "ROBUST_NAMES",
+    "ROBUST_BOUNDS",
+    "RobustSettings",
+    "RobustRefinement",
+    "robust_problem",
+    "cached_problem",
+    "derivative_config",
+    "problem_key",
+    "robust_box",
+    "refine_robust",
+    "starts_by_robust_cost",
+    "random_valid_starts",
+    "robust_refinement_table",
+    "robust_convergence_frame",
+    "best_summary",
+)
+
 __all__ = [
     "COST_TERMS",
     "PAPER_BOUNDS",
@@ -91,6 +113,7 @@ __all__ = [
     "refinement_summary",
     "refinement_table",
     "value_and_gradient",
+    *_ROBUST_NAMES,
 ]
 
 
@@ -100,4 +123,8 @@ def __getattr__(name: str) -> Any:
         from strider_jax.plots.refine import convergence_figure
 
         return convergence_figure
+    if name in _ROBUST_NAMES:
+        from strider_jax.refine import robust
+
+        return getattr(robust, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -394,26 +394,12 @@ def robust_refinement_table(ref: RobustRefinement, design_id: Any | None = None)
     """
     import pandas as pd
 
-    from strider_jax.design import design_to_columns
-    from strider_jax.refine import COST_TERMS
-    from strider_jax.table import failure_categorical
+    from strider_jax.refine.tables import best_flag, start_final_columns, stop_categorical
 
     res = ref.solver
     n = len(res.stop)
-    data: dict[str, Any] = {"start_id": np.arange(n, dtype=np.int64)}
-    data["design_id"] = (np.arange(n) if design_id is None else np.asarray(design_id)).astype(
-        np.int64)
-    start_cols, final_cols = design_to_columns(ref.start), design_to_columns(ref.final)
-    for name in PARAM_NAMES:
-        data[f"start_{name}"] = np.asarray(start_cols[name], float)
-    for name in PARAM_NAMES:
-        data[f"final_{name}"] = np.asarray(final_cols[name], float)
     s, f = ref.start_robust, ref.final_robust
-    for name in COST_TERMS:
-        data[f"start_{name}"] = np.asarray(getattr(s.nominal, name), float)
-        data[f"final_{name}"] = np.asarray(getattr(f.nominal, name), float)
-    data["start_failure"] = failure_categorical(np.asarray(s.nominal.failure))
-    data["failure"] = failure_categorical(np.asarray(f.nominal.failure))
+    data = start_final_columns(ref.start, ref.final, s.nominal, f.nominal, design_id)
     data["start_robust_cost"] = np.asarray(s.robust_cost, float)
     data["final_robust_cost"] = np.asarray(f.robust_cost, float)
     data["start_p_valid"] = np.asarray(s.p_valid, float)
@@ -428,14 +414,10 @@ def robust_refinement_table(ref: RobustRefinement, design_id: Any | None = None)
     data["outer"] = res.outer.astype(np.int64)
     data["kkt"] = res.kkt.astype(float)
     data["pg_norm"] = res.kkt.astype(float)
-    labels = [x.label for x in constrained.Stop if x is not constrained.Stop.RUNNING]
-    data["stop"] = pd.Categorical(res.stop_labels, categories=labels)
+    data["stop"] = stop_categorical(res.stop_labels, constrained.Stop)
     data["source"] = ref.source
     data["improved"] = data["valid"] & (data["final_robust_cost"] < data["start_robust_cost"])
-    best = np.zeros(n, bool)
-    if ref.best is not None:
-        best[ref.best] = True
-    data["best"] = best
+    data["best"] = best_flag(n, ref.best)
     return pd.DataFrame(data)
 
 
@@ -445,12 +427,12 @@ def robust_convergence_frame(ref: RobustRefinement) -> Any:
     ``max_violation`` (largest scaled constraint violation)."""
     import pandas as pd
 
+    from strider_jax.refine.tables import step_start_columns
+
     h = ref.solver.history
-    t, n = h["f"].shape
     best = np.minimum.accumulate(np.where(np.isfinite(h["f"]), h["f"], np.inf), axis=0)
     return pd.DataFrame({
-        "step": np.repeat(np.arange(t), n).astype(np.int64),
-        "start_id": np.tile(np.arange(n), t).astype(np.int64),
+        **step_start_columns(*h["f"].shape),
         "value": h["f"].ravel().astype(float), "best_value": best.ravel().astype(float),
         "pg_norm": h["kkt"].ravel().astype(float),
         "max_violation": h["max_violation"].ravel().astype(float),
@@ -464,19 +446,13 @@ def best_summary(table: Any, index: int, names: Sequence[str]) -> dict[str, Any]
     ``design``/``start_design`` holding every parameter (release pose included), plus
     ``valid``, ``p_valid``, ``robust_cost``, ``start_robust_cost``, ``start_p_valid``,
     ``margins`` ``{name: {nominal, min}}``, ``kkt``, ``evaluations``, ``free`` (the names)."""
-    from strider_jax.refine import COST_TERMS
+    from strider_jax.refine.tables import best_record
 
     row = table.iloc[index]
     return {
-        "start_id": int(row["start_id"]), "design_id": int(row["design_id"]),
-        "cost": float(row["final_cost"]), "start_cost": float(row["start_cost"]),
-        "terms": {t: float(row[f"final_{t}"]) for t in COST_TERMS[1:]},
-        "design": {p: float(row[f"final_{p}"]) for p in PARAM_NAMES},
-        "start_design": {p: float(row[f"start_{p}"]) for p in PARAM_NAMES},
+        **best_record(row, PARAM_NAMES),
         "free": list(names),
-        "iterations": int(row["iterations"]), "pg_norm": float(row["pg_norm"]),
         "kkt": float(row["kkt"]), "evaluations": int(row["evaluations"]),
-        "stop": str(row["stop"]), "failure": str(row["failure"]),
         "valid": bool(row["valid"]), "p_valid": float(row["final_p_valid"]),
         "start_p_valid": float(row["start_p_valid"]),
         "robust_cost": float(row["final_robust_cost"]),

@@ -12,7 +12,91 @@ from strider_jax.refine.loop import Run, Stop
 from strider_jax.refine.objective import COST_TERMS
 from strider_jax.refine.refinement import Refinement
 
-__all__ = ["convergence_frame", "refinement_summary", "refinement_table"]
+__all__ = [
+    "best_record",
+    "convergence_frame",
+    "refinement_summary",
+    "refinement_table",
+    "start_final_columns",
+    "step_start_columns",
+]
+
+
+def start_final_columns(start: Any, final: Any, start_result: Any, final_result: Any,
+                        design_id: Any | None = None) -> dict[str, Any]:
+    """The leading columns of every refinement table, one row per start, in this order:
+    ``start_id``, ``design_id`` (default ``start_id``), ``start_<p>`` then ``final_<p>`` for
+    every parameter, ``start_<c>`` and ``final_<c>`` for the cost and each term, then
+    ``start_failure`` and ``failure`` (categoricals of labels).
+
+    Args:
+        start, final: the start and returned designs (N,).
+        start_result, final_result: their results (fields ``COST_TERMS`` and ``failure``,
+            each (N,)), e.g. :class:`~strider_jax.types.StepResult`.
+        design_id: (N,) ids of the starts in their source, or None.
+    """
+    from strider_jax.design import design_to_columns
+    from strider_jax.table import failure_categorical
+
+    n = len(np.asarray(start_result.failure))
+    data: dict[str, Any] = {"start_id": np.arange(n, dtype=np.int64)}
+    data["design_id"] = (np.arange(n) if design_id is None else np.asarray(design_id)).astype(
+        np.int64)
+    start_cols = design_to_columns(start)
+    final_cols = design_to_columns(final)
+    for name in PARAM_NAMES:
+        data[f"start_{name}"] = np.asarray(start_cols[name], float)
+    for name in PARAM_NAMES:
+        data[f"final_{name}"] = np.asarray(final_cols[name], float)
+    for name in COST_TERMS:
+        data[f"start_{name}"] = np.asarray(getattr(start_result, name), float)
+        data[f"final_{name}"] = np.asarray(getattr(final_result, name), float)
+    data["start_failure"] = failure_categorical(np.asarray(start_result.failure))
+    data["failure"] = failure_categorical(np.asarray(final_result.failure))
+    return data
+
+
+def stop_categorical(labels: Any, stop: type) -> Any:
+    """Stop labels (N,) -> categorical over every label of the enum ``stop`` but
+    ``running``."""
+    import pandas as pd
+
+    categories = [s.label for s in stop if s.name != "RUNNING"]
+    return pd.Categorical(list(labels), categories=categories)
+
+
+def best_flag(n: int, best: int | None) -> np.ndarray:
+    """The ``best`` column: True at row ``best`` only (all False when None)."""
+    flag = np.zeros(n, bool)
+    if best is not None:
+        flag[best] = True
+    return flag
+
+
+def step_start_columns(steps: int, starts: int) -> dict[str, np.ndarray]:
+    """The ``step`` and ``start_id`` columns of a convergence log in long form, rows
+    ordered step-major (``(steps, starts)`` arrays ravel into the same order)."""
+    return {"step": np.repeat(np.arange(steps), starts).astype(np.int64),
+            "start_id": np.tile(np.arange(starts), steps).astype(np.int64)}
+
+
+def best_record(row: Any, names: Any) -> dict[str, Any]:
+    """The JSON ``best`` keys every refinement shares, from one table row: ``start_id``,
+    ``design_id``, ``cost``, ``start_cost``, ``terms``, ``design`` and ``start_design``
+    (the parameters ``names``), ``iterations``, ``pg_norm``, ``stop`` and ``failure``."""
+    return {
+        "start_id": int(row["start_id"]),
+        "design_id": int(row["design_id"]),
+        "cost": float(row["final_cost"]),
+        "start_cost": float(row["start_cost"]),
+        "terms": {t: float(row[f"final_{t}"]) for t in COST_TERMS[1:]},
+        "design": {n: float(row[f"final_{n}"]) for n in names},
+        "start_design": {n: float(row[f"start_{n}"]) for n in names},
+        "iterations": int(row["iterations"]),
+        "pg_norm": float(row["pg_norm"]),
+        "stop": str(row["stop"]),
+        "failure": str(row["failure"]),
+    }
 
 
 def refinement_table(ref: Refinement, design_id: Any | None = None) -> Any:
@@ -26,37 +110,17 @@ def refinement_table(ref: Refinement, design_id: Any | None = None) -> Any:
     """
     import pandas as pd
 
-    from strider_jax.design import design_to_columns
-    from strider_jax.table import failure_categorical
-
     run = ref.run
     n = len(run.value)
-    data: dict[str, Any] = {"start_id": np.arange(n, dtype=np.int64)}
-    data["design_id"] = (np.arange(n) if design_id is None else np.asarray(design_id)).astype(
-        np.int64)
-    start_cols = design_to_columns(ref.start)
-    final_cols = design_to_columns(ref.final)
-    for name in PARAM_NAMES:
-        data[f"start_{name}"] = np.asarray(start_cols[name], float)
-    for name in PARAM_NAMES:
-        data[f"final_{name}"] = np.asarray(final_cols[name], float)
-    for name in COST_TERMS:
-        data[f"start_{name}"] = np.asarray(getattr(run.result0, name), float)
-        data[f"final_{name}"] = np.asarray(getattr(run.result, name), float)
-    data["start_failure"] = failure_categorical(run.result0.failure)
-    data["failure"] = failure_categorical(run.result.failure)
+    data = start_final_columns(ref.start, ref.final, run.result0, run.result, design_id)
     data["iterations"] = run.iterations.astype(np.int64)
     data["pg_norm"] = run.pg_norm.astype(float)
-    stop_labels = [s.label for s in Stop if s is not Stop.RUNNING]
-    data["stop"] = pd.Categorical([Stop(int(s)).label for s in run.stop], categories=stop_labels)
+    data["stop"] = stop_categorical([Stop(int(s)).label for s in run.stop], Stop)
     data["projected"] = np.asarray(ref.projected, bool)
     ok0 = np.asarray(run.result0.failure) == int(Failure.OK)
     ok1 = np.asarray(run.result.failure) == int(Failure.OK)
     data["improved"] = ok0 & ok1 & (data["final_cost"] < data["start_cost"])
-    best = np.zeros(n, bool)
-    if ref.best is not None:
-        best[ref.best] = True
-    data["best"] = best
+    data["best"] = best_flag(n, ref.best)
     return pd.DataFrame(data)
 
 
@@ -72,10 +136,8 @@ def convergence_frame(run: Run) -> Any:
     from strider_jax.table import failure_categorical
 
     h = run.history
-    t, n = h["value"].shape
     return pd.DataFrame({
-        "step": np.repeat(np.arange(t), n).astype(np.int64),
-        "start_id": np.tile(np.arange(n), t).astype(np.int64),
+        **step_start_columns(*h["value"].shape),
         "value": h["value"].ravel().astype(float),
         "best_value": h["best_value"].ravel().astype(float),
         "pg_norm": h["pg_norm"].ravel().astype(float),
@@ -84,7 +146,6 @@ def convergence_frame(run: Run) -> Any:
         "trial_value": h["trial_value"].ravel().astype(float),
         "trial_failure": failure_categorical(h["failure"].ravel()),
     })
-
 
 
 def refinement_summary(ref: Refinement, table: Any) -> dict[str, Any]:
@@ -105,18 +166,6 @@ def refinement_summary(ref: Refinement, table: Any) -> dict[str, Any]:
         "best": None,
     }
     if ref.best is not None:
-        row = table.iloc[ref.best]
-        summary["best"] = {
-            "start_id": int(row["start_id"]),
-            "design_id": int(row["design_id"]),
-            "cost": float(row["final_cost"]),
-            "start_cost": float(row["start_cost"]),
-            "terms": {t: float(row[f"final_{t}"]) for t in COST_TERMS[1:]},
-            "design": {n: float(row[f"final_{n}"]) for n in box.names},
-            "start_design": {n: float(row[f"start_{n}"]) for n in box.names},
-            "iterations": int(row["iterations"]),
-            "pg_norm": float(row["pg_norm"]),
-            "stop": str(row["stop"]),
-            "failure": Failure.OK.label,
-        }
+        # Refinement.best is an ok start, so its failure label is "ok"
+        summary["best"] = best_record(table.iloc[ref.best], box.names)
     return summary
