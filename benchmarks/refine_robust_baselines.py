@@ -1,15 +1,15 @@
 """Robust refinement by gradients against derivative-free baselines: one script, one run,
 one machine, the same problem and the same budget (issue 15, item 4).
 
-**Problem** (:mod:`strider_jax.refine_robust`): over the free parameters (default
-``l3, l4, c4, k, shank_angle0_deg, cg_offset`` in :data:`~strider_jax.refine_robust.ROBUST_BOUNDS`,
+**Problem** (:mod:`strider_jax.refine.robust`): over the free parameters (default
+``l3, l4, c4, k, shank_angle0_deg, cg_offset`` in :data:`~strider_jax.refine.robust.ROBUST_BOUNDS`,
 normalised to ``[0, 1]``), minimise ``robust_cost`` over ``S`` perturbed copies (common
 random numbers) subject to every scaled margin of the nominal design and of every copy
 ``>= delta`` and every CG on its link; the same JAX forward model for every method.
 
 **Methods**, the same N starts each:
 
-* ``gradient``: :func:`~strider_jax.refine_robust.refine_robust` (augmented Lagrangian,
+* ``gradient``: :func:`~strider_jax.refine.robust.refine_robust` (augmented Lagrangian,
   spectral projected gradient; all starts vmapped);
 * ``nelder_mead``: SciPy Nelder-Mead with bounds, one start after another;
 * ``cma``: CMA-ES (the ``cma`` package), ``sigma0 = 0.1`` of the box, bounds [0, 1], its
@@ -61,7 +61,7 @@ METHODS = ("gradient", "nelder_mead", "cma", "random")
 def _starts(args: argparse.Namespace, box: Any, config: Any, rs: Any) -> Any:
     """N starts: a sweep's best designs re-ranked by robust cost, else random valid points."""
     from strider_jax import make_design
-    from strider_jax.refine_robust import random_valid_starts, starts_by_robust_cost
+    from strider_jax.refine.robust import random_valid_starts, starts_by_robust_cost
 
     if args.source:
         from strider_jax.crosscheck.confirm import designs_from_dir
@@ -120,7 +120,7 @@ def main() -> None:
 
     from strider_jax import constrained
     from strider_jax.config import Config
-    from strider_jax.refine_robust import (
+    from strider_jax.refine.robust import (
         RobustSettings,
         cached_problem,
         derivative_config,

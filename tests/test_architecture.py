@@ -99,3 +99,17 @@ def test_cli_help_loads_no_jax_or_pandas():
 def test_metrics_and_tables_do_not_import_the_integrator(module):
     loaded = _loaded_after(f"import {module}")
     assert "strider_jax.integrate" not in loaded and "strider_jax.modes" not in loaded
+
+
+def test_refine_loads_its_robust_module_on_first_use():
+    loaded = _loaded_after(
+        "import strider_jax.refine as refine\n"
+        "import sys\n"
+        "assert 'strider_jax.refine.robust' not in sys.modules\n"
+        "assert 'strider_jax.constrained' not in sys.modules\n"
+        "from strider_jax.refine import robust\n"
+        "assert set(refine._ROBUST_NAMES) == set(robust.__all__)\n"
+        "assert all(getattr(refine, n) is getattr(robust, n) for n in robust.__all__)\n"
+        "assert set(refine.__all__) <= set(dir(refine)) | set(refine._ROBUST_NAMES)"
+        " | {'convergence_figure'}")
+    assert "strider_jax.refine.robust" in loaded and "strider_jax.refine_robust" not in loaded

@@ -1,4 +1,4 @@
-"""Robust refinement with the margins as constraints (strider_jax.refine_robust, issue 15).
+"""Robust refinement with the margins as constraints (strider_jax.refine.robust, issue 15).
 
 Every test uses the same problem (free shank_angle0_deg and k over Table 2, S = 2 copies,
 two starts, t_max = 1 s), so one compiled value-and-gradient program serves them all.
@@ -17,7 +17,7 @@ import pytest
 from strider_jax import constrained
 from strider_jax.config import Config
 from strider_jax.design import make_design, stack_designs
-from strider_jax.refine_robust import (
+from strider_jax.refine.robust import (
     RobustSettings,
     cached_problem,
     derivative_config,

@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from strider_jax.cli._common import add_design_arguments
 
-__all__ = ["add_parser", "run"]
+__all__ = ["add_parser", "finish", "print_design_change", "print_written", "progress_log",
+           "run", "write_outputs"]
 
 
 def add_parser(subparsers: Any) -> None:
@@ -58,7 +60,7 @@ def add_parser(subparsers: Any) -> None:
                         help="cost: the Table 1 cost of the nominal design (optimizer adam or "
                         "lbfgs); constrained: robust_cost over --samples perturbed copies "
                         "with every copy's margins as constraints (augmented Lagrangian; "
-                        "strider_jax.refine_robust)")
+                        "strider_jax.refine.robust)")
     parser.add_argument("--samples", type=int, default=16, metavar="S",
                         help="constrained: perturbed copies per design (default 16)")
     parser.add_argument("--cvar", type=float, default=1.0, metavar="ALPHA",
@@ -83,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _refine(args: argparse.Namespace) -> int:
-    from strider_jax.cli._common import enable_x64, print_json, settings_from_args
+    from strider_jax.cli._common import enable_x64, settings_from_args
 
     if args.method == "constrained":
         from strider_jax.cli.refine_robust import run_constrained
@@ -96,7 +98,6 @@ def _refine(args: argparse.Namespace) -> int:
 
     from strider_jax.design import stack_designs
     from strider_jax.params import parse_names
-    from strider_jax.plots.refine import convergence_figure
     from strider_jax.refine import (
         RefineSettings,
         convergence_frame,
@@ -129,29 +130,69 @@ def _refine(args: argparse.Namespace) -> int:
         box = make_box(names, bounds, base)
         starts = stack_designs([base, *random_starts(box, base, args.starts - 1, args.seed)])
         design_id = np.arange(args.starts)
-    log = (lambda msg: print(msg, file=sys.stderr)) if args.json else print
+    log = progress_log(args.json)
     log(f"refining {len(design_id)} start(s) over {', '.join(names)} with {args.optimizer}")
     ref = refine(starts, names, bounds, config, settings, log=log)
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     table = refinement_table(ref, design_id)
-    table.to_parquet(out / "refine.parquet")
-    frame = convergence_frame(ref.run)
-    frame.to_parquet(out / "convergence.parquet")
-    fig = convergence_figure(frame, ref.best, title=f"refine ({args.optimizer})")
-    fig.savefig(out / "convergence.png", dpi=120)
-
+    paths = write_outputs(args.out, table, convergence_frame(ref.run), ref.best,
+                          title=f"refine ({args.optimizer})")
     summary = refinement_summary(ref, table)
     best = summary.pop("best")
-    summary = {"optimizer": args.optimizer, **summary, "table": str(out / "refine.parquet"),
-               "log": str(out / "convergence.parquet"), "plot": str(out / "convergence.png"),
+    summary = {"optimizer": args.optimizer, **summary, **paths,
                "wall_s": time.perf_counter() - t0, "best": best}
-    if args.json:
+    return finish(summary, args.json, _print_summary)
+
+
+def progress_log(as_json: bool) -> Callable[[str], None]:
+    """Where progress lines go: stderr under ``--json`` (stdout holds the JSON), else
+    stdout."""
+    return (lambda msg: print(msg, file=sys.stderr)) if as_json else print
+
+
+def write_outputs(out_dir: str, table: Any, frame: Any, best: int | None,
+                  title: str) -> dict[str, str]:
+    """Write the files of ``_OUTPUTS`` to ``out_dir`` (made if missing): the table (one row
+    per start), the convergence log and its figure (start ``best`` highlighted).
+
+    Returns:
+        their paths under the JSON keys ``table``, ``log`` and ``plot``.
+    """
+    from strider_jax.plots.refine import convergence_figure
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {key: out / name for key, name in zip(("table", "log", "plot"), _OUTPUTS,
+                                                    strict=True)}
+    table.to_parquet(paths["table"])
+    frame.to_parquet(paths["log"])
+    convergence_figure(frame, best, title=title).savefig(paths["plot"], dpi=120)
+    return {key: str(path) for key, path in paths.items()}
+
+
+def finish(summary: dict[str, Any], as_json: bool,
+           print_text: Callable[[dict[str, Any]], None]) -> int:
+    """Print ``summary`` as JSON (``--json``) or as text; exit status 0 when it has a
+    ``best`` design, else 1."""
+    from strider_jax.cli._common import print_json
+
+    if as_json:
         print_json(summary)
     else:
-        _print_summary(summary)
-    return 0 if best is not None else 1
+        print_text(summary)
+    return 0 if summary["best"] is not None else 1
+
+
+def print_design_change(best: dict[str, Any], names: Any) -> None:
+    """One line per free parameter of a ``best`` record: final value and start value."""
+    for name in names:
+        print(f"  {name:>18s} = {best['design'][name]:.6g}   "
+              f"(start {best['start_design'][name]:.6g})")
+
+
+def print_written(summary: dict[str, Any]) -> None:
+    """The line naming the files written."""
+    print(f"wrote {summary['table']}, {summary['log']}, {summary['plot']}")
 
 
 def _print_summary(summary: dict[str, Any]) -> None:
@@ -164,8 +205,7 @@ def _print_summary(summary: dict[str, Any]) -> None:
         print(f"best: start {best['start_id']} (design {best['design_id']}), cost "
               f"{best['start_cost']:.6g} -> {best['cost']:.6g} in {best['iterations']} steps "
               f"({best['stop']})")
-        for name, value in best["design"].items():
-            print(f"  {name:>18s} = {value:.6g}   (start {best['start_design'][name]:.6g})")
+        print_design_change(best, best["design"])
         for name, value in best["terms"].items():
             print(f"  {name:>18s} = {value:.6g}")
-    print(f"wrote {summary['table']}, {summary['log']}, {summary['plot']}")
+    print_written(summary)

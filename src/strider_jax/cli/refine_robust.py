@@ -1,4 +1,4 @@
-"""``strider refine --method constrained``: robust refinement (:mod:`strider_jax.refine_robust`).
+"""``strider refine --method constrained``: robust refinement (:mod:`strider_jax.refine.robust`).
 
 Starts: with ``--from DIR`` (a sweep, ``strider robust`` or ``strider refine`` output) the
 ``--top`` designs with the lowest ``robust_cost`` among its ``4 --top`` best; else the
@@ -11,24 +11,23 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
+from strider_jax.cli.refine import (
+    finish,
+    print_design_change,
+    print_written,
+    progress_log,
+    write_outputs,
+)
+
 __all__ = ["run_constrained"]
 
 
-def _parse_bounds(items: list[str]) -> dict[str, tuple[float, float]]:
-    try:
-        from strider_jax.settings import parse_bounds
-    except ImportError:
-        from strider_jax.refine import parse_bounds
-    return parse_bounds(items)
-
-
 def _names(text: str | None) -> tuple[str, ...]:
-    from strider_jax.refine_robust import ROBUST_NAMES
+    from strider_jax.refine.robust import ROBUST_NAMES
 
     if text is None:
         return ROBUST_NAMES
@@ -38,24 +37,16 @@ def _names(text: str | None) -> tuple[str, ...]:
     return names
 
 
-def _figure(frame: Any, best: int | None) -> Any:
-    try:
-        from strider_jax.plots.refine import convergence_figure
-    except ImportError:
-        from strider_jax.refine import convergence_figure
-    return convergence_figure(frame, best, title="refine (constrained, robust)")
-
-
 def run_constrained(args: argparse.Namespace) -> int:
     """Run ``strider refine --method constrained`` (flags of ``strider refine``)."""
-    from strider_jax.cli._common import enable_x64, print_json, settings_from_args
+    from strider_jax.cli._common import enable_x64, settings_from_args
 
     enable_x64()
     import numpy as np
 
     from strider_jax import constrained
     from strider_jax.design import stack_designs
-    from strider_jax.refine_robust import (
+    from strider_jax.refine.robust import (
         RobustSettings,
         best_summary,
         random_valid_starts,
@@ -65,16 +56,16 @@ def run_constrained(args: argparse.Namespace) -> int:
         robust_refinement_table,
         starts_by_robust_cost,
     )
-    from strider_jax.settings import design_and_config
+    from strider_jax.settings import design_and_config, parse_bounds
 
     t0 = time.perf_counter()
     names = _names(args.params)
-    bounds = _parse_bounds(args.bounds)
+    bounds = parse_bounds(args.bounds)
     flat = settings_from_args(args)
     settings = RobustSettings(samples=args.samples, seed=args.seed, cvar_alpha=args.cvar,
                               solver=constrained.ALSettings(max_evals=args.steps, tol=args.tol,
                                                             derivatives="forward"))
-    log = (lambda msg: print(msg, file=sys.stderr)) if args.json else print
+    log = progress_log(args.json)
     if args.source:
         from strider_jax.crosscheck.confirm import designs_from_dir
 
@@ -103,14 +94,11 @@ def run_constrained(args: argparse.Namespace) -> int:
         f"{settings.samples} copies, every copy's margins as constraints")
     ref = refine_robust(starts, names, bounds, config, settings=settings, log=log)
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     table = robust_refinement_table(ref, design_id)
-    table.to_parquet(out / "refine.parquet")
-    frame = robust_convergence_frame(ref)
-    frame.to_parquet(out / "convergence.parquet")
     best = ref.best
-    _figure(frame, best).savefig(out / "convergence.png", dpi=120)
+    paths = write_outputs(args.out, table, robust_convergence_frame(ref), best,
+                          title="refine (constrained, robust)")
+    out = Path(args.out)
     config_out = {k: getattr(getattr(config, k), "value", getattr(config, k))
                   for k in ("dt", "t_max", "contact", "control_hold", "precision")}
     (out / "refine.json").write_text(json.dumps({
@@ -130,9 +118,7 @@ def run_constrained(args: argparse.Namespace) -> int:
         "valid": int(table["valid"].sum()),
         "improved": int(table["improved"].sum()),
         "stops": {k: int(v) for k, v in table["stop"].value_counts().items()},
-        "table": str(out / "refine.parquet"),
-        "log": str(out / "convergence.parquet"),
-        "plot": str(out / "convergence.png"),
+        **paths,
         "wall_s": time.perf_counter() - t0,
         "best": None if best is None else best_summary(table, best, names),
     }
@@ -143,11 +129,7 @@ def run_constrained(args: argparse.Namespace) -> int:
          "start_robust_cost": float(r["start_robust_cost"]), "stop": str(r["stop"]),
          "kkt": float(r["kkt"]), "evaluations": int(r["evaluations"])}
         for _, r in table.iterrows()]
-    if args.json:
-        print_json(summary)
-    else:
-        _print(summary)
-    return 0 if best is not None else 1
+    return finish(summary, args.json, _print)
 
 
 def jax_row(design: Any, i: int) -> Any:
@@ -169,9 +151,7 @@ def _print(summary: dict[str, Any]) -> None:
               f"{best['start_robust_cost']:.6g} -> {best['robust_cost']:.6g}, p_valid "
               f"{best['start_p_valid']:.3g} -> {best['p_valid']:.3g}, valid {best['valid']}, "
               f"{best['evaluations']} evaluations ({best['stop']}, kkt {best['kkt']:.2g})")
-        for name in best["free"]:
-            print(f"  {name:>18s} = {best['design'][name]:.6g}   "
-                  f"(start {best['start_design'][name]:.6g})")
+        print_design_change(best, best["free"])
         for name, m in best["margins"].items():
             print(f"  {name:>18s} = {m['nominal']:.4g}   (worst copy {m['min']:.4g})")
-    print(f"wrote {summary['table']}, {summary['log']}, {summary['plot']}")
+    print_written(summary)
