@@ -17,8 +17,7 @@ from typing import Any
 
 from strider_jax.cli._common import add_design_arguments
 
-__all__ = ["add_parser", "finish", "print_design_change", "print_written", "progress_log",
-           "run", "write_outputs"]
+__all__ = ["add_parser", "finish", "print_summary", "progress_log", "run", "write_outputs"]
 
 
 def add_parser(subparsers: Any) -> None:
@@ -183,29 +182,34 @@ def finish(summary: dict[str, Any], as_json: bool,
     return 0 if summary["best"] is not None else 1
 
 
-def print_design_change(best: dict[str, Any], names: Any) -> None:
-    """One line per free parameter of a ``best`` record: final value and start value."""
-    for name in names:
-        print(f"  {name:>18s} = {best['design'][name]:.6g}   "
-              f"(start {best['start_design'][name]:.6g})")
-
-
-def print_written(summary: dict[str, Any]) -> None:
-    """The line naming the files written."""
+def print_summary(summary: dict[str, Any], head: str, no_best: str,
+                  describe: Callable[[dict[str, Any]], tuple[str, Any, list[str]]]) -> None:
+    """Print a refinement summary as text: ``head``, then ``no_best`` when the summary has no
+    ``best`` record, else ``describe(best) = (headline, free names, detail lines)`` with one
+    line per free parameter (final and start value) between them; last the files written."""
+    print(head)
+    best = summary["best"]
+    if best is None:
+        print(no_best)
+    else:
+        headline, names, details = describe(best)
+        print(headline)
+        for name in names:
+            print(f"  {name:>18s} = {best['design'][name]:.6g}   "
+                  f"(start {best['start_design'][name]:.6g})")
+        for line in details:
+            print(line)
     print(f"wrote {summary['table']}, {summary['log']}, {summary['plot']}")
 
 
 def _print_summary(summary: dict[str, Any]) -> None:
-    print(f"starts: {summary['starts']} ({summary['ok_starts']} ok), improved: "
-          f"{summary['improved']}, wall {summary['wall_s']:.1f} s")
-    best = summary["best"]
-    if best is None:
-        print("no ok design: nothing can win")
-    else:
-        print(f"best: start {best['start_id']} (design {best['design_id']}), cost "
-              f"{best['start_cost']:.6g} -> {best['cost']:.6g} in {best['iterations']} steps "
-              f"({best['stop']})")
-        print_design_change(best, best["design"])
-        for name, value in best["terms"].items():
-            print(f"  {name:>18s} = {value:.6g}")
-    print_written(summary)
+    def describe(best: dict[str, Any]) -> tuple[str, Any, list[str]]:
+        headline = (f"best: start {best['start_id']} (design {best['design_id']}), cost "
+                    f"{best['start_cost']:.6g} -> {best['cost']:.6g} in {best['iterations']} "
+                    f"steps ({best['stop']})")
+        terms = [f"  {name:>18s} = {value:.6g}" for name, value in best["terms"].items()]
+        return headline, best["design"], terms
+
+    print_summary(summary, f"starts: {summary['starts']} ({summary['ok_starts']} ok), "
+                  f"improved: {summary['improved']}, wall {summary['wall_s']:.1f} s",
+                  "no ok design: nothing can win", describe)

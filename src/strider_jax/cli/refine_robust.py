@@ -15,13 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from strider_jax.cli.refine import (
-    finish,
-    print_design_change,
-    print_written,
-    progress_log,
-    write_outputs,
-)
+from strider_jax.cli.refine import finish, print_summary, progress_log, write_outputs
 
 __all__ = ["run_constrained"]
 
@@ -140,18 +134,17 @@ def jax_row(design: Any, i: int) -> Any:
 
 
 def _print(summary: dict[str, Any]) -> None:
-    print(f"starts: {summary['starts']} ({summary['valid_starts']} valid), valid after: "
-          f"{summary['valid']}, improved: {summary['improved']}, stops {summary['stops']}, "
-          f"wall {summary['wall_s']:.1f} s")
-    best = summary["best"]
-    if best is None:
-        print("no finite design")
-    else:
-        print(f"best: start {best['start_id']} (design {best['design_id']}), robust cost "
-              f"{best['start_robust_cost']:.6g} -> {best['robust_cost']:.6g}, p_valid "
-              f"{best['start_p_valid']:.3g} -> {best['p_valid']:.3g}, valid {best['valid']}, "
-              f"{best['evaluations']} evaluations ({best['stop']}, kkt {best['kkt']:.2g})")
-        print_design_change(best, best["free"])
-        for name, m in best["margins"].items():
-            print(f"  {name:>18s} = {m['nominal']:.4g}   (worst copy {m['min']:.4g})")
-    print_written(summary)
+    def describe(best: dict[str, Any]) -> tuple[str, Any, list[str]]:
+        headline = (f"best: start {best['start_id']} (design {best['design_id']}), robust cost "
+                    f"{best['start_robust_cost']:.6g} -> {best['robust_cost']:.6g}, p_valid "
+                    f"{best['start_p_valid']:.3g} -> {best['p_valid']:.3g}, valid "
+                    f"{best['valid']}, {best['evaluations']} evaluations ({best['stop']}, kkt "
+                    f"{best['kkt']:.2g})")
+        margins = [f"  {name:>18s} = {m['nominal']:.4g}   (worst copy {m['min']:.4g})"
+                   for name, m in best["margins"].items()]
+        return headline, best["free"], margins
+
+    print_summary(summary, f"starts: {summary['starts']} ({summary['valid_starts']} valid), "
+                  f"valid after: {summary['valid']}, improved: {summary['improved']}, stops "
+                  f"{summary['stops']}, wall {summary['wall_s']:.1f} s", "no finite design",
+                  describe)
