@@ -4,14 +4,16 @@
 from __future__ import annotations
 
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
 import pytest
 
 from strider_jax.cli import main
-from strider_jax.crosscheck.confirm import designs_from_dir
+from strider_jax.crosscheck.confirm import confirm_3d, designs_from_dir
 from strider_jax.design import PARAM_NAMES, default_design, design_to_columns
+from strider_jax.failure import Failure
 
 pytest.importorskip("mujoco")
 
@@ -69,3 +71,52 @@ def test_trailing_shank_design_steps_validly_in_3d_like_the_planar_liftoff_model
 def test_from_is_for_the_3d_model(capsys, tmp_path):
     assert main(["crosscheck", "--from", str(tmp_path)]) != 0
     assert "--from is for --model 3d" in capsys.readouterr().err
+
+
+def _report(steps: list[dict], planar_stride: float = 0.5) -> SimpleNamespace:
+    """A stand-in crosscheck report: 3D steps beside planar steps of T = 1 s, s = 0.5 m."""
+    n = len(steps)
+    planar = SimpleNamespace(failure=np.full(n, int(Failure.OK)), valid=np.ones(n, bool),
+                             step_time=np.ones(n), stride=np.full(n, planar_stride),
+                             end_lean_deg=np.zeros(n), max_clearance=np.full(n, 0.1),
+                             cost=np.ones(n))
+    base = dict(failure=int(Failure.OK), stepped=True, step_time=1.0, stride=0.5,
+                end_lean_deg=1.0, max_clearance=0.1, cost=1.0)
+    design = SimpleNamespace(max_end_lean_deg=np.full(n, 10.0), min_clearance=np.full(n, 0.02))
+    return SimpleNamespace(planar=planar, design=design,
+                           steps=[SimpleNamespace(**{**base, **st}) for st in steps])
+
+
+def test_confirmed_fraction_counts_valid_3d_steps_within_the_tolerance():
+    """A design is confirmed only when it steps validly in 3D with T and s within rel_tol;
+    each other design names what fails, and the summary counts agree with the rows."""
+    report = _report([
+        {},                                                      # confirmed
+        {"failure": int(Failure.FELL), "stepped": False},        # falls in 3D
+        {"end_lean_deg": -12.0},                                 # upright margin < 0
+        {"max_clearance": 0.01},                                 # clearance margin < 0
+        {"stride": 0.54},                                        # stride off by 8 %
+        {"step_time": 1.03, "stride": 0.49},                     # confirmed (3 %, 2 %)
+    ])
+    out = confirm_3d(report, design_id=np.arange(10, 16))
+    rows, summary = out["designs"], out["summary"]
+    assert [r["reason_3d"] for r in rows] == [None, "fell", "margin_upright",
+                                              "margin_clearance", "stride", None]
+    assert [r["confirmed"] for r in rows] == [r["reason_3d"] is None for r in rows]
+    assert rows[2]["margin_upright_3d"] == pytest.approx(-2.0)
+    assert rows[3]["margin_clearance_3d"] == pytest.approx(-0.01)
+    assert rows[4]["stride_rel_diff"] == pytest.approx(0.08)
+    assert summary["confirmed"] == 2 and summary["fraction_confirmed"] == pytest.approx(2 / 6)
+    assert summary["valid_3d"] == 3 and summary["fraction_valid_3d"] == pytest.approx(0.5)
+    assert summary["target_met"] is False and summary["rel_tol"] == 0.05
+    assert summary["failures_3d"] == {"ok": 5, "fell": 1}
+    assert summary["reasons"] == {"fell": 1, "margin_upright": 1, "margin_clearance": 1,
+                                  "stride": 1}
+    assert sum(summary["reasons"].values()) + summary["confirmed"] == summary["designs"]
+    assert summary["max_stride_rel_diff"] == pytest.approx(0.08)
+    # a looser tolerance confirms the 8 % stride; the target compares the fraction
+    loose = confirm_3d(report, rel_tol=0.1, target_fraction=0.5)["summary"]
+    assert loose["confirmed"] == 3 and loose["target_met"] is True
+    for bad in ({"rel_tol": 0.0}, {"rel_tol": 1.5}, {"target_fraction": True}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            confirm_3d(report, **bad)

@@ -53,6 +53,10 @@ def add_parser(subparsers: Any) -> None:
                         "directory (release pose included) instead of --set/--n")
     parser.add_argument("--top", type=int, default=20, metavar="N",
                         help="with --from: how many of its best designs (default 20)")
+    parser.add_argument("--rel-tol", type=float, default=0.05, metavar="R",
+                        help="with --from: a design is confirmed when it steps validly in "
+                        "3D with step time and stride within R of the planar model "
+                        "(default 0.05)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--plot", metavar="FILE.png", help="overlay plots of design 0")
     parser.add_argument("--force", action="store_true", help="overwrite an existing --plot file")
@@ -171,7 +175,8 @@ def _run_from(args: argparse.Namespace, settings: dict[str, Any]) -> int:
 
     start = time.perf_counter()
     options, engine = _tripod_options(args)
-    js = crosscheck_from_dir(args.source, args.top, options, engine, settings)
+    js = crosscheck_from_dir(args.source, args.top, options, engine, settings,
+                             rel_tol=args.rel_tol)
     js["wall_s"] = time.perf_counter() - start
     js["device"] = _device()
     if args.json:
@@ -183,6 +188,10 @@ def _run_from(args: argparse.Namespace, settings: dict[str, Any]) -> int:
           f"{js['source']['path']}, planar contact {js['source']['contact']}); planar valid "
           f"{s['planar_valid']}; max |dT|/T {_f(s['max_step_time_rel_diff'] or math.nan)}, "
           f"max |ds|/s {_f(s['max_stride_rel_diff'] or math.nan)}")
+    reasons = ", ".join(f"{k} {v}" for k, v in s["reasons"].items()) or "none"
+    print(f"confirmed (valid in 3D, |dT|/T and |ds|/s <= {s['rel_tol']:g}): {s['confirmed']}/"
+          f"{s['designs']}, target {s['target_fraction']:g} "
+          f"{'met' if s['target_met'] else 'missed'}; not confirmed: {reasons}")
     print(f"[{js['device']['platform']} {js['device']['device_kind']}, {js['wall_s']:.1f} s]")
     return 0
 

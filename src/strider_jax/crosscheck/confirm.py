@@ -21,6 +21,13 @@ foot's highest point ``max_clearance >= min_clearance`` (the design's own limits
 the planar ``margin_upright`` and ``margin_clearance``). Per design the report gives the
 3D and planar step time ``T``, stride ``s`` and landing lean, and the relative differences
 ``|T_3d - T_2d| / T_2d`` and ``|s_3d - s_2d| / |s_2d|`` where both step.
+
+A design is **confirmed** when it steps validly in 3D and both relative differences are
+``<= rel_tol`` (default 0.05); the issue-15 target is ``fraction_confirmed >= 0.9`` over
+the top 20 (``target_met``). ``reason_3d`` says why a design is not confirmed: the 3D
+failure code (``fell``, ``landed_behind``, ...), else the first 3D margin that is
+``<= 0`` (``margin_upright``, ``margin_clearance``), else ``planar_invalid`` or the
+quantity off by more than ``rel_tol`` (``step_time``, ``stride``); ``None`` when confirmed.
 """
 
 from __future__ import annotations
@@ -141,12 +148,17 @@ def _rel(a: float, b: float) -> float:
     return abs(a - b) / abs(b) if math.isfinite(a) and math.isfinite(b) and b != 0 else math.nan
 
 
-def confirm_3d(report: Any, design_id: Any = None) -> dict[str, Any]:
+def confirm_3d(report: Any, design_id: Any = None, rel_tol: float = 0.05,
+               target_fraction: float = 0.9) -> dict[str, Any]:
     """Per design and in summary: 3D validity and the 3D step against the planar one.
 
     Args:
         report: a :class:`~strider_jax.crosscheck.tripod.TripodCrosscheck`.
         design_id: ids of the designs (default 0..N-1).
+        rel_tol: largest relative step-time and stride difference of a confirmed design,
+            in (0, 1].
+        target_fraction: ``target_met`` is ``fraction_confirmed >= target_fraction``,
+            in (0, 1].
 
     Returns:
         ``{"designs": [...], "summary": {...}}``: per design ``valid_3d``, ``stepped_3d``,
@@ -155,9 +167,18 @@ def confirm_3d(report: Any, design_id: Any = None) -> dict[str, Any]:
         ``step_time_rel_diff``, ``stride_rel_diff``; the summary holds ``designs``,
         ``valid_3d`` (count), ``fraction_valid_3d``, ``planar_valid``, ``both_valid``,
         ``max_step_time_rel_diff``, ``max_stride_rel_diff`` and ``max_end_lean_diff_deg``
-        (over designs stepping in both models; None where there is none).
+        (over designs stepping in both models; None where there is none). Added (module
+        docstring): per design ``margin_upright_3d`` [deg], ``margin_clearance_3d`` [m],
+        ``confirmed`` and ``reason_3d``; in the summary ``rel_tol``, ``target_fraction``,
+        ``confirmed`` (count), ``fraction_confirmed``, ``target_met``, ``failures_3d``
+        (count per 3D failure code) and ``reasons`` (count per ``reason_3d``).
+
+    Raises:
+        ValueError: ``rel_tol`` or ``target_fraction`` outside (0, 1].
     """
     from strider_jax.failure import Failure
+
+    _check_fractions(rel_tol=rel_tol, target_fraction=target_fraction)
 
     planar = report.planar
     n = len(report.steps)
@@ -169,8 +190,9 @@ def confirm_3d(report: Any, design_id: Any = None) -> dict[str, Any]:
                else pf == int(Failure.OK))
     rows, dt, ds, dl = [], [], [], []
     for b, st in enumerate(report.steps):
-        valid3 = bool(st.stepped and abs(st.end_lean_deg) <= limits_lean[b]
-                      and st.max_clearance >= limits_clear[b])
+        m_up = float(limits_lean[b] - abs(st.end_lean_deg))
+        m_clear = float(st.max_clearance - limits_clear[b])
+        valid3 = bool(st.stepped and m_up >= 0.0 and m_clear >= 0.0)
         p = {k: float(np.asarray(getattr(planar, k))[b])
              for k in ("step_time", "stride", "end_lean_deg", "max_clearance", "cost")}
         both = st.stepped and pf[b] == int(Failure.OK)
@@ -183,7 +205,10 @@ def confirm_3d(report: Any, design_id: Any = None) -> dict[str, Any]:
             **{f"{k}_planar": v for k, v in p.items()},
             "step_time_rel_diff": _rel(st.step_time, p["step_time"]) if both else math.nan,
             "stride_rel_diff": _rel(st.stride, p["stride"]) if both else math.nan,
+            "margin_upright_3d": m_up, "margin_clearance_3d": m_clear,
         }
+        row["reason_3d"] = _reason(row, rel_tol)
+        row["confirmed"] = row["reason_3d"] is None
         if both:
             dt.append(row["step_time_rel_diff"])
             ds.append(row["stride_rel_diff"])
@@ -199,11 +224,51 @@ def confirm_3d(report: Any, design_id: Any = None) -> dict[str, Any]:
         "max_stride_rel_diff": float(np.nanmax(ds)) if ds else None,
         "max_end_lean_diff_deg": float(np.nanmax(dl)) if dl else None,
     }
+    confirmed = np.array([r["confirmed"] for r in rows], bool)
+    fraction = float(confirmed.mean()) if n else None
+    summary.update({
+        "rel_tol": float(rel_tol), "target_fraction": float(target_fraction),
+        "confirmed": int(confirmed.sum()), "fraction_confirmed": fraction,
+        "target_met": bool(fraction is not None and fraction >= target_fraction),
+        "failures_3d": _counts(r["failure_3d"] for r in rows),
+        "reasons": _counts(r["reason_3d"] for r in rows if r["reason_3d"] is not None),
+    })
     return {"designs": rows, "summary": summary}
 
 
+def _check_fractions(**values: Any) -> None:
+    for name, value in values.items():
+        if isinstance(value, bool) or not isinstance(value, int | float) \
+                or not 0.0 < value <= 1.0:
+            raise ValueError(f"{name} = {value!r} is invalid; allowed: 0 < {name} <= 1")
+
+
+def _counts(labels: Any) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for label in labels:
+        out[label] = out.get(label, 0) + 1
+    return out
+
+
+def _reason(row: Mapping[str, Any], rel_tol: float) -> str | None:
+    """Why a design is not confirmed (module docstring), None when it is."""
+    if not row["stepped_3d"]:
+        return row["failure_3d"]
+    for name in ("margin_upright", "margin_clearance"):
+        if not row[f"{name}_3d"] >= 0.0:
+            return name
+    if not row["planar_valid"]:
+        return "planar_invalid"
+    for name in ("step_time", "stride"):
+        d = row[f"{name}_rel_diff"]
+        if not (d is not None and math.isfinite(d) and d <= rel_tol):
+            return name
+    return None
+
+
 def crosscheck_from_dir(source: str | Path, top: int, options: Any, engine: str = "c",
-                        settings: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                        settings: Mapping[str, Any] | None = None,
+                        rel_tol: float = 0.05) -> dict[str, Any]:
     """``strider crosscheck --model 3d --from DIR``: the 3D check of a directory's designs.
 
     Args:
@@ -213,6 +278,7 @@ def crosscheck_from_dir(source: str | Path, top: int, options: Any, engine: str 
         engine: ``c``, ``mjx64`` or ``mjx32`` (:func:`~.tripod.crosscheck_tripod`).
         settings: flat ``NAME=VALUE`` overrides of the planar config (``--set``); they win
             over the source's own settings.
+        rel_tol: :func:`confirm_3d`'s tolerance on the step-time and stride differences.
 
     Returns:
         :meth:`TripodCrosscheck.to_json` with ``confirm`` (:func:`confirm_3d`) and
@@ -221,6 +287,7 @@ def crosscheck_from_dir(source: str | Path, top: int, options: Any, engine: str 
     from strider_jax.crosscheck.tripod import crosscheck_tripod
     from strider_jax.settings import design_and_config
 
+    _check_fractions(rel_tol=rel_tol)
     design, ids, source_config, kind = designs_from_dir(source, top)
     _, config = design_and_config({**source_config, **dict(settings or {})})
     report = crosscheck_tripod(design.astype(config.dtype), options, engine=engine,
@@ -228,6 +295,6 @@ def crosscheck_from_dir(source: str | Path, top: int, options: Any, engine: str 
     js = report.to_json()
     for row, i in zip(js["designs"], ids, strict=True):
         row["design_id"] = int(i)
-    js["confirm"] = confirm_3d(report, ids)
+    js["confirm"] = confirm_3d(report, ids, rel_tol=rel_tol)
     js["source"] = {"path": str(source), "kind": kind, "contact": config.contact.value}
     return js
