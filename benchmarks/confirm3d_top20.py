@@ -13,7 +13,8 @@ Steps, each a ``strider`` command in its own process (wall time measured around 
 4. ``strider crosscheck --model 3d --from WORK/refine --json`` and the same on
    ``WORK/robust``: each design, release pose included, in the 3D tripod (MuJoCo C f64 on a
    CPU, dt = 0.5 ms, sphere feet r = 2 cm, mu = 1, swing foot in contact) against the
-   planar lift-off model (:mod:`strider_jax.crosscheck.confirm`).
+   planar lift-off model (:mod:`strider_jax.crosscheck.confirm`);
+5. diagnostic: the robust set's first 8 designs again with 5 mm feet (``--radius-check``).
 
 With ``--reuse`` a step whose output already exists in ``WORK`` is not run again (its wall
 time is then the one recorded in ``WORK/timings.json`` by the run that made it).
@@ -58,6 +59,24 @@ def _strider(args: list[str], stdout: Path | None) -> float:
         stdout.write_text(out.stdout)
     print(f"  {wall:.1f} s", file=sys.stderr, flush=True)
     return wall
+
+
+def radius_check(work: Path, radius: float, top: int, reuse: bool) -> dict[str, Any]:
+    """Diagnostic: the robust set's first ``top`` designs with sphere feet of ``radius`` [m]
+    (the planar model has point feet): 3D lean minus planar lean, step-time difference."""
+    path = work / f"crosscheck_robust_r{radius:g}.json"
+    wall = None
+    if not (reuse and path.is_file()):
+        wall = _strider(["crosscheck", "--model", "3d", "--from", str(work / "robust"), "--top",
+                         str(top), "--foot-radius", str(radius), "--json"], path)
+    js = json.loads(path.read_text())
+    rows = js["confirm"]["designs"]
+    return {"foot_radius": radius, "wall_s": wall,
+            "designs": [{"design_id": r["design_id"], "valid_3d": r["valid_3d"],
+                         "lean_3d_minus_planar_deg": r["end_lean_deg_3d"]
+                         - r["end_lean_deg_planar"],
+                         "step_time_rel_diff": r["step_time_rel_diff"],
+                         "stride_rel_diff": r["stride_rel_diff"]} for r in rows]}
 
 
 def run(work: Path, steps: int, top: int, samples: int, reuse: bool) -> dict[str, Any]:
@@ -140,12 +159,17 @@ def main() -> None:
                         help="skip steps whose output is already in --work")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--note", default="", help="free text stored in the JSON")
+    parser.add_argument("--radius-check", type=float, default=0.005, metavar="M",
+                        help="also run the robust set's first 8 designs with this foot radius "
+                        "(0: skip)")
     args = parser.parse_args()
     for name in ("steps", "top", "samples"):
         if getattr(args, name) < 1:
             raise SystemExit(f"--{name} = {getattr(args, name)} is invalid; allowed: >= 1")
     doc = run(args.work, args.steps, args.top, args.samples, args.reuse)
     doc["note"] = args.note
+    if args.radius_check:
+        doc["diagnostic_foot_radius"] = radius_check(args.work, args.radius_check, 8, args.reuse)
     out = args.out or ROOT / "benchmarks" / "results" / f"{dt.date.today()}-cpu-confirm3d.json"
     out.write_text(json.dumps(doc, indent=1, default=str) + "\n")
     s = doc["summary"]
