@@ -71,6 +71,8 @@ def test_trailing_shank_design_steps_validly_in_3d_like_the_planar_liftoff_model
 def test_from_is_for_the_3d_model(capsys, tmp_path):
     assert main(["crosscheck", "--from", str(tmp_path)]) != 0
     assert "--from is for --model 3d" in capsys.readouterr().err
+    assert main(["crosscheck", "--model", "3d", "--from", str(tmp_path), "--rel-tol", "0"]) == 2
+    assert "rel_tol" in capsys.readouterr().err
 
 
 def _report(steps: list[dict], planar_stride: float = 0.5) -> SimpleNamespace:
