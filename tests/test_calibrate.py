@@ -218,7 +218,7 @@ def test_liftoff_constrained_fit_is_valid_and_stationary():
     targets = {"step_time": float(result.step_time), "stride": float(result.stride)}
     sigma = {"step_time": 1e-3, "stride": 1e-3}
     fit = calibrate(targets, FREE, make_design(**LIFTOFF_START), sigma=sigma, config=LIFTOFF,
-                    settings=RefineSettings(steps=10, chunk=LIFTOFF_CHUNK), starts=1,
+                    settings=RefineSettings(steps=30, chunk=LIFTOFF_CHUNK), starts=1,
                     require_valid=True)
     info = fit.constrained
     assert info is not None and info["start_valid"] and info["success"], info

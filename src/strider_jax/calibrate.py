@@ -431,8 +431,9 @@ class _Evaluator:
 def _constrained_fit(evaluate: _Evaluator, run: Run, steps: int,
                      log: Callable[[str], None] | None) -> tuple[np.ndarray, dict[str, Any]]:
     """SLSQP on ``F`` with every margin ``>= VALID_MARGIN`` from the best ok point of the run
-    (not valid: SLSQP moves it onto the valid region) and from its valid point of lowest
-    ``F`` (starts and end points), if any; the valid end point of lowest ``F`` wins."""
+    (not valid: SLSQP moves it onto the valid region) and, unless that run converged to a
+    valid point, from its valid point of lowest ``F`` (starts and end points); the valid end
+    point of lowest ``F`` wins."""
     from scipy.optimize import minimize as scipy_minimize
 
     points = np.concatenate([run.u, run.u0])
@@ -447,8 +448,10 @@ def _constrained_fit(evaluate: _Evaluator, run: Run, steps: int,
         starts = [points[0]]
     m = 1 + len(evaluate.names)
     scale = max(float(evaluate(starts[0]).value[0]), 1.0)
-    runs = []
+    runs: list[dict[str, Any]] = []
     for start in starts:
+        if any(r["valid"] and r["success"] for r in runs):
+            break  # the run from the best fit ended at a valid stationary point
         result = scipy_minimize(
             lambda u: evaluate(u).value[0] / scale, start,
             jac=lambda u: evaluate(u).grad_u[0] / scale, method="SLSQP",
