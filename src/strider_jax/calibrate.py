@@ -38,7 +38,8 @@ margin ``>= VALID_MARGIN`` (SLSQP), from the best fit and from the valid point o
 ``F`` among the starts and end points: the best fit among the valid steps (a local one).
 
 Under lift-off contact the default box of ``shank_angle0_deg`` is :data:`LIFTOFF_BOUNDS`
-(a trailing shank: the valid lift-off steps of Table 2 release at -20 .. -14 deg).
+(a trailing shank: valid lift-off steps of Table 2 release at -16 .. -14 deg, and at -20
+.. -14 deg over inertia_scale 0.75 .. 4).
 """
 
 from __future__ import annotations
