@@ -34,8 +34,9 @@ lowest ``chi2``. A fit is ``physical`` when
 
 With ``require_valid`` (``strider calibrate --valid``) a best fit that is not a valid step
 (docs/model.md, *Valid step*) is followed by a constrained fit, ``min F`` subject to every
-margin ``>= VALID_MARGIN`` (SLSQP), from the best fit and from the valid point of lowest
-``F`` among the starts and end points: the best fit among the valid steps (a local one).
+margin ``>= VALID_MARGIN`` (SLSQP), from the best fit (and, unless that run ends at a valid
+stationary point, from the valid point of lowest ``F`` among the starts and end points):
+the best fit among the valid steps (a local one).
 
 Under lift-off contact the default box of ``shank_angle0_deg`` is :data:`LIFTOFF_BOUNDS`
 (a trailing shank: valid lift-off steps of Table 2 release at -16 .. -14 deg, and at -20
@@ -298,7 +299,7 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
         seed: seed of the Latin hypercube.
         log: progress callback.
         require_valid: if the best fit is not a valid step, go on with a constrained fit
-            from it and from the best valid point found (a start or an end point): SLSQP
+            from it (and, if needed, from the best valid start or end point): SLSQP
             (:func:`scipy.optimize.minimize`) on ``F`` subject to every margin
             ``>= VALID_MARGIN``, with the values and reverse-mode gradients of ``F`` and the
             margins from the same compiled program, at most ``settings.steps`` iterations.
