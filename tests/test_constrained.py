@@ -17,10 +17,12 @@ def _quadratic(u, _):
     return jnp.sum((u - jnp.array([0.9, 0.8])) ** 2), jnp.array([1.0 - u[0] - u[1]])
 
 
+@pytest.mark.parametrize("direction", ["quasi_newton", "spg"])
 @pytest.mark.parametrize("derivatives", ["reverse", "forward"])
-def test_quadratic_with_active_linear_constraint_reaches_known_kkt_point(derivatives):
+def test_quadratic_with_active_linear_constraint_reaches_known_kkt_point(derivatives, direction):
     starts = jnp.array([[0.0, 0.0], [1.0, 1.0], [0.2, 0.9], [0.6, 0.1]])
-    res = C.minimize(_quadratic, starts, settings=TIGHT.replace(derivatives=derivatives))
+    res = C.minimize(_quadratic, starts, settings=TIGHT.replace(derivatives=derivatives,
+                                                                direction=direction))
     assert res.stop_labels == ["kkt"] * 4
     np.testing.assert_allclose(res.u, np.tile([0.55, 0.45], (4, 1)), atol=1e-6)
     np.testing.assert_allclose(res.multipliers[:, 0], 0.7, atol=1e-5)
@@ -30,8 +32,9 @@ def test_quadratic_with_active_linear_constraint_reaches_known_kkt_point(derivat
     np.testing.assert_allclose(res.best_f, 0.35**2 + 0.35**2, atol=1e-4)  # c >= 0 exactly
 
 
+@pytest.mark.parametrize("direction", ["quasi_newton", "spg"])
 @pytest.mark.parametrize("derivatives", ["reverse", "forward"])
-def test_infeasible_start_reaches_feasibility_and_the_box_corner_optimum(derivatives):
+def test_infeasible_start_reaches_feasibility_and_the_box_corner_optimum(derivatives, direction):
     """min u0 + u1 s.t. u0^2 + u1^2 >= 1/2 in [0,1]^2: the minimum sits on a bound,
     (0, 1/sqrt 2) or (1/sqrt 2, 0), lambda = 1/sqrt 2; both starts are infeasible."""
 
@@ -40,7 +43,8 @@ def test_infeasible_start_reaches_feasibility_and_the_box_corner_optimum(derivat
 
     starts = jnp.array([[0.1, 0.3], [0.3, 0.1]])
     assert np.all(np.asarray(jax.vmap(fun)(starts, None)[1]) < 0.0)
-    res = C.minimize(fun, starts, settings=TIGHT.replace(derivatives=derivatives))
+    res = C.minimize(fun, starts, settings=TIGHT.replace(derivatives=derivatives,
+                                                         direction=direction))
     assert res.stop_labels == ["kkt", "kkt"]
     r = 1.0 / np.sqrt(2.0)
     np.testing.assert_allclose(res.u, [[0.0, r], [r, 0.0]], atol=1e-6)
@@ -100,6 +104,10 @@ def test_settings_reject_bad_values():
         C.ALSettings(tol=-1.0)
     with pytest.raises(ValueError, match="derivatives"):
         C.ALSettings(derivatives="sideways")
+    with pytest.raises(ValueError, match="direction"):
+        C.ALSettings(direction="newtonian")
+    with pytest.raises(ValueError, match="max_step"):
+        C.ALSettings(max_step=0.0)
 
 
 def test_forward_and_reverse_evaluations_agree():
@@ -115,3 +123,56 @@ def test_forward_and_reverse_evaluations_agree():
     fwd = C.compiled_evaluate(fun, "forward")(u, None, lam, rho)
     for a, b in zip(rev[:4], fwd[:4], strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+
+
+def _rosenbrock_in_a_ball(u, _):
+    """6-D Rosenbrock on x = 2u - 1/2 with the ball constraint mean(x^2) <= 1.2 (slack at the
+    minimum x = 1): curved, badly scaled valley; f* = 0 at u = 3/4."""
+    x = 2.0 * u - 0.5
+    f = jnp.sum(100.0 * (x[1:] - x[:-1] ** 2) ** 2 + (1.0 - x[:-1]) ** 2)
+    return f, jnp.array([1.2 - jnp.mean(x**2)])
+
+
+def _ill_conditioned(u, _):
+    """Weights 1..1000 and two active linear constraints: u0 <= 0.5, u1 + u2 <= 1.3."""
+    w = jnp.logspace(0.0, 3.0, 6)
+    return jnp.sum(w * (u - 0.7) ** 2), jnp.stack([0.5 - u[0], 1.3 - u[1] - u[2]])
+
+
+@pytest.mark.parametrize("derivatives", ["forward", "reverse"])
+@pytest.mark.parametrize("fun", [_rosenbrock_in_a_ball, _ill_conditioned])
+def test_quasi_newton_needs_several_times_fewer_evaluations_than_spg(fun, derivatives):
+    """Both reach the same KKT point; the projected quasi-Newton directions in at most a
+    third of the evaluations (measured: 50 against >= 320 median)."""
+    u0 = jnp.asarray(np.random.default_rng(0).uniform(size=(6, 6)))
+    runs = {d: C.minimize(fun, u0, settings=C.ALSettings(tol=1e-6, max_evals=400,
+                                                         direction=d, derivatives=derivatives))
+            for d in ("quasi_newton", "spg")}
+    qn, spg = runs["quasi_newton"], runs["spg"]
+    assert qn.stop_labels == ["kkt"] * 6
+    assert np.all(qn.kkt <= 1e-6)
+    assert np.all(qn.c >= -1e-6)
+    assert np.median(qn.evaluations) * 3 <= np.median(spg.evaluations)
+    assert np.all(qn.evaluations <= 150)
+    if fun is _rosenbrock_in_a_ball:
+        np.testing.assert_allclose(qn.u, 0.75, atol=1e-4)
+    else:
+        ref = np.array([0.5, 0.65, 0.65, 0.7, 0.7, 0.7])  # KKT point by hand (w1 = w2 splits)
+        w = np.logspace(0.0, 3.0, 6)
+        # u1 + u2 = 1.3 with w1 (u1 - .7) = w2 (u2 - .7): solve exactly
+        u1 = (1.3 - 0.7 - 0.7) * w[2] / (w[1] + w[2]) + 0.7
+        ref[1], ref[2] = u1, 1.3 - u1
+        np.testing.assert_allclose(qn.u, np.tile(ref, (6, 1)), atol=1e-5)
+
+
+def test_bfgs_update_keeps_the_matrix_positive_definite_and_meets_the_secant_condition():
+    """Damped BFGS: B_+ s = y when s.y is large enough; B_+ positive definite even for
+    s.y < 0 (the damped y replaces y)."""
+    rng = np.random.default_rng(1)
+    b = jnp.asarray(np.eye(4)[None].repeat(3, 0) * np.array([1.0, 2.0, 0.5])[:, None, None])
+    s = jnp.asarray(rng.normal(size=(3, 4)))
+    y = jnp.asarray(np.stack([2.0 * np.asarray(s[0]), -np.asarray(s[1]), rng.normal(size=4)]))
+    new = np.asarray(C._bfgs(b, s, y, jnp.array([False, False, False])))
+    np.testing.assert_allclose(new[0] @ np.asarray(s[0]), np.asarray(y[0]), rtol=1e-12)
+    for m in new:
+        assert np.all(np.linalg.eigvalsh(0.5 * (m + m.T)) > 0.0)

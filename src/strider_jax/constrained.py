@@ -33,6 +33,24 @@ tangents carried through one forward pass, so it needs no reverse pass and runs 
 an early-exit ``while_loop``; cheaper when ``P`` is small and the reverse pass must run
 a fixed horizon).
 
+**Quasi-Newton directions** (``direction = "quasi_newton"``, the default). The spectral
+step is replaced by a projected Newton step on a model of the Hessian of ``L`` (Bertsekas,
+*Projected Newton methods*, SIAM J. Control Optim. 20, 1982):
+
+$$H = B + \\rho \\sum_{j:\\ \\lambda_j - \\rho c_j > 0} \\nabla c_j \\nabla c_j^T,$$
+
+exact in its second part (the PHR term's Gauss-Newton curvature, known from the forward
+Jacobian of every constraint) and with ``B`` a damped BFGS estimate (Powell 1978) of the
+Lagrangian Hessian ``grad^2 (f - mu^T c)``, updated from ``s = u_+ - u`` and ``y =
+grad_u(f - mu^T c)(u_+) - grad_u(f - mu^T c)(u)`` at the new ``mu``. In reverse mode the
+Jacobian is not formed: ``B`` estimates ``grad^2 L`` itself (``y`` the change of ``grad L``
+within an inner iteration) and ``H = B``. Variables at a bound whose gradient points out
+of the box are held (the binding set, tolerance ``min(0.01, ||pg||)``); the others take
+``d = -H_F^{-1} g_F``, capped at ``max_step`` in the max norm and projected on the box,
+``d <- clip(u + d, 0, 1) - u``; the same Armijo test decides and ``alpha`` halves. Where
+that is not a descent direction (``g . d >= 0``) the spectral one is used. ``B`` starts as
+``I / s_0`` and is rescaled by ``y.y / s.y`` at its first update.
+
 **Outer loop.** When the projected gradient ``||u - clip(u - grad L, 0, 1)||_inf`` falls
 below the inner tolerance ``eps_k`` (or the line search fails): ``lambda <- min(mu,
 lambda_max)``; ``rho <- rho_growth rho`` unless the infeasibility-complementarity measure
@@ -129,6 +147,9 @@ class ALSettings:
             tangents in one forward pass, which also works through an early-exit
             ``while_loop``; the Jacobian is kept, so an outer update needs no new
             evaluation).
+        direction: ``quasi_newton`` (projected Newton on ``B + rho J_A^T J_A``, module
+            docstring) or ``spg`` (the spectral projected gradient alone).
+        max_step: largest quasi-Newton step ``||d||_inf`` (fraction of the box).
     """
 
     tol: float = 1e-5
@@ -147,17 +168,22 @@ class ALSettings:
     nonmonotone: int = 5
     alpha_min: float = 1e-8
     derivatives: str = "reverse"
+    direction: str = "quasi_newton"
+    max_step: float = 0.25
 
     def __post_init__(self) -> None:
         if self.derivatives not in ("reverse", "forward"):
             raise ValueError(f"derivatives = {self.derivatives!r} is invalid; allowed: "
                              "reverse|forward")
+        if self.direction not in ("quasi_newton", "spg"):
+            raise ValueError(f"direction = {self.direction!r} is invalid; allowed: "
+                             "quasi_newton|spg")
         for name in ("max_evals", "nonmonotone"):
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
                 raise ValueError(f"{name} = {value!r} is invalid; allowed: int >= 1")
         for f in dataclasses.fields(self):
-            if f.name in ("max_evals", "nonmonotone", "derivatives"):
+            if f.name in ("max_evals", "nonmonotone", "derivatives", "direction"):
                 continue
             value = getattr(self, f.name)
             ok = isinstance(value, int | float) and not isinstance(value, bool)
@@ -221,7 +247,8 @@ class ALState:
         mu: ``max(0, lam - rho c)`` at ``u``, (N, M). lam: multipliers, (N, M).
         rho: penalty, (N,). eps: inner tolerance, (N,). violation: last ``V``, (N,).
         direction: search direction ``d``, (N, P). alpha: its multiplier, (N,).
-        spectral: spectral step ``s``, (N,). recent: last accepted ``L`` values, (N, M_nm).
+        spectral: spectral step ``s``, (N,). hessian: the BFGS matrix ``B``, (N, P, P).
+        recent: last accepted ``L`` values, (N, M_nm).
         refresh: the next evaluation is at ``u`` (after an outer update), (N,) bool.
         best_u, best_f: lowest ``f`` at an accepted point with ``c >= -tol`` (``inf`` if
             none).
@@ -245,6 +272,7 @@ class ALState:
     direction: jax.Array
     alpha: jax.Array
     spectral: jax.Array
+    hessian: jax.Array
     recent: jax.Array
     refresh: jax.Array
     best_u: jax.Array
@@ -310,6 +338,71 @@ def _direction(u: jax.Array, g: jax.Array, spectral: jax.Array) -> jax.Array:
     return jnp.clip(u - spectral[:, None] * g, 0.0, 1.0) - u
 
 
+def _model_hessian(hessian: jax.Array, jac_c: jax.Array, c: jax.Array, lam: jax.Array,
+                   rho: jax.Array) -> jax.Array:
+    """``H = B + rho sum_{lam_j > rho c_j} grad c_j grad c_j^T``, (N, P, P) (``B`` alone
+    when no Jacobian is kept)."""
+    if jac_c.shape[-1] != hessian.shape[-1] or jac_c.shape[-2] == 0:
+        return hessian
+    active = (lam - rho[:, None] * c > 0.0).astype(hessian.dtype)
+    return hessian + rho[:, None, None] * jnp.einsum("nm,nmp,nmq->npq", active, jac_c, jac_c)
+
+
+def _newton_direction(u: jax.Array, g: jax.Array, hessian: jax.Array,
+                      fallback: jax.Array, max_step: float) -> jax.Array:
+    """Projected Newton direction on the free variables (module docstring), ``fallback``
+    where it is not a descent direction, (N, P)."""
+    p = u.shape[-1]
+    tol = jnp.minimum(0.01, _pg(u, g))[:, None]
+    free = ~(((u <= tol) & (g > 0.0)) | ((u >= 1.0 - tol) & (g < 0.0)))
+    eye = jnp.eye(p, dtype=u.dtype)
+    pair = free[:, :, None] & free[:, None, :]
+    diag = jnp.diagonal(hessian, axis1=-2, axis2=-1)
+    reduced = jnp.where(pair, hessian, 0.0) + eye * jnp.where(free, 0.0, diag)[:, :, None]
+    d = -jnp.linalg.solve(reduced, g[..., None])[..., 0]
+    d = jnp.where(free, d, 0.0)
+    size = jnp.max(jnp.abs(d), axis=-1, keepdims=True)
+    d = d * jnp.minimum(1.0, max_step / jnp.maximum(size, 1e-300))
+    d = jnp.clip(u + d, 0.0, 1.0) - u
+    ok = jnp.all(jnp.isfinite(d), axis=-1) & (jnp.sum(g * d, axis=-1) < 0.0)
+    return _rows(ok, d, fallback)
+
+
+def _search_direction(u: jax.Array, g: jax.Array, spectral: jax.Array, hessian: jax.Array,
+                      jac_c: jax.Array, c: jax.Array, lam: jax.Array, rho: jax.Array,
+                      settings: ALSettings) -> jax.Array:
+    """The next search direction, (N, P)."""
+    spg = _direction(u, g, spectral)
+    if settings.direction == "spg":
+        return spg
+    model = _model_hessian(hessian, jac_c, c, lam, rho)
+    return _newton_direction(u, g, model, spg, settings.max_step)
+
+
+def _bfgs(hessian: jax.Array, s: jax.Array, y: jax.Array, first: jax.Array) -> jax.Array:
+    """Damped BFGS update of ``B`` with step ``s`` and gradient change ``y`` (Powell's
+    damping keeps ``B`` positive definite: ``y <- theta y + (1 - theta) B s`` with ``theta``
+    such that ``s.y >= 0.2 s.B s``); at ``first``, ``B`` is first rescaled to
+    ``(y.y / s.y) I``. Rows with a tiny or non-finite step are left alone."""
+    p = s.shape[-1]
+    sy0 = jnp.sum(s * y, axis=-1)
+    yy = jnp.sum(y * y, axis=-1)
+    scale = jnp.where(sy0 > 0.0, yy / jnp.where(sy0 > 0.0, sy0, 1.0), 1.0)
+    b = jnp.where((first & (sy0 > 0.0))[:, None, None],
+                  scale[:, None, None] * jnp.eye(p, dtype=s.dtype), hessian)
+    bs = jnp.einsum("npq,nq->np", b, s)
+    sbs = jnp.sum(s * bs, axis=-1)
+    theta = jnp.where(sy0 >= 0.2 * sbs, 1.0, 0.8 * sbs / jnp.maximum(sbs - sy0, 1e-300))
+    y = theta[:, None] * y + (1.0 - theta[:, None]) * bs
+    sy = jnp.sum(s * y, axis=-1)
+    ok = ((jnp.sum(s * s, axis=-1) > 1e-24) & (sbs > 0.0) & (sy > 0.0)
+          & jnp.all(jnp.isfinite(y), axis=-1))
+    safe_sy = jnp.where(ok, sy, 1.0)[:, None, None]
+    safe_sbs = jnp.where(ok, sbs, 1.0)[:, None, None]
+    new = b + y[:, :, None] * y[:, None, :] / safe_sy - bs[:, :, None] * bs[:, None, :] / safe_sbs
+    return _rows(ok, new, hessian)
+
+
 def _finite_rows(*arrays: jax.Array) -> jax.Array:
     ok = None
     for x in arrays:
@@ -355,6 +448,9 @@ def _init_state(u: jax.Array, lam: jax.Array, rho: jax.Array, value: jax.Array, 
     spectral = settings.step0 / jnp.maximum(gnorm, 1e-12)
     spectral = jnp.clip(spectral, settings.step_min, settings.step_max)
     kkt = kkt_residual(u, g, c, mu)
+    p = u.shape[-1]
+    hessian = jnp.eye(p, dtype=dtype)[None] / spectral[:, None, None]
+    hessian = jnp.where(jnp.isfinite(hessian), hessian, jnp.eye(p, dtype=dtype))
     feasible = finite & (jnp.all(c >= -settings.tol, axis=-1) if m else True)
     stop = jnp.where(~finite, int(Stop.NONFINITE),
                      jnp.where(kkt <= settings.tol, int(Stop.KKT), int(Stop.RUNNING)))
@@ -365,7 +461,8 @@ def _init_state(u: jax.Array, lam: jax.Array, rho: jax.Array, value: jax.Array, 
     return ALState(
         u=u, f=f, c=c, value=value, grad=g, mu=mu, lam=lam, rho=rho,
         eps=jnp.full((n,), settings.eps0, dtype), violation=jnp.where(finite, viol, jnp.inf),
-        direction=_direction(u, g, spectral), alpha=jnp.ones((n,), dtype), spectral=spectral,
+        direction=_search_direction(u, g, spectral, hessian, jac_c, c, lam, rho, settings),
+        alpha=jnp.ones((n,), dtype), spectral=spectral, hessian=hessian,
         recent=jnp.broadcast_to(value[:, None], (n, settings.nonmonotone)),
         refresh=jnp.zeros((n,), bool), best_u=u, best_f=jnp.where(feasible, f, inf),
         kkt=kkt, iterations=jnp.zeros((n,), jnp.int32),
@@ -408,6 +505,19 @@ def _accept(state: ALState, trial: jax.Array, value: jax.Array, g: jax.Array, f:
     bb = jnp.where(sy > 0.0, ss / jnp.where(sy > 0.0, sy, 1.0), s.step_max)
     spectral = jnp.where(accept & ~state.refresh, jnp.clip(bb, s.step_min, s.step_max),
                          state.spectral)
+    step_taken = accept & ~state.refresh
+    if s.direction == "quasi_newton":
+        if jac_c.shape[-1] == trial.shape[-1]:
+            # y of the Lagrangian f - mu^T c at the new multiplier estimate
+            mu_new = jnp.maximum(0.0, state.lam - state.rho[:, None] * c)
+            dgl = (jac_f - state.jac_f) - jnp.einsum("nm,nmp->np", mu_new,
+                                                      jac_c - state.jac_c)
+        else:
+            dgl = dg
+        hessian = _rows(step_taken, _bfgs(state.hessian, dx, jnp.where(
+            step_taken[:, None], dgl, 0.0), state.iterations == 0), state.hessian)
+    else:
+        hessian = state.hessian
     u = _rows(accept, trial, state.u)
     f_new = jnp.where(accept, f, state.f)
     c_new = _rows(accept, c, state.c)
@@ -451,7 +561,8 @@ def _accept(state: ALState, trial: jax.Array, value: jax.Array, g: jax.Array, f:
         mu = _rows(outer, jnp.maximum(0.0, lam_out - rho_new[:, None] * c_new), mu)
         recent = _rows(outer, jnp.broadcast_to(value_o[:, None], recent.shape), recent)
         refresh = jnp.zeros_like(outer)
-    new_direction = _direction(u, g_new, spectral)
+    new_direction = _search_direction(u, g_new, spectral, hessian, jc, c_new, lam_out,
+                                      rho_new, s)
     if s.derivatives == "forward":
         direction = _rows(accept | outer, new_direction, state.direction)
     else:
@@ -463,7 +574,7 @@ def _accept(state: ALState, trial: jax.Array, value: jax.Array, g: jax.Array, f:
         lam=lam_out, rho=rho_new,
         eps=jnp.where(outer, jnp.maximum(s.tol, s.eps_shrink * state.eps), state.eps),
         violation=jnp.where(outer, viol, state.violation), direction=direction, alpha=alpha,
-        spectral=spectral, recent=recent, refresh=refresh,
+        spectral=spectral, hessian=hessian, recent=recent, refresh=refresh,
         best_u=_rows(better, u, state.best_u), best_f=jnp.where(better, f_new, state.best_f),
         kkt=jnp.where(running, kkt, state.kkt),
         iterations=state.iterations + accept.astype(jnp.int32), evaluations=evaluations,
