@@ -176,3 +176,25 @@ def test_bfgs_update_keeps_the_matrix_positive_definite_and_meets_the_secant_con
     np.testing.assert_allclose(new[0] @ np.asarray(s[0]), np.asarray(y[0]), rtol=1e-12)
     for m in new:
         assert np.all(np.linalg.eigvalsh(0.5 * (m + m.T)) > 0.0)
+
+
+def test_best_point_slack_and_inner_step_limit():
+    """``slack`` widens only the best-point test: a start 0.05 inside a 0.1 slack counts as
+    feasible, with the default (tol) it does not; ``inner_max`` forces outer updates."""
+
+    def fun(u, _):
+        return jnp.sum((u - 0.2) ** 2), jnp.array([u[0] - 0.5])
+
+    u0 = jnp.array([[0.45, 0.3]])
+    one = C.ALSettings(max_evals=1)
+    assert not C.minimize(fun, u0, settings=one).feasible_found[0]
+    wide = C.minimize(fun, u0, settings=one, slack=jnp.array([0.1]))
+    assert wide.feasible_found[0]
+    np.testing.assert_allclose(wide.best_u, u0)
+    with pytest.raises(ValueError, match="slack"):
+        C.minimize(fun, u0, settings=one, slack=jnp.array([-1.0]))
+    few = C.minimize(fun, u0, settings=C.ALSettings(max_evals=40, inner_max=1, tol=1e-12))
+    many = C.minimize(fun, u0, settings=C.ALSettings(max_evals=40, inner_max=1000, tol=1e-12,
+                                                     eps0=1e-12))
+    assert few.outer[0] > many.outer[0]
+    assert few.outer[0] >= 5

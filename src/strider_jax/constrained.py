@@ -52,7 +52,8 @@ that is not a descent direction (``g . d >= 0``) the spectral one is used. ``B``
 ``I / s_0`` and is rescaled by ``y.y / s.y`` at its first update.
 
 **Outer loop.** When the projected gradient ``||u - clip(u - grad L, 0, 1)||_inf`` falls
-below the inner tolerance ``eps_k`` (or the line search fails): ``lambda <- min(mu,
+below the inner tolerance ``eps_k``, after ``inner_max`` accepted inner steps, or when the
+line search fails: ``lambda <- min(mu,
 lambda_max)``; ``rho <- rho_growth rho`` unless the infeasibility-complementarity measure
 ``V = max_j |min(c_j, lambda_j / rho)|`` fell to ``tau`` times its last value;
 ``eps_{k+1} = max(tol, eps_shrink eps_k)``. In reverse mode the next evaluation is at
@@ -150,6 +151,10 @@ class ALSettings:
         direction: ``quasi_newton`` (projected Newton on ``B + rho J_A^T J_A``, module
             docstring) or ``spg`` (the spectral projected gradient alone).
         max_step: largest quasi-Newton step ``||d||_inf`` (fraction of the box).
+        inner_max: accepted inner steps after which the outer update comes even if the
+            projected gradient is still above ``eps_k`` (ALGENCAN's inner-iteration limit:
+            the penalty and multipliers keep up with an inner problem that converges
+            slowly).
     """
 
     tol: float = 1e-5
@@ -170,6 +175,7 @@ class ALSettings:
     derivatives: str = "reverse"
     direction: str = "quasi_newton"
     max_step: float = 0.25
+    inner_max: int = 10
 
     def __post_init__(self) -> None:
         if self.derivatives not in ("reverse", "forward"):
@@ -178,12 +184,13 @@ class ALSettings:
         if self.direction not in ("quasi_newton", "spg"):
             raise ValueError(f"direction = {self.direction!r} is invalid; allowed: "
                              "quasi_newton|spg")
-        for name in ("max_evals", "nonmonotone"):
+        for name in ("max_evals", "nonmonotone", "inner_max"):
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
                 raise ValueError(f"{name} = {value!r} is invalid; allowed: int >= 1")
         for f in dataclasses.fields(self):
-            if f.name in ("max_evals", "nonmonotone", "derivatives", "direction"):
+            if f.name in ("max_evals", "nonmonotone", "inner_max", "derivatives",
+                          "direction"):
                 continue
             value = getattr(self, f.name)
             ok = isinstance(value, int | float) and not isinstance(value, bool)
@@ -250,9 +257,10 @@ class ALState:
         spectral: spectral step ``s``, (N,). hessian: the BFGS matrix ``B``, (N, P, P).
         recent: last accepted ``L`` values, (N, M_nm).
         refresh: the next evaluation is at ``u`` (after an outer update), (N,) bool.
-        best_u, best_f: lowest ``f`` at an accepted point with ``c >= -tol`` (``inf`` if
-            none).
+        best_u, best_f: lowest ``f`` at an accepted point with ``c >= -slack`` (``inf`` if
+            none). slack: per-constraint slack of that test, (N, M) (default ``tol``).
         kkt: KKT residual at ``u``, (N,). iterations: accepted points, (N,).
+        inner: accepted steps since the last outer update, (N,).
         evaluations: value-and-gradient evaluations, (N,). outer: outer updates, (N,).
         stop: :class:`Stop` codes, (N,) int32.
         jac_f, jac_c: ``grad f`` (N, P) and ``dc/du`` (N, M, P) at ``u`` (``derivatives =
@@ -277,8 +285,10 @@ class ALState:
     refresh: jax.Array
     best_u: jax.Array
     best_f: jax.Array
+    slack: jax.Array
     kkt: jax.Array
     iterations: jax.Array
+    inner: jax.Array
     evaluations: jax.Array
     outer: jax.Array
     stop: jax.Array
@@ -412,7 +422,7 @@ def _finite_rows(*arrays: jax.Array) -> jax.Array:
 
 
 def init(fun: Fun, u0: jax.Array, aux: Any = None, settings: ALSettings | None = None,
-         lam0: jax.Array | None = None) -> ALState:
+         lam0: jax.Array | None = None, slack: Any = None) -> ALState:
     """Evaluate N starts and set up the solver (one evaluation per start).
 
     Args:
@@ -421,11 +431,22 @@ def init(fun: Fun, u0: jax.Array, aux: Any = None, settings: ALSettings | None =
         aux: per-start data with leading axis N (or None).
         settings: solver settings.
         lam0: initial multipliers, (N, M) (default 0).
+        slack: per-constraint slack of the best-point test ``c >= -slack``, (M,) or (N, M)
+            (default ``tol``).
     """
     settings = settings or ALSettings()
     u, lam, rho = _start(fun, u0, aux, settings, lam0)
-    return _init_state(u, lam, rho, *_evaluate(fun, u, aux, lam, rho, settings.derivatives),
-                       settings)
+    return _init_state(u, lam, rho, _slack(slack, lam, settings),
+                       *_evaluate(fun, u, aux, lam, rho, settings.derivatives), settings)
+
+
+def _slack(slack: Any, lam: jax.Array, settings: ALSettings) -> jax.Array:
+    if slack is None:
+        return jnp.full(lam.shape, settings.tol, lam.dtype)
+    out = jnp.broadcast_to(jnp.asarray(slack, lam.dtype), lam.shape)
+    if not bool(jnp.all(jnp.isfinite(out) & (out >= 0.0))):
+        raise ValueError("slack must be finite and >= 0")
+    return out
 
 
 def _start(fun: Fun, u0: Any, aux: Any, settings: ALSettings,
@@ -437,7 +458,8 @@ def _start(fun: Fun, u0: Any, aux: Any, settings: ALSettings,
     return u, lam, jnp.full((n,), settings.rho0, u.dtype)
 
 
-def _init_state(u: jax.Array, lam: jax.Array, rho: jax.Array, value: jax.Array, g: jax.Array,
+def _init_state(u: jax.Array, lam: jax.Array, rho: jax.Array, slack: jax.Array,
+                value: jax.Array, g: jax.Array,
                 f: jax.Array, c: jax.Array, jac_f: jax.Array, jac_c: jax.Array,
                 settings: ALSettings) -> ALState:
     n, m = lam.shape
@@ -451,7 +473,7 @@ def _init_state(u: jax.Array, lam: jax.Array, rho: jax.Array, value: jax.Array, 
     p = u.shape[-1]
     hessian = jnp.eye(p, dtype=dtype)[None] / spectral[:, None, None]
     hessian = jnp.where(jnp.isfinite(hessian), hessian, jnp.eye(p, dtype=dtype))
-    feasible = finite & (jnp.all(c >= -settings.tol, axis=-1) if m else True)
+    feasible = finite & (jnp.all(c >= -slack, axis=-1) if m else True)
     stop = jnp.where(~finite, int(Stop.NONFINITE),
                      jnp.where(kkt <= settings.tol, int(Stop.KKT), int(Stop.RUNNING)))
     stop = jnp.where((stop == int(Stop.RUNNING)) & (settings.max_evals <= 1), int(Stop.BUDGET),
@@ -465,7 +487,8 @@ def _init_state(u: jax.Array, lam: jax.Array, rho: jax.Array, value: jax.Array, 
         alpha=jnp.ones((n,), dtype), spectral=spectral, hessian=hessian,
         recent=jnp.broadcast_to(value[:, None], (n, settings.nonmonotone)),
         refresh=jnp.zeros((n,), bool), best_u=u, best_f=jnp.where(feasible, f, inf),
-        kkt=kkt, iterations=jnp.zeros((n,), jnp.int32),
+        slack=slack, kkt=kkt, iterations=jnp.zeros((n,), jnp.int32),
+        inner=jnp.zeros((n,), jnp.int32),
         evaluations=jnp.ones((n,), jnp.int32), outer=jnp.zeros((n,), jnp.int32), stop=stop,
         jac_f=jac_f, jac_c=jac_c,
     )
@@ -530,13 +553,15 @@ def _accept(state: ALState, trial: jax.Array, value: jax.Array, g: jax.Array, f:
     recent = _rows(accept, recent, state.recent)
     kkt = kkt_residual(u, g_new, c_new, mu)
     m = c_new.shape[-1]
-    feasible = accept & (jnp.all(c_new >= -s.tol, axis=-1) if m else True)
+    feasible = accept & (jnp.all(c_new >= -state.slack, axis=-1) if m else True)
     better = feasible & (f_new < state.best_f)
 
     # outer update where the inner problem is solved (or cannot be solved further)
     pg = _pg(u, g_new)
     converged = running & (kkt <= s.tol) & (accept | state.refresh)
-    outer = running & ~converged & ((accept & (pg <= state.eps)) | failed_search)
+    inner = state.inner + (accept & ~state.refresh).astype(jnp.int32)
+    outer = running & ~converged & ((accept & ((pg <= state.eps) | (inner >= s.inner_max)))
+                                    | failed_search)
     lam_new = jnp.minimum(mu, s.lambda_max)
     viol = (jnp.max(jnp.abs(jnp.minimum(c_new, lam_new / state.rho[:, None])), axis=-1)
             if m else jnp.zeros_like(state.rho))
@@ -576,6 +601,7 @@ def _accept(state: ALState, trial: jax.Array, value: jax.Array, g: jax.Array, f:
         violation=jnp.where(outer, viol, state.violation), direction=direction, alpha=alpha,
         spectral=spectral, hessian=hessian, recent=recent, refresh=refresh,
         best_u=_rows(better, u, state.best_u), best_f=jnp.where(better, f_new, state.best_f),
+        slack=state.slack, inner=jnp.where(outer, 0, inner),
         kkt=jnp.where(running, kkt, state.kkt),
         iterations=state.iterations + accept.astype(jnp.int32), evaluations=evaluations,
         outer=state.outer + outer.astype(jnp.int32), stop=stop, jac_f=jf, jac_c=jc,
@@ -590,7 +616,7 @@ class ALResult:
         u: last accepted points, (N, P). f, c: objective and constraints there.
         multipliers: ``mu`` at ``u`` (the KKT multipliers estimate), (N, M).
         kkt: KKT residual at ``u``, (N,).
-        best_u, best_f: lowest ``f`` at an accepted point with ``c >= -tol``, ``inf``
+        best_u, best_f: lowest ``f`` at an accepted point with ``c >= -slack``, ``inf``
             where none.
         feasible_found: whether a start visited a feasible point, (N,) bool.
         iterations: accepted points after the start, (N,).
@@ -623,7 +649,8 @@ class ALResult:
 
 
 def minimize(fun: Fun, u0: Any, aux: Any = None, settings: ALSettings | None = None,
-             log: Callable[[str], None] | None = None, log_every: int = 10) -> ALResult:
+             log: Callable[[str], None] | None = None, log_every: int = 10,
+             slack: Any = None) -> ALResult:
     """Run :func:`init` and :func:`update` until every start has stopped.
 
     Args:
@@ -633,6 +660,9 @@ def minimize(fun: Fun, u0: Any, aux: Any = None, settings: ALSettings | None = N
         settings: solver settings.
         log: called with a progress line every ``log_every`` evaluations.
         log_every: evaluations between progress lines.
+        slack: per-constraint slack of the best-point test ``c >= -slack``, (M,) or
+            (N, M) (default ``tol``): e.g. a safety offset the constraints carry, so that
+            ``best_u`` is the lowest ``f`` that meets the constraints without the offset.
 
     Returns:
         An :class:`ALResult`.
@@ -653,8 +683,8 @@ def minimize(fun: Fun, u0: Any, aux: Any = None, settings: ALSettings | None = N
     evaluate = compiled_evaluate(fun, settings.derivatives)
     accept = jax.jit(_accept, static_argnums=8)
     u, lam, rho = _start(fun, u0, aux, settings, None)
-    state = jax.jit(_init_state, static_argnums=9)(u, lam, rho, *evaluate(u, aux, lam, rho),
-                                                   settings)
+    state = jax.jit(_init_state, static_argnums=10)(u, lam, rho, _slack(slack, lam, settings),
+                                                    *evaluate(u, aux, lam, rho), settings)
     trial_of = jax.jit(_trial)
     hist: dict[str, list[np.ndarray]] = {"f": [], "kkt": [], "max_violation": []}
 
