@@ -25,6 +25,7 @@ from strider_jax.refine.robust import (
     refine_robust,
     robust_box,
     robust_refinement_table,
+    validity_slack,
 )
 from strider_jax.tolerances import Tolerances
 
@@ -71,6 +72,30 @@ def test_best_is_valid_when_a_valid_start_exists(refined):
     # best: the lowest robust cost among valid final designs
     valid_costs = table["final_robust_cost"][table["valid"]]
     assert table["final_robust_cost"][best] == valid_costs.min()
+
+
+def test_a_final_design_from_a_feasible_point_is_valid_in_every_copy(refined):
+    """The best-point test uses the constraints without their safety offset: a returned
+    feasible point has a valid nominal step and p_valid = 1 over the same copies."""
+    table = robust_refinement_table(refined)
+    feasible = table["source"] == "feasible"
+    assert feasible.any()
+    assert np.all(table["valid"][feasible])
+    np.testing.assert_array_equal(table["final_p_valid"][feasible], 1.0)
+
+
+def test_validity_slack_is_the_margin_offset_without_margin_floor():
+    from strider_jax.metrics import MARGIN_NAMES
+
+    slack = validity_slack(SETTINGS)
+    assert slack.shape == (7 * (SETTINGS.samples + 1) + 4,)
+    per = slack[:7].tolist()
+    for name, value in zip(MARGIN_NAMES, per, strict=True):
+        expected = 0.0 if name == "margin_floor" else SETTINGS.margin_offset - 1e-9
+        assert value == pytest.approx(expected, abs=1e-15), name
+    np.testing.assert_array_equal(slack[-4:], 0.0)
+    np.testing.assert_array_equal(slack[:-4].reshape(SETTINGS.samples + 1, 7),
+                                  np.tile(per, (SETTINGS.samples + 1, 1)))
 
 
 @pytest.mark.parametrize("shank", [-13.8, -13.7, -16.2])

@@ -24,10 +24,11 @@ constraints ``7 (S + 1) + 4``): a failed or invalid trial still has finite margi
 gradient, so the iterate moves back along the boundary instead of stopping at it. Each
 start stops on its KKT residual (``kkt``) or its evaluation budget (``budget``).
 
-**Which design a start returns.** The feasible point visited with the lowest ``R``
-(constraints met to ``tol``); where none was, the last iterate; and where that is not a
-valid step but the start was, the start itself. So :attr:`RobustRefinement.best` is a valid
-design whenever a start was valid.
+**Which design a start returns.** The visited point with the lowest ``R`` whose nominal
+design and every copy make a valid step, every CG on its link (the constraints without their
+safety offset ``delta``: ``m_sj > 0``, :func:`validity_slack`); where none was, the last
+iterate; and where that is not a valid step but the start was, the start itself. So
+:attr:`RobustRefinement.best` is a valid design whenever a start was valid.
 
 **Starts** come from a sweep's (or a robustness table's, or an earlier refinement's) best
 designs, re-ranked by ``robust_cost`` (:func:`starts_by_robust_cost`), or from random box
@@ -72,6 +73,7 @@ __all__ = [
     "robust_problem",
     "cached_problem",
     "derivative_config",
+    "validity_slack",
     "problem_key",
     "robust_box",
     "refine_robust",
@@ -194,6 +196,15 @@ def robust_problem(box: Any, tolerances: Tolerances, draws: UnitDraws, config: C
     return fun
 
 
+def validity_slack(settings: RobustSettings) -> np.ndarray:
+    """Per-constraint slack ``(7 (S + 1) + 4,)`` under which a point of
+    :func:`robust_problem` makes valid steps: ``c_sj >= -(delta - 1e-9)`` is ``m_sj / s_j >=
+    1e-9 > 0`` for the offset margins, ``c >= 0`` for ``margin_floor`` and the CGs."""
+    per_margin = np.maximum(settings.margin_offset * _OFFSET_MASK - 1e-9, 0.0)
+    links = 4  # one CG constraint per link
+    return np.concatenate([np.tile(per_margin, settings.samples + 1), np.zeros(links)])
+
+
 def derivative_config(config: Config | None, derivatives: str) -> Config:
     """The simulation settings for ``derivatives``: reverse mode needs the fixed-horizon
     scan (``early_exit=False``, :func:`strider_jax.refine.gradient_config`); forward mode
@@ -306,7 +317,8 @@ def refine_robust(starts: Design, names: Sequence[str] = ROBUST_NAMES,
     start = box.apply(starts, jnp.asarray(u0, dtype))
     draws = unit_draws(settings.samples, settings.seed, dtype)
     fun = cached_problem(box, tolerances, grad_config, problem_key(settings))
-    res = constrained.minimize(fun, jnp.asarray(u0, dtype), starts, settings.solver, log=log)
+    res = constrained.minimize(fun, jnp.asarray(u0, dtype), starts, settings.solver, log=log,
+                               slack=validity_slack(settings))
 
     forward = (config or Config()).replace(early_exit=True, save_trajectory=False)
 
