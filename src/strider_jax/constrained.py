@@ -33,8 +33,27 @@ tangents carried through one forward pass, so it needs no reverse pass and runs 
 an early-exit ``while_loop``; cheaper when ``P`` is small and the reverse pass must run
 a fixed horizon).
 
+**Quasi-Newton directions** (``direction = "quasi_newton"``, the default). The spectral
+step is replaced by a projected Newton step on a model of the Hessian of ``L`` (Bertsekas,
+*Projected Newton methods*, SIAM J. Control Optim. 20, 1982):
+
+$$H = B + \\rho \\sum_{j:\\ \\lambda_j - \\rho c_j > 0} \\nabla c_j \\nabla c_j^T,$$
+
+exact in its second part (the PHR term's Gauss-Newton curvature, known from the forward
+Jacobian of every constraint) and with ``B`` a damped BFGS estimate (Powell 1978) of the
+Lagrangian Hessian ``grad^2 (f - mu^T c)``, updated from ``s = u_+ - u`` and ``y =
+grad_u(f - mu^T c)(u_+) - grad_u(f - mu^T c)(u)`` at the new ``mu``. In reverse mode the
+Jacobian is not formed: ``B`` estimates ``grad^2 L`` itself (``y`` the change of ``grad L``
+within an inner iteration) and ``H = B``. Variables at a bound whose gradient points out
+of the box are held (the binding set, tolerance ``min(0.01, ||pg||)``); the others take
+``d = -H_F^{-1} g_F``, capped at ``max_step`` in the max norm and projected on the box,
+``d <- clip(u + d, 0, 1) - u``; the same Armijo test decides and ``alpha`` halves. Where
+that is not a descent direction (``g . d >= 0``) the spectral one is used. ``B`` starts as
+``I / s_0`` and is rescaled by ``y.y / s.y`` at its first update.
+
 **Outer loop.** When the projected gradient ``||u - clip(u - grad L, 0, 1)||_inf`` falls
-below the inner tolerance ``eps_k`` (or the line search fails): ``lambda <- min(mu,
+below the inner tolerance ``eps_k``, after ``inner_max`` accepted inner steps, or when the
+line search fails: ``lambda <- min(mu,
 lambda_max)``; ``rho <- rho_growth rho`` unless the infeasibility-complementarity measure
 ``V = max_j |min(c_j, lambda_j / rho)|`` fell to ``tau`` times its last value;
 ``eps_{k+1} = max(tol, eps_shrink eps_k)``. In reverse mode the next evaluation is at
@@ -129,6 +148,13 @@ class ALSettings:
             tangents in one forward pass, which also works through an early-exit
             ``while_loop``; the Jacobian is kept, so an outer update needs no new
             evaluation).
+        direction: ``quasi_newton`` (projected Newton on ``B + rho J_A^T J_A``, module
+            docstring) or ``spg`` (the spectral projected gradient alone).
+        max_step: largest quasi-Newton step ``||d||_inf`` (fraction of the box).
+        inner_max: accepted inner steps after which the outer update comes even if the
+            projected gradient is still above ``eps_k`` (ALGENCAN's inner-iteration limit:
+            the penalty and multipliers keep up with an inner problem that converges
+            slowly).
     """
 
     tol: float = 1e-5
@@ -147,17 +173,24 @@ class ALSettings:
     nonmonotone: int = 5
     alpha_min: float = 1e-8
     derivatives: str = "reverse"
+    direction: str = "quasi_newton"
+    max_step: float = 0.25
+    inner_max: int = 10
 
     def __post_init__(self) -> None:
         if self.derivatives not in ("reverse", "forward"):
             raise ValueError(f"derivatives = {self.derivatives!r} is invalid; allowed: "
                              "reverse|forward")
-        for name in ("max_evals", "nonmonotone"):
+        if self.direction not in ("quasi_newton", "spg"):
+            raise ValueError(f"direction = {self.direction!r} is invalid; allowed: "
+                             "quasi_newton|spg")
+        for name in ("max_evals", "nonmonotone", "inner_max"):
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
                 raise ValueError(f"{name} = {value!r} is invalid; allowed: int >= 1")
         for f in dataclasses.fields(self):
-            if f.name in ("max_evals", "nonmonotone", "derivatives"):
+            if f.name in ("max_evals", "nonmonotone", "inner_max", "derivatives",
+                          "direction"):
                 continue
             value = getattr(self, f.name)
             ok = isinstance(value, int | float) and not isinstance(value, bool)
@@ -221,11 +254,13 @@ class ALState:
         mu: ``max(0, lam - rho c)`` at ``u``, (N, M). lam: multipliers, (N, M).
         rho: penalty, (N,). eps: inner tolerance, (N,). violation: last ``V``, (N,).
         direction: search direction ``d``, (N, P). alpha: its multiplier, (N,).
-        spectral: spectral step ``s``, (N,). recent: last accepted ``L`` values, (N, M_nm).
+        spectral: spectral step ``s``, (N,). hessian: the BFGS matrix ``B``, (N, P, P).
+        recent: last accepted ``L`` values, (N, M_nm).
         refresh: the next evaluation is at ``u`` (after an outer update), (N,) bool.
-        best_u, best_f: lowest ``f`` at an accepted point with ``c >= -tol`` (``inf`` if
-            none).
+        best_u, best_f: lowest ``f`` at an accepted point with ``c >= -slack`` (``inf`` if
+            none). slack: per-constraint slack of that test, (N, M) (default ``tol``).
         kkt: KKT residual at ``u``, (N,). iterations: accepted points, (N,).
+        inner: accepted steps since the last outer update, (N,).
         evaluations: value-and-gradient evaluations, (N,). outer: outer updates, (N,).
         stop: :class:`Stop` codes, (N,) int32.
         jac_f, jac_c: ``grad f`` (N, P) and ``dc/du`` (N, M, P) at ``u`` (``derivatives =
@@ -245,12 +280,15 @@ class ALState:
     direction: jax.Array
     alpha: jax.Array
     spectral: jax.Array
+    hessian: jax.Array
     recent: jax.Array
     refresh: jax.Array
     best_u: jax.Array
     best_f: jax.Array
+    slack: jax.Array
     kkt: jax.Array
     iterations: jax.Array
+    inner: jax.Array
     evaluations: jax.Array
     outer: jax.Array
     stop: jax.Array
@@ -310,6 +348,71 @@ def _direction(u: jax.Array, g: jax.Array, spectral: jax.Array) -> jax.Array:
     return jnp.clip(u - spectral[:, None] * g, 0.0, 1.0) - u
 
 
+def _model_hessian(hessian: jax.Array, jac_c: jax.Array, c: jax.Array, lam: jax.Array,
+                   rho: jax.Array) -> jax.Array:
+    """``H = B + rho sum_{lam_j > rho c_j} grad c_j grad c_j^T``, (N, P, P) (``B`` alone
+    when no Jacobian is kept)."""
+    if jac_c.shape[-1] != hessian.shape[-1] or jac_c.shape[-2] == 0:
+        return hessian
+    active = (lam - rho[:, None] * c > 0.0).astype(hessian.dtype)
+    return hessian + rho[:, None, None] * jnp.einsum("nm,nmp,nmq->npq", active, jac_c, jac_c)
+
+
+def _newton_direction(u: jax.Array, g: jax.Array, hessian: jax.Array,
+                      fallback: jax.Array, max_step: float) -> jax.Array:
+    """Projected Newton direction on the free variables (module docstring), ``fallback``
+    where it is not a descent direction, (N, P)."""
+    p = u.shape[-1]
+    tol = jnp.minimum(0.01, _pg(u, g))[:, None]
+    free = ~(((u <= tol) & (g > 0.0)) | ((u >= 1.0 - tol) & (g < 0.0)))
+    eye = jnp.eye(p, dtype=u.dtype)
+    pair = free[:, :, None] & free[:, None, :]
+    diag = jnp.diagonal(hessian, axis1=-2, axis2=-1)
+    reduced = jnp.where(pair, hessian, 0.0) + eye * jnp.where(free, 0.0, diag)[:, :, None]
+    d = -jnp.linalg.solve(reduced, g[..., None])[..., 0]
+    d = jnp.where(free, d, 0.0)
+    size = jnp.max(jnp.abs(d), axis=-1, keepdims=True)
+    d = d * jnp.minimum(1.0, max_step / jnp.maximum(size, 1e-300))
+    d = jnp.clip(u + d, 0.0, 1.0) - u
+    ok = jnp.all(jnp.isfinite(d), axis=-1) & (jnp.sum(g * d, axis=-1) < 0.0)
+    return _rows(ok, d, fallback)
+
+
+def _search_direction(u: jax.Array, g: jax.Array, spectral: jax.Array, hessian: jax.Array,
+                      jac_c: jax.Array, c: jax.Array, lam: jax.Array, rho: jax.Array,
+                      settings: ALSettings) -> jax.Array:
+    """The next search direction, (N, P)."""
+    spg = _direction(u, g, spectral)
+    if settings.direction == "spg":
+        return spg
+    model = _model_hessian(hessian, jac_c, c, lam, rho)
+    return _newton_direction(u, g, model, spg, settings.max_step)
+
+
+def _bfgs(hessian: jax.Array, s: jax.Array, y: jax.Array, first: jax.Array) -> jax.Array:
+    """Damped BFGS update of ``B`` with step ``s`` and gradient change ``y`` (Powell's
+    damping keeps ``B`` positive definite: ``y <- theta y + (1 - theta) B s`` with ``theta``
+    such that ``s.y >= 0.2 s.B s``); at ``first``, ``B`` is first rescaled to
+    ``(y.y / s.y) I``. Rows with a tiny or non-finite step are left alone."""
+    p = s.shape[-1]
+    sy0 = jnp.sum(s * y, axis=-1)
+    yy = jnp.sum(y * y, axis=-1)
+    scale = jnp.where(sy0 > 0.0, yy / jnp.where(sy0 > 0.0, sy0, 1.0), 1.0)
+    b = jnp.where((first & (sy0 > 0.0))[:, None, None],
+                  scale[:, None, None] * jnp.eye(p, dtype=s.dtype), hessian)
+    bs = jnp.einsum("npq,nq->np", b, s)
+    sbs = jnp.sum(s * bs, axis=-1)
+    theta = jnp.where(sy0 >= 0.2 * sbs, 1.0, 0.8 * sbs / jnp.maximum(sbs - sy0, 1e-300))
+    y = theta[:, None] * y + (1.0 - theta[:, None]) * bs
+    sy = jnp.sum(s * y, axis=-1)
+    ok = ((jnp.sum(s * s, axis=-1) > 1e-24) & (sbs > 0.0) & (sy > 0.0)
+          & jnp.all(jnp.isfinite(y), axis=-1))
+    safe_sy = jnp.where(ok, sy, 1.0)[:, None, None]
+    safe_sbs = jnp.where(ok, sbs, 1.0)[:, None, None]
+    new = b + y[:, :, None] * y[:, None, :] / safe_sy - bs[:, :, None] * bs[:, None, :] / safe_sbs
+    return _rows(ok, new, hessian)
+
+
 def _finite_rows(*arrays: jax.Array) -> jax.Array:
     ok = None
     for x in arrays:
@@ -319,7 +422,7 @@ def _finite_rows(*arrays: jax.Array) -> jax.Array:
 
 
 def init(fun: Fun, u0: jax.Array, aux: Any = None, settings: ALSettings | None = None,
-         lam0: jax.Array | None = None) -> ALState:
+         lam0: jax.Array | None = None, slack: Any = None) -> ALState:
     """Evaluate N starts and set up the solver (one evaluation per start).
 
     Args:
@@ -328,11 +431,22 @@ def init(fun: Fun, u0: jax.Array, aux: Any = None, settings: ALSettings | None =
         aux: per-start data with leading axis N (or None).
         settings: solver settings.
         lam0: initial multipliers, (N, M) (default 0).
+        slack: per-constraint slack of the best-point test ``c >= -slack``, (M,) or (N, M)
+            (default ``tol``).
     """
     settings = settings or ALSettings()
     u, lam, rho = _start(fun, u0, aux, settings, lam0)
-    return _init_state(u, lam, rho, *_evaluate(fun, u, aux, lam, rho, settings.derivatives),
-                       settings)
+    return _init_state(u, lam, rho, _slack(slack, lam, settings),
+                       *_evaluate(fun, u, aux, lam, rho, settings.derivatives), settings)
+
+
+def _slack(slack: Any, lam: jax.Array, settings: ALSettings) -> jax.Array:
+    if slack is None:
+        return jnp.full(lam.shape, settings.tol, lam.dtype)
+    out = jnp.broadcast_to(jnp.asarray(slack, lam.dtype), lam.shape)
+    if not bool(jnp.all(jnp.isfinite(out) & (out >= 0.0))):
+        raise ValueError("slack must be finite and >= 0")
+    return out
 
 
 def _start(fun: Fun, u0: Any, aux: Any, settings: ALSettings,
@@ -344,7 +458,8 @@ def _start(fun: Fun, u0: Any, aux: Any, settings: ALSettings,
     return u, lam, jnp.full((n,), settings.rho0, u.dtype)
 
 
-def _init_state(u: jax.Array, lam: jax.Array, rho: jax.Array, value: jax.Array, g: jax.Array,
+def _init_state(u: jax.Array, lam: jax.Array, rho: jax.Array, slack: jax.Array,
+                value: jax.Array, g: jax.Array,
                 f: jax.Array, c: jax.Array, jac_f: jax.Array, jac_c: jax.Array,
                 settings: ALSettings) -> ALState:
     n, m = lam.shape
@@ -355,7 +470,10 @@ def _init_state(u: jax.Array, lam: jax.Array, rho: jax.Array, value: jax.Array, 
     spectral = settings.step0 / jnp.maximum(gnorm, 1e-12)
     spectral = jnp.clip(spectral, settings.step_min, settings.step_max)
     kkt = kkt_residual(u, g, c, mu)
-    feasible = finite & (jnp.all(c >= -settings.tol, axis=-1) if m else True)
+    p = u.shape[-1]
+    hessian = jnp.eye(p, dtype=dtype)[None] / spectral[:, None, None]
+    hessian = jnp.where(jnp.isfinite(hessian), hessian, jnp.eye(p, dtype=dtype))
+    feasible = finite & (jnp.all(c >= -slack, axis=-1) if m else True)
     stop = jnp.where(~finite, int(Stop.NONFINITE),
                      jnp.where(kkt <= settings.tol, int(Stop.KKT), int(Stop.RUNNING)))
     stop = jnp.where((stop == int(Stop.RUNNING)) & (settings.max_evals <= 1), int(Stop.BUDGET),
@@ -365,10 +483,12 @@ def _init_state(u: jax.Array, lam: jax.Array, rho: jax.Array, value: jax.Array, 
     return ALState(
         u=u, f=f, c=c, value=value, grad=g, mu=mu, lam=lam, rho=rho,
         eps=jnp.full((n,), settings.eps0, dtype), violation=jnp.where(finite, viol, jnp.inf),
-        direction=_direction(u, g, spectral), alpha=jnp.ones((n,), dtype), spectral=spectral,
+        direction=_search_direction(u, g, spectral, hessian, jac_c, c, lam, rho, settings),
+        alpha=jnp.ones((n,), dtype), spectral=spectral, hessian=hessian,
         recent=jnp.broadcast_to(value[:, None], (n, settings.nonmonotone)),
         refresh=jnp.zeros((n,), bool), best_u=u, best_f=jnp.where(feasible, f, inf),
-        kkt=kkt, iterations=jnp.zeros((n,), jnp.int32),
+        slack=slack, kkt=kkt, iterations=jnp.zeros((n,), jnp.int32),
+        inner=jnp.zeros((n,), jnp.int32),
         evaluations=jnp.ones((n,), jnp.int32), outer=jnp.zeros((n,), jnp.int32), stop=stop,
         jac_f=jac_f, jac_c=jac_c,
     )
@@ -408,6 +528,19 @@ def _accept(state: ALState, trial: jax.Array, value: jax.Array, g: jax.Array, f:
     bb = jnp.where(sy > 0.0, ss / jnp.where(sy > 0.0, sy, 1.0), s.step_max)
     spectral = jnp.where(accept & ~state.refresh, jnp.clip(bb, s.step_min, s.step_max),
                          state.spectral)
+    step_taken = accept & ~state.refresh
+    if s.direction == "quasi_newton":
+        if jac_c.shape[-1] == trial.shape[-1]:
+            # y of the Lagrangian f - mu^T c at the new multiplier estimate
+            mu_new = jnp.maximum(0.0, state.lam - state.rho[:, None] * c)
+            dgl = (jac_f - state.jac_f) - jnp.einsum("nm,nmp->np", mu_new,
+                                                      jac_c - state.jac_c)
+        else:
+            dgl = dg
+        hessian = _rows(step_taken, _bfgs(state.hessian, dx, jnp.where(
+            step_taken[:, None], dgl, 0.0), state.iterations == 0), state.hessian)
+    else:
+        hessian = state.hessian
     u = _rows(accept, trial, state.u)
     f_new = jnp.where(accept, f, state.f)
     c_new = _rows(accept, c, state.c)
@@ -420,13 +553,15 @@ def _accept(state: ALState, trial: jax.Array, value: jax.Array, g: jax.Array, f:
     recent = _rows(accept, recent, state.recent)
     kkt = kkt_residual(u, g_new, c_new, mu)
     m = c_new.shape[-1]
-    feasible = accept & (jnp.all(c_new >= -s.tol, axis=-1) if m else True)
+    feasible = accept & (jnp.all(c_new >= -state.slack, axis=-1) if m else True)
     better = feasible & (f_new < state.best_f)
 
     # outer update where the inner problem is solved (or cannot be solved further)
     pg = _pg(u, g_new)
     converged = running & (kkt <= s.tol) & (accept | state.refresh)
-    outer = running & ~converged & ((accept & (pg <= state.eps)) | failed_search)
+    inner = state.inner + (accept & ~state.refresh).astype(jnp.int32)
+    outer = running & ~converged & ((accept & ((pg <= state.eps) | (inner >= s.inner_max)))
+                                    | failed_search)
     lam_new = jnp.minimum(mu, s.lambda_max)
     viol = (jnp.max(jnp.abs(jnp.minimum(c_new, lam_new / state.rho[:, None])), axis=-1)
             if m else jnp.zeros_like(state.rho))
@@ -451,7 +586,8 @@ def _accept(state: ALState, trial: jax.Array, value: jax.Array, g: jax.Array, f:
         mu = _rows(outer, jnp.maximum(0.0, lam_out - rho_new[:, None] * c_new), mu)
         recent = _rows(outer, jnp.broadcast_to(value_o[:, None], recent.shape), recent)
         refresh = jnp.zeros_like(outer)
-    new_direction = _direction(u, g_new, spectral)
+    new_direction = _search_direction(u, g_new, spectral, hessian, jc, c_new, lam_out,
+                                      rho_new, s)
     if s.derivatives == "forward":
         direction = _rows(accept | outer, new_direction, state.direction)
     else:
@@ -463,8 +599,9 @@ def _accept(state: ALState, trial: jax.Array, value: jax.Array, g: jax.Array, f:
         lam=lam_out, rho=rho_new,
         eps=jnp.where(outer, jnp.maximum(s.tol, s.eps_shrink * state.eps), state.eps),
         violation=jnp.where(outer, viol, state.violation), direction=direction, alpha=alpha,
-        spectral=spectral, recent=recent, refresh=refresh,
+        spectral=spectral, hessian=hessian, recent=recent, refresh=refresh,
         best_u=_rows(better, u, state.best_u), best_f=jnp.where(better, f_new, state.best_f),
+        slack=state.slack, inner=jnp.where(outer, 0, inner),
         kkt=jnp.where(running, kkt, state.kkt),
         iterations=state.iterations + accept.astype(jnp.int32), evaluations=evaluations,
         outer=state.outer + outer.astype(jnp.int32), stop=stop, jac_f=jf, jac_c=jc,
@@ -479,7 +616,7 @@ class ALResult:
         u: last accepted points, (N, P). f, c: objective and constraints there.
         multipliers: ``mu`` at ``u`` (the KKT multipliers estimate), (N, M).
         kkt: KKT residual at ``u``, (N,).
-        best_u, best_f: lowest ``f`` at an accepted point with ``c >= -tol``, ``inf``
+        best_u, best_f: lowest ``f`` at an accepted point with ``c >= -slack``, ``inf``
             where none.
         feasible_found: whether a start visited a feasible point, (N,) bool.
         iterations: accepted points after the start, (N,).
@@ -512,7 +649,8 @@ class ALResult:
 
 
 def minimize(fun: Fun, u0: Any, aux: Any = None, settings: ALSettings | None = None,
-             log: Callable[[str], None] | None = None, log_every: int = 10) -> ALResult:
+             log: Callable[[str], None] | None = None, log_every: int = 10,
+             slack: Any = None) -> ALResult:
     """Run :func:`init` and :func:`update` until every start has stopped.
 
     Args:
@@ -522,6 +660,9 @@ def minimize(fun: Fun, u0: Any, aux: Any = None, settings: ALSettings | None = N
         settings: solver settings.
         log: called with a progress line every ``log_every`` evaluations.
         log_every: evaluations between progress lines.
+        slack: per-constraint slack of the best-point test ``c >= -slack``, (M,) or
+            (N, M) (default ``tol``): e.g. a safety offset the constraints carry, so that
+            ``best_u`` is the lowest ``f`` that meets the constraints without the offset.
 
     Returns:
         An :class:`ALResult`.
@@ -542,8 +683,8 @@ def minimize(fun: Fun, u0: Any, aux: Any = None, settings: ALSettings | None = N
     evaluate = compiled_evaluate(fun, settings.derivatives)
     accept = jax.jit(_accept, static_argnums=8)
     u, lam, rho = _start(fun, u0, aux, settings, None)
-    state = jax.jit(_init_state, static_argnums=9)(u, lam, rho, *evaluate(u, aux, lam, rho),
-                                                   settings)
+    state = jax.jit(_init_state, static_argnums=10)(u, lam, rho, _slack(slack, lam, settings),
+                                                    *evaluate(u, aux, lam, rho), settings)
     trial_of = jax.jit(_trial)
     hist: dict[str, list[np.ndarray]] = {"f": [], "kkt": [], "max_violation": []}
 
