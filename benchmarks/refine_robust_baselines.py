@@ -18,8 +18,10 @@ random numbers) subject to every scaled margin of the nominal design and of ever
 
 The derivative-free methods minimise the exact-penalty merit
 ``robust_cost + PENALTY sum_j max(0, -c_j)`` (a point meeting every constraint has merit
-``robust_cost``) on the jitted, ``early_exit`` forward; each returns its lowest-merit point
-among those meeting every constraint, else its lowest-merit point.
+``robust_cost``) on the jitted, ``early_exit`` forward. Each returns, by the rule the
+gradient method uses (:func:`~strider_jax.refine.robust.validity_slack`), the point with the
+lowest ``robust_cost`` among those it evaluated whose nominal design and every copy make a
+valid step (every constraint met up to its safety offset), else its lowest-merit point.
 
 **Budget**, per start, in forward-simulation equivalents ``B``: a derivative-free method
 gets ``B`` merit evaluations; the gradient method ``floor(B / r)`` value-and-gradient
@@ -127,6 +129,7 @@ def main() -> None:
         problem_key,
         refine_robust,
         robust_box,
+        validity_slack,
     )
     from strider_jax.robust import evaluate_robust
     from strider_jax.tolerances import Tolerances, unit_draws
@@ -149,10 +152,12 @@ def main() -> None:
     forward_fun = cached_problem(box, tol, config.replace(early_exit=True), key)
     grad_fun = cached_problem(box, tol, derivative_config(config, mode), key)
 
+    slack = jnp.asarray(validity_slack(rs), dtype)
+
     def merit_one(u: Any, base: Any) -> Any:
         f, c = forward_fun(jnp.clip(u, 0.0, 1.0), base)
         viol = jnp.sum(jnp.maximum(0.0, -c))
-        return f + PENALTY * viol, viol
+        return f + PENALTY * viol, f, jnp.sum(jnp.maximum(0.0, -c - slack))
 
     merit = jax.jit(jax.vmap(merit_one))
     u0j = jnp.asarray(u0, dtype)
@@ -210,9 +215,10 @@ def main() -> None:
 
     # the baselines call the same jitted merit; each batch size compiles once (1 for
     # Nelder-Mead, the population for CMA-ES, N for random search)
-    def merit_rows(points: np.ndarray, base_rows: Any) -> tuple[np.ndarray, np.ndarray]:
-        mv, vv = jax.device_get(merit(jnp.asarray(points, dtype), base_rows))
-        return np.asarray(mv, float), np.asarray(vv, float)
+    def merit_rows(points: np.ndarray, base_rows: Any) -> tuple[np.ndarray, ...]:
+        """``(merit, robust_cost, violation of validity)`` of each point."""
+        mv, fv, vv = jax.device_get(merit(jnp.asarray(points, dtype), base_rows))
+        return np.asarray(mv, float), np.asarray(fv, float), np.asarray(vv, float)
 
     def rep(i: int, m: int) -> Any:
         return jax.tree.map(lambda x: jnp.repeat(x[i:i + 1], m, 0), starts)
@@ -252,11 +258,11 @@ def main() -> None:
         best_u = u0.copy()
         for i in range(n):
             base = rep(i, 1)
-            seen: list[tuple[float, float, np.ndarray]] = []
+            seen: list[tuple[float, float, float, np.ndarray]] = []
 
             def fn(x: np.ndarray, base: Any = base, seen: list = seen) -> float:
-                m, v = merit_rows(x[None], base)
-                seen.append((float(m[0]), float(v[0]), np.clip(x, 0, 1)))
+                m, f, v = merit_rows(x[None], base)
+                seen.append((float(m[0]), float(f[0]), float(v[0]), np.clip(x, 0, 1)))
                 return float(m[0])
 
             minimize(fn, u0[i], method="Nelder-Mead", bounds=[(0.0, 1.0)] * box.size,
@@ -278,9 +284,9 @@ def main() -> None:
             pop_base = rep(i, es.popsize)
             while not es.stop() and used + es.popsize <= args.budget:
                 pts = np.asarray(es.ask())
-                m, v = merit_rows(pts, pop_base)
+                m, f, v = merit_rows(pts, pop_base)
                 used += len(pts)
-                seen.extend(zip(m, v, pts, strict=True))
+                seen.extend(zip(m, f, v, pts, strict=True))
                 es.tell(list(pts), list(m))
             best_u[i] = _pick(seen)
         finish("cma", best_u, time.perf_counter() - t0)
@@ -293,9 +299,9 @@ def main() -> None:
         pts = np.concatenate([u0[:, None], pts], axis=1)
         seen_all: list[list] = [[] for _ in range(n)]
         for k in range(args.budget):  # one batched call of all N starts per sample
-            m, v = merit_rows(pts[:, k], starts)
+            m, f, v = merit_rows(pts[:, k], starts)
             for i in range(n):
-                seen_all[i].append((m[i], v[i], pts[i, k]))
+                seen_all[i].append((m[i], f[i], v[i], pts[i, k]))
         for i in range(n):
             best_u[i] = _pick(seen_all[i])
         finish("random", best_u, time.perf_counter() - t0)
@@ -327,11 +333,10 @@ def _designs(design: Any, box: Any) -> dict[str, list[float]]:
 
 
 def _pick(seen: list) -> np.ndarray:
-    """The lowest-merit point among those meeting every constraint, else the lowest merit."""
-    feasible = [s for s in seen if s[1] <= 0.0 and math.isfinite(s[0])]
-    pool = feasible or [s for s in seen if math.isfinite(s[0])] or seen
-    return np.asarray(min(pool, key=lambda s: s[0])[2], float)
-
-
-if __name__ == "__main__":
-    main()
+    """Of ``(merit, robust_cost, violation of validity, u)`` records: the lowest robust cost
+    among the valid points (violation 0), else the lowest merit."""
+    valid = [s for s in seen if s[2] <= 0.0 and math.isfinite(s[1])]
+    if valid:
+        return np.asarray(min(valid, key=lambda s: s[1])[3], float)
+    pool = [s for s in seen if math.isfinite(s[0])] or seen
+    return np.asarray(min(pool, key=lambda s: s[0])[3], float)
