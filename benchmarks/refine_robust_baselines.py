@@ -340,3 +340,7 @@ def _pick(seen: list) -> np.ndarray:
         return np.asarray(min(valid, key=lambda s: s[1])[3], float)
     pool = [s for s in seen if math.isfinite(s[0])] or seen
     return np.asarray(min(pool, key=lambda s: s[0])[3], float)
+
+
+if __name__ == "__main__":
+    main()
