@@ -26,7 +26,8 @@ valid step (every constraint met up to its safety offset), else its lowest-merit
 **Budget**, per start, in forward-simulation equivalents ``B``: a derivative-free method
 gets ``B`` merit evaluations; the gradient method ``floor(B / r)`` value-and-gradient
 evaluations, with ``r`` the measured wall time of one value-and-gradient call of all N
-starts over that of one forward call of all N starts (both compiled, same batch).
+starts over that of one forward call of all N starts (both compiled, same batch; medians
+of 5 alternating calls, so that a change of load hits both alike).
 
 **Scoring**: every returned design is evaluated by
 :func:`~strider_jax.robust.evaluate_robust` with the same draws; per method the median and
@@ -77,16 +78,24 @@ def _starts(args: argparse.Namespace, box: Any, config: Any, rs: Any) -> Any:
                                tries=args.tries, batch=256)
 
 
-def _timeit(fn: Any, *a: Any, repeat: int = 2) -> float:
+def _call_times(calls: list[tuple[Any, tuple]], repeat: int = 5
+                ) -> tuple[list[float], list[float]]:
+    """Per call ``(median wall of repeat runs, first-call wall)`` [s]: the calls alternate
+    (``a b a b ...``) so that a change of the machine's load hits them alike; the first call
+    of each includes its compilation."""
     import jax
 
-    jax.block_until_ready(fn(*a))
-    best = math.inf
-    for _ in range(repeat):
+    first, runs = [], [[] for _ in calls]
+    for fn, a in calls:
         t0 = time.perf_counter()
         jax.block_until_ready(fn(*a))
-        best = min(best, time.perf_counter() - t0)
-    return best
+        first.append(time.perf_counter() - t0)
+    for _ in range(repeat):
+        for k, (fn, a) in enumerate(calls):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(*a))
+            runs[k].append(time.perf_counter() - t0)
+    return [float(np.median(r)) for r in runs], first
 
 
 def _summ(cost: np.ndarray, p_valid: np.ndarray, valid: np.ndarray, wall: float,
@@ -161,11 +170,11 @@ def main() -> None:
 
     merit = jax.jit(jax.vmap(merit_one))
     u0j = jnp.asarray(u0, dtype)
-    t_fwd = _timeit(merit, u0j, starts)
     lam = jnp.zeros((n, jax.eval_shape(lambda: grad_fun(u0j[0], jax.tree.map(
         lambda x: x[0], starts)))[1].shape[0]), dtype)
     vg = constrained.compiled_evaluate(grad_fun, mode)  # the program refine_robust runs
-    t_vg = _timeit(vg, u0j, starts, lam, jnp.full((n,), 10.0, dtype))
+    (t_fwd, t_vg), (first_fwd, first_vg) = _call_times(
+        [(merit, (u0j, starts)), (vg, (u0j, starts, lam, jnp.full((n,), 10.0, dtype)))])
     ratio = t_vg / t_fwd
     grad_evals = max(2, int(args.budget // ratio))
     print(f"[{time.perf_counter() - t_all:.0f} s] {n} starts, S = {rs.samples}: forward "
@@ -193,7 +202,9 @@ def main() -> None:
                       "names": list(box.names), "low": list(box.low), "high": list(box.high),
                       "penalty": PENALTY, "margin_offset": rs.margin_offset,
                       "source": args.source or "random valid points",
-                      "forward_call_s": t_fwd, "value_and_grad_call_s": t_vg},
+                      "forward_call_s": t_fwd, "value_and_grad_call_s": t_vg,
+                      "forward_compile_s": first_fwd - t_fwd,
+                      "value_and_grad_compile_s": first_vg - t_vg},
             "machine": {"platform": dev.platform,
                         "device_kind": getattr(dev, "device_kind", ""),
                         "host": platform.node(), "python": platform.python_version(),
@@ -238,6 +249,9 @@ def main() -> None:
         results["gradient"]["designs"] = _designs(ref.final, box)
         results["gradient"]["derivatives"] = mode
         results["gradient"]["evaluations"] = ref.solver.evaluations.tolist()
+        results["gradient"]["forward_equivalents_used"] = float(
+            np.median(ref.solver.evaluations) * ratio)
+        results["gradient"]["source"] = ref.source.tolist()
         print("gradient", {k: v for k, v in results["gradient"].items()
                            if not isinstance(v, list)}, flush=True)
         write()
@@ -275,6 +289,7 @@ def main() -> None:
 
         t0 = time.perf_counter()
         best_u = u0.copy()
+        cma_used: list[int] = []
         for i in range(n):
             es = cma.CMAEvolutionStrategy(u0[i], 0.1, {"bounds": [0.0, 1.0], "seed": 1 + i,
                                                        "verbose": -9,
@@ -289,7 +304,9 @@ def main() -> None:
                 seen.extend(zip(m, f, v, pts, strict=True))
                 es.tell(list(pts), list(m))
             best_u[i] = _pick(seen)
+            cma_used.append(used)
         finish("cma", best_u, time.perf_counter() - t0)
+        results["cma"]["forward_equivalents_used"] = float(np.median(cma_used))
 
     if "random" in methods:
         t0 = time.perf_counter()
@@ -322,6 +339,7 @@ def _summary_of(results: dict[str, Any], ratio: float) -> dict[str, Any]:
         "gradient_wall_s": g["wall_s"] if g else None,
         "best_baseline_wall_s": baselines[best_name]["wall_s"] if best_name else None,
         "min_p_valid": g["min_p_valid"] if g else None,
+        "gradient_forward_equivalents_used": g.get("forward_equivalents_used") if g else None,
         "value_and_grad_in_forwards": ratio,
         "derivatives": results.get("gradient", {}).get("derivatives"),
     }
