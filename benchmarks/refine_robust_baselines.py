@@ -41,7 +41,8 @@ among the baselines), ``gradient_wall_s``, ``best_baseline_wall_s`` (that baseli
 Usage::
 
     PYTHONPATH=src python benchmarks/refine_robust_baselines.py --starts 8 --samples 16 \\
-        --budget 120 --t-max 1.2 --device cpu
+        --budget 300 --t-max 1.2 --device cpu --table /tmp/refined
+    strider crosscheck --model 3d --from /tmp/refined --top 8 --json   # the 3D check
 """
 
 from __future__ import annotations
@@ -122,6 +123,9 @@ def main() -> None:
     ap.add_argument("--methods", default=",".join(METHODS))
     ap.add_argument("--device", default=None, help="label of the results file (cpu, h100..)")
     ap.add_argument("--out", default=None, help="JSON path (default benchmarks/results/...)")
+    ap.add_argument("--table", default=None,
+                    help="also write DIR/robust.parquet of the gradient method's designs, for "
+                         "`strider crosscheck --model 3d --from DIR`")
     args = ap.parse_args()
 
     import jax
@@ -252,6 +256,8 @@ def main() -> None:
         results["gradient"]["forward_equivalents_used"] = float(
             np.median(ref.solver.evaluations) * ratio)
         results["gradient"]["source"] = ref.source.tolist()
+        if args.table:
+            _write_table(Path(args.table), ref.final, fr)
         print("gradient", {k: v for k, v in results["gradient"].items()
                            if not isinstance(v, list)}, flush=True)
         write()
@@ -348,6 +354,22 @@ def _summary_of(results: dict[str, Any], ratio: float) -> dict[str, Any]:
 def _designs(design: Any, box: Any) -> dict[str, list[float]]:
     """The free parameters of the returned designs, per start (for a 3D check)."""
     return {name: np.asarray(design.get(name), float).tolist() for name in box.names}
+
+
+def _write_table(folder: Path, design: Any, robust: Any) -> None:
+    """``folder/robust.parquet``: every parameter of the refined designs, ``design_id`` (the
+    start), ``robust_cost`` and ``p_valid``, the table ``strider crosscheck --from`` reads."""
+    import pandas as pd
+
+    from strider_jax.design import PARAM_NAMES, design_to_columns
+
+    cols = design_to_columns(design)
+    frame = pd.DataFrame({k: np.asarray(cols[k], float) for k in PARAM_NAMES})
+    frame["design_id"] = np.arange(len(frame), dtype=np.int64)
+    frame["robust_cost"] = np.asarray(robust.robust_cost, float)
+    frame["p_valid"] = np.asarray(robust.p_valid, float)
+    folder.mkdir(parents=True, exist_ok=True)
+    frame.to_parquet(folder / "robust.parquet")
 
 
 def _pick(seen: list) -> np.ndarray:
