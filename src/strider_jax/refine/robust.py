@@ -54,6 +54,7 @@ from strider_jax import constrained
 from strider_jax.config import Config
 from strider_jax.design import PARAM_NAMES, Design, validate_design
 from strider_jax.metrics import MARGIN_NAMES
+from strider_jax.refine import _ROBUST_NAMES
 from strider_jax.robust import (
     MARGIN_SCALES,
     RobustResult,
@@ -65,24 +66,8 @@ from strider_jax.robust import (
 from strider_jax.simulate import simulate, simulate_step
 from strider_jax.tolerances import Tolerances, UnitDraws, perturb, unit_draws
 
-__all__ = [
-    "ROBUST_NAMES",
-    "ROBUST_BOUNDS",
-    "RobustSettings",
-    "RobustRefinement",
-    "robust_problem",
-    "cached_problem",
-    "derivative_config",
-    "validity_slack",
-    "problem_key",
-    "robust_box",
-    "refine_robust",
-    "starts_by_robust_cost",
-    "random_valid_starts",
-    "robust_refinement_table",
-    "robust_convergence_frame",
-    "best_summary",
-]
+# the names are listed once, in the package (which loads this module on first use of one)
+__all__ = list(_ROBUST_NAMES)
 
 ROBUST_NAMES: tuple[str, ...] = ("l3", "l4", "c4", "k", "shank_angle0_deg", "cg_offset")
 """Free parameters by default: the paper's three lengths, the rotator gain and the release
