@@ -53,12 +53,11 @@ that is not a descent direction (``g . d >= 0``) the spectral one is used. ``B``
 
 **Outer loop.** When the projected gradient ``||u - clip(u - grad L, 0, 1)||_inf`` falls
 below the inner tolerance ``eps_k``, after ``inner_max`` accepted inner steps, or when the
-line search fails: ``lambda <- min(mu,
-lambda_max)``; ``rho <- rho_growth rho`` unless the infeasibility-complementarity measure
-``V = max_j |min(c_j, lambda_j / rho)|`` fell to ``tau`` times its last value;
-``eps_{k+1} = max(tol, eps_shrink eps_k)``. In reverse mode the next evaluation is at
-``u`` itself (the new ``L`` needs a new gradient); forward mode keeps the Jacobian of
-``(f, c)`` at ``u`` and forms the new gradient from it.
+line search fails: ``lambda <- min(mu, lambda_max)``; ``rho <- rho_growth rho`` unless the
+infeasibility-complementarity measure ``V = max_j |min(c_j, lambda_j / rho)|`` fell to
+``tau`` times its last value; ``eps_{k+1} = max(tol, eps_shrink eps_k)``. In reverse mode
+the next evaluation is at ``u`` itself (the new ``L`` needs a new gradient); forward mode
+keeps the Jacobian of ``(f, c)`` at ``u`` and forms the new gradient from it.
 
 **Stopping.** Each start stops on its own, frozen while the others go on (:class:`Stop`):
 ``kkt`` when its KKT residual
@@ -526,19 +525,18 @@ def _accept(state: ALState, trial: jax.Array, value: jax.Array, g: jax.Array, f:
     sy = jnp.sum(dx * dg, axis=-1)
     ss = jnp.sum(dx * dx, axis=-1)
     bb = jnp.where(sy > 0.0, ss / jnp.where(sy > 0.0, sy, 1.0), s.step_max)
-    spectral = jnp.where(accept & ~state.refresh, jnp.clip(bb, s.step_min, s.step_max),
-                         state.spectral)
     step_taken = accept & ~state.refresh
+    spectral = jnp.where(step_taken, jnp.clip(bb, s.step_min, s.step_max), state.spectral)
     if s.direction == "quasi_newton":
-        if jac_c.shape[-1] == trial.shape[-1]:
+        if s.derivatives == "forward":
             # y of the Lagrangian f - mu^T c at the new multiplier estimate
             mu_new = jnp.maximum(0.0, state.lam - state.rho[:, None] * c)
             dgl = (jac_f - state.jac_f) - jnp.einsum("nm,nmp->np", mu_new,
                                                       jac_c - state.jac_c)
         else:
             dgl = dg
-        hessian = _rows(step_taken, _bfgs(state.hessian, dx, jnp.where(
-            step_taken[:, None], dgl, 0.0), state.iterations == 0), state.hessian)
+        hessian = _rows(step_taken, _bfgs(state.hessian, dx, dgl, state.iterations == 0),
+                        state.hessian)
     else:
         hessian = state.hessian
     u = _rows(accept, trial, state.u)
@@ -559,7 +557,7 @@ def _accept(state: ALState, trial: jax.Array, value: jax.Array, g: jax.Array, f:
     # outer update where the inner problem is solved (or cannot be solved further)
     pg = _pg(u, g_new)
     converged = running & (kkt <= s.tol) & (accept | state.refresh)
-    inner = state.inner + (accept & ~state.refresh).astype(jnp.int32)
+    inner = state.inner + step_taken.astype(jnp.int32)
     outer = running & ~converged & ((accept & ((pg <= state.eps) | (inner >= s.inner_max)))
                                     | failed_search)
     lam_new = jnp.minimum(mu, s.lambda_max)
