@@ -10,7 +10,7 @@ random numbers) subject to every scaled margin of the nominal design and of ever
 **Methods**, the same N starts each:
 
 * ``gradient``: :func:`~strider_jax.refine.robust.refine_robust` (augmented Lagrangian,
-  spectral projected gradient; all starts vmapped);
+  projected quasi-Newton; all starts vmapped);
 * ``nelder_mead``: SciPy Nelder-Mead with bounds, one start after another;
 * ``cma``: CMA-ES (the ``cma`` package), ``sigma0 = 0.1`` of the box, bounds [0, 1], its
   population evaluated in one batched call;
@@ -124,8 +124,8 @@ def main() -> None:
     ap.add_argument("--device", default=None, help="label of the results file (cpu, h100..)")
     ap.add_argument("--out", default=None, help="JSON path (default benchmarks/results/...)")
     ap.add_argument("--table", default=None,
-                    help="also write DIR/robust.parquet of the gradient method's designs, for "
-                         "`strider crosscheck --model 3d --from DIR`")
+                    help="also write DIR/refine.parquet, the gradient method's refinement "
+                         "table, for `strider crosscheck --model 3d --from DIR`")
     args = ap.parse_args()
 
     import jax
@@ -142,6 +142,7 @@ def main() -> None:
         problem_key,
         refine_robust,
         robust_box,
+        robust_refinement_table,
         validity_slack,
     )
     from strider_jax.robust import evaluate_robust
@@ -257,7 +258,8 @@ def main() -> None:
             np.median(ref.solver.evaluations) * ratio)
         results["gradient"]["source"] = ref.source.tolist()
         if args.table:
-            _write_table(Path(args.table), ref.final, fr)
+            Path(args.table).mkdir(parents=True, exist_ok=True)
+            robust_refinement_table(ref).to_parquet(Path(args.table) / "refine.parquet")
         print("gradient", {k: v for k, v in results["gradient"].items()
                            if not isinstance(v, list)}, flush=True)
         write()
@@ -354,22 +356,6 @@ def _summary_of(results: dict[str, Any], ratio: float) -> dict[str, Any]:
 def _designs(design: Any, box: Any) -> dict[str, list[float]]:
     """The free parameters of the returned designs, per start (for a 3D check)."""
     return {name: np.asarray(design.get(name), float).tolist() for name in box.names}
-
-
-def _write_table(folder: Path, design: Any, robust: Any) -> None:
-    """``folder/robust.parquet``: every parameter of the refined designs, ``design_id`` (the
-    start), ``robust_cost`` and ``p_valid``, the table ``strider crosscheck --from`` reads."""
-    import pandas as pd
-
-    from strider_jax.design import PARAM_NAMES, design_to_columns
-
-    cols = design_to_columns(design)
-    frame = pd.DataFrame({k: np.asarray(cols[k], float) for k in PARAM_NAMES})
-    frame["design_id"] = np.arange(len(frame), dtype=np.int64)
-    frame["robust_cost"] = np.asarray(robust.robust_cost, float)
-    frame["p_valid"] = np.asarray(robust.p_valid, float)
-    folder.mkdir(parents=True, exist_ok=True)
-    frame.to_parquet(folder / "robust.parquet")
 
 
 def _pick(seen: list) -> np.ndarray:
