@@ -2,7 +2,8 @@
 # All GPU work of one device session, in one command, each phase time-boxed (default total
 # about 9 minutes: setup 20 s, tests 160 s, bench 310 s, pallas 40 s).
 #   bash benchmarks/gpu_session.sh [PHASES]
-# PHASES: comma list of tests,bench,pallas (default) and the optional crosscheck,sweep,refine.
+# PHASES: comma list of tests,bench,pallas (default) and the optional crosscheck,sweep,refine,
+# robust.
 #   tests:  tests/test_gpu.py (GPU against CPU) and tests/test_fused.py (fused against xla,
 #           slow ones included) on the GPU
 #   bench:  python -m benchmarks.run --cases mjx,jax: MJX at B = 4096 against both JAX
@@ -10,8 +11,12 @@
 #           batch 1e3..1e6 (the JSON is rewritten after every row, so a time-out keeps
 #           what ran)
 #   pallas: the Pallas kernel's real GPU lowering, if strider_jax.engines.pallas exists
+#   robust: benchmarks/refine_robust_baselines.py, ROBUST_STARTS (64) starts, S = 16,
+#           budget 300 forward equivalents, t_max 1.2 s, fp64, baselines in lockstep
+#           (refine-robust.json, rewritten after every method; refined/refine.parquet for
+#           `strider crosscheck --model 3d --from`). Needs cma in .whl.
 # Wheels: bash benchmarks/fetch_wheels.sh here first, and carry .whl (mujoco, mujoco-mjx).
-# Time boxes: TESTS_S, BENCH_S, PALLAS_S, CROSS_S, SWEEP_S, REFINE_S; also SIZES, PRECISIONS,
+# Time boxes: TESTS_S, BENCH_S, PALLAS_S, CROSS_S, SWEEP_S, REFINE_S, ROBUST_S; also SIZES, PRECISIONS,
 # CONTACTS, LANES (fused lane counts, each a row), MJX_DISTINCT.
 # Everything goes to $OUT: session.log (this script's output), tests.log, bench.json,
 # bench.log, and the optional phases' files (at most 8 files in all).
@@ -96,5 +101,14 @@ case ",$phases," in *,refine,*)
   timeout ${REFINE_S:-120} python3 benchmarks/refine_baselines.py --part jax --out "$out/refine.json" \
     > "$out/refine.log" 2>&1
   echo "refine rc=$?"; tail -n 15 "$out/refine.log";;
+esac
+case ",$phases," in *,robust,*)
+  phase robust
+  timeout ${ROBUST_S:-540} python3 benchmarks/refine_robust_baselines.py \
+    --starts ${ROBUST_STARTS:-64} --samples 16 --budget 300 --t-max 1.2 --lockstep \
+    --device gpu --out "$out/refine-robust.json" --table "$out/refined" \
+    > "$out/refine-robust.log" 2>&1
+  echo "robust rc=$? (124 = timed out; refine-robust.json holds every method finished)"
+  tail -n 25 "$out/refine-robust.log";;
 esac
 phase done

@@ -16,6 +16,12 @@ random numbers) subject to every scaled margin of the nominal design and of ever
   population evaluated in one batched call;
 * ``random``: uniform random search over the box, all starts batched.
 
+With ``--lockstep`` (for a GPU, where one call of N starts costs about what one start's
+does) Nelder-Mead and CMA-ES run all N starts side by side: every start's next
+evaluation(s) go into one batched call (:func:`_lockstep`; CMA-ES by ask/tell across the
+N strategies). Each start's sequence of points is the same as without it; only the
+calls are merged.
+
 The derivative-free methods minimise the exact-penalty merit
 ``robust_cost + PENALTY sum_j max(0, -c_j)`` (a point meeting every constraint has merit
 ``robust_cost``) on the jitted, ``early_exit`` forward. Each returns, by the rule the
@@ -52,7 +58,9 @@ import datetime as dt
 import json
 import math
 import platform
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -121,6 +129,9 @@ def main() -> None:
     ap.add_argument("--derivatives", choices=("forward", "reverse"), default="forward",
                     help="the gradient method's derivatives (default forward)")
     ap.add_argument("--methods", default=",".join(METHODS))
+    ap.add_argument("--lockstep", action="store_true",
+                    help="run the Nelder-Mead and CMA-ES starts side by side, one batched "
+                         "call per round (for a GPU)")
     ap.add_argument("--device", default=None, help="label of the results file (cpu, h100..)")
     ap.add_argument("--out", default=None, help="JSON path (default benchmarks/results/...)")
     ap.add_argument("--table", default=None,
@@ -207,6 +218,7 @@ def main() -> None:
                       "names": list(box.names), "low": list(box.low), "high": list(box.high),
                       "penalty": PENALTY, "margin_offset": rs.margin_offset,
                       "source": args.source or "random valid points",
+                      "lockstep": args.lockstep,
                       "forward_call_s": t_fwd, "value_and_grad_call_s": t_vg,
                       "forward_compile_s": first_fwd - t_fwd,
                       "value_and_grad_compile_s": first_vg - t_vg},
@@ -277,43 +289,82 @@ def main() -> None:
         from scipy.optimize import minimize
 
         t0 = time.perf_counter()
-        best_u = u0.copy()
-        for i in range(n):
-            base = rep(i, 1)
-            seen: list[tuple[float, float, float, np.ndarray]] = []
+        seen_nm: list[list] = [[] for _ in range(n)]
 
-            def fn(x: np.ndarray, base: Any = base, seen: list = seen) -> float:
-                m, f, v = merit_rows(x[None], base)
-                seen.append((float(m[0]), float(f[0]), float(v[0]), np.clip(x, 0, 1)))
-                return float(m[0])
+        def run_nm(i: int, evaluate: Callable[[np.ndarray], tuple]) -> None:
+            def fn(x: np.ndarray) -> float:
+                m, f, v = evaluate(x)
+                seen_nm[i].append((m, f, v, np.clip(x, 0, 1)))
+                return m
 
             minimize(fn, u0[i], method="Nelder-Mead", bounds=[(0.0, 1.0)] * box.size,
                      options={"maxfev": args.budget, "xatol": 1e-6, "fatol": 1e-9})
-            best_u[i] = _pick(seen)
-        finish("nelder_mead", best_u, time.perf_counter() - t0)
+
+        if args.lockstep:
+            def batch_nm(requests: dict[int, np.ndarray]) -> dict[int, tuple]:
+                pts = u0.copy()
+                for i, x in requests.items():
+                    pts[i] = x
+                m, f, v = merit_rows(pts, starts)
+                return {i: (float(m[i]), float(f[i]), float(v[i])) for i in requests}
+
+            _lockstep(run_nm, n, batch_nm)
+        else:
+            for i in range(n):
+                base = rep(i, 1)
+
+                def single(x: np.ndarray, base: Any = base) -> tuple:
+                    m, f, v = merit_rows(x[None], base)
+                    return float(m[0]), float(f[0]), float(v[0])
+
+                run_nm(i, single)
+        finish("nelder_mead", np.stack([_pick(s) for s in seen_nm]), time.perf_counter() - t0)
 
     if "cma" in methods:
         import cma
 
         t0 = time.perf_counter()
-        best_u = u0.copy()
-        cma_used: list[int] = []
-        for i in range(n):
-            es = cma.CMAEvolutionStrategy(u0[i], 0.1, {"bounds": [0.0, 1.0], "seed": 1 + i,
-                                                       "verbose": -9,
-                                                       "maxfevals": args.budget})
-            seen = []
-            used = 0
-            pop_base = rep(i, es.popsize)
-            while not es.stop() and used + es.popsize <= args.budget:
-                pts = np.asarray(es.ask())
+        def gaussian(seed: int) -> Callable[..., np.ndarray]:
+            """Each strategy's own normal stream (pycma's ``seed`` reseeds NumPy's global one,
+            which strategies run side by side would share)."""
+            rng = np.random.default_rng(seed)
+            return lambda *shape: rng.standard_normal(shape)
+
+        strategies = [cma.CMAEvolutionStrategy(u0[i], 0.1, {"bounds": [0.0, 1.0],
+                                                            "randn": gaussian(1 + i),
+                                                            "verbose": -9,
+                                                            "maxfevals": args.budget})
+                      for i in range(n)]
+        pop = strategies[0].popsize
+        seen_cma: list[list] = [[] for _ in range(n)]
+        cma_used = [0] * n
+
+        def running(i: int) -> bool:
+            return not strategies[i].stop() and cma_used[i] + pop <= args.budget
+
+        def tell(i: int, pts: np.ndarray, m: np.ndarray, f: np.ndarray, v: np.ndarray) -> None:
+            cma_used[i] += len(pts)
+            seen_cma[i].extend(zip(m, f, v, pts, strict=True))
+            strategies[i].tell(list(pts), list(m))
+
+        if args.lockstep:  # one call per generation of all running strategies
+            pop_base = jax.tree.map(lambda x: jnp.repeat(x, pop, 0), starts)
+            while active := [i for i in range(n) if running(i)]:
+                pts = np.repeat(u0, pop, 0)
+                asked = {i: np.asarray(strategies[i].ask()) for i in active}
+                for i, p in asked.items():
+                    pts[i * pop:(i + 1) * pop] = p
                 m, f, v = merit_rows(pts, pop_base)
-                used += len(pts)
-                seen.extend(zip(m, f, v, pts, strict=True))
-                es.tell(list(pts), list(m))
-            best_u[i] = _pick(seen)
-            cma_used.append(used)
-        finish("cma", best_u, time.perf_counter() - t0)
+                for i, p in asked.items():
+                    rows = slice(i * pop, (i + 1) * pop)
+                    tell(i, p, m[rows], f[rows], v[rows])
+        else:  # one start after another, its population in one call
+            for i in range(n):
+                pop_base = rep(i, pop)
+                while running(i):
+                    p = np.asarray(strategies[i].ask())
+                    tell(i, p, *merit_rows(p, pop_base))
+        finish("cma", np.stack([_pick(s) for s in seen_cma]), time.perf_counter() - t0)
         results["cma"]["forward_equivalents_used"] = float(np.median(cma_used))
 
     if "random" in methods:
@@ -351,6 +402,66 @@ def _summary_of(results: dict[str, Any], ratio: float) -> dict[str, Any]:
         "value_and_grad_in_forwards": ratio,
         "derivatives": results.get("gradient", {}).get("derivatives"),
     }
+
+
+def _lockstep(run_one: Callable[[int, Callable[[np.ndarray], Any]], None], n: int,
+              evaluate: Callable[[dict[int, np.ndarray]], dict[int, Any]]) -> None:
+    """Run ``n`` sequential optimisers side by side, merging their evaluations.
+
+    ``run_one(i, fn)`` runs start ``i`` (one thread each), calling ``fn(x)`` for every
+    evaluation; whenever every running start waits on ``fn``, ``evaluate({i: x})`` computes
+    all of their requests in one batched call. Each start sees exactly the values it would
+    get alone. An optimiser's exception is raised here after all threads end.
+    """
+    cond = threading.Condition()
+    pending: dict[int, np.ndarray] = {}
+    answers: dict[int, Any] = {}
+    running = set(range(n))
+    errors: list[BaseException] = []
+
+    def fn_of(i: int) -> Callable[[np.ndarray], Any]:
+        def fn(x: np.ndarray) -> Any:
+            with cond:
+                pending[i] = np.asarray(x, float).copy()
+                cond.notify_all()
+                cond.wait_for(lambda: i in answers)
+                return answers.pop(i)
+        return fn
+
+    def worker(i: int) -> None:
+        try:
+            run_one(i, fn_of(i))
+        except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread
+            errors.append(e)
+        finally:
+            with cond:
+                running.discard(i)
+                cond.notify_all()
+
+    threads = [threading.Thread(target=worker, args=(i,), daemon=True) for i in range(n)]
+    for t in threads:
+        t.start()
+    while True:
+        with cond:
+            cond.wait_for(lambda: len(pending) >= len(running))
+            if not running:
+                break
+            requests = dict(pending)
+            pending.clear()
+        try:
+            out = evaluate(requests)
+        except BaseException:
+            with cond:  # release the waiting starts before raising
+                answers.update({i: (math.inf, math.inf, math.inf) for i in requests})
+                cond.notify_all()
+            raise
+        with cond:
+            answers.update(out)
+            cond.notify_all()
+    for t in threads:
+        t.join()
+    if errors:
+        raise errors[0]
 
 
 def _designs(design: Any, box: Any) -> dict[str, list[float]]:
