@@ -166,6 +166,21 @@ def test_cli_refine_from_sweep(tmp_path, capsys):
     table = pd.read_parquet(out / "refine.parquet")
     assert len(table) == 2
     assert (out / "convergence.png").is_file() and (out / "convergence.parquet").is_file()
+    settings = json.loads((out / "refine.json").read_text())
+    assert settings["method"] == "cost" and settings["config"]["t_max"] == 1.0
+    assert settings["config"]["contact"] == "lenient"
+
+
+def test_cli_refine_keeps_an_earlier_runs_settings_without_force(tmp_path, capsys):
+    """A folder holding only an earlier run's ``refine.json`` is refused (before any
+    compilation) unless ``--force``, and the file is left as it was."""
+    out = tmp_path / "refined"
+    out.mkdir()
+    (out / "refine.json").write_text('{"method": "constrained"}')
+    assert main(["refine", "--set", "t_max=1.0", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "refine.json" in err and "--force" in err
+    assert (out / "refine.json").read_text() == '{"method": "constrained"}'
 
 
 def test_cli_refine_from_set_with_random_starts(tmp_path, capsys):

@@ -4,7 +4,9 @@ Starts come from a sweep results directory (``--from DIR``, the ``--top`` N ok d
 cost, simulated with the sweep's dt, t_max, contact, control_hold and precision unless
 ``--set`` overrides them) or from ``--set``/``--design`` (one start, plus
 ``--starts N - 1`` random points of the box). Writes ``refine.parquet`` (one row per
-start), ``convergence.parquet`` (the log) and ``convergence.png`` to ``--out``.
+start), ``refine.json`` (the simulation settings, which ``strider crosscheck --from``
+reads), ``convergence.parquet`` (the log) and ``convergence.png`` to ``--out``; ``--force``
+is needed to overwrite any of them.
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ from typing import Any
 
 from strider_jax.cli._common import add_design_arguments
 
-__all__ = ["add_parser", "finish", "print_summary", "progress_log", "run", "write_outputs"]
+__all__ = ["add_parser", "finish", "print_summary", "progress_log", "run", "write_outputs",
+           "write_settings"]
 
 
 def add_parser(subparsers: Any) -> None:
@@ -70,6 +73,7 @@ def add_parser(subparsers: Any) -> None:
 
 
 _OUTPUTS = ("refine.parquet", "convergence.parquet", "convergence.png")
+_SETTINGS = "refine.json"  # the run's settings, which `strider crosscheck --from` reads
 
 
 def run(args: argparse.Namespace) -> int:
@@ -78,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     from strider_jax.sweep.lock import lock_folder
     from strider_jax.sweep.output import claim_output
 
-    out = claim_output(args.out, force=args.force, files=_OUTPUTS)
+    out = claim_output(args.out, force=args.force, files=(*_OUTPUTS, _SETTINGS))
     with lock_folder(out, "strider refine"):
         return _refine(args)
 
@@ -136,6 +140,8 @@ def _refine(args: argparse.Namespace) -> int:
     table = refinement_table(ref, design_id)
     paths = write_outputs(args.out, table, convergence_frame(ref.run), ref.best,
                           title=f"refine ({args.optimizer})")
+    write_settings(args.out, config, method="cost", optimizer=args.optimizer,
+                   params=list(names))
     summary = refinement_summary(ref, table)
     best = summary.pop("best")
     summary = {"optimizer": args.optimizer, **summary, **paths,
@@ -167,6 +173,23 @@ def write_outputs(out_dir: str, table: Any, frame: Any, best: int | None,
     frame.to_parquet(paths["log"])
     convergence_figure(frame, best, title=title).savefig(paths["plot"], dpi=120)
     return {key: str(path) for key, path in paths.items()}
+
+
+def write_settings(out_dir: str, config: Any, **fields: Any) -> str:
+    """Write ``out_dir/refine.json``: ``fields`` and the simulation settings under
+    ``config`` (``dt``, ``t_max``, ``contact``, ``control_hold``, ``precision``), so that a
+    check of the refined designs (``strider crosscheck --from``) simulates them alike.
+
+    Returns:
+        its path.
+    """
+    import json
+
+    keys = ("dt", "t_max", "contact", "control_hold", "precision")
+    settings = {k: getattr(getattr(config, k), "value", getattr(config, k)) for k in keys}
+    path = Path(out_dir) / _SETTINGS
+    path.write_text(json.dumps({**fields, "config": settings}, indent=2, default=str))
+    return str(path)
 
 
 def finish(summary: dict[str, Any], as_json: bool,

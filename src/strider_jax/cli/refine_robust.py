@@ -10,12 +10,16 @@ Writes ``refine.parquet`` (one row per start), ``refine.json`` (settings, for
 from __future__ import annotations
 
 import argparse
-import json
 import time
-from pathlib import Path
 from typing import Any
 
-from strider_jax.cli.refine import finish, print_summary, progress_log, write_outputs
+from strider_jax.cli.refine import (
+    finish,
+    print_summary,
+    progress_log,
+    write_outputs,
+    write_settings,
+)
 
 __all__ = ["run_constrained"]
 
@@ -92,13 +96,9 @@ def run_constrained(args: argparse.Namespace) -> int:
     best = ref.best
     paths = write_outputs(args.out, table, robust_convergence_frame(ref), best,
                           title="refine (constrained, robust)")
-    out = Path(args.out)
-    config_out = {k: getattr(getattr(config, k), "value", getattr(config, k))
-                  for k in ("dt", "t_max", "contact", "control_hold", "precision")}
-    (out / "refine.json").write_text(json.dumps({
-        "method": "constrained", "params": list(names), "samples": settings.samples,
-        "seed": settings.seed, "cvar_alpha": settings.cvar_alpha,
-        "tolerances": ref.tolerances.to_dict(), "config": config_out}, indent=2, default=str))
+    write_settings(args.out, config, method="constrained", params=list(names),
+                   samples=settings.samples, seed=settings.seed,
+                   cvar_alpha=settings.cvar_alpha, tolerances=ref.tolerances.to_dict())
     summary: dict[str, Any] = {
         "method": "constrained",
         "optimizer": "augmented_lagrangian",
