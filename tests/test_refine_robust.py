@@ -20,6 +20,7 @@ from strider_jax.design import make_design, stack_designs
 from strider_jax.refine.robust import (
     RobustSettings,
     cached_problem,
+    constraint_offsets,
     derivative_config,
     problem_key,
     refine_robust,
@@ -121,6 +122,34 @@ def test_gradient_of_the_constrained_objective_matches_central_differences(shank
         fd.append((float(value[0]) - float(value[1])) / (2 * h))
     np.testing.assert_allclose(np.asarray(grad[0]), fd, rtol=2e-3, atol=1e-3 * np.max(
         np.abs(fd)))
+
+
+def test_the_constraints_are_every_copys_scaled_margins_less_the_offsets_then_the_cgs():
+    """``c + constraint_offsets`` of the robust problem (the program refine_robust runs) is
+    the nominal design's and then each copy's margins / MARGIN_SCALES, in MARGIN_NAMES
+    order, as evaluate_robust finds them with the same draws, then ``(l_i - c_i) / 0.01``."""
+    from strider_jax.metrics import MARGIN_NAMES
+    from strider_jax.robust import MARGIN_SCALES, evaluate_robust
+
+    box = robust_box(NAMES)
+    fun = cached_problem(box, TOL, derivative_config(CONFIG, "forward"), problem_key(SETTINGS))
+    evaluate = constrained.compiled_evaluate(fun, "forward")
+    base = _starts(-14.5, -10.0).astype(jnp.float64)
+    u = np.clip(box.to_unit(box.values(base)), 0.0, 1.0)
+    m = jax.eval_shape(fun, jnp.asarray(u[0]), _row(base))[1].shape[0]
+    assert m == 7 * (SETTINGS.samples + 1) + 4
+    c = np.asarray(evaluate(jnp.asarray(u), base, jnp.ones((2, m)), jnp.full((2,), 10.0))[3])
+    g = c + constraint_offsets(SETTINGS)
+    res = evaluate_robust(base, TOL, SETTINGS.samples, SETTINGS.seed, config=CONFIG)
+    for i in range(2):
+        rows = g[i, :-4].reshape(SETTINGS.samples + 1, len(MARGIN_NAMES))
+        for j, name in enumerate(MARGIN_NAMES):
+            expected = np.concatenate([np.asarray(getattr(res.nominal, name))[i:i + 1],
+                                       np.asarray(getattr(res.copies, name))[i]])
+            np.testing.assert_allclose(rows[:, j], expected / MARGIN_SCALES[name],
+                                       rtol=1e-9, atol=1e-9, err_msg=name)
+        cg = (np.asarray(base.length)[i] - np.asarray(base.cg)[i]) / 0.01
+        np.testing.assert_allclose(g[i, -4:], cg, rtol=1e-12)
 
 
 def _row(design):

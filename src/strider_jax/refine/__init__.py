@@ -79,6 +79,7 @@ _ROBUST_NAMES = (
     "robust_problem",
     "cached_problem",
     "derivative_config",
+    "constraint_offsets",
     "validity_slack",
     "problem_key",
     "robust_box",

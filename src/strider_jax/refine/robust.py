@@ -86,6 +86,7 @@ where Table 2 steps at all, docs/liftoff.md section 3); other names take
 :func:`strider_jax.refine.default_bounds`."""
 
 _CG_SCALE = 0.01  # m, scale of the CG-on-link constraint
+_N_LINKS = 4  # stance, pelvis, thigh, shank: one CG-on-link constraint each
 # the offset applies to every margin but margin_floor: under lift-off contact the swing foot
 # never dips, so margin_floor is the constant penetration_tol (1e-6 m), valid but never
 # 0.05 scales away from its boundary
@@ -161,7 +162,8 @@ def robust_problem(box: Any, tolerances: Tolerances, draws: UnitDraws, config: C
     and of each copy, then ``(l_i - c_i) / 0.01 m``. For reverse mode ``config`` needs
     ``early_exit=False`` (:func:`derivative_config`).
     """
-    cvar, weight, offset = settings.cvar_alpha, settings.weight, settings.margin_offset
+    cvar, weight = settings.cvar_alpha, settings.weight
+    offsets = jnp.asarray(constraint_offsets(settings), config.dtype)
     step = partial(simulate_step, config=config)
 
     def fun(u: jax.Array, base: Design) -> tuple[jax.Array, jax.Array]:
@@ -173,21 +175,26 @@ def robust_problem(box: Any, tolerances: Tolerances, draws: UnitDraws, config: C
         everything = jax.vmap(step)(both).result
         result = jax.tree.map(lambda x: x[1:], everything)
         raw, penalty = copy_costs(result, config.failure_penalty, weight)
-        margins = _margin_matrix(everything) - offset * _OFFSET_MASK
         cg = (design.length - design.cg) / _CG_SCALE
-        c = jnp.concatenate([jnp.ravel(margins), cg])
+        c = jnp.concatenate([jnp.ravel(_margin_matrix(everything)), cg]) - offsets
         return aggregate(raw + penalty, cvar), c
 
     return fun
+
+
+def constraint_offsets(settings: RobustSettings) -> np.ndarray:
+    """The offsets ``(7 (S + 1) + 4,)`` of :func:`robust_problem`'s constraints, ``c = g -
+    offsets``: ``delta`` for each scaled margin of the nominal design and of each copy but
+    ``margin_floor``, 0 for ``margin_floor`` and the 4 CG distances."""
+    per_margin = settings.margin_offset * _OFFSET_MASK
+    return np.concatenate([np.tile(per_margin, settings.samples + 1), np.zeros(_N_LINKS)])
 
 
 def validity_slack(settings: RobustSettings) -> np.ndarray:
     """Per-constraint slack ``(7 (S + 1) + 4,)`` under which a point of
     :func:`robust_problem` makes valid steps: ``c_sj >= -(delta - 1e-9)`` is ``m_sj / s_j >=
     1e-9 > 0`` for the offset margins, ``c >= 0`` for ``margin_floor`` and the CGs."""
-    per_margin = np.maximum(settings.margin_offset * _OFFSET_MASK - 1e-9, 0.0)
-    links = 4  # one CG constraint per link
-    return np.concatenate([np.tile(per_margin, settings.samples + 1), np.zeros(links)])
+    return np.maximum(constraint_offsets(settings) - 1e-9, 0.0)
 
 
 def derivative_config(config: Config | None, derivatives: str) -> Config:
