@@ -186,17 +186,19 @@ def main() -> None:
 
     merit = jax.jit(jax.vmap(merit_one))
     u0j = jnp.asarray(u0, dtype)
-    lam = jnp.zeros((n, jax.eval_shape(lambda: grad_fun(u0j[0], jax.tree.map(
-        lambda x: x[0], starts)))[1].shape[0]), dtype)
-    vg = constrained.compiled_evaluate(grad_fun, mode)  # the program refine_robust runs
-    (t_fwd, t_vg), (first_fwd, first_vg) = _call_times(
-        [(merit, (u0j, starts)), (vg, (u0j, starts, lam, jnp.full((n,), 10.0, dtype)))])
-    ratio = t_vg / t_fwd
-    grad_evals = max(2, int(args.budget // ratio))
-    print(f"[{time.perf_counter() - t_all:.0f} s] {n} starts, S = {rs.samples}: forward "
-          f"{t_fwd:.3f} s, value-and-grad {t_vg:.3f} s per call of all starts; r = {ratio:.2f}; "
-          f"gradient budget {grad_evals} evaluations",
-          flush=True)
+    t_fwd = t_vg = first_fwd = first_vg = ratio = math.nan
+    grad_evals = 0
+    if "gradient" in methods:  # r is what the gradient method's budget needs
+        lam = jnp.zeros((n, jax.eval_shape(lambda: grad_fun(u0j[0], jax.tree.map(
+            lambda x: x[0], starts)))[1].shape[0]), dtype)
+        vg = constrained.compiled_evaluate(grad_fun, mode)  # the program refine_robust runs
+        (t_fwd, t_vg), (first_fwd, first_vg) = _call_times(
+            [(merit, (u0j, starts)), (vg, (u0j, starts, lam, jnp.full((n,), 10.0, dtype)))])
+        ratio = t_vg / t_fwd
+        grad_evals = max(2, int(args.budget // ratio))
+        print(f"[{time.perf_counter() - t_all:.0f} s] {n} starts, S = {rs.samples}: forward "
+              f"{t_fwd:.3f} s, value-and-grad {t_vg:.3f} s per call of all starts; "
+              f"r = {ratio:.2f}; gradient budget {grad_evals} evaluations", flush=True)
 
     def score(u: np.ndarray) -> Any:
         design = box.apply(starts, jnp.asarray(u, dtype))
@@ -219,9 +221,11 @@ def main() -> None:
                       "penalty": PENALTY, "margin_offset": rs.margin_offset,
                       "source": args.source or "random valid points",
                       "lockstep": args.lockstep,
-                      "forward_call_s": t_fwd, "value_and_grad_call_s": t_vg,
-                      "forward_compile_s": first_fwd - t_fwd,
-                      "value_and_grad_compile_s": first_vg - t_vg},
+                      # measured only where the gradient method runs (else None)
+                      **{k: v if math.isfinite(v) else None for k, v in (
+                          ("forward_call_s", t_fwd), ("value_and_grad_call_s", t_vg),
+                          ("forward_compile_s", first_fwd - t_fwd),
+                          ("value_and_grad_compile_s", first_vg - t_vg))}},
             "machine": {"platform": dev.platform,
                         "device_kind": getattr(dev, "device_kind", ""),
                         "host": platform.node(), "python": platform.python_version(),
@@ -399,7 +403,7 @@ def _summary_of(results: dict[str, Any], ratio: float) -> dict[str, Any]:
         "best_baseline_wall_s": baselines[best_name]["wall_s"] if best_name else None,
         "min_p_valid": g["min_p_valid"] if g else None,
         "gradient_forward_equivalents_used": g.get("forward_equivalents_used") if g else None,
-        "value_and_grad_in_forwards": ratio,
+        "value_and_grad_in_forwards": ratio if math.isfinite(ratio) else None,
         "derivatives": results.get("gradient", {}).get("derivatives"),
     }
 
