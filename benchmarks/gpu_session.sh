@@ -15,7 +15,7 @@
 #           budget 300 forward equivalents, t_max 1.2 s, fp64, baselines in lockstep
 #           (refine-robust.json, rewritten after every method; refined/refine.parquet for
 #           `strider crosscheck --model 3d --from`). Needs cma in .whl. ROBUST_METHODS
-#           picks the methods (default all four).
+#           picks the methods (default: the script's, all four).
 # Wheels: bash benchmarks/fetch_wheels.sh here first, and carry .whl (mujoco, mujoco-mjx).
 # Time boxes: TESTS_S, BENCH_S, PALLAS_S, CROSS_S, SWEEP_S, REFINE_S, ROBUST_S; also SIZES, PRECISIONS,
 # CONTACTS, LANES (fused lane counts, each a row), MJX_DISTINCT.
@@ -107,7 +107,7 @@ case ",$phases," in *,robust,*)
   phase robust
   timeout ${ROBUST_S:-540} python3 benchmarks/refine_robust_baselines.py \
     --starts ${ROBUST_STARTS:-64} --samples 16 --budget 300 --t-max 1.2 --lockstep \
-    --methods ${ROBUST_METHODS:-gradient,nelder_mead,cma,random} \
+    ${ROBUST_METHODS:+--methods $ROBUST_METHODS} \
     --device gpu --out "$out/refine-robust.json" --table "$out/refined" \
     > "$out/refine-robust.log" 2>&1
   echo "robust rc=$? (124 = timed out; refine-robust.json holds every method finished)"

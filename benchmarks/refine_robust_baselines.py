@@ -452,13 +452,7 @@ def _lockstep(run_one: Callable[[int, Callable[[np.ndarray], Any]], None], n: in
                 break
             requests = dict(pending)
             pending.clear()
-        try:
-            out = evaluate(requests)
-        except BaseException:
-            with cond:  # release the waiting starts before raising
-                answers.update({i: (math.inf, math.inf, math.inf) for i in requests})
-                cond.notify_all()
-            raise
+        out = evaluate(requests)  # an error here ends the run (the threads are daemons)
         with cond:
             answers.update(out)
             cond.notify_all()
