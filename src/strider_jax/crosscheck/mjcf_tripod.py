@@ -113,6 +113,9 @@ class TripodOptions:
             contact (the planar model's assumption: its dip is ignored), which reduces
             the 3D model to the planar one up to the compliance of locks and contacts.
         solver_iterations: MuJoCo constraint-solver iterations, in [1, 1000].
+        all_motors: also put a motor (``ctrl`` 0 during the step, so no force) on each
+            :data:`LOCKED` hinge, after :data:`ACTUATORS` in ``ctrl`` order: the walk's
+            posture reset drives every hinge with the locks released.
     """
 
     dt: float = 5e-4
@@ -126,6 +129,7 @@ class TripodOptions:
     max_lean_deg: float = 45.0
     swing_contact: bool = True
     solver_iterations: int = 50
+    all_motors: bool = False
 
     def __post_init__(self) -> None:
         _check("dt", self.dt, 0.0, 0.005, "s")
@@ -146,6 +150,9 @@ class TripodOptions:
         _check("max_lean_deg", self.max_lean_deg, 0.0, 90.0, "deg")
         if not isinstance(self.swing_contact, bool):
             raise ValueError(f"swing_contact = {self.swing_contact!r} is invalid; allowed: "
+                             "True|False")
+        if not isinstance(self.all_motors, bool):
+            raise ValueError(f"all_motors = {self.all_motors!r} is invalid; allowed: "
                              "True|False")
         if not (isinstance(self.solver_iterations, int) and 1 <= self.solver_iterations <= 1000):
             raise ValueError(f"solver_iterations = {self.solver_iterations!r} is invalid; "
@@ -341,7 +348,8 @@ def tripod_mjcf(design: Design, options: TripodOptions | None = None,
     locks = "".join(
         f'<joint name="lock_{j}" joint1="{j}" polycoef="0 0 0 0 0" solref="{solref}"/>'
         for j in locked)
-    motors = "".join(f'<motor name="{a}" joint="{a}" gear="1"/>' for a in ACTUATORS)
+    driven = ACTUATORS + (LOCKED if options.all_motors else ())
+    motors = "".join(f'<motor name="{a}" joint="{a}" gear="1"/>' for a in driven)
     sensors = "".join(
         [f'<framepos name="pos_{s}" objtype="site" objname="{s}"/>' for s in SENSOR_SITES]
         + [f'<framelinvel name="vel_{s}" objtype="site" objname="{s}"/>'

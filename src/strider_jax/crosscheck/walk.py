@@ -83,6 +83,7 @@ from strider_jax.crosscheck.tripod import (
     _layout,
     tripod_step,
 )
+from strider_jax.crosscheck.walk_reset import RESET_MOTORS
 
 __all__ = [
     "PATH_WORDS",
@@ -98,6 +99,7 @@ __all__ = [
     "fixed_point",
     "step_map",
     "walk_table",
+    "tip_energy",
 ]
 
 RESET_FAILURES: dict[str, str] = {
@@ -135,6 +137,10 @@ class WalkOptions:
             speed [rad/s], in (0, 10].
         slip_tol: largest allowed contact-point slide of a foot over the reset and its
             hold [m], in (0, 1] (the slide while settling is reported, not a failure).
+        reset_cg_margin: the reset stops with the hub short of the next release's hub by
+            the next release CG's distance past its stance line plus this margin, so the CG
+            rests this far behind the next stance line, inside the support (the release
+            pose itself tips: its CG is past the stance line) [m], in [0, 0.5].
     """
 
     tripod: TripodOptions = field(default_factory=TripodOptions)
@@ -145,6 +151,7 @@ class WalkOptions:
     reset_kd: float = 200.0
     settle_speed: float = 0.05
     slip_tol: float = 0.01
+    reset_cg_margin: float = 0.02
 
     def __post_init__(self) -> None:
         if not isinstance(self.tripod, TripodOptions):
@@ -158,7 +165,8 @@ class WalkOptions:
                                         ("reset_kp", 0.0, 1e5, False),
                                         ("reset_kd", 0.0, 1e4, True),
                                         ("settle_speed", 0.0, 10.0, False),
-                                        ("slip_tol", 0.0, 1.0, False)):
+                                        ("slip_tol", 0.0, 1.0, False),
+                                        ("reset_cg_margin", 0.0, 0.5, True)):
             value = getattr(self, name)
             ok = (isinstance(value, int | float) and not isinstance(value, bool)
                   and math.isfinite(value) and value <= high
@@ -244,12 +252,23 @@ class WalkStep:
         angle_error_deg: largest ``|angle - 60|`` [deg].
         touchdown_cg_margin: distance of the CG's ground projection inside the triangle of
             the feet at touchdown (< 0: outside, the robot tips over an edge) [m].
-        reset_peak_torque: peak |PD torque| of the reset per motor (ACTUATORS order),
-            (4,) [N m].
+        tip_energy_ratio: the touchdown's vault over the landed foot (:func:`tip_energy`):
+            kinetic energy of the rigid robot pitching about the landed foot after a
+            plastic impact there, over the energy that lifts its CG above the foot [-];
+            >= 1 predicts a fall forward over the landed foot whatever the static
+            ``touchdown_cg_margin`` (NaN when the step did not touch down).
+        reset_peak_torque: peak |PD torque| of the reset per motor
+            (:data:`~strider_jax.crosscheck.walk_reset.RESET_MOTORS` order: every hinge),
+            (12,) [N m].
         settle_peak_torque: the same during the settle (saturated, not a failure), (4,).
         settle_slip: largest contact-point slide of a foot while settling [m].
         reset_slip: largest contact-point slide of a foot over the reset and hold [m].
         reset_error: largest joint tracking error at the end of the reset [rad].
+        reset_hub_error: hub's distance from the next release's hip centre at the end of
+            the reset [m].
+        handover_cg_error: CG's distance at the end of the reset from the CG of the next
+            step's model at rest in its release pose [m] (the legs' internal posture that
+            the role-shaped model cannot match; see the module docstring).
         cg: CG path of the step, settle and reset, (M, 3) [m] world.
         qpos: MuJoCo ``qpos`` of the step's model at every timestep of the step, settle
             and reset, (M, nq), in the step's frame (for rendering).
@@ -275,11 +294,14 @@ class WalkStep:
     side_error: float
     angle_error_deg: float
     touchdown_cg_margin: float
+    tip_energy_ratio: float
     reset_peak_torque: np.ndarray
     settle_peak_torque: np.ndarray
     settle_slip: float
     reset_slip: float
     reset_error: float
+    reset_hub_error: float
+    handover_cg_error: float
     cg: np.ndarray
     qpos: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
     model: Any = field(default=None, repr=False)
@@ -297,8 +319,10 @@ class WalkStep:
             "release_e": self.release.e, "release_cg_offset": self.release_cg_offset,
             "side_error": self.side_error, "angle_error_deg": self.angle_error_deg,
             "touchdown_cg_margin": self.touchdown_cg_margin,
+            "tip_energy_ratio": self.tip_energy_ratio,
             "settle_slip": self.settle_slip, "reset_slip": self.reset_slip,
-            "reset_error": self.reset_error,
+            "reset_error": self.reset_error, "reset_hub_error": self.reset_hub_error,
+            "handover_cg_error": self.handover_cg_error,
             "end_lean_deg": self.step.end_lean_deg,
         }
         for j, leg in enumerate("LRS"):
@@ -307,8 +331,9 @@ class WalkStep:
             row[f"landing_side_{leg}"] = self.landing_sides[j]
             row[f"landing_angle_{leg}_deg"] = self.landing_angles_deg[j]
         for a, name in enumerate(ACTUATORS):
-            row[f"reset_peak_torque_{name}"] = self.reset_peak_torque[a]
             row[f"settle_peak_torque_{name}"] = self.settle_peak_torque[a]
+        for a, name in enumerate(RESET_MOTORS):
+            row[f"reset_peak_torque_{name}"] = self.reset_peak_torque[a]
         return row
 
 
@@ -466,7 +491,7 @@ class _Sim:
         for k in range(opt.n_steps):
             mj.mj_kinematics(m, d)
             qpos.append(d.qpos.copy())
-            d.ctrl[:] = _controls_np(self.v, opt, d.qpos, d.qvel,
+            d.ctrl[:4] = _controls_np(self.v, opt, d.qpos, d.qvel,
                                      d.site_xpos[self.layout.site_k],
                                      d.site_xpos[self.layout.site_f], self.layout)
             mj.mj_step(m, d)
@@ -499,8 +524,8 @@ class _Sim:
             out[j] = (res[3:] + np.cross(res[:3], down))[:2]
         return out
 
-    def servo(self, walk: WalkOptions, limits: np.ndarray | None) -> None:
-        """Turn the four motors into PD position servos for settle and reset.
+    def servo(self, walk: WalkOptions, limits: np.ndarray | None, motors: int = 4) -> None:
+        """Turn the first ``motors`` motors into PD position servos (the others off).
 
         ``force = kp (ctrl - theta) - kd omega`` (MuJoCo affine bias), so ``ctrl = ref +
         (kd / kp) ref_dot`` tracks ``ref`` with the feed-forward rate; the integrator
@@ -512,13 +537,67 @@ class _Sim:
         m, mj = self.model, self.mj
         m.opt.integrator = mj.mjtIntegrator.mjINT_IMPLICITFAST
         for a in range(m.nu):
-            m.actuator_gainprm[a, 0] = walk.reset_kp
+            on = a < motors
+            m.actuator_gainprm[a, 0] = walk.reset_kp if on else 0.0
             m.actuator_biastype[a] = mj.mjtBias.mjBIAS_AFFINE
-            m.actuator_biasprm[a, :3] = (0.0, -walk.reset_kp, -walk.reset_kd)
-            finite = limits is not None and math.isfinite(limits[a])
+            m.actuator_biasprm[a, :3] = ((0.0, -walk.reset_kp, -walk.reset_kd) if on
+                                         else (0.0, 0.0, 0.0))
+            finite = on and limits is not None and math.isfinite(limits[a])
             m.actuator_forcelimited[a] = 1 if finite else 0
             if finite:
                 m.actuator_forcerange[a] = (-limits[a], limits[a])
+
+    def reset_phase(self, path: np.ndarray, walk: WalkOptions) -> dict[str, Any]:
+        """Every hinge tracks ``path`` (waypoints, (W + 1, 12), :data:`RESET_MOTORS`) with
+        quintic time scaling over ``reset_time``, then holds its end for ``hold_time``;
+        the locks are released (the feet are held by friction only)."""
+        from strider_jax.crosscheck.walk_reset import RESET_MOTORS
+
+        mj, m, d = self.mj, self.model, self.data
+        d.eq_active[:] = 0
+        self.servo(walk, None, motors=len(RESET_MOTORS))
+        qadr = np.array([m.joint(n).qposadr[0] for n in RESET_MOTORS])
+        dadr = np.array([m.joint(n).dofadr[0] for n in RESET_MOTORS])
+        dt, n_way = self.options.dt, len(path) - 1
+        n_move = max(1, round(walk.reset_time / dt))
+        n = n_move + round(walk.hold_time / dt)
+        peak, slide = np.zeros(len(qadr)), np.zeros((3, 2))
+        worst_slip, min_hub = 0.0, math.inf
+        cg, qpos = [], []
+        hub = m.body("hub").id
+        lead = walk.reset_kd / walk.reset_kp
+        tail, speed = max(1, round(_WINDOW / dt)), 0.0
+        touch = [self.layout.slices()[f"touch_{f}"].start for f, _ in _SIDES]
+        off, longest_off = np.zeros(3), 0.0  # s each foot has been off the ground
+        for k in range(n):
+            u = min(k / n_move, 1.0)
+            blend = 10 * u**3 - 15 * u**4 + 6 * u**5
+            rate = (30 * u**2 - 60 * u**3 + 30 * u**4) / walk.reset_time if k < n_move else 0.0
+            x = blend * n_way
+            i = min(int(x), n_way - 1)
+            seg = path[i + 1] - path[i]
+            ref = path[i] + (x - i) * seg
+            d.ctrl[:] = ref + lead * seg * n_way * rate
+            mj.mj_step(m, d)
+            if not np.all(np.isfinite(d.qpos)):
+                return {"failure": "diverged", "peak": peak, "slip": worst_slip, "cg": cg,
+                        "qpos": qpos, "min_hub": -math.inf, "speed": math.inf,
+                        "lifted": True, "error": math.inf}
+            tau = walk.reset_kp * (d.ctrl - d.qpos[qadr]) - walk.reset_kd * d.qvel[dadr]
+            peak = np.maximum(peak, np.abs(tau))
+            slide += self.contact_velocity() * dt
+            worst_slip = max(worst_slip, float(np.linalg.norm(slide, axis=1).max()))
+            min_hub = min(min_hub, float(d.xpos[hub][2]))
+            off = np.where([d.sensordata[i] > 0.0 for i in touch], 0.0, off + dt)
+            longest_off = max(longest_off, float(off.max()))
+            cg.append(d.subtree_com[hub].copy())
+            qpos.append(d.qpos.copy())
+            if k >= n - tail:
+                speed = max(speed, float(np.linalg.norm(d.qvel[:3])),
+                            float(np.linalg.norm(d.qvel[3:6])))
+        return {"failure": None, "peak": peak, "slip": worst_slip, "cg": cg, "qpos": qpos,
+                "min_hub": min_hub, "speed": speed, "lifted": longest_off >= _WINDOW,
+                "error": float(np.abs(d.qpos[qadr] - path[-1]).max())}
 
     def pd_phase(self, start: np.ndarray, goal: np.ndarray, duration: float, hold: float,
                  walk: WalkOptions, limits: np.ndarray, saturate: bool) -> dict[str, Any]:
@@ -535,6 +614,8 @@ class _Sim:
         hub = m.body("hub").id
         lead = walk.reset_kd / walk.reset_kp
         tail, speed = max(1, round(_WINDOW / dt)), 0.0  # speed: max over the last window
+        touch = [self.layout.slices()[f"touch_{f}"].start for f, _ in _SIDES]
+        down = 3  # fewest feet in contact over the last window
         for k in range(n):
             if k < n_move:
                 s = k / n_move
@@ -543,13 +624,13 @@ class _Sim:
                 ref, ref_d = start + (goal - start) * blend, (goal - start) * rate
             else:
                 ref, ref_d = goal, np.zeros(4)
-            d.ctrl[:] = ref + lead * ref_d
+            d.ctrl[:4] = ref + lead * ref_d
             mj.mj_step(m, d)
             if not np.all(np.isfinite(d.qpos)):
                 return {"failure": "diverged", "peak": peak, "slip": worst_slip, "cg": cg,
                         "qpos": qpos, "min_hub": -math.inf, "max_lean": math.inf}
             theta, omega = d.qpos[self.qadr], d.qvel[self.dadr]
-            tau = walk.reset_kp * (d.ctrl - theta) - walk.reset_kd * omega
+            tau = walk.reset_kp * (d.ctrl[:4] - theta) - walk.reset_kd * omega
             peak = np.maximum(peak, np.abs(tau))
             slide += self.contact_velocity() * dt
             worst_slip = max(worst_slip, float(np.linalg.norm(slide, axis=1).max()))
@@ -560,49 +641,52 @@ class _Sim:
             if k >= n - tail:
                 speed = max(speed, float(np.linalg.norm(d.qvel[:3])),
                             float(np.linalg.norm(d.qvel[3:6])))
+                down = min(down, int(sum(d.sensordata[i] > 0.0 for i in touch)))
             q = _sagittal(self.points())
             max_lean = max(max_lean, abs(math.degrees(_wrap(math.pi - q[0]))))
         error = float(np.abs(d.qpos[self.qadr] - goal).max())
         return {"failure": None, "peak": peak, "slip": worst_slip, "cg": cg, "qpos": qpos,
-                "min_hub": min_hub, "max_lean": max_lean, "speed": speed, "error": error}
+                "min_hub": min_hub, "max_lean": max_lean, "speed": speed, "error": error,
+                "feet_down": down}
 
 
-def _reset_goal(sim: _Sim, v: DesignValues) -> np.ndarray | None:
-    """Joint targets (ACTUATORS order) centring the CG over the landing triangle.
+def tip_energy(model: Any, data: Any, site: str = "F") -> tuple[float, float, float]:
+    """Can the touchdown's momentum vault the robot over its landed foot?
 
-    The hub (which turns with the rigid stance legs about the stance line) moves in the
-    step's sagittal plane by the CG's distance from the triangle's centroid (x only),
-    the rotators hold their angle and the swing flexure and knee keep the landed foot in
-    place (planar two-link inverse kinematics, the knee bent the way it landed). None
-    when the target is beyond the leg's reach or straightens the knee through 0.
+    The robot taken rigid at its touchdown state, the foot ``site`` taking a plastic
+    impact that leaves it pitching about the horizontal axis through the foot along the
+    step frame's y (the stance line's direction), the stance feet lifting off: the
+    angular momentum about that axis is conserved through the impact,
+    ``H_y = [H_cg + M (c - f) x v_cg]_y``, so the robot leaves it with
+    ``E = H_y^2 / (2 I_y)``, ``I_y`` the whole robot's moment of inertia about the axis.
+    Lifting the CG over the foot takes ``B = M g (rho - h)``, ``rho`` the CG's distance
+    from the axis and ``h`` its height above the foot.
+
+    Args:
+        model, data: a tripod ``MjModel``/``MjData`` at touchdown (step frame).
+        site: the landed foot's site.
+
+    Returns:
+        ``(E [J], B [J], E / B [-])``; ``E / B >= 1`` predicts a fall over the foot.
     """
-    l1, l2, l3, l4 = v.length
-    pts = sim.points()
-    q = _sagittal(pts)
-    o = 0.5 * (pts["SL"] + pts["SR"])
-    centroid = (pts["SL"][0] + pts["SR"][0] + pts["F"][0]) / 3.0
-    cg = float(sim.data.subtree_com[sim.model.body("hub").id][0])
-    x_hub = pts["H"][0] + (centroid - cg)
-    sin_lean = (x_hub - o[0]) / l1
-    if abs(sin_lean) >= 1.0:
-        return None
-    q1 = math.pi - math.asin(sin_lean)
-    dq1 = _wrap(q1 - q[0])
-    q2 = q[1] + dq1
-    hub = np.array([o[0] + l1 * math.sin(q1), o[2] - l1 * math.cos(q1)])
-    p = hub + l2 * np.array([math.sin(q2), -math.cos(q2)])
-    gap = np.array([pts["F"][0], pts["F"][2]]) - p
-    reach = float(np.linalg.norm(gap))
-    knee_now = _wrap(q[3] - q[2])
-    cos_knee = (reach**2 - l3**2 - l4**2) / (2.0 * l3 * l4)
-    if reach >= (l3 + l4) * (1.0 - 1e-6) or cos_knee < -1.0:
-        return None
-    knee = math.copysign(math.acos(min(cos_knee, 1.0)), knee_now if knee_now != 0 else 1.0)
-    q3 = math.atan2(gap[0], -gap[1]) - math.atan2(l4 * math.sin(knee), l3 + l4 * math.cos(knee))
-    theta = sim.data.qpos[sim.qadr].copy()
-    theta[2] += _wrap((q3 - q2) - (q[2] - q[1]))
-    theta[3] += _wrap(knee - knee_now)
-    return theta
+    import mujoco
+
+    mujoco.mj_forward(model, data)
+    mujoco.mj_subtreeVel(model, data)
+    hub = model.body("hub").id
+    foot = data.site_xpos[model.site(site).id]
+    cg, mass = data.subtree_com[hub], float(model.body_subtreemass[hub])
+    ang = data.subtree_angmom[hub] + mass * np.cross(cg - foot, data.subtree_linvel[hub])
+    inertia = 0.0
+    for b in range(1, model.nbody):
+        rot = data.ximat[b].reshape(3, 3)
+        r = data.xipos[b] - foot
+        inertia += float((rot @ np.diag(model.body_inertia[b]) @ rot.T)[1, 1]
+                         + model.body_mass[b] * (r[0] ** 2 + r[2] ** 2))
+    energy = 0.5 * float(ang[1]) ** 2 / inertia
+    rel = cg - foot
+    barrier = mass * float(-model.opt.gravity[2]) * (math.hypot(rel[0], rel[2]) - rel[2])
+    return energy, barrier, energy / barrier if barrier > 0.0 else math.inf
 
 
 def _to_world(origin: np.ndarray, heading: float, local: np.ndarray) -> np.ndarray:
@@ -625,6 +709,7 @@ class _StepRun:
     failure: str
     step: TripodStep
     cg_margin: float
+    tip_ratio: float
     feet: np.ndarray  # (3, 2) local, legs L R S, after settle/reset
     cg: list
     qpos: list
@@ -634,6 +719,8 @@ class _StepRun:
     slip: float
     error: float
     sim: _Sim | None
+    hub_error: float = math.nan
+    handover_cg_error: float = math.nan
 
 
 def _limits(v: DesignValues) -> np.ndarray:
@@ -642,9 +729,11 @@ def _limits(v: DesignValues) -> np.ndarray:
 
 
 def _run_step(design: Design, v: DesignValues, tri: Triangle, q0: np.ndarray,
-              options: WalkOptions, reset: bool) -> _StepRun:
-    """Release, step, settle and (if ``reset``) the posture reset of one step."""
-    tripod = replace(options.tripod, stance_half_width=tri.w, stance_offset=tri.e)
+              options: WalkOptions) -> _StepRun:
+    """Release, step and settle of one step (the model has a motor on every hinge, off
+    until the reset: :func:`_reset`)."""
+    tripod = replace(options.tripod, stance_half_width=tri.w, stance_offset=tri.e,
+                     all_motors=True)
     nan4 = np.full(4, math.nan)
     sim = _Sim(design, v, tripod, q0)
     roll = sim.step_phase()
@@ -653,12 +742,14 @@ def _run_step(design: Design, v: DesignValues, tri: Triangle, q0: np.ndarray,
     step_cg = list(roll.sensor("cg"))
     margin = _support_margin(feet0, roll.sensor("cg")[-1][:2]) if len(roll.t) else math.nan
     if step.failure != int(Failure.OK):
-        return _StepRun(Failure(step.failure).label, step, margin, feet0, step_cg,
-                        list(roll.qpos), nan4, nan4, math.nan, math.nan, math.nan, sim)
+        return _StepRun(Failure(step.failure).label, step, margin, math.nan, feet0, step_cg,
+                        list(roll.qpos), nan4, np.full(len(RESET_MOTORS), math.nan),
+                        math.nan, math.nan, math.nan, sim)
     limits = _limits(v)
     theta = sim.data.qpos[sim.qadr].copy()
-    out = _StepRun("ok", step, margin, feet0, step_cg, list(roll.qpos), np.zeros(4), nan4,
-                   math.nan, math.nan, math.nan, sim)
+    tip = tip_energy(sim.model, sim.data)[2]
+    out = _StepRun("ok", step, margin, tip, feet0, step_cg, list(roll.qpos), np.zeros(4),
+                   np.full(len(RESET_MOTORS), math.nan), math.nan, math.nan, math.nan, sim)
     waited = 0.0
     while True:
         settle = sim.pd_phase(theta, theta, 0.0, _WINDOW, options, limits, saturate=True)
@@ -672,36 +763,43 @@ def _run_step(design: Design, v: DesignValues, tri: Triangle, q0: np.ndarray,
         if settle["failure"] or settle["min_hub"] <= 0.0 or not lean_ok:
             out.failure = "fell" if settle["failure"] is None else settle["failure"]
             return out
-        if settle["speed"] <= options.settle_speed:
+        if settle["speed"] <= options.settle_speed and settle["feet_down"] == 3:
             break
         if waited >= options.settle - 1e-12:
             out.failure = "not_settled"
             return out
     out.feet = np.array([sim.points()[s][:2] for s, _ in _SIDES])
-    if not reset:
-        return out
-    goal = _reset_goal(sim, v)
-    if goal is None:
-        out.failure = "reset_joint_limit"
-        return out
-    start = sim.data.qpos[sim.qadr].copy()
-    moved = sim.pd_phase(start, goal, options.reset_time, options.hold_time, options, limits,
-                         saturate=False)
-    out.cg += moved["cg"]
-    out.qpos += moved["qpos"]
-    out.reset_peak = moved["peak"]
-    out.slip = moved["slip"]
-    out.error = moved.get("error", math.nan)
-    out.feet = np.array([sim.points()[s][:2] for s, _ in _SIDES])
-    if moved["failure"]:
-        out.failure = moved["failure"]
-    elif moved["min_hub"] <= 0.0 or moved["max_lean"] > options.tripod.max_lean_deg:
-        out.failure = "fell"
-    elif np.any(moved["peak"] > limits):
-        out.failure = "reset_torque"
-    elif out.slip > options.slip_tol:
-        out.failure = "reset_slip"
     return out
+
+
+def _reset(run: _StepRun, v: DesignValues, hub_pos: np.ndarray, hub_quat: np.ndarray,
+           options: WalkOptions) -> None:
+    """The posture reset of a settled step towards the hub pose ``(hub_pos, hub_quat)``
+    (step frame) of the next release (:mod:`~strider_jax.crosscheck.walk_reset`); sets the
+    run's reset fields and failure in place."""
+    from strider_jax.crosscheck.walk_reset import reset_motor_limits, reset_path
+
+    sim = run.sim
+    assert sim is not None
+    path, why = reset_path(sim.model, sim.data, hub_pos, hub_quat)
+    if why:
+        run.failure = why
+        return
+    limits = reset_motor_limits(v.scalar("tau_max_rotator"), v.scalar("tau_max_flexure"))
+    moved = sim.reset_phase(path, options)
+    run.cg += moved["cg"]
+    run.qpos += moved["qpos"]
+    run.reset_peak, run.slip, run.error = moved["peak"], moved["slip"], moved["error"]
+    run.feet = np.array([sim.points()[s][:2] for s, _ in _SIDES])
+    run.hub_error = float(np.linalg.norm(sim.data.qpos[:3] - hub_pos))
+    if moved["failure"]:
+        run.failure = moved["failure"]
+    elif moved["min_hub"] <= 0.0 or moved["lifted"]:
+        run.failure = "fell"
+    elif np.any(moved["peak"] > limits):
+        run.failure = "reset_torque"
+    elif run.slip > options.slip_tol:
+        run.failure = "reset_slip"
 
 
 def _start(design: Design) -> tuple[DesignValues, np.ndarray | None]:
@@ -761,24 +859,67 @@ def walk(design: Design, steps: int = 10, path: str = "straight",
     walked: list[WalkStep] = []
     failure = "ok"
     for k in range(steps):
-        run = _run_step(design, v, tri, q0, options, reset=True)
+        run = _run_step(design, v, tri, q0, options)
+        nxt = None
+        if run.failure == "ok":
+            letter = letters[k] if k < steps - 1 else _continuation(letters)
+            world_feet = _to_world(origin, heading, np.c_[run.feet, np.zeros(3)])[:, :2]
+            o2, h2, tri2, _ = _next_frame(world_feet, letter)
+            q2 = release_angles(v, tri2.d, q_start)
+            why = _release_failure(tri2, q2)
+            if why:  # no next release pose: the reset has no target
+                run.failure = why
+            else:
+                nxt = (o2, h2, tri2, q2)
+                hub_pos, hub_quat, cg2 = _release_target(design, v, options, tri2, q2, o2, h2,
+                                                         origin, heading)
+                forward = _rot(h2 - heading)[:, 0]
+                line = _to_local(origin, heading, np.r_[o2, 0.0])[:2]
+                ahead = float(np.dot(cg2[:2] - line, forward))  # next release CG past its line
+                hub_pos = hub_pos.copy()
+                hub_pos[:2] -= (ahead + options.reset_cg_margin) * forward
+                _reset(run, v, hub_pos, hub_quat, options)
+                if run.sim is not None and run.failure == "ok":
+                    cg_end = run.sim.data.subtree_com[run.sim.model.body("hub").id]
+                    run.handover_cg_error = float(np.linalg.norm(cg_end - cg2))
         walked.append(_walk_step(k + 1, "-" if k == 0 else letters[k - 1], run, tri, q0, v,
                                  origin, heading, _wrap(heading - prev_heading), w1))
         if run.failure != "ok":
             failure = run.failure
             break
-        if k == steps - 1:
+        if k == steps - 1 or nxt is None:
             break
-        world_feet = _to_world(origin, heading, np.c_[run.feet, np.zeros(3)])[:, :2]
-        o2, h2, tri2, _ = _next_frame(world_feet, letters[k])
-        q2 = release_angles(v, tri2.d, q_start)
-        why = _release_failure(tri2, q2)
-        if why:  # this step and its reset succeeded; the next one cannot start
-            failure = why
-            break
+        o2, h2, tri2, q2 = nxt
         prev_heading, origin, heading, tri, q0 = heading, o2, h2, tri2, q2
     taken = sum(1 for s in walked if s.failure == "ok")
     return Walk(walked, steps, taken, failure, letters, time.perf_counter() - t0)
+
+
+def _continuation(letters: str) -> str:
+    """The letter after the path's last one, for the last step's reset (the alternation
+    of the straight gait; ``L`` after step 1)."""
+    return "R" if letters.endswith("L") else "L"
+
+
+def _release_target(design: Design, v: DesignValues, options: WalkOptions, tri: Triangle,
+                    q: np.ndarray, origin2: np.ndarray, heading2: float, origin: np.ndarray,
+                    heading: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The next release's hub position and orientation in this step's frame, and its CG
+    (this step's frame) from the next step's model at rest in its release pose."""
+    import mujoco
+
+    tripod = replace(options.tripod, stance_half_width=tri.w, stance_offset=tri.e)
+    model = tripod_model(design, tripod, q)
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    hub = model.body("hub").id
+    pts = _to_local(origin, heading, _to_world(origin2, heading2,
+                                               np.stack([data.xpos[hub],
+                                                         data.subtree_com[hub]])))
+    turn = _wrap(heading2 - heading)
+    quat = np.array([math.cos(0.5 * turn), 0.0, 0.0, math.sin(0.5 * turn)])
+    return pts[0], quat, pts[1]
 
 
 def _release_failure(tri: Triangle, q: np.ndarray | None) -> str | None:
@@ -809,9 +950,10 @@ def _walk_step(index: int, letter: str, run: _StepRun, tri: Triangle, q0: np.nda
         release_feet=release_w, landing_feet=landing_w, landing_sides=sides,
         landing_angles_deg=angles, side_error=float(np.abs(sides / ideal - 1.0).max()),
         angle_error_deg=float(np.abs(angles - 60.0).max()),
-        touchdown_cg_margin=run.cg_margin,
+        touchdown_cg_margin=run.cg_margin, tip_energy_ratio=run.tip_ratio,
         reset_peak_torque=run.reset_peak, settle_peak_torque=run.settle_peak,
-        settle_slip=run.settle_slip, reset_slip=run.slip, reset_error=run.error, cg=cg,
+        settle_slip=run.settle_slip, reset_slip=run.slip, reset_error=run.error,
+        reset_hub_error=run.hub_error, handover_cg_error=run.handover_cg_error, cg=cg,
         qpos=np.array(run.qpos), model=None if run.sim is None else run.sim.model)
 
 
@@ -871,7 +1013,7 @@ def _map_once(design: Design, v: DesignValues, q_start: np.ndarray, x: np.ndarra
     if why:
         return None, why
     try:
-        run = _run_step(design, v, tri, q0, options, reset=False)
+        run = _run_step(design, v, tri, q0, options)
     except (InfeasibleStart, ValueError):
         return None, Failure.INFEASIBLE_START.label
     if run.failure != "ok":
