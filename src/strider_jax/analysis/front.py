@@ -34,8 +34,9 @@ compiles.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -292,6 +293,9 @@ class Front:
             for extra in ("p_valid", "robust_cost", "cost"):
                 if extra in row and extra not in rec and pd.notna(row[extra]):
                     rec[extra] = float(row[extra])
+            for key in WALK_KEYS:  # strider front --walk N
+                if key in row:
+                    rec[key] = _walk_value(row[key])
             rec["params"] = {a: float(row[a]) for a in self.axes if a in row}
             designs.append(rec)
         return {"objectives": [{"name": o.name, "sense": o.sense} for o in self.objectives],
@@ -299,6 +303,45 @@ class Front:
                 "reference_point": [float(r) for r in self.reference],
                 "reference_source": list(self.reference_source),
                 "n_rows": self.n_rows, "n_valid": self.n_valid}
+
+
+WALK_KEYS: tuple[str, ...] = ("steps_taken", "walk_failure", "walks", "map_max_abs_eigenvalue",
+                              "self_correcting", "map_failure")
+"""Per-design keys that :func:`with_walks` adds (``crosscheck.walk.WALK_COLUMNS``)."""
+
+
+def _walk_value(x: Any) -> Any:
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def with_walks(front: Front, steps: int, path: str = "straight", options: Any = None,
+               with_map: bool = True) -> Front:
+    """The front with each design walked ``steps`` steps along ``path`` in the 3D tripod
+    (:func:`strider_jax.crosscheck.walk.walk_designs`): columns ``steps_taken``,
+    ``walk_failure``, ``walks`` (all N taken), ``walk_wall_s`` and, for designs that take
+    two steps or more, the straight gait's map ``map_max_abs_eigenvalue``,
+    ``self_correcting`` (``map_failure`` says why where it is NaN).
+
+    Raises:
+        ValueError: bad ``steps`` or ``path`` (before any walk), ``jax_enable_x64`` off.
+    """
+    from strider_jax.core.gait import path_letters
+    from strider_jax.crosscheck.confirm import design_from_frame
+    from strider_jax.crosscheck.walk import walk_designs
+
+    path_letters(path, steps)
+    if front.designs.empty:
+        extra = pd.DataFrame({k: pd.Series(dtype=object) for k in WALK_KEYS})
+        return replace(front, designs=pd.concat([front.designs, extra], axis=1))
+    designs = design_from_frame(front.designs)
+    table = walk_designs(designs, steps=steps, path=path, options=options, with_map=with_map)
+    table.index = front.designs.index
+    kept = front.designs.drop(columns=[c for c in table if c in front.designs])
+    return replace(front, designs=pd.concat([kept, table], axis=1))
 
 
 def _with_derived(frame: pd.DataFrame, objectives: Sequence[Objective]) -> pd.DataFrame:

@@ -33,6 +33,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("-n", type=int, default=None, metavar="N",
                         help="print at most N designs, spread along the first objective "
                         "(default all; --json and --out always hold all)")
+    parser.add_argument("--walk", type=int, default=None, metavar="N",
+                        help="walk each front design N steps in the 3D tripod (strider walk's "
+                        "defaults) and add steps_taken, walk_failure, walks and the straight "
+                        "gait map's map_max_abs_eigenvalue (designs taking >= 2 steps) to the "
+                        "table (slow: seconds per design)")
+    parser.add_argument("--walk-path", default="straight", metavar="PATH",
+                        help="with --walk: straight | left | right | L/R letters for steps 2..N")
     parser.add_argument("--json", action="store_true", help="print the front as JSON")
     parser.set_defaults(run=run)
 
@@ -45,7 +52,8 @@ def format_front(front: object, limit: int | None = None) -> str:
 
     rows = spread_rows(front, limit)
     cols = ["design_id", *[o.name for o in front.objectives]]
-    cols += [c for c in ("p_valid", "cost") if c in rows and c not in cols]
+    cols += [c for c in ("p_valid", "cost", "steps_taken", "walk_failure",
+                         "map_max_abs_eigenvalue") if c in rows and c not in cols]
     cols += [a for a in front.axes if a in rows]
     return format_rows(rows, cols)
 
@@ -58,8 +66,21 @@ def run(args: argparse.Namespace) -> int:
     if args.n is not None and args.n < 1:
         raise ValueError(f"-n = {args.n} is invalid; allowed: an integer >= 1")
     objectives = parse_objectives(args.objective)
+    if args.walk is not None:
+        from strider_jax.core.gait import path_letters
+
+        try:  # --walk N < 1, a bad --walk-path: before anything is read
+            path_letters(args.walk_path, args.walk)
+        except ValueError as err:
+            raise ValueError(f"--walk {args.walk} --walk-path {args.walk_path!r}: {err}") from None
     precheck(args.dir, objectives, args.robust)
     front = front_of_sweep(args.dir, objectives, args.robust)
+    if args.walk is not None:
+        from strider_jax.analysis.front import with_walks
+        from strider_jax.cli._common import enable_x64
+
+        enable_x64()
+        front = with_walks(front, args.walk, args.walk_path)
     if args.out is not None:
         from strider_jax.sweep.results import sweep_settings
 
@@ -84,6 +105,10 @@ def run(args: argparse.Namespace) -> int:
     from strider_jax.analysis.front import tradeoff_words
 
     print("trade-off: " + "; ".join(tradeoff_words(front)))
+    if args.walk is not None:
+        n_walk = int(front.designs["walks"].sum()) if len(front.designs) else 0
+        print(f"walks: {n_walk} of {len(front.designs)} front designs take {args.walk} steps "
+              f"along {args.walk_path!r} (steps_taken, walk_failure; docs/model.md, Walking)")
     weights = [c for c in ("w1", "w2", "w3", "w4") if c in front.designs]
     if weights and "cost" in front.designs:
         w = ", ".join(f"{c} = {float(front.designs[c].iloc[0]):g}" for c in weights)

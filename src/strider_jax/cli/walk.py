@@ -44,7 +44,7 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument("--t-max-3d", type=float, default=2.0, metavar="S",
                         help="longest swing of one step [s]")
     parser.add_argument("--friction", type=float, default=1.0, metavar="MU")
-    parser.add_argument("--settle", type=float, default=2.0, metavar="S",
+    parser.add_argument("--settle", type=float, default=8.0, metavar="S",
                         help="longest settle after touchdown [s]")
     parser.add_argument("--reset-time", type=float, default=1.0, metavar="S")
     parser.add_argument("--slip-tol", type=float, default=0.01, metavar="M")

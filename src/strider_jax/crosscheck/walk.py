@@ -99,6 +99,8 @@ __all__ = [
     "fixed_point",
     "step_map",
     "walk_table",
+    "walk_designs",
+    "WALK_COLUMNS",
     "tip_energy",
 ]
 
@@ -141,10 +143,14 @@ class WalkOptions:
             the next release CG's distance past its stance line plus this margin, so the CG
             rests this far behind the next stance line, inside the support (the release
             pose itself tips: its CG is past the stance line) [m], in [0, 0.5].
+        reset: ``simulated`` (the posture reset and role change run in the landed model,
+            :mod:`~strider_jax.crosscheck.walk_reset`) or ``ideal`` (no reset is simulated:
+            the next step starts at rest in its release pose on the settled feet, as if the
+            role change were free; a bound on what a better reset could reach).
     """
 
     tripod: TripodOptions = field(default_factory=TripodOptions)
-    settle: float = 2.0
+    settle: float = 8.0
     reset_time: float = 1.0
     hold_time: float = 0.2
     reset_kp: float = 5000.0
@@ -152,6 +158,7 @@ class WalkOptions:
     settle_speed: float = 0.05
     slip_tol: float = 0.01
     reset_cg_margin: float = 0.02
+    reset: str = "simulated"
 
     def __post_init__(self) -> None:
         if not isinstance(self.tripod, TripodOptions):
@@ -159,6 +166,8 @@ class WalkOptions:
         if self.tripod.mode != "step":
             raise ValueError(f"tripod.mode = {self.tripod.mode!r} is invalid for a walk; "
                              "allowed: step")
+        if self.reset not in ("simulated", "ideal"):
+            raise ValueError(f"reset = {self.reset!r} is invalid; allowed: simulated|ideal")
         for name, low, high, closed in (("settle", 0.0, 10.0, False),
                                         ("reset_time", 0.0, 10.0, False),
                                         ("hold_time", 0.0, 5.0, True),
@@ -871,17 +880,8 @@ def walk(design: Design, steps: int = 10, path: str = "straight",
                 run.failure = why
             else:
                 nxt = (o2, h2, tri2, q2)
-                hub_pos, hub_quat, cg2 = _release_target(design, v, options, tri2, q2, o2, h2,
-                                                         origin, heading)
-                forward = _rot(h2 - heading)[:, 0]
-                line = _to_local(origin, heading, np.r_[o2, 0.0])[:2]
-                ahead = float(np.dot(cg2[:2] - line, forward))  # next release CG past its line
-                hub_pos = hub_pos.copy()
-                hub_pos[:2] -= (ahead + options.reset_cg_margin) * forward
-                _reset(run, v, hub_pos, hub_quat, options)
-                if run.sim is not None and run.failure == "ok":
-                    cg_end = run.sim.data.subtree_com[run.sim.model.body("hub").id]
-                    run.handover_cg_error = float(np.linalg.norm(cg_end - cg2))
+                if options.reset == "simulated":
+                    _reset_towards(run, design, v, options, nxt, origin, heading)
         walked.append(_walk_step(k + 1, "-" if k == 0 else letters[k - 1], run, tri, q0, v,
                                  origin, heading, _wrap(heading - prev_heading), w1))
         if run.failure != "ok":
@@ -893,6 +893,26 @@ def walk(design: Design, steps: int = 10, path: str = "straight",
         prev_heading, origin, heading, tri, q0 = heading, o2, h2, tri2, q2
     taken = sum(1 for s in walked if s.failure == "ok")
     return Walk(walked, steps, taken, failure, letters, time.perf_counter() - t0)
+
+
+def _reset_towards(run: _StepRun, design: Design, v: DesignValues, options: WalkOptions,
+                   nxt: tuple[np.ndarray, float, Triangle, np.ndarray], origin: np.ndarray,
+                   heading: float) -> None:
+    """The simulated reset of a settled step towards the next release ``nxt`` = (origin,
+    heading, triangle, angles): the hub short of the release hub so that the CG rests
+    ``reset_cg_margin`` behind the next stance line; the hand-over error set in place."""
+    o2, h2, tri2, q2 = nxt
+    hub_pos, hub_quat, cg2 = _release_target(design, v, options, tri2, q2, o2, h2, origin,
+                                             heading)
+    forward = _rot(h2 - heading)[:, 0]
+    line = _to_local(origin, heading, np.r_[o2, 0.0])[:2]
+    ahead = float(np.dot(cg2[:2] - line, forward))  # the next release CG past its line
+    hub_pos = hub_pos.copy()
+    hub_pos[:2] -= (ahead + options.reset_cg_margin) * forward
+    _reset(run, v, hub_pos, hub_quat, options)
+    if run.sim is not None and run.failure == "ok":
+        cg_end = run.sim.data.subtree_com[run.sim.model.body("hub").id]
+        run.handover_cg_error = float(np.linalg.norm(cg_end - cg2))
 
 
 def _continuation(letters: str) -> str:
@@ -1095,6 +1115,54 @@ def step_map(design: Design, options: WalkOptions | None = None, h: float = 2e-3
                    iterations=it, failure=why)
 
 
+WALK_COLUMNS: tuple[str, ...] = ("steps_taken", "walk_failure", "walks",
+                                 "map_max_abs_eigenvalue", "self_correcting", "map_failure")
+"""Columns that :func:`walk_designs` adds per design (and ``walk_wall_s``)."""
+
+
+def walk_designs(design: Design, steps: int = 10, path: str = "straight",
+                 options: WalkOptions | None = None, with_map: bool = True,
+                 map_from: int = 2) -> Any:
+    """Walk every design of a batch, with the straight gait's step-to-step map.
+
+    Args:
+        design: designs (B, ...) or one.
+        steps, path: the walk's N and path.
+        options: :class:`WalkOptions`.
+        with_map: also :func:`step_map`, for the designs that take at least ``map_from``
+            steps (a design that cannot repeat a step has no gait to map: NaN and the
+            walk's failure in ``map_failure``).
+        map_from: see ``with_map``.
+
+    Returns:
+        pandas DataFrame in the batch's order: ``steps_taken``, ``walk_failure``,
+        ``walks`` (all N steps taken), ``walk_wall_s``, and with the map
+        ``map_max_abs_eigenvalue``, ``self_correcting``, ``map_failure``.
+    """
+    import pandas as pd
+
+    from strider_jax.crosscheck._common import split_designs
+
+    path_letters(path, steps)
+    rows = []
+    for single in split_designs(design):
+        result = walk(single, steps=steps, path=path, options=options)
+        row: dict[str, Any] = {"steps_taken": result.steps_taken,
+                               "walk_failure": result.failure,
+                               "walks": result.steps_taken >= steps,
+                               "walk_wall_s": result.wall_s}
+        if with_map:
+            if result.steps_taken >= map_from:
+                m = step_map(single, options)
+                row.update(map_max_abs_eigenvalue=m.max_abs_eigenvalue,
+                           self_correcting=m.self_correcting, map_failure=m.failure)
+            else:
+                row.update(map_max_abs_eigenvalue=math.nan, self_correcting=False,
+                           map_failure=result.failure)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def walk_table(source: Any, top: int = 20, steps: int = 10, path: str = "straight",
                options: WalkOptions | None = None, with_map: bool = False) -> Any:
     """Walk the ``top`` best designs of a refine, robust or sweep directory.
@@ -1113,21 +1181,13 @@ def walk_table(source: Any, top: int = 20, steps: int = 10, path: str = "straigh
     Raises:
         ValueError: bad ``steps``/``path`` (before any design is read) or ``source``.
     """
-    import pandas as pd
 
-    from strider_jax.crosscheck._common import split_designs
     from strider_jax.crosscheck.confirm import designs_from_dir
 
     path_letters(path, steps)
     design, ids, _, _ = designs_from_dir(source, top=top)
-    rows = []
-    for b, single in zip(ids, split_designs(design), strict=True):
-        result = walk(single, steps=steps, path=path, options=options)
-        row: dict[str, Any] = {"design_id": int(b), "steps_taken": result.steps_taken,
-                               "walk_failure": result.failure, "walk_wall_s": result.wall_s}
-        if with_map:
-            m = step_map(single, options)
-            row.update(map_max_abs_eigenvalue=m.max_abs_eigenvalue,
-                       self_correcting=m.self_correcting, map_failure=m.failure)
-        rows.append(row)
-    return pd.DataFrame(rows)
+    table = walk_designs(design, steps=steps, path=path, options=options, with_map=with_map,
+                         map_from=0)
+    table = table.drop(columns=["walks"])
+    table.insert(0, "design_id", [int(b) for b in ids])
+    return table
