@@ -162,6 +162,8 @@ def test_cli_bad_input_exits_2_before_jax(tmp_path):
         ((str(empty),), "no valid design"),
         ((str(good), "--robust", str(robust)), "robustness table of another sweep"),
         ((str(tmp_path / "missing"),), "not a sweep results directory"),
+        ((str(good), "--walk", "0"), "steps = 0 is invalid"),
+        ((str(good), "--walk", "3", "--walk-path", "up"), "path = 'up' is invalid"),
     ]
     proc = subprocess.run([sys.executable, "-c", _CASES, json.dumps([c[0] for c in cases])],
                           capture_output=True, text=True, check=True,

@@ -1,6 +1,7 @@
 """Walks of the 3D tripod (issue 26): path rule, step-to-step map solver, one-step
-equality with the 3D single step, reset torques, falls and bad input. Coarse timestep
-(1-2 ms), one or two steps: the whole file runs in a few seconds of CPU."""
+equality with the 3D single step, the settle, the posture reset (torques, the change of
+roles, its failure code), falls, ``front --walk`` and bad input. Coarse timestep
+(1-2 ms), one or two steps, one settled model shared: the file runs in about 15 s of CPU."""
 
 from __future__ import annotations
 
@@ -17,17 +18,28 @@ from strider_jax.crosscheck.tripod import rollout_tripod_c, tripod_step
 
 pytest.importorskip("mujoco")
 
-# A main-job design (sweep design 143 of sweeps/valid_steps.toml, rounded) whose first 3D
-# step lands with the CG inside the tripod, settles and resets; its landing triangle is
-# obtuse at the landed foot, so the straight walk ends after it with bad_triangle.
-STEPPER = dict(l3=0.9388, l4=0.8236, c4=0.1465, k=8.424, shank_angle0_deg=-17.44,
-               cg_offset=0.01566, tau_max_rotator=50.0, tau_max_flexure=200.0)
-COARSE = TripodOptions(dt=1e-3, t_max=1.0)
+# A main-job front design (design 495 of sweeps/valid_region.toml's front, rounded) whose
+# first 3D step lands softly (tip_energy_ratio 0.15), settles on its three feet and leaves
+# a landing triangle acute at the next stance pair; the simulated reset cannot reach the
+# next release (reset_joint_limit: the old stance leg is too short for the swing role).
+STEPPER = dict(l3=0.9411, l4=0.8362, c4=0.1127, k=7.581, shank_angle0_deg=-19.25,
+               cg_offset=0.00345, tau_max_rotator=50.0, tau_max_flexure=200.0)
+COARSE = TripodOptions(dt=1e-3, t_max=1.5)
 
 
 @pytest.fixture(scope="module")
 def one_step():
     return W.walk(make_design(**STEPPER), steps=1, options=W.WalkOptions(tripod=COARSE))
+
+
+@pytest.fixture(scope="module")
+def settled():
+    """The first step of STEPPER, settled on its three feet (model and state kept)."""
+    design = make_design(**STEPPER)
+    v, q = W._start(design)
+    options = W.WalkOptions(tripod=COARSE)
+    run = W._run_step(design, v, W._first_triangle(v, q, COARSE), q, options)
+    return design, v, options, run
 
 
 def test_path_letters_and_bad_paths():
@@ -97,15 +109,75 @@ def test_first_step_of_a_walk_is_the_3d_single_step(one_step):
     assert first.heading == 0.0 and first.stride == today.stride
 
 
-def test_reset_torques_within_limits(one_step):
-    assert one_step.failure == "ok" and one_step.steps_taken == 1
-    s = one_step.steps[0]
-    limits = np.array([50.0, 50.0, 200.0, 200.0])
-    assert np.all(np.isfinite(s.reset_peak_torque)) and np.all(s.reset_peak_torque > 0.0)
-    assert np.all(s.reset_peak_torque <= limits)
-    assert s.reset_slip <= W.WalkOptions().slip_tol and s.reset_error < 0.02
-    row = s.to_row()
-    assert row["failure"] == "ok" and row["side_error"] > 0.0 and row["landing_side_S"] > 0.0
+def test_settle_ends_on_three_feet_at_rest(settled):
+    _, _, _, run = settled
+    assert run.failure == "ok" and 0.0 < run.tip_ratio < 1.0
+    sim = run.sim
+    touch = [sim.data.sensordata[sim.layout.slices()[f"touch_{f}"].start] for f in
+             ("SL", "SR", "F")]
+    assert min(touch) > 0.0 and np.linalg.norm(sim.data.qvel[:6]) < 0.1
+
+
+def test_reset_torques_within_limits(settled):
+    """The reset machinery on a reachable target: the hub 3 cm back, its orientation kept;
+    every hinge driven, feet held by friction, torques within the motor limits."""
+    _, v, options, run = settled  # the last test to use the fixture: it moves the robot
+    target = run.sim.data.qpos[:3].copy()
+    target[0] -= 0.03
+    W._reset(run, v, target, run.sim.data.qpos[3:7].copy(), options)
+    from strider_jax.crosscheck.walk_reset import RESET_MOTORS, reset_motor_limits
+
+    limits = reset_motor_limits(50.0, 200.0)
+    assert run.failure == "ok", run.failure
+    assert run.reset_peak.shape == (len(RESET_MOTORS),) and np.all(run.reset_peak > 0.0)
+    assert np.all(run.reset_peak <= limits)
+    assert run.slip <= options.slip_tol and run.hub_error < 0.005 and run.error < 0.02
+
+
+def test_reset_to_the_next_release_fails_with_a_code(one_step):
+    assert one_step.failure == "reset_joint_limit" and one_step.steps_taken == 0
+    row = one_step.steps[0].to_row()
+    assert row["failure"] == "reset_joint_limit" and row["step_failure"] == "ok"
+    assert 0.0 < row["tip_energy_ratio"] < 1.0
+
+
+def test_role_change_next_step_starts_on_the_landed_feet():
+    """Ideal reset: step 2 is released from the feet where step 1 left them, with the
+    roles changed by the letter L: the right rear foot swings, the left rear foot and the
+    foot that landed are the new stance pair."""
+    w = W.walk(make_design(**STEPPER), steps=2,
+               options=W.WalkOptions(tripod=COARSE, reset="ideal"))
+    assert len(w.steps) == 2 and w.steps[0].failure == "ok"
+    first, second = w.steps
+    landed = first.landing_feet  # legs L, R, S of step 1, world
+    # step 2's (left stance, right stance, swing) = step 1's (L, S, R) for the letter L
+    np.testing.assert_allclose(second.release_feet[0], landed[0], atol=1e-9)
+    np.testing.assert_allclose(second.release_feet[1], landed[2], atol=1e-9)
+    np.testing.assert_allclose(second.release_feet[2], landed[1], atol=1e-9)
+    assert 40.0 < math.degrees(second.heading_change) < 80.0  # 60 deg if equilateral
+    assert second.letter == "L" and second.step.stepped
+
+
+def test_front_walk_columns():
+    import pandas as pd
+
+    from strider_jax.analysis.front import WALK_KEYS, pareto_front, with_walks
+
+    paper_l3 = float(make_design().get("l3"))  # the paper's design: falls in 3D
+    frame = pd.DataFrame({"design_id": [7], "l3": [paper_l3], "valid": [True], "stride": [0.5],
+                          "impact_vx": [1.0], "impact_vy": [0.0], "cg_height_change": [0.01],
+                          "stability_margin": [0.1]})
+    front = pareto_front(frame)
+    before = front.to_json()
+    walked = with_walks(front, 2, options=W.WalkOptions(tripod=TripodOptions(dt=2e-3)))
+    row = walked.designs.iloc[0]
+    assert row["steps_taken"] == 0 and row["walk_failure"] == "fell" and not row["walks"]
+    assert math.isnan(row["map_max_abs_eigenvalue"]) and row["map_failure"] == "fell"
+    js = walked.to_json()
+    assert set(js["designs"][0]) == set(before["designs"][0]) | set(WALK_KEYS)
+    assert js["designs"][0]["map_max_abs_eigenvalue"] is None
+    with pytest.raises(ValueError, match="steps = 0"):
+        with_walks(front, 0)
 
 
 def test_design_known_to_fall_ends_at_step_1():

@@ -338,6 +338,9 @@ def with_walks(front: Front, steps: int, path: str = "straight", options: Any = 
         extra = pd.DataFrame({k: pd.Series(dtype=object) for k in WALK_KEYS})
         return replace(front, designs=pd.concat([front.designs, extra], axis=1))
     designs = design_from_frame(front.designs)
+    if designs.batch_shape != (len(front.designs),):
+        raise ValueError("the front's table has no design parameter column to walk "
+                         f"(batch {designs.batch_shape} for {len(front.designs)} rows)")
     table = walk_designs(designs, steps=steps, path=path, options=options, with_map=with_map)
     table.index = front.designs.index
     kept = front.designs.drop(columns=[c for c in table if c in front.designs])
