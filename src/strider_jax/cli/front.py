@@ -40,6 +40,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         "table (slow: seconds per design)")
     parser.add_argument("--walk-path", default="straight", metavar="PATH",
                         help="with --walk: straight | left | right | L/R letters for steps 2..N")
+    parser.add_argument("--walk-reset", choices=("simulated", "ideal"), default="simulated",
+                        help="with --walk: the posture reset simulated, or ideal (none)")
     parser.add_argument("--json", action="store_true", help="print the front as JSON")
     parser.set_defaults(run=run)
 
@@ -78,9 +80,11 @@ def run(args: argparse.Namespace) -> int:
     if args.walk is not None:
         from strider_jax.analysis.front import with_walks
         from strider_jax.cli._common import enable_x64
+        from strider_jax.crosscheck.walk import WalkOptions
 
         enable_x64()
-        front = with_walks(front, args.walk, args.walk_path)
+        front = with_walks(front, args.walk, args.walk_path,
+                           options=WalkOptions(reset=args.walk_reset))
     if args.out is not None:
         from strider_jax.sweep.results import sweep_settings
 
@@ -108,7 +112,8 @@ def run(args: argparse.Namespace) -> int:
     if args.walk is not None:
         n_walk = int(front.designs["walks"].sum()) if len(front.designs) else 0
         print(f"walks: {n_walk} of {len(front.designs)} front designs take {args.walk} steps "
-              f"along {args.walk_path!r} (steps_taken, walk_failure; docs/model.md, Walking)")
+              f"along {args.walk_path!r}, {args.walk_reset} reset (steps_taken, walk_failure; "
+              "docs/model.md, Walking)")
     weights = [c for c in ("w1", "w2", "w3", "w4") if c in front.designs]
     if weights and "cost" in front.designs:
         w = ", ".join(f"{c} = {float(front.designs[c].iloc[0]):g}" for c in weights)

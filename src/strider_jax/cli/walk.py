@@ -48,6 +48,10 @@ def add_parser(subparsers: Any) -> None:
                         help="longest settle after touchdown [s]")
     parser.add_argument("--reset-time", type=float, default=1.0, metavar="S")
     parser.add_argument("--slip-tol", type=float, default=0.01, metavar="M")
+    parser.add_argument("--reset", choices=("simulated", "ideal"), default="simulated",
+                        help="simulated: the posture reset and change of roles run in the "
+                        "landed model; ideal: none, the next step starts on the settled feet "
+                        "(docs/model.md, Walking, item 2)")
     parser.add_argument("--map", action="store_true",
                         help="also the straight gait's step-to-step map (slow: ~12 steps)")
     parser.add_argument("--from", dest="source", metavar="DIR", default=None,
@@ -70,7 +74,7 @@ def _options(args: argparse.Namespace) -> Any:
 
     tripod = TripodOptions(dt=args.dt_3d, t_max=args.t_max_3d, friction=args.friction)
     return WalkOptions(tripod=tripod, settle=args.settle, reset_time=args.reset_time,
-                       slip_tol=args.slip_tol)
+                       slip_tol=args.slip_tol, reset=args.reset)
 
 
 def _target(args: argparse.Namespace, names: tuple[str, ...]) -> Any:
