@@ -143,6 +143,10 @@ class WalkOptions:
             the next release CG's distance past its stance line plus this margin, so the CG
             rests this far behind the next stance line, inside the support (the release
             pose itself tips: its CG is past the stance line) [m], in [0, 0.5].
+        release: how a later step's release pose meets its triangle's ``d``: ``shank``
+            keeps the design's release shank angle ``q_4`` (the CG offset is an outcome),
+            ``cg`` keeps the design's ``cg_offset`` (``q_4`` is an outcome); both keep
+            ``q_2 = q_3`` (:func:`release_angles`).
         reset: ``simulated`` (the posture reset and role change run in the landed model,
             :mod:`~strider_jax.crosscheck.walk_reset`) or ``ideal`` (no reset is simulated:
             the next step starts at rest in its release pose on the settled feet, as if the
@@ -159,6 +163,7 @@ class WalkOptions:
     slip_tol: float = 0.01
     reset_cg_margin: float = 0.02
     reset: str = "simulated"
+    release: str = "shank"
 
     def __post_init__(self) -> None:
         if not isinstance(self.tripod, TripodOptions):
@@ -166,6 +171,8 @@ class WalkOptions:
         if self.tripod.mode != "step":
             raise ValueError(f"tripod.mode = {self.tripod.mode!r} is invalid for a walk; "
                              "allowed: step")
+        if self.release not in ("shank", "cg"):
+            raise ValueError(f"release = {self.release!r} is invalid; allowed: shank|cg")
         if self.reset not in ("simulated", "ideal"):
             raise ValueError(f"reset = {self.reset!r} is invalid; allowed: simulated|ideal")
         for name, low, high, closed in (("settle", 0.0, 10.0, False),
@@ -205,33 +212,48 @@ class Triangle:
         return np.array([self.w, self.d, self.e])
 
 
-def release_angles(v: DesignValues, d: float, q_start: np.ndarray) -> np.ndarray | None:
+def release_angles(v: DesignValues, d: float, q_start: np.ndarray,
+                   keep: str = "shank") -> np.ndarray | None:
     """Release angles putting the swing foot on the ground ``d`` behind the stance line.
 
-    Keeps the design's release shank angle ``q_4`` and ``q_3 = q_2``; solves the stance
-    lean ``q_1`` and ``q_2`` (Newton from the design's start pose ``q_start``) so that
-    ``l_1 e_1 + (l_2 + l_3) e_2 + l_4 e_4 = (-d, 0)`` with ``e_i = (sin q_i, -cos q_i)``
-    in the sagittal x-z plane. Returns None when no such pose exists near the start pose
-    (the leg cannot reach, or the pelvis would not point down and back).
+    Both rules keep ``q_3 = q_2`` and put the foot there,
+    ``l_1 e_1 + (l_2 + l_3) e_2 + l_4 e_4 = (-d, 0)`` with ``e_i = (sin q_i, -cos q_i)`` in
+    the sagittal x-z plane. ``keep = "shank"``: the design's release shank angle ``q_4``
+    stays, ``q_1``, ``q_2`` are solved (the CG offset is an outcome); ``keep = "cg"``: the
+    CG stays ``cg_offset`` ahead of the stance line, ``q_1``, ``q_2``, ``q_4`` are solved.
+    Newton from the design's start pose ``q_start``. Returns None when no such pose exists
+    near it (the leg cannot reach, or the pelvis would not point down and back).
     """
     l1, l2, l3, l4 = v.length
-    q4 = float(q_start[3])
-    target = np.array([-d - l4 * math.sin(q4), l4 * math.cos(q4)])  # where l1 e1 + L e2 ends
-    x = np.array([float(q_start[0]), float(q_start[1])])
     big = l2 + l3
-    for _ in range(30):
-        r = np.array([l1 * math.sin(x[0]) + big * math.sin(x[1]),
-                      -l1 * math.cos(x[0]) - big * math.cos(x[1])]) - target
+    cg_offset = v.scalar("cg_offset")
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        q1, q2, q4 = x
+        foot = [l1 * math.sin(q1) + big * math.sin(q2) + l4 * math.sin(q4) + d,
+                -l1 * math.cos(q1) - big * math.cos(q2) - l4 * math.cos(q4)]
+        if keep == "shank":
+            return np.array(foot)
+        return np.array([*foot, _release_cg(v, np.array([q1, q2, q2, q4])) - cg_offset])
+
+    x = np.array([float(q_start[0]), float(q_start[1]), float(q_start[3])])
+    free = [0, 1] if keep == "shank" else [0, 1, 2]
+    r = residual(x)
+    for _ in range(40):
         if np.abs(r).max() < 1e-12:
             break
-        jac = np.array([[l1 * math.cos(x[0]), big * math.cos(x[1])],
-                        [l1 * math.sin(x[0]), big * math.sin(x[1])]])
-        if abs(np.linalg.det(jac)) < 1e-12:
+        jac = np.zeros((len(r), len(free)))
+        for j, i in enumerate(free):
+            xh = x.copy()
+            xh[i] += 1e-7
+            jac[:, j] = (residual(xh) - r) / 1e-7
+        if abs(np.linalg.det(jac)) < 1e-14:
             return None
-        x = x - np.linalg.solve(jac, r)
+        x[free] -= np.linalg.solve(jac, r)
+        r = residual(x)
     if np.abs(r).max() > 1e-9 or not (-0.5 * math.pi < x[1] < 0.0):
         return None
-    return np.array([x[0], x[1], x[1], q4])
+    return np.array([x[0], x[1], x[1], x[2]])
 
 
 @dataclass(frozen=True)
@@ -874,7 +896,7 @@ def walk(design: Design, steps: int = 10, path: str = "straight",
             letter = letters[k] if k < steps - 1 else _continuation(letters)
             world_feet = _to_world(origin, heading, np.c_[run.feet, np.zeros(3)])[:, :2]
             o2, h2, tri2, _ = _next_frame(world_feet, letter)
-            q2 = release_angles(v, tri2.d, q_start)
+            q2 = release_angles(v, tri2.d, q_start, options.release)
             why = _release_failure(tri2, q2)
             if why:  # no next release pose: the reset has no target
                 run.failure = why
@@ -1028,7 +1050,7 @@ def _map_once(design: Design, v: DesignValues, q_start: np.ndarray, x: np.ndarra
     """``P(x)``: one step from release triangle ``x`` and its settle, the next release
     triangle for letter ``L``, mirrored (``e -> -e``)."""
     tri = Triangle(float(x[0]), float(x[1]), float(x[2]))
-    q0 = release_angles(v, tri.d, q_start)
+    q0 = release_angles(v, tri.d, q_start, options.release)
     why = _release_failure(tri, q0)
     if why:
         return None, why
@@ -1039,7 +1061,7 @@ def _map_once(design: Design, v: DesignValues, q_start: np.ndarray, x: np.ndarra
     if run.failure != "ok":
         return None, run.failure
     _, _, nxt, _ = _next_frame(run.feet, "L")
-    why = _release_failure(nxt, release_angles(v, nxt.d, q_start))
+    why = _release_failure(nxt, release_angles(v, nxt.d, q_start, options.release))
     if why:
         return None, why
     return np.array([nxt.w, nxt.d, -nxt.e]), "ok"
