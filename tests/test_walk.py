@@ -97,6 +97,25 @@ def test_fixed_point_of_an_affine_map():
     assert why == "fell" and it == 1 and math.isnan(res) and np.isnan(jac).all()
 
 
+def test_release_rules_meet_the_design_release_and_keep_their_quantity():
+    """At the design's own d both release rules give its start pose; at another d the
+    shank rule keeps q_4, the cg rule keeps cg_offset (and both put the foot on d)."""
+    design = make_design(**STEPPER)
+    v, q = W._start(design)
+    d = W._first_triangle(v, q, COARSE).d
+    l1, l2, l3, l4 = v.length
+    for keep in ("shank", "cg"):
+        np.testing.assert_allclose(W.release_angles(v, d, q, keep), q, atol=1e-9)
+        a = W.release_angles(v, d - 0.02, q, keep)
+        foot = l1 * np.sin(a[0]) + (l2 + l3) * np.sin(a[1]) + l4 * np.sin(a[3])
+        assert foot == pytest.approx(-(d - 0.02), abs=1e-9) and a[1] == a[2]
+        if keep == "shank":
+            assert a[3] == q[3] and W._release_cg(v, a) > v.scalar("cg_offset") + 0.01
+        else:
+            assert W._release_cg(v, a) == pytest.approx(v.scalar("cg_offset"), abs=1e-9)
+            assert abs(a[3] - q[3]) > 0.01
+
+
 def test_first_step_of_a_walk_is_the_3d_single_step(one_step):
     design = make_design(**STEPPER)
     today = tripod_step(design, rollout_tripod_c(design, COARSE))
@@ -196,6 +215,11 @@ def test_bad_input_is_an_error_or_a_failure_code(capsys):
         W.WalkOptions(settle=0.0)
     with pytest.raises(ValueError, match="mode"):
         W.WalkOptions(tripod=TripodOptions(mode="hold"))
+    for field, value in (("reset", "free"), ("release", "knee"), ("reset_cg_margin", -0.1)):
+        with pytest.raises(ValueError, match=field):
+            W.WalkOptions(**{field: value})
+    with pytest.raises(ValueError, match="all_motors"):
+        TripodOptions(all_motors=1)
     assert main(["walk", "--path", "zigzag", "--steps", "3"]) == 2
     assert "path = 'zigzag' is invalid" in capsys.readouterr().err
     assert main(["walk", "--steps", "0"]) == 2
