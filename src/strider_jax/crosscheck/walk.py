@@ -7,42 +7,43 @@ One step ``k`` of a walk (every rule and assumption: ``docs/model.md``, "Walking
    is built in the step's own frame from its *release triangle*: the two stance feet at
    ``(0, e +- w, 0)`` and the swing foot at ``(-d, 0, 0)``. Step 1 is the design's own
    release (``e = 0``, ``w = d / sqrt(3)``, the planar start pose), so it is exactly
-   today's 3D single step. Later steps keep the design's release shank angle ``q_4`` and
-   the collinear pelvis and thigh (``q_2 = q_3``) and solve the stance lean ``q_1`` and
-   ``q_2`` so that the swing foot lies on the landed foot (:func:`release_angles`).
+   today's 3D single step. Later steps keep the collinear pelvis and thigh
+   (``q_2 = q_3``) and either the design's release shank angle ``q_4`` (``release =
+   "shank"``) or its ``cg_offset`` (``"cg"``), solving the rest so that the swing foot lies
+   on the landed foot (:func:`release_angles`).
 2. **Step.** The step controller runs until touchdown, exactly as
-   :func:`~strider_jax.crosscheck.tripod.rollout_tripod_c`; the step is scored by
+   :func:`~strider_jax.crosscheck.tripod.rollout_tripod_c` (the model carries a motor on
+   every hinge, off until the reset); the step is scored by
    :func:`~strider_jax.crosscheck.tripod.tripod_step` (a failed step ends the walk with
-   its code: ``fell``, ``landed_behind``, ``no_touchdown``, ...).
-3. **Settle.** For at most ``settle`` seconds the four motors (two stance rotators, swing flexure,
-   swing knee) hold the touchdown joint angles under PD (``reset_kp``, ``reset_kd``),
-   torques saturated at the motor limits. The hub must come to rest (speed below
-   ``settle_speed`` over a 0.05 s window) without falling (``not_settled``, ``fell``).
-   A later step also needs its swing foot to pass between its stance feet
-   (``bad_triangle``) and a release pose (``infeasible_start``).
-4. **Reset.** The motors follow quintic (minimum-jerk) joint trajectories
-   ``theta(t) = theta_0 + (theta_1 - theta_0)(10 s^3 - 15 s^4 + 6 s^5)``, ``s = t / T``,
-   for ``T = reset_time``, then hold ``theta_1`` for ``hold_time``: the rotators hold
-   their angle, the swing flexure and knee carry the hub (which turns with the rigid
-   stance legs) so that the CG moves over the landing triangle's centroid (x in the
-   step's frame) while the landed foot stays put (planar two-link inverse kinematics,
-   knee bent the way it landed). The reset fails with ``reset_joint_limit`` when that
-   target is out of the leg's reach or would straighten the knee through 0,
-   ``reset_torque`` when a PD
-   torque exceeds the motor limit (rotators ``tau_max_rotator``, flexure and knee
-   ``tau_max_flexure``), ``reset_slip`` when a foot's contact point slides more than
-   ``slip_tol``, ``fell`` when the hub drops or the robot tips.
+   its code: ``fell``, ``landed_behind``, ``no_touchdown``, ...). :func:`tip_energy` says
+   whether the touchdown's momentum vaults the robot over the landed foot.
+3. **Settle.** For at most ``settle`` seconds the four motors (two stance rotators, swing
+   flexure, swing knee) hold the touchdown joint angles under PD (``reset_kp``,
+   ``reset_kd``), torques saturated at the motor limits. The hub must come to rest (speed
+   below ``settle_speed`` over a 0.05 s window) with the three feet on the ground over the
+   window, without falling (``not_settled``, ``fell``). The next step needs its swing foot
+   to pass between its stance feet (``bad_triangle``) and a release pose
+   (``infeasible_start``).
+4. **Reset and change of roles** (:mod:`~strider_jax.crosscheck.walk_reset`). The locks
+   are released and every hinge is driven under PD along inverse-kinematics waypoints
+   (quintic time scaling over ``reset_time``, then ``hold_time``) that carry the hub to the
+   next release's hub pose, short of it by the next release CG's distance past its stance
+   line plus ``reset_cg_margin``, the three feet held by friction. It fails with
+   ``reset_joint_limit`` (a waypoint out of a leg's reach, a hinge beyond its excursion
+   limit, a knee through straight), ``reset_torque`` (a PD torque above its motor limit),
+   ``reset_slip`` (a foot's contact point sliding more than ``slip_tol``) or ``fell`` (the
+   hub down, a foot off the ground for a 0.05 s window). ``reset = "ideal"`` skips it.
 5. **Next.** The next swing leg is one of the two rear feet, chosen by the path letter:
    ``L`` swings the right rear leg (new stance pair: left rear foot and landed foot, the
-   walk turns 60 deg left for an equilateral triangle), ``R`` the left rear leg. The
-   abductors re-pairing the hip links (the paper's direction change) are not simulated:
-   the next step starts from a fresh model at rest in its release pose on the feet
-   where the reset left them.
+   walk turns 60 deg left for an equilateral triangle), ``R`` the left rear leg. The next
+   step starts from a fresh model (its legs shaped for their new roles) at rest in its
+   release pose on the feet where the reset left them.
 
 Per step the report gives stride, heading and heading change, step time, landing triangle
 (side lengths and angles against the equilateral triangle of the first release), impact
 speed, reset peak torques and slip, and the failure label; per walk the number of steps
-taken (a step counts when it and its reset succeed) and the feet and CG path from above.
+taken (a step counts when it, its settle and its reset succeed) and the feet and CG path
+from above.
 
 The step-to-step map of the straight gait (:func:`step_map`): the release triangle
 ``x = (w, d, e)`` of one step to the next one's (mirrored, ``e -> -e``, so that the map of
