@@ -322,8 +322,8 @@ def with_walks(front: Front, steps: int, path: str = "straight", options: Any = 
                with_map: bool = True) -> Front:
     """The front with each design walked ``steps`` steps along ``path`` in the 3D tripod
     (:func:`strider_jax.crosscheck.walk.walk_designs`): columns ``steps_taken``,
-    ``walk_failure``, ``walks`` (all N taken), ``walk_wall_s`` and, for designs that take
-    two steps or more, the straight gait's map ``map_max_abs_eigenvalue``,
+    ``walk_failure``, ``walks`` (all N taken), ``walk_wall_s`` and, for designs whose first
+    step settles on a usable triangle, the straight gait's map ``map_max_abs_eigenvalue``,
     ``self_correcting`` (``map_failure`` says why where it is NaN).
 
     Raises:

@@ -36,8 +36,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--walk", type=int, default=None, metavar="N",
                         help="walk each front design N steps in the 3D tripod (strider walk's "
                         "defaults) and add steps_taken, walk_failure, walks and the straight "
-                        "gait map's map_max_abs_eigenvalue (designs taking >= 2 steps) to the "
-                        "table (slow: seconds per design)")
+                        "gait map's map_max_abs_eigenvalue (designs whose first step settles) to "
+                        "the table (slow: seconds to minutes per design)")
     parser.add_argument("--walk-path", default="straight", metavar="PATH",
                         help="with --walk: straight | left | right | L/R letters for steps 2..N")
     parser.add_argument("--walk-reset", choices=("simulated", "ideal"), default="simulated",

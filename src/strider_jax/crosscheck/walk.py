@@ -1016,9 +1016,10 @@ class StepMap:
     """The step-to-step map of the straight gait near its fixed point.
 
     Attributes:
-        fixed_point: release triangle ``(w, d, e)`` with ``P(x*) = x*`` [m], or NaN.
+        fixed_point: release triangle ``(w, d, e)`` with ``P(x*) = x*`` [m] when
+            ``failure`` is ``ok``, else the last iterate evaluated (NaN: none).
         residual: ``|P(x*) - x*|`` [m].
-        jacobian: ``dP/dx`` at ``x*``, (3, 3) (forward differences, step ``h``).
+        jacobian: ``dP/dx`` there, (3, 3) (forward differences, step ``h``).
         eigenvalues: of the Jacobian, (3,) complex.
         max_abs_eigenvalue: largest modulus (NaN when the map could not be evaluated).
         self_correcting: ``max_abs_eigenvalue < 1``.
@@ -1080,32 +1081,36 @@ def fixed_point(fn: Any, x0: np.ndarray, h: float = 2e-3, iterations: int = 4,
         tol: stop when ``|fn(x) - x| < tol``.
 
     Returns:
-        ``(x, |fn(x) - x|, J (n, n) at x, iterations used, label)`` with label ``ok``,
-        ``no_fixed_point`` or ``fn``'s; NaN where not evaluated.
+        ``(x, |fn(x) - x|, J (n, n) at x, iterations used, label)`` for the last iterate
+        whose map and Jacobian were evaluated, with label ``ok``, ``no_fixed_point`` or
+        ``fn``'s (an evaluation that failed at a later iterate); NaN where no iterate was
+        evaluated.
     """
     x = np.asarray(x0, float).copy()
     n = len(x)
-    jac, res, it = np.full((n, n), math.nan), math.nan, 0
+    last = (x.copy(), math.nan, np.full((n, n), math.nan))
+    it = 0
     for it in range(1, iterations + 1):
         fx, why = fn(x)
         if fx is None:
-            return x, math.nan, np.full((n, n), math.nan), it, why
+            return (*last, it, why)
         jac = np.zeros((n, n))
         for j in range(n):
             xh = x.copy()
             xh[j] += h
             fh, why = fn(xh)
             if fh is None:
-                return x, math.nan, np.full((n, n), math.nan), it, why
+                return (*last, it, why)
             jac[:, j] = (fh - fx) / h
         res = float(np.linalg.norm(fx - x))
+        last = (x.copy(), res, jac)
         if res < tol:
-            return x, res, jac, it, "ok"
+            return (*last, it, "ok")
         try:
             x = x - np.linalg.solve(jac - np.eye(n), fx - x)
         except np.linalg.LinAlgError:
             break
-    return x, res, jac, it, "no_fixed_point"
+    return (*last, it, "no_fixed_point")
 
 
 def step_map(design: Design, options: WalkOptions | None = None, h: float = 2e-3,
@@ -1114,11 +1119,13 @@ def step_map(design: Design, options: WalkOptions | None = None, h: float = 2e-3
 
     :func:`fixed_point` on ``P`` from the design's first release triangle; every
     evaluation of ``P`` is one 3D step plus its settle (the reset holds the feet, so it does
-    not move the triangle). The eigenvalues are those of the last Jacobian.
+    not move the triangle). The eigenvalues are those of the Jacobian at the last iterate
+    evaluated, also when the search then failed (``failure`` says why; only ``ok`` can be
+    self-correcting).
 
     Returns:
-        A :class:`StepMap`; an evaluation that fails (a fall, ...) gives NaN numbers and
-        its failure label, never an exception for a valid design.
+        A :class:`StepMap`; an evaluation that fails at the first iterate (a fall, ...)
+        gives NaN numbers and its failure label, never an exception for a valid design.
     """
     options = options or WalkOptions()
     v, q_start = _start(design)
@@ -1143,18 +1150,23 @@ WALK_COLUMNS: tuple[str, ...] = ("steps_taken", "walk_failure", "walks",
 """Columns that :func:`walk_designs` adds per design (and ``walk_wall_s``)."""
 
 
+RESET_ONLY: tuple[str, ...] = ("reset_joint_limit", "reset_torque", "reset_slip")
+"""Failures of the reset alone (the step and its settle succeeded)."""
+
+
 def walk_designs(design: Design, steps: int = 10, path: str = "straight",
                  options: WalkOptions | None = None, with_map: bool = True,
-                 map_from: int = 2) -> Any:
+                 map_from: int = 1) -> Any:
     """Walk every design of a batch, with the straight gait's step-to-step map.
 
     Args:
         design: designs (B, ...) or one.
         steps, path: the walk's N and path.
         options: :class:`WalkOptions`.
-        with_map: also :func:`step_map`, for the designs that take at least ``map_from``
-            steps (a design that cannot repeat a step has no gait to map: NaN and the
-            walk's failure in ``map_failure``).
+        with_map: also :func:`step_map`, for the designs whose first step settles on a
+            triangle the next step can use (it took ``map_from`` steps or more, or only its
+            reset failed: the map does not involve the reset); others have no step to map:
+            NaN, and the walk's failure in ``map_failure``.
         map_from: see ``with_map``.
 
     Returns:
@@ -1174,8 +1186,10 @@ def walk_designs(design: Design, steps: int = 10, path: str = "straight",
                                "walk_failure": result.failure,
                                "walks": result.steps_taken >= steps,
                                "walk_wall_s": result.wall_s}
+        mappable = result.steps_taken >= map_from or (
+            bool(result.steps) and result.steps[0].failure in RESET_ONLY)
         if with_map:
-            if result.steps_taken >= map_from:
+            if mappable:
                 m = step_map(single, options)
                 row.update(map_max_abs_eigenvalue=m.max_abs_eigenvalue,
                            self_correcting=m.self_correcting, map_failure=m.failure)
