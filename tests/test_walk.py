@@ -95,6 +95,17 @@ def test_fixed_point_of_an_affine_map():
     np.testing.assert_allclose(jac, a, atol=1e-9)
     x, res, jac, it, why = W.fixed_point(lambda x: (None, "fell"), np.zeros(3))
     assert why == "fell" and it == 1 and math.isnan(res) and np.isnan(jac).all()
+    # a failure at the second iterate keeps the first iterate's Jacobian and residual
+    def near_start(x):
+        if np.allclose(x, 0.0, atol=0.01):
+            return star + a @ (x - star), "ok"
+        return None, "bad_triangle"
+
+    x, res, jac, it, why = W.fixed_point(near_start, np.zeros(3), h=1e-3, tol=1e-10)
+    assert why == "bad_triangle" and it == 2
+    np.testing.assert_allclose(x, 0.0)
+    np.testing.assert_allclose(jac, a, atol=1e-9)
+    assert res == pytest.approx(float(np.linalg.norm(star - a @ star)))
 
 
 def test_release_rules_meet_the_design_release_and_keep_their_quantity():
