@@ -1,5 +1,5 @@
 """The kernel engine (``Config.engine = "kernel"``): one native function runs each design's
-whole step loop with its state in registers, on the CPU (numba, parallel over the cores)
+whole step loop with its state in registers, on the CPU (numba, a thread per core)
 and on NVIDIA GPUs (numba-cuda, one thread per design).
 
 The release state comes from the contact mode's JAX ``initial_state`` and the metrics from

@@ -1,56 +1,86 @@
-"""The kernel engine on the CPU: ``numba.njit``, a ``prange`` over designs.
+"""The kernel engine on the CPU: serial ``numba.njit(nogil=True)`` loops, one thread per core.
 
-One native function per contact-mode family (free, lift-off) and precision runs every
-design's whole step loop (:func:`~strider_jax.engines.kernel.equations.run_free`,
-:func:`~strider_jax.engines.kernel.equations.run_liftoff`), the designs spread over the
-cores by numba's parallel loop. ``fastmath`` stays off, so fp64 agrees with the XLA engine to
-rounding. Compiled programs are cached on disk (``cache=True``: in ``__pycache__`` beside
-this file, or under ``$NUMBA_CACHE_DIR`` where that is set), keyed also on the equations'
-source (:mod:`~strider_jax.engines.kernel._cache`).
+One native function per contact-mode family (free, lift-off) and precision runs the whole
+step loop of designs ``lo..hi-1`` (:func:`~strider_jax.engines.kernel.equations.run_free`,
+:func:`~strider_jax.engines.kernel.equations.run_liftoff`). :func:`run_cpu` hands slices of
+:data:`SLICE` designs to a pool of :func:`worker_count` threads; the functions release the
+GIL, so the slices run on all cores at once (numba's ``nogil`` threading pattern). This
+replaces numba's ``parallel=True``/``prange``, whose parfor passes tripled the cold compile
+(33 s against 11 s, measured on the 2-core CI machine) at the same run time.
+
+``error_model="numpy"``: a division by zero gives ``inf``/``nan`` as in XLA (numba's default
+raises ``ZeroDivisionError`` and checks every division). ``fastmath`` stays off, so fp64
+agrees with the XLA engine to rounding. Compiled programs are cached on disk (``cache=True``:
+in ``__pycache__`` beside this file, or under ``$NUMBA_CACHE_DIR`` where that is set), keyed
+also on the equations' source (:mod:`~strider_jax.engines.kernel._cache`).
 """
 
 from __future__ import annotations
 
+import functools
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from strider_jax.engines.kernel._cache import CACHE
 from strider_jax.engines.kernel.constants import MODE_LIFTOFF
 from strider_jax.engines.kernel.equations import run_free, run_liftoff
 
-__all__ = ["run_cpu"]
+__all__ = ["SLICE", "run_cpu", "worker_count"]
+
+SLICE = 16
+"""Designs per task handed to a thread (small, so that slow designs spread evenly)."""
+
+_OPTIONS = {"nogil": True, "cache": CACHE, "error_model": "numpy"}
 
 
-@njit(parallel=True, cache=CACHE)
-def _free_f64(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numba)
-    for i in prange(P.shape[0]):
-        cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
-               settings[6], n_steps, mode, zoh)
+@njit(**_OPTIONS)
+def _free_f64(P, S, settings, n_steps, mode, zoh, lo, hi):  # noqa: ANN001, ANN202 (numba)
+    cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
+           settings[6], n_steps, mode, zoh)
+    for i in range(lo, hi):
         run_free(P, S, i, cfg, np.float64)
 
 
-@njit(parallel=True, cache=CACHE)
-def _free_f32(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numba)
-    for i in prange(P.shape[0]):
-        cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
-               settings[6], n_steps, mode, zoh)
+@njit(**_OPTIONS)
+def _free_f32(P, S, settings, n_steps, mode, zoh, lo, hi):  # noqa: ANN001, ANN202 (numba)
+    cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
+           settings[6], n_steps, mode, zoh)
+    for i in range(lo, hi):
         run_free(P, S, i, cfg, np.float32)
 
 
-@njit(parallel=True, cache=CACHE)
-def _liftoff_f64(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numba)
-    for i in prange(P.shape[0]):
-        cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
-               settings[6], n_steps, mode, zoh)
+@njit(**_OPTIONS)
+def _liftoff_f64(P, S, settings, n_steps, mode, zoh, lo, hi):  # noqa: ANN001, ANN202 (numba)
+    cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
+           settings[6], n_steps, mode, zoh)
+    for i in range(lo, hi):
         run_liftoff(P, S, i, cfg, np.float64)
 
 
-@njit(parallel=True, cache=CACHE)
-def _liftoff_f32(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numba)
-    for i in prange(P.shape[0]):
-        cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
-               settings[6], n_steps, mode, zoh)
+@njit(**_OPTIONS)
+def _liftoff_f32(P, S, settings, n_steps, mode, zoh, lo, hi):  # noqa: ANN001, ANN202 (numba)
+    cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
+           settings[6], n_steps, mode, zoh)
+    for i in range(lo, hi):
         run_liftoff(P, S, i, cfg, np.float32)
+
+
+def worker_count() -> int:
+    """Threads for :func:`run_cpu`: ``$STRIDER_KERNEL_THREADS`` where set, else the cores
+    this process may run on."""
+    value = os.environ.get("STRIDER_KERNEL_THREADS", "")
+    if value.strip():
+        return max(1, int(value))
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
+        os.cpu_count() or 1)
+
+
+@functools.cache
+def _pool(workers: int) -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(workers, thread_name_prefix="strider-kernel")
 
 
 def run_cpu(P: np.ndarray, S: np.ndarray, settings: np.ndarray, n_steps: int, mode: int,
@@ -62,5 +92,13 @@ def run_cpu(P: np.ndarray, S: np.ndarray, settings: np.ndarray, n_steps: int, mo
         run = _liftoff_f32 if f32 else _liftoff_f64
     else:
         run = _free_f32 if f32 else _free_f64
-    run(P, S, settings, np.int64(n_steps), np.int64(mode), np.int64(zoh))
+    args = (P, S, settings, np.int64(n_steps), np.int64(mode), np.int64(zoh))
+    n, workers = P.shape[0], worker_count()
+    if workers == 1 or n <= SLICE:
+        run(*args, np.int64(0), np.int64(n))
+        return S
+    tasks = [_pool(workers).submit(run, *args, np.int64(lo), np.int64(min(lo + SLICE, n)))
+             for lo in range(0, n, SLICE)]
+    for task in tasks:
+        task.result()
     return S

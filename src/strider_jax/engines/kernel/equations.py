@@ -369,6 +369,21 @@ def _slide_direction(phase, T):
 
 
 @register_jitable
+def _flight(p, y, c, s, Q, J0, J1, a0, T):
+    """:func:`liftoff_dynamics_cs` in the free phase, which stays free: no contact force, so
+    ``qdd = a0`` and the constraint solves (``W = M^{-1} J^T``) are skipped."""
+    zero = T(0.0)
+    qd = (y[4], y[5], y[6], y[7])
+    qd2 = (y[4] * y[4], y[5] * y[5], y[6] * y[6], y[7] * y[7])
+    jb0 = -_dot4(J1, qd2)
+    v0, v1 = _dot4(J0, qd), _dot4(J1, qd)
+    a_x = _dot4(J0, a0) + jb0
+    f = (y[4], y[5], y[6], y[7], a0[0], a0[1], a0[2], a0[3], _dot4(Q, qd),
+         zero * v0 + zero * v1)
+    return f, (zero, zero, v0), a_x, (zero, zero), FREE, T(1.0), True
+
+
+@register_jitable
 def liftoff_dynamics(p, cfg, y, phase, anchor, Q, held, redecide, slip, T):
     """The lift-off dynamics at ``y`` in ``phase`` (or a phase decided there)
     (:func:`strider_jax.physics.modes.liftoff.liftoff_dynamics` on
@@ -392,6 +407,8 @@ def liftoff_dynamics_cs(p, cfg, y, c, s, phase, anchor, Q, held, redecide, slip,
     J1 = (p[0] * s[0], p[1] * s[1], p[2] * s[2], p[3] * s[3])
     L, D = ldl4(M, T)
     a0 = solve4(L, D, b)
+    if phase == FREE and not redecide:
+        return _flight(p, y, c, s, Q, J0, J1, a0, T)
     W0 = solve4(L, D, J0)
     W1 = solve4(L, D, J1)
     D00, D01, D10, D11 = _dot4(J0, W0), _dot4(J0, W1), _dot4(J1, W0), _dot4(J1, W1)
@@ -605,12 +622,12 @@ def liftoff_step(p, cfg, state, T):
         y1, f1 = y0, f0
         c1, s1 = trig(y1)
     sig1 = e1[1] if finite else sig0
-    y_mid = interpolate10(y0, f0, y1, f1, T(0.5), h, T)
-    sig_mid = liftoff_dynamics(p, cfg, y_mid, phase, anchor, Q, zoh, False, False, T)[1]
-    if not finite:
-        sig_mid = sig0
-
     in_contact = phase != FREE
+    sig_mid = sig0  # the mid-step signals enter only the contact switches' slopes
+    if finite and in_contact:
+        y_mid = interpolate10(y0, f0, y1, f1, T(0.5), h, T)
+        sig_mid = liftoff_dynamics(p, cfg, y_mid, phase, anchor, Q, zoh, False, False, T)[1]
+
     sliding = phase >= SLIDE_FORWARD
     sticking = phase == STICK
     s_dir = _slide_direction(phase, T)
@@ -678,8 +695,11 @@ def liftoff_step(p, cfg, state, T):
         hint = phase
     if switch:
         anchor = x_end
-    e_end = liftoff_dynamics_cs(p, cfg, y_end, c_end, s_end_q, hint, anchor, Q, False, stop,
-                                slip, T)
+    if first >= 0 or not finite:
+        e_end = liftoff_dynamics_cs(p, cfg, y_end, c_end, s_end_q, hint, anchor, Q, False,
+                                    stop, slip, T)
+    else:  # no switch: the step ends at y1 in the same phase, where e1 was evaluated
+        e_end = e1
     jam = switch and not e_end[6]
 
     foot_end = foot_height_rate(p, c_end, s_end_q, y_end)
