@@ -75,6 +75,16 @@ case ",$phases," in *,kernel,*)
   phase kernel
   timeout 120 python3 -c "from strider_jax.engines.kernel.engine import kernel_available as k; from strider_jax import Config; print('cuda kernel compiles:', k(Config(precision='f32'), 'cuda'))" \
     || echo "kernel import failed"
+  timeout 120 python3 - <<'PY' || echo "kernel resource query failed"
+from strider_jax import Config
+from strider_jax.engines.kernel import gpu
+from strider_jax.engines.kernel.engine import kernel_available
+for name, prec in (("_liftoff_f32", "f32"), ("_free_f32", "f32")):
+    kernel_available(Config(precision=prec, contact="liftoff" if "liftoff" in name else "lenient"), "cuda")
+    k = getattr(gpu, name)
+    print(name, "registers/thread", k.get_regs_per_thread(),
+          "local memory/thread (spills) B", k.get_local_mem_per_thread())
+PY
   timeout ${KERNEL_S:-150} python3 -m benchmarks.run --cases jax --contact liftoff --precision f32 \
     --sizes ${KERNEL_SIZES:-1000000} --engines kernel,xla --t-max 1.2 --repeat 2 \
     --out "$out/bench-kernel.json" > "$out/bench-kernel.log" 2>&1
