@@ -85,9 +85,10 @@ def main(source: str, out: str) -> None:
         rec = {
             "design_id": int(b),
             "single_step": {k: single_step.to_json()[k] for k in
-                            ("failure", "stability_margin", "end_lean_deg", "stride")},
+                            ("failure", "stability_margin", "end_lean_deg", "stride",
+                             "step_time")},
             "first_step": {k: first.get(k) for k in
-                           ("failure", "stride", "impact_speed", "touchdown_cg_margin",
+                           ("failure", "stride", "step_time", "impact_speed", "touchdown_cg_margin",
                             "tip_energy_ratio", "landing_angle_S_deg", "landing_angle_L_deg",
                             "settle_slip", "reset_slip", "reset_hub_error",
                             "handover_cg_error")},
@@ -129,8 +130,13 @@ def main(source: str, out: str) -> None:
     tips = [(p["first_step"]["tip_energy_ratio"], p["first_step"]["failure"]) for p in per
             if p["first_step"].get("tip_energy_ratio") is not None]
     maps = [p["map"] for p in per if p["map"]]
+    import subprocess
+
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                            text=True, cwd=Path(__file__).parent).stdout.strip()
     result = {
         "command": "PYTHONPATH=src python benchmarks/walk_valid.py " + " ".join(sys.argv[1:]),
+        "commit": commit, "legs": simulated.legs,
         "source": source, "designs": len(per), "turn_path": "straight first step, then "
         + TURNS,
         "simulated_reset": summary["simulated"], "ideal_reset": summary["ideal"],
@@ -148,7 +154,9 @@ def main(source: str, out: str) -> None:
         "one_step_cycle": cycle,
         "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
                     "load_avg_start": load_start, "load_avg_end": os.getloadavg()},
-        "settings": "WalkOptions() defaults: TripodOptions() dt 0.5 ms, mu 1, r 2 cm; settle "
+        "settings": "WalkOptions() defaults (legs jointed: l1 from the legs, "
+        "jointed_design; single_step: today's 3D single step, rod legs, Table 2 l1): "
+        "TripodOptions() dt 0.5 ms, mu 1, r 2 cm; settle "
         "<= 8 s (three feet down, hub below 0.05 m/s and rad/s over 0.05 s), reset 1 s + hold "
         "0.2 s, kp 5000, kd 200, slip_tol 1 cm, reset_cg_margin 2 cm; ideal: reset='ideal'",
         "per_design": per,

@@ -23,8 +23,15 @@ Geometry from the Design and the planar release pose ``q``
 (:func:`~strider_jax.physics.start.start_pose`), with ``e_i = (sin q_i, 0, -cos q_i)``:
 O = (0, 0, 0) midway between the stance feet,
 ``H = l1 e1``, ``P = H + l2 e2``, ``K = P + l3 e3``, ``F = K + l4 e4`` (on the ground).
-The stance feet sit at ``S = (0, +-w, 0)``; each stance leg runs straight from ``A`` to
-``S`` with its knee at the fraction ``l3 / (l3 + l4)``. ``w`` defaults to the paper's
+The stance feet sit at ``S = (0, +-w, 0)``. ``stance_legs = "rod"`` (the cross-check's
+model): each stance leg runs straight from ``A`` to ``S`` (Table 2's ``l1`` as one rod)
+with its knee at the fraction ``l3 / (l3 + l4)``. ``stance_legs = "jointed"`` (the walk's
+model: STriDER's three legs are identical): each stance leg has the swing leg's thigh
+``l3`` and shank ``l4``, its knee ``KS`` at distance ``l3`` from ``A`` and ``l4`` from ``S``
+in the plane of the hip link and ``A -> S`` (the plane its flexure and knee hinges turn
+in), bent towards the hip link's outward direction as the swing leg's knee is at release
+(:func:`stance_knee`); its locked mass is the rod's (below), so while its joints are
+locked it is the same rigid body as the rod. ``w`` defaults to the paper's
 equilateral foot triangle: ``w = d / sqrt(3)`` with ``d = -x_F(0)`` the start spacing.
 Foot spheres of radius ``r`` are centred on these points and the floor plane is at
 ``z = -r``, so the planar ground line is the plane of the foot centres.
@@ -66,6 +73,7 @@ __all__ = [
     "ACTUATORS",
     "LOCKED",
     "SENSOR_SITES",
+    "stance_knee",
     "tripod_geometry",
     "tripod_mjcf",
     "tripod_model",
@@ -113,6 +121,9 @@ class TripodOptions:
             contact (the planar model's assumption: its dip is ignored), which reduces
             the 3D model to the planar one up to the compliance of locks and contacts.
         solver_iterations: MuJoCo constraint-solver iterations, in [1, 1000].
+        stance_legs: ``rod`` (the two stance legs straight rods from ``A`` to ``S``, the
+            single-step cross-check) or ``jointed`` (each with the swing leg's thigh
+            ``l3`` and shank ``l4``, knee bent; the walk: every leg can take every role).
         all_motors: also put a motor (``ctrl`` 0 during the step, so no force) on each
             :data:`LOCKED` hinge, after :data:`ACTUATORS` in ``ctrl`` order: the walk's
             posture reset drives every hinge with the locks released.
@@ -130,6 +141,7 @@ class TripodOptions:
     swing_contact: bool = True
     solver_iterations: int = 50
     all_motors: bool = False
+    stance_legs: str = "rod"
 
     def __post_init__(self) -> None:
         _check("dt", self.dt, 0.0, 0.005, "s")
@@ -151,6 +163,9 @@ class TripodOptions:
         if not isinstance(self.swing_contact, bool):
             raise ValueError(f"swing_contact = {self.swing_contact!r} is invalid; allowed: "
                              "True|False")
+        if self.stance_legs not in ("rod", "jointed"):
+            raise ValueError(f"stance_legs = {self.stance_legs!r} is invalid; allowed: "
+                             "rod|jointed")
         if not isinstance(self.all_motors, bool):
             raise ValueError(f"all_motors = {self.all_motors!r} is invalid; allowed: "
                              "True|False")
@@ -213,11 +228,39 @@ def tripod_geometry(v: DesignValues, q: np.ndarray, options: TripodOptions) -> T
     side = np.array([1.0, -1.0])
     A = H[None, :] + np.outer(side, [0.0, L[1], 0.0])
     S = np.outer(side, [0.0, w, 0.0]) + np.array([0.0, options.stance_offset, 0.0])
-    knee = L[2] / (L[2] + L[3])
-    KS = A + knee * (S - A)
+    if options.stance_legs == "jointed":
+        KS = np.stack([stance_knee(A[j], S[j], side[j] * np.array([0.0, 1.0, 0.0]), L[2], L[3])
+                       for j in range(2)])
+    else:
+        KS = A + L[2] / (L[2] + L[3]) * (S - A)
     G = S + (v.cg[0] / L[0]) * (A - S)
     return TripodGeometry(q=q, H=H, P=P, K=K, F=F, A=A, KS=KS, S=S, G=G, e=e,
                           half_width=float(w))
+
+
+def stance_knee(hip: np.ndarray, foot: np.ndarray, outward: np.ndarray, thigh: float,
+                shank: float) -> np.ndarray:
+    """Knee of a jointed stance leg from its flexure ``hip`` to its ``foot`` (3,) [m].
+
+    ``K = A + a u + h p``: ``u`` the unit vector ``A -> S`` (length ``D``),
+    ``a = (l3^2 - l4^2 + D^2) / (2 D)``, ``h = sqrt(l3^2 - a^2)``, ``p`` the unit part of the
+    hip link's ``outward`` direction normal to ``u`` (the knee bends in the hip link's plane,
+    towards its outward side).
+
+    Raises:
+        InfeasibleStart: the foot is out of reach, ``D > l3 + l4`` or ``D < |l3 - l4|``.
+    """
+    chord = foot - hip
+    dist = float(np.linalg.norm(chord))
+    if not abs(thigh - shank) < dist < thigh + shank:
+        raise InfeasibleStart(
+            f"infeasible_start: a jointed stance leg (l3 + l4 = {thigh + shank:.4f} m) cannot "
+            f"reach its foot {dist:.4f} m from its flexure")
+    u = chord / dist
+    p = outward - np.dot(outward, u) * u
+    p = p / np.linalg.norm(p)
+    a = (thigh**2 - shank**2 + dist**2) / (2.0 * dist)
+    return hip + a * u + math.sqrt(max(thigh**2 - a**2, 0.0)) * p
 
 
 def _inertial(pos: np.ndarray, mass: float, tensor: np.ndarray) -> str:

@@ -101,6 +101,8 @@ __all__ = [
     "step_map",
     "walk_table",
     "walk_designs",
+    "jointed_design",
+    "STANCE_KNEE_DEG",
     "WALK_COLUMNS",
     "tip_energy",
 ]
@@ -152,6 +154,13 @@ class WalkOptions:
             :mod:`~strider_jax.crosscheck.walk_reset`) or ``ideal`` (no reset is simulated:
             the next step starts at rest in its release pose on the settled feet, as if the
             role change were free; a bound on what a better reset could reach).
+        legs: the stance legs of every step's model (:class:`TripodOptions`'s
+            ``stance_legs``, which this overrides): ``jointed`` (default: each leg has the
+            swing leg's hip link, thigh and shank, a stance leg's abductor, flexure and
+            knee locked during the step, so the former stance leg named by the path can
+            swing next) or ``rod`` (the cross-check's straight stance rods: the walk's
+            first step is then bit-identical to the 3D single step, but a rod is too short
+            for the swing role, ``reset_joint_limit``).
     """
 
     tripod: TripodOptions = field(default_factory=TripodOptions)
@@ -165,6 +174,7 @@ class WalkOptions:
     reset_cg_margin: float = 0.02
     reset: str = "simulated"
     release: str = "shank"
+    legs: str = "jointed"
 
     def __post_init__(self) -> None:
         if not isinstance(self.tripod, TripodOptions):
@@ -174,6 +184,8 @@ class WalkOptions:
                              "allowed: step")
         if self.release not in ("shank", "cg"):
             raise ValueError(f"release = {self.release!r} is invalid; allowed: shank|cg")
+        if self.legs not in ("rod", "jointed"):
+            raise ValueError(f"legs = {self.legs!r} is invalid; allowed: jointed|rod")
         if self.reset not in ("simulated", "ideal"):
             raise ValueError(f"reset = {self.reset!r} is invalid; allowed: simulated|ideal")
         for name, low, high, closed in (("settle", 0.0, 10.0, False),
@@ -765,7 +777,7 @@ def _run_step(design: Design, v: DesignValues, tri: Triangle, q0: np.ndarray,
     """Release, step and settle of one step (the model has a motor on every hinge, off
     until the reset: :func:`_reset`)."""
     tripod = replace(options.tripod, stance_half_width=tri.w, stance_offset=tri.e,
-                     all_motors=True)
+                     all_motors=True, stance_legs=options.legs)
     nan4 = np.full(4, math.nan)
     sim = _Sim(design, v, tripod, q0)
     roll = sim.step_phase()
@@ -846,6 +858,62 @@ def _start(design: Design) -> tuple[DesignValues, np.ndarray | None]:
     return v, (q[0] if ok[0] else None)
 
 
+STANCE_KNEE_DEG = 5.0
+"""Knee bend of a jointed stance leg at the design's release [deg] (:func:`jointed_design`):
+off the straight-leg singularity, so that the knee's bend sense is defined."""
+
+
+def jointed_design(design: Design, knee_deg: float = STANCE_KNEE_DEG) -> Design:
+    """The design with ``l1`` (and ``c1`` in proportion) set by identical legs.
+
+    Table 2's ``l1`` (1.87 m) is the stance *triangle*'s height, not a leg ("L1 != (L3+L4)
+    because the stance legs form a triangle to increase the stance width"); a stance leg of
+    the swing leg's thigh ``l3`` and shank ``l4`` on its lateral hip link ``l2`` reaches its
+    foot ``S = (0, +-w, 0)`` from ``A = H +- l2 y`` only if
+    ``l1^2 + (w - l2)^2 = D^2``, ``D = |l3 u + l4 u'|`` its hip-to-foot chord with the knee
+    bent ``knee_deg``. So ``l1 = sqrt(D^2 - (w - l2)^2)``, with ``w = d / sqrt(3)`` from the
+    release pose of that ``l1`` (fixed-point iterations); ``c1 / l1`` and every other value
+    stay. ``m1``, ``I1``: Table 2's (lumped on the legs as in the rod model).
+
+    Raises:
+        InfeasibleStart: the design has no release pose.
+    """
+    from strider_jax.crosscheck.mjcf_tripod import tripod_geometry
+
+    v, q = _start(design)
+    bend = math.radians(knee_deg)
+    l2, l3, l4 = (float(x) for x in v.length[1:])
+    chord = math.sqrt(l3**2 + l4**2 + 2.0 * l3 * l4 * math.cos(bend))
+    out = design
+    for _ in range(8):
+        if q is None:
+            raise InfeasibleStart("infeasible_start: no release pose for the jointed-leg "
+                                  "design")
+        w = tripod_geometry(v, q, TripodOptions()).half_width
+        l1 = math.sqrt(max(chord**2 - (w - l2) ** 2, 1e-6))
+        if abs(l1 - float(v.length[0])) < 1e-10:
+            break
+        c1 = float(design.get("c1")) * l1 / float(design.get("l1"))
+        out = design.set("l1", l1).set("c1", c1)
+        v, q = _start(out)
+    return out
+
+
+def _walk_start(design: Design, options: WalkOptions
+                ) -> tuple[Design, DesignValues, np.ndarray | None]:
+    """The walk's design (:func:`jointed_design` for jointed legs), its values and release
+    angles (None: no release pose)."""
+    if options.legs == "jointed":
+        validate_design(design)
+        try:
+            design = jointed_design(design)
+        except InfeasibleStart:
+            v, _ = _start(design)
+            return design, v, None
+    v, q = _start(design)
+    return design, v, q
+
+
 def _first_triangle(v: DesignValues, q0: np.ndarray, options: TripodOptions) -> Triangle:
     from strider_jax.crosscheck.mjcf_tripod import tripod_geometry
 
@@ -881,7 +949,7 @@ def walk(design: Design, steps: int = 10, path: str = "straight",
     options = options or WalkOptions()
     letters = path_letters(path, steps)
     t0 = time.perf_counter()
-    v, q_start = _start(design)
+    design, v, q_start = _walk_start(design, options)
     if q_start is None:
         return Walk([], steps, 0, Failure.INFEASIBLE_START.label, letters,
                     time.perf_counter() - t0)
@@ -891,7 +959,11 @@ def walk(design: Design, steps: int = 10, path: str = "straight",
     walked: list[WalkStep] = []
     failure = "ok"
     for k in range(steps):
-        run = _run_step(design, v, tri, q0, options)
+        try:
+            run = _run_step(design, v, tri, q0, options)
+        except InfeasibleStart:  # a jointed stance leg cannot reach its foot
+            failure = Failure.INFEASIBLE_START.label
+            break
         nxt = None
         if run.failure == "ok":
             letter = letters[k] if k < steps - 1 else _continuation(letters)
@@ -904,7 +976,10 @@ def walk(design: Design, steps: int = 10, path: str = "straight",
             else:
                 nxt = (o2, h2, tri2, q2)
                 if options.reset == "simulated":
-                    _reset_towards(run, design, v, options, nxt, origin, heading)
+                    try:
+                        _reset_towards(run, design, v, options, nxt, origin, heading)
+                    except InfeasibleStart:  # the next release's stance legs cannot reach
+                        run.failure = Failure.INFEASIBLE_START.label
         walked.append(_walk_step(k + 1, "-" if k == 0 else letters[k - 1], run, tri, q0, v,
                                  origin, heading, _wrap(heading - prev_heading), w1))
         if run.failure != "ok":
@@ -951,7 +1026,8 @@ def _release_target(design: Design, v: DesignValues, options: WalkOptions, tri: 
     (this step's frame) from the next step's model at rest in its release pose."""
     import mujoco
 
-    tripod = replace(options.tripod, stance_half_width=tri.w, stance_offset=tri.e)
+    tripod = replace(options.tripod, stance_half_width=tri.w, stance_offset=tri.e,
+                     stance_legs=options.legs)
     model = tripod_model(design, tripod, q)
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
@@ -1128,7 +1204,7 @@ def step_map(design: Design, options: WalkOptions | None = None, h: float = 2e-3
         gives NaN numbers and its failure label, never an exception for a valid design.
     """
     options = options or WalkOptions()
-    v, q_start = _start(design)
+    design, v, q_start = _walk_start(design, options)
     nan = math.nan
     if q_start is None:
         return StepMap(np.full(3, nan), nan, np.full((3, 3), nan), np.full(3, nan + 0j), nan,
