@@ -157,8 +157,8 @@ def main(source: str, out: str) -> None:
         "settings": "WalkOptions() defaults (legs jointed: l1 from the legs, "
         "jointed_design; single_step: today's 3D single step, rod legs, Table 2 l1): "
         "TripodOptions() dt 0.5 ms, mu 1, r 2 cm; settle "
-        "<= 8 s (three feet down, hub below 0.05 m/s and rad/s over 0.05 s), reset 1 s + hold "
-        "0.2 s, kp 5000, kd 200, slip_tol 1 cm, reset_cg_margin 2 cm; ideal: reset='ideal'",
+        "<= 8 s (three feet down, hub below 0.05 m/s and rad/s over 0.05 s), reset 3 s + hold "
+        "0.2 s, kp 5000, kd 200, slip_tol 1 cm, reset_cg_margin 5 cm; ideal: reset='ideal'",
         "per_design": per,
     }
     with open(out, "w") as fh:

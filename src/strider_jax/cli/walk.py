@@ -46,7 +46,12 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument("--friction", type=float, default=1.0, metavar="MU")
     parser.add_argument("--settle", type=float, default=8.0, metavar="S",
                         help="longest settle after touchdown [s]")
-    parser.add_argument("--reset-time", type=float, default=1.0, metavar="S")
+    parser.add_argument("--reset-time", type=float, default=3.0, metavar="S")
+    parser.add_argument("--legs", choices=("jointed", "identical", "rod"), default="jointed",
+                        help="jointed: every leg has the same hinges, abductors in the hub's "
+                        "plane (stance legs Table 2's l1); identical: also the swing leg's "
+                        "l3, l4 on the stance legs (l1 from the legs); rod: the cross-check's "
+                        "model (docs/model.md, Walking)")
     parser.add_argument("--slip-tol", type=float, default=0.01, metavar="M")
     parser.add_argument("--reset", choices=("simulated", "ideal"), default="simulated",
                         help="simulated: the posture reset and change of roles run in the "
@@ -74,7 +79,7 @@ def _options(args: argparse.Namespace) -> Any:
 
     tripod = TripodOptions(dt=args.dt_3d, t_max=args.t_max_3d, friction=args.friction)
     return WalkOptions(tripod=tripod, settle=args.settle, reset_time=args.reset_time,
-                       slip_tol=args.slip_tol, reset=args.reset)
+                       slip_tol=args.slip_tol, reset=args.reset, legs=args.legs)
 
 
 def _target(args: argparse.Namespace, names: tuple[str, ...]) -> Any:

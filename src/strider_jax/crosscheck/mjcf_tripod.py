@@ -124,6 +124,11 @@ class TripodOptions:
         stance_legs: ``rod`` (the two stance legs straight rods from ``A`` to ``S``, the
             single-step cross-check) or ``jointed`` (each with the swing leg's thigh
             ``l3`` and shank ``l4``, knee bent; the walk: every leg can take every role).
+        abductor_axis: ``vertical`` (every abductor turns its hip link about the hub's
+            z axis: the stance hip links stay horizontal, the cross-check) or ``body``
+            (about the normal ``n = e_2 x y`` of the hub's plane, the plane of the three
+            hip links at release: a hip link pivots within it, so a stance leg's hip link
+            can point down along its leg and the leg can take the swing role; the walk).
         all_motors: also put a motor (``ctrl`` 0 during the step, so no force) on each
             :data:`LOCKED` hinge, after :data:`ACTUATORS` in ``ctrl`` order: the walk's
             posture reset drives every hinge with the locks released.
@@ -142,6 +147,7 @@ class TripodOptions:
     solver_iterations: int = 50
     all_motors: bool = False
     stance_legs: str = "rod"
+    abductor_axis: str = "vertical"
 
     def __post_init__(self) -> None:
         _check("dt", self.dt, 0.0, 0.005, "s")
@@ -166,6 +172,9 @@ class TripodOptions:
         if self.stance_legs not in ("rod", "jointed"):
             raise ValueError(f"stance_legs = {self.stance_legs!r} is invalid; allowed: "
                              "rod|jointed")
+        if self.abductor_axis not in ("vertical", "body"):
+            raise ValueError(f"abductor_axis = {self.abductor_axis!r} is invalid; allowed: "
+                             "vertical|body")
         if not isinstance(self.all_motors, bool):
             raise ValueError(f"all_motors = {self.all_motors!r} is invalid; allowed: "
                              "True|False")
@@ -327,7 +336,8 @@ def tripod_mjcf(design: Design, options: TripodOptions | None = None,
     r, mu = options.foot_radius, options.friction
     solref = f"{num(options.timeconst)} 1"
     down = np.array([0.0, -1.0, 0.0])
-    up = np.array([0.0, 0.0, 1.0])
+    abduct = (np.cross(g.e[1], [0.0, 1.0, 0.0]) if options.abductor_axis == "body"
+              else np.array([0.0, 0.0, 1.0]))
 
     def stance_leg(j: int, name: str) -> str:
         a, k, s, cg = g.A[j], g.KS[j], g.S[j], g.G[j]
@@ -338,7 +348,7 @@ def tripod_mjcf(design: Design, options: TripodOptions | None = None,
         mass = 0.5 * m[0]
         return (
             f'<body name="pelvis_{name}" pos="0 0 0">'
-            f'{_hinge("abductor_" + name, up)}{_hinge("rotator_" + name, down)}'
+            f'{_hinge("abductor_" + name, abduct)}{_hinge("rotator_" + name, down)}'
             f'{_inertial(cg - g.H, _PART["pelvis"] * mass, _PART["pelvis"] * leg)}'
             f'{_capsule(np.zeros(3), a - g.H, "0.5 0.5 0.55 1")}'
             f'<body name="thigh_{name}" pos="{vec(a - g.H)}">'
@@ -358,7 +368,7 @@ def tripod_mjcf(design: Design, options: TripodOptions | None = None,
     hub_tensor = tube_inertia(inertia[1], m[1], e[1])
     swing = (
         '<body name="pelvis_S" pos="0 0 0">'
-        f'{_hinge("abductor_S", up)}{_hinge("rotator_S", e[1])}'
+        f'{_hinge("abductor_S", abduct)}{_hinge("rotator_S", e[1])}'
         f"{_inertial(hub_cg, (1 - _HUB_PART) * m[1], (1 - _HUB_PART) * hub_tensor)}"
         f'{_capsule(np.zeros(3), g.P - g.H, "0.85 0.45 0.1 1")}'
         f'<body name="thigh_S" pos="{vec(g.P - g.H)}">'

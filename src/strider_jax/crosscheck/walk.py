@@ -103,6 +103,7 @@ __all__ = [
     "walk_designs",
     "jointed_design",
     "STANCE_KNEE_DEG",
+    "LEGS",
     "WALK_COLUMNS",
     "tip_energy",
 ]
@@ -120,7 +121,12 @@ RESET_FAILURES: dict[str, str] = {
 """Walk failure labels beyond :class:`~strider_jax.Failure`'s, with their messages."""
 
 _SIDES = (("SL", "L"), ("SR", "R"), ("F", "S"))  # foot site, leg
+LEGS: dict[str, tuple[str, str]] = {"jointed": ("rod", "body"),
+                                    "identical": ("jointed", "body"),
+                                    "rod": ("rod", "vertical")}
+"""``WalkOptions.legs`` -> the tripod's ``(stance_legs, abductor_axis)``."""
 _WINDOW = 0.05  # s, settle check interval
+_CG_ITERATIONS = 4  # reset target: iterations putting the landed model's CG on its margin
 
 
 @dataclass(frozen=True)
@@ -142,10 +148,12 @@ class WalkOptions:
             speed [rad/s], in (0, 10].
         slip_tol: largest allowed contact-point slide of a foot over the reset and its
             hold [m], in (0, 1] (the slide while settling is reported, not a failure).
-        reset_cg_margin: the reset stops with the hub short of the next release's hub by
-            the next release CG's distance past its stance line plus this margin, so the CG
-            rests this far behind the next stance line, inside the support (the release
-            pose itself tips: its CG is past the stance line) [m], in [0, 0.5].
+        reset_cg_margin: the reset stops with the hub short of the next release's hub so
+            that the CG rests this far behind the next stance line, inside the support (the
+            release pose itself tips: its CG is past the stance line) [m], in [0, 0.5].
+            Jointed legs: the shortfall is iterated until the landed model's own CG at the
+            reset path's last pose is there; rod legs: the next release CG's distance past
+            its stance line plus the margin (its CG in the next step's model).
         release: how a later step's release pose meets its triangle's ``d``: ``shank``
             keeps the design's release shank angle ``q_4`` (the CG offset is an outcome),
             ``cg`` keeps the design's ``cg_offset`` (``q_4`` is an outcome); both keep
@@ -154,24 +162,28 @@ class WalkOptions:
             :mod:`~strider_jax.crosscheck.walk_reset`) or ``ideal`` (no reset is simulated:
             the next step starts at rest in its release pose on the settled feet, as if the
             role change were free; a bound on what a better reset could reach).
-        legs: the stance legs of every step's model (:class:`TripodOptions`'s
-            ``stance_legs``, which this overrides): ``jointed`` (default: each leg has the
-            swing leg's hip link, thigh and shank, a stance leg's abductor, flexure and
-            knee locked during the step, so the former stance leg named by the path can
-            swing next) or ``rod`` (the cross-check's straight stance rods: the walk's
-            first step is then bit-identical to the 3D single step, but a rod is too short
-            for the swing role, ``reset_joint_limit``).
+        legs: the legs of every step's model (sets :class:`TripodOptions`'s
+            ``stance_legs`` and ``abductor_axis``): ``jointed`` (default: the three legs
+            have the same hinges, each abductor turning its hip link within the hub's
+            plane, ``abductor_axis = "body"``, so the stance leg the path names can point
+            its hip link down its leg and swing next; the stance legs keep the rod's
+            length, Table 2's stance triangle ``l1``, their joints locked during the step),
+            ``identical`` (also the swing leg's thigh ``l3`` and shank ``l4`` on the stance
+            legs, ``stance_legs = "jointed"``, which sets ``l1`` from the legs:
+            :func:`jointed_design`) or ``rod`` (the cross-check's model, vertical
+            abductors: the first step is bit-identical to the 3D single step, but a stance
+            leg's horizontal hip link leaves it too short for the swing role).
     """
 
     tripod: TripodOptions = field(default_factory=TripodOptions)
     settle: float = 8.0
-    reset_time: float = 1.0
+    reset_time: float = 3.0
     hold_time: float = 0.2
     reset_kp: float = 5000.0
     reset_kd: float = 200.0
     settle_speed: float = 0.05
     slip_tol: float = 0.01
-    reset_cg_margin: float = 0.02
+    reset_cg_margin: float = 0.05
     reset: str = "simulated"
     release: str = "shank"
     legs: str = "jointed"
@@ -184,8 +196,8 @@ class WalkOptions:
                              "allowed: step")
         if self.release not in ("shank", "cg"):
             raise ValueError(f"release = {self.release!r} is invalid; allowed: shank|cg")
-        if self.legs not in ("rod", "jointed"):
-            raise ValueError(f"legs = {self.legs!r} is invalid; allowed: jointed|rod")
+        if self.legs not in LEGS:
+            raise ValueError(f"legs = {self.legs!r} is invalid; allowed: {'|'.join(LEGS)}")
         if self.reset not in ("simulated", "ideal"):
             raise ValueError(f"reset = {self.reset!r} is invalid; allowed: simulated|ideal")
         for name, low, high, closed in (("settle", 0.0, 10.0, False),
@@ -767,6 +779,12 @@ class _StepRun:
     handover_cg_error: float = math.nan
 
 
+def _tripod(options: WalkOptions) -> TripodOptions:
+    """The walk's tripod settings with its legs (:data:`LEGS`)."""
+    stance, abductor = LEGS[options.legs]
+    return replace(options.tripod, stance_legs=stance, abductor_axis=abductor)
+
+
 def _limits(v: DesignValues) -> np.ndarray:
     rot, flex = v.scalar("tau_max_rotator"), v.scalar("tau_max_flexure")
     return np.array([rot, rot, flex, flex])
@@ -776,8 +794,8 @@ def _run_step(design: Design, v: DesignValues, tri: Triangle, q0: np.ndarray,
               options: WalkOptions) -> _StepRun:
     """Release, step and settle of one step (the model has a motor on every hinge, off
     until the reset: :func:`_reset`)."""
-    tripod = replace(options.tripod, stance_half_width=tri.w, stance_offset=tri.e,
-                     all_motors=True, stance_legs=options.legs)
+    tripod = replace(_tripod(options), stance_half_width=tri.w, stance_offset=tri.e,
+                     all_motors=True)
     nan4 = np.full(4, math.nan)
     sim = _Sim(design, v, tripod, q0)
     roll = sim.step_phase()
@@ -903,7 +921,7 @@ def _walk_start(design: Design, options: WalkOptions
                 ) -> tuple[Design, DesignValues, np.ndarray | None]:
     """The walk's design (:func:`jointed_design` for jointed legs), its values and release
     angles (None: no release pose)."""
-    if options.legs == "jointed":
+    if options.legs == "identical":
         validate_design(design)
         try:
             design = jointed_design(design)
@@ -1004,9 +1022,24 @@ def _reset_towards(run: _StepRun, design: Design, v: DesignValues, options: Walk
                                              heading)
     forward = _rot(h2 - heading)[:, 0]
     line = _to_local(origin, heading, np.r_[o2, 0.0])[:2]
-    ahead = float(np.dot(cg2[:2] - line, forward))  # the next release CG past its line
-    hub_pos = hub_pos.copy()
-    hub_pos[:2] -= (ahead + options.reset_cg_margin) * forward
+    short = float(np.dot(cg2[:2] - line, forward)) + options.reset_cg_margin
+    release_hub, hub_pos = hub_pos, hub_pos.copy()
+    if options.legs != "rod" and run.sim is not None:
+        from strider_jax.crosscheck.walk_reset import cg_at, reset_path
+
+        for _ in range(_CG_ITERATIONS):  # the landed model's own CG at the path's end
+            hub_pos = release_hub.copy()
+            hub_pos[:2] -= short * forward
+            path, _ = reset_path(run.sim.model, run.sim.data, hub_pos, hub_quat)
+            if path is None:
+                break
+            cg = cg_at(run.sim.model, run.sim.data, hub_pos, hub_quat, path[-1])
+            miss = float(np.dot(cg[:2] - line, forward)) + options.reset_cg_margin
+            short += miss
+            if abs(miss) < 1e-3:
+                break
+    hub_pos = release_hub.copy()
+    hub_pos[:2] -= short * forward
     _reset(run, v, hub_pos, hub_quat, options)
     if run.sim is not None and run.failure == "ok":
         cg_end = run.sim.data.subtree_com[run.sim.model.body("hub").id]
@@ -1026,8 +1059,7 @@ def _release_target(design: Design, v: DesignValues, options: WalkOptions, tri: 
     (this step's frame) from the next step's model at rest in its release pose."""
     import mujoco
 
-    tripod = replace(options.tripod, stance_half_width=tri.w, stance_offset=tri.e,
-                     stance_legs=options.legs)
+    tripod = replace(_tripod(options), stance_half_width=tri.w, stance_offset=tri.e)
     model = tripod_model(design, tripod, q)
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)

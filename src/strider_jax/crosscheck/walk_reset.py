@@ -32,7 +32,7 @@ import numpy as np
 from strider_jax.crosscheck.mjcf_tripod import ACTUATORS, LOCKED
 
 __all__ = ["RESET_MOTORS", "JOINT_LIMIT", "WAYPOINTS", "reset_motor_limits", "leg_ik",
-           "reset_path", "knee_bends"]
+           "reset_path", "knee_bends", "cg_at"]
 
 RESET_MOTORS: tuple[str, ...] = ACTUATORS + LOCKED
 """Every hinge, in the ``ctrl`` order of a model built with ``all_motors=True``."""
@@ -93,6 +93,25 @@ def leg_ik(model: Any, data: Any, hub_pos: np.ndarray, hub_quat: np.ndarray,
             break
     mujoco.mj_kinematics(model, data)
     return max(float(np.linalg.norm(feet[j] - data.site_xpos[sites[j]])) for j in range(3))
+
+
+def cg_at(model: Any, data: Any, hub_pos: np.ndarray, hub_quat: np.ndarray,
+          joints: np.ndarray) -> np.ndarray:
+    """The model's CG (3,) [m] with the hub at ``(hub_pos, hub_quat)`` and the hinges at
+    ``joints`` (12,) (:data:`RESET_MOTORS` order, e.g. a :func:`reset_path`'s last row);
+    ``data`` is restored."""
+    import mujoco
+
+    saved = data.qpos.copy()
+    data.qpos[:3], data.qpos[3:7] = hub_pos, hub_quat
+    data.qpos[[model.joint(n).qposadr[0] for n in RESET_MOTORS]] = joints
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    cg = data.subtree_com[model.body("hub").id].copy()
+    data.qpos[:] = saved
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    return cg
 
 
 def _slerp(a: np.ndarray, b: np.ndarray, u: float) -> np.ndarray:
