@@ -1,11 +1,13 @@
 """Walks of the 3D tripod (issue 26): path rule, step-to-step map solver, one-step
-equality with the 3D single step, the settle, the posture reset (torques, the change of
-roles, its failure code), falls, ``front --walk`` and bad input. Coarse timestep
-(1-2 ms), one or two steps, one settled model shared: the file runs in about 15 s of CPU."""
+equality with the 3D single step (rod legs: bit-identical; jointed legs: within a stated
+tolerance), the settle, the posture reset (torques, the change of roles, its failure code),
+falls, ``front --walk`` and bad input. Coarse timestep (1-2 ms), one or two steps, one
+settled model shared: the file runs in about 25 s of CPU."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -20,16 +22,22 @@ pytest.importorskip("mujoco")
 
 # A main-job front design (design 495 of sweeps/valid_region.toml's front, rounded) whose
 # first 3D step lands softly (tip_energy_ratio 0.15), settles on its three feet and leaves
-# a landing triangle acute at the next stance pair; the simulated reset cannot reach the
-# next release (reset_joint_limit: the old stance leg is too short for the swing role).
+# a landing triangle acute at the next stance pair; with rod legs the simulated reset
+# cannot reach the next release (reset_joint_limit: the old stance leg's horizontal hip
+# link leaves it too short for the swing role).
 STEPPER = dict(l3=0.9411, l4=0.8362, c4=0.1127, k=7.581, shank_angle0_deg=-19.25,
                cg_offset=0.00345, tau_max_rotator=50.0, tau_max_flexure=200.0)
 COARSE = TripodOptions(dt=1e-3, t_max=1.5)
+# Design 343 of the same front (rounded): with jointed legs its first step settles and the
+# simulated reset reaches the next release (at 2 ms as at 0.5 ms).
+RESETTER = dict(l3=0.9702, l4=0.8439, c4=0.1101, k=7.494, shank_angle0_deg=-17.41,
+                cg_offset=0.00102, tau_max_rotator=50.0, tau_max_flexure=200.0)
+ROD = W.WalkOptions(tripod=COARSE, legs="rod")
 
 
 @pytest.fixture(scope="module")
 def one_step():
-    return W.walk(make_design(**STEPPER), steps=1, options=W.WalkOptions(tripod=COARSE))
+    return W.walk(make_design(**STEPPER), steps=1, options=ROD)
 
 
 @pytest.fixture(scope="module")
@@ -139,6 +147,89 @@ def test_first_step_of_a_walk_is_the_3d_single_step(one_step):
     assert first.heading == 0.0 and first.stride == today.stride
 
 
+def _landing(design, options):
+    """Step time [s], stride [m] and landing triangle (sides (3,) [m], angles (3,) [deg])
+    of the 3D step phase with tripod ``options``."""
+    roll = rollout_tripod_c(design, options)
+    step = tripod_step(design, roll)
+    feet = np.array([roll.sensor(f"pos_{s}")[-1][:2] for s in ("SL", "SR", "F")])
+    sides, angles = W._triangle_shape(feet)
+    return step, sides, angles
+
+
+# Jointed legs against the rod model, the walk's first step against today's 3D single step
+# at the default 0.5 ms: the locks are the same rigid stance legs, but a locked abductor
+# about the hub plane's normal instead of the vertical is a soft constraint (time constant
+# 4 ms) along another axis, so the step moves by 0.2-0.5 % (STEPPER, design 343; 3-6 % at
+# 1 ms). Tolerance: 1 % of step time and stride, 1 cm and 1 deg on the landing triangle.
+JOINTED_TOL = dict(step=0.01, side=0.01, angle=1.0)
+
+
+@pytest.mark.parametrize("params", [STEPPER, RESETTER], ids=["495", "343"])
+def test_jointed_first_step_is_close_to_the_3d_single_step(params):
+    design = make_design(**params)
+    fine = TripodOptions(t_max=0.9)
+    walk_model = W._tripod(W.WalkOptions(tripod=fine))  # its extra motors (ctrl 0) left out
+    assert (walk_model.abductor_axis, walk_model.stance_legs) == ("body", "rod")
+    today, sides0, angles0 = _landing(design, fine)
+    step, sides, angles = _landing(design, walk_model)
+    assert today.stepped and step.stepped
+    assert step.step_time != today.step_time  # not bit-identical: see JOINTED_TOL
+    for key in ("step_time", "stride"):
+        assert getattr(step, key) == pytest.approx(getattr(today, key),
+                                                   rel=JOINTED_TOL["step"]), key
+    np.testing.assert_allclose(sides, sides0, atol=JOINTED_TOL["side"])
+    np.testing.assert_allclose(angles, angles0, atol=JOINTED_TOL["angle"])
+
+
+def test_jointed_reset_reaches_the_next_release():
+    """Jointed legs: the landed step's reset carries the hub to the next release (CG 5 cm
+    behind the next stance line), every hinge PD-driven within its motor limit, feet held
+    by friction; the next swing leg (R, letter L) turns its hip link down within the hub's
+    plane."""
+    from strider_jax.crosscheck.walk_reset import RESET_MOTORS, reset_motor_limits
+
+    options = W.WalkOptions(tripod=TripodOptions(dt=2e-3, t_max=1.5))
+    w = W.walk(make_design(**RESETTER), steps=1, options=options)
+    assert w.failure == "ok" and w.steps_taken == 1, w.failure
+    first = w.steps[0]
+    assert np.all(first.reset_peak_torque > 0.0)
+    assert np.all(first.reset_peak_torque <= reset_motor_limits(50.0, 200.0))
+    assert first.reset_slip <= options.slip_tol and first.reset_hub_error < 0.01
+    end = dict(zip(RESET_MOTORS, first.qpos[-1][[first.model.joint(n).qposadr[0]
+                                                 for n in RESET_MOTORS]], strict=True))
+    assert abs(end["abductor_R"]) > math.radians(20.0)  # its hip link turned (26.5 deg)
+    rod = W.walk(make_design(**RESETTER), steps=1,
+                 options=replace(options, legs="rod"))
+    assert rod.failure == "reset_joint_limit"
+
+
+def test_identical_legs_set_l1_from_the_legs():
+    """Identical legs: a stance leg of l3 + l4 on a horizontal hip link cannot reach Table
+    2's l1 = 1.87 m triangle; jointed_design sets l1 so it reaches with its knee bent."""
+    from strider_jax.crosscheck.mjcf_tripod import InfeasibleStart, stance_knee, tripod_geometry
+
+    hip, foot, out = np.zeros(3), np.array([0.2, 0.3, -1.5]), np.array([0.0, 1.0, 0.0])
+    knee = stance_knee(hip, foot, out, 0.9, 0.8)
+    assert np.linalg.norm(knee - hip) == pytest.approx(0.9)
+    assert np.linalg.norm(foot - knee) == pytest.approx(0.8)
+    assert np.dot(np.cross(foot - hip, knee - hip), np.cross(foot - hip, out)) > 0.0
+    with pytest.raises(InfeasibleStart, match="cannot reach"):
+        stance_knee(hip, foot, out, 0.7, 0.7)
+    design = make_design(**STEPPER)
+    v, q = W._start(design)
+    with pytest.raises(InfeasibleStart, match="cannot reach"):
+        tripod_geometry(v, q, TripodOptions(stance_legs="jointed"))
+    jd = W.jointed_design(design)
+    vj, qj = W._start(jd)
+    g = tripod_geometry(vj, qj, TripodOptions(stance_legs="jointed"))
+    l1, l2, l3, l4 = vj.length
+    chord = math.sqrt(l3**2 + l4**2 + 2 * l3 * l4 * math.cos(math.radians(W.STANCE_KNEE_DEG)))
+    assert np.linalg.norm(g.S[0] - g.A[0]) == pytest.approx(chord, abs=1e-6)
+    assert 1.70 < l1 < 1.80 and float(jd.get("c1")) / l1 == pytest.approx(
+        float(design.get("c1")) / float(design.get("l1")))
+
+
 def test_settle_ends_on_three_feet_at_rest(settled):
     _, _, _, run = settled
     assert run.failure == "ok" and 0.0 < run.tip_ratio < 1.0
@@ -176,7 +267,7 @@ def test_role_change_next_step_starts_on_the_landed_feet():
     roles changed by the letter L: the right rear foot swings, the left rear foot and the
     foot that landed are the new stance pair."""
     w = W.walk(make_design(**STEPPER), steps=2,
-               options=W.WalkOptions(tripod=COARSE, reset="ideal"))
+               options=W.WalkOptions(tripod=COARSE, reset="ideal", legs="rod"))
     assert len(w.steps) == 2 and w.steps[0].failure == "ok"
     first, second = w.steps
     landed = first.landing_feet  # legs L, R, S of step 1, world
@@ -226,11 +317,15 @@ def test_bad_input_is_an_error_or_a_failure_code(capsys):
         W.WalkOptions(settle=0.0)
     with pytest.raises(ValueError, match="mode"):
         W.WalkOptions(tripod=TripodOptions(mode="hold"))
-    for field, value in (("reset", "free"), ("release", "knee"), ("reset_cg_margin", -0.1)):
+    for field, value in (("reset", "free"), ("release", "knee"), ("reset_cg_margin", -0.1),
+                         ("legs", "wooden")):
         with pytest.raises(ValueError, match=field):
             W.WalkOptions(**{field: value})
     with pytest.raises(ValueError, match="all_motors"):
         TripodOptions(all_motors=1)
+    for field, value in (("stance_legs", "bent"), ("abductor_axis", "z")):
+        with pytest.raises(ValueError, match=field):
+            TripodOptions(**{field: value})
     assert main(["walk", "--path", "zigzag", "--steps", "3"]) == 2
     assert "path = 'zigzag' is invalid" in capsys.readouterr().err
     assert main(["walk", "--steps", "0"]) == 2
