@@ -14,6 +14,10 @@ Structure (each body's frame at its proximal joint, aligned with the world at re
 * Swing leg ``S``: ``pelvis_S`` (abductor, rotator about the hip link ``e2``) -> ``thigh_S``
   (flexure about -y, the PD joint) -> ``shank_S`` (knee about -y, passive) -> foot sphere.
 
+Abductor axes (``TripodOptions.abductor_axis``): ``vertical``, the hub's z axis (the
+cross-check), or ``body``, the normal ``n = e2 x y`` of the hub's plane (the walk: each
+hip link pivots within the plane of the three hip links).
+
 Locked joints (the paper's experiment): both stance legs' abductor, flexure and knee,
 and the swing leg's abductor and rotator, each held at its release angle by a joint
 equality constraint (soft, time constant ``TripodOptions.timeconst``). Free: the hub's

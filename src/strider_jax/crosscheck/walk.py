@@ -24,15 +24,19 @@ One step ``k`` of a walk (every rule and assumption: ``docs/model.md``, "Walking
    window, without falling (``not_settled``, ``fell``). The next step needs its swing foot
    to pass between its stance feet (``bad_triangle``) and a release pose
    (``infeasible_start``).
-4. **Reset and change of roles** (:mod:`~strider_jax.crosscheck.walk_reset`). The locks
-   are released and every hinge is driven under PD along inverse-kinematics waypoints
-   (quintic time scaling over ``reset_time``, then ``hold_time``) that carry the hub to the
-   next release's hub pose, short of it by the next release CG's distance past its stance
-   line plus ``reset_cg_margin``, the three feet held by friction. It fails with
-   ``reset_joint_limit`` (a waypoint out of a leg's reach, a hinge beyond its excursion
-   limit, a knee through straight), ``reset_torque`` (a PD torque above its motor limit),
-   ``reset_slip`` (a foot's contact point sliding more than ``slip_tol``) or ``fell`` (the
-   hub down, a foot off the ground for a 0.05 s window). ``reset = "ideal"`` skips it.
+4. **Reset and change of roles** (:mod:`~strider_jax.crosscheck.walk_reset`). The locks are
+   released and every hinge is driven under PD along inverse-kinematics waypoints (quintic
+   time scaling over ``reset_time``, then ``hold_time``) that carry the hub to the next
+   release's hub pose, short of it so that the CG rests ``reset_cg_margin`` behind the next
+   stance line, the three feet held by friction. The legs (``WalkOptions.legs``):
+   ``jointed`` (default) gives every leg the same hinges with the abductors in the hub's
+   plane, so the stance leg the path names can swing next; ``rod`` is the cross-check's
+   model; ``identical`` also puts ``l3``, ``l4`` on the stance legs
+   (:func:`jointed_design`). It fails with ``reset_joint_limit`` (a waypoint out of a leg's
+   reach, a hinge beyond its excursion limit, a knee through straight), ``reset_torque`` (a
+   PD torque above its motor limit), ``reset_slip`` (a foot's contact point sliding more
+   than ``slip_tol``) or ``fell`` (the hub down, a foot off the ground for a 0.05 s window).
+   ``reset = "ideal"`` skips it.
 5. **Next.** The next swing leg is one of the two rear feet, chosen by the path letter:
    ``L`` swings the right rear leg (new stance pair: left rear foot and landed foot, the
    walk turns 60 deg left for an equilateral triangle), ``R`` the left rear leg. The next

@@ -15,11 +15,16 @@ references follow the waypoints with quintic time scaling
 This is the change of roles: the leg that swung becomes a stance leg and the rear leg
 named by the path letter becomes the next swing leg, by moving the hub (and with it the
 hip links) over the next stance line, the abductors and rotators turning the hip links.
-What it leaves out: the landed model's legs are role-shaped (stance legs straight with a
-lateral hip link, the swing leg jointed with its hip link along ``e_2``), so the legs'
-internal posture at the end of the reset is not the next model's; the next step starts
-from a fresh model at rest in its release pose on the same feet, and the hand-over error
-(CG and hub, reset end against the next release) is reported.
+With ``WalkOptions.legs = "jointed"`` (default) every abductor turns its hip link within
+the hub's plane, so the next swing leg (a former stance leg) turns its hip link down along
+its leg and reaches the next release; with ``rod`` (vertical abductors) its hip link stays
+horizontal and the reach falls short (``reset_joint_limit``). The target hub position is
+iterated (:func:`cg_at` at the path's last pose) until the landed model's CG rests
+``reset_cg_margin`` behind the next stance line. What it leaves out: the legs' lengths and
+masses are role-shaped (stance legs Table 2's stance rod, the swing leg ``l2, l3, l4``), so
+the legs' internal posture at the end of the reset is not the next model's; the next step
+starts from a fresh model at rest in its release pose on the same feet, and the hand-over
+error (CG and hub, reset end against the next release) is reported.
 """
 
 from __future__ import annotations
