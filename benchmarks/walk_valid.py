@@ -29,6 +29,7 @@ from strider_jax.crosscheck._common import split_designs  # noqa: E402
 from strider_jax.crosscheck.confirm import designs_from_dir  # noqa: E402
 from strider_jax.crosscheck.tripod import rollout_tripod_c, tripod_step  # noqa: E402
 from strider_jax.crosscheck.walk import WalkOptions, step_map, walk  # noqa: E402
+from strider_jax.crosscheck.walk_reset import RESET_MOTORS  # noqa: E402
 
 TURNS = "LRLLRLRRL"  # steps 2..10: alternating L/R with two repeated letters (two turns)
 
@@ -82,8 +83,11 @@ def main(source: str, out: str) -> None:
         idl = _walks(single, ideal)
         first = sim["straight"].steps[0].to_row() if sim["straight"].steps else {}
         smap = step_map(single, ideal) if idl["straight"].steps_taken >= 2 else None
+        peak = (sim["straight"].steps[0].reset_peak_torque if sim["straight"].steps
+                else np.full(len(RESET_MOTORS), np.nan))
         rec = {
             "design_id": int(b),
+            "first_reset_peak_torque": dict(zip(RESET_MOTORS, peak.tolist(), strict=True)),
             "single_step": {k: single_step.to_json()[k] for k in
                             ("failure", "stability_margin", "end_lean_deg", "stride",
                              "step_time")},
@@ -127,6 +131,14 @@ def main(source: str, out: str) -> None:
                             "note": "one design's 10-step straight walk attempt, host wall "
                             "time (ends at the first failure)"},
         }
+    def finite(x: object) -> bool:
+        return isinstance(x, float) and bool(np.isfinite(x))
+
+    peaks = np.array([[p["first_reset_peak_torque"][m] for m in RESET_MOTORS] for p in per
+                      if finite(p["first_step"].get("reset_slip"))])
+    first = [(p["first_step"], p["single_step"]) for p in per
+             if finite(p["first_step"].get("step_time"))
+             and finite(p["single_step"].get("step_time"))]
     tips = [(p["first_step"]["tip_energy_ratio"], p["first_step"]["failure"]) for p in per
             if p["first_step"].get("tip_energy_ratio") is not None]
     maps = [p["map"] for p in per if p["map"]]
@@ -150,6 +162,18 @@ def main(source: str, out: str) -> None:
                  "failures": _count([m["failure"] for m in maps]),
                  "self_correcting": int(sum(bool(m["self_correcting"]) for m in maps)),
                  "max_abs_eigenvalue": [m["max_abs_eigenvalue"] for m in maps]},
+        "first_step_vs_single_step": {
+            "note": "the walk's first step (its legs) against today's 3D single step (rod)",
+            "step_time_rel_abs_max": max(abs(f["step_time"] / g["step_time"] - 1)
+                                         for f, g in first) if first else None,
+            "stride_rel_abs_max": max(abs(f["stride"] / g["stride"] - 1)
+                                      for f, g in first) if first else None},
+        "reset_peak_torque_max_Nm": {
+            "note": "largest PD torque per hinge over the first resets that ran (the "
+            "front's motor limits are inf: reset_torque is not checked)",
+            "resets": len(peaks),
+            **({m: float(np.nanmax(peaks[:, j])) for j, m in enumerate(RESET_MOTORS)}
+               if len(peaks) else {})},
         "total_wall_s": wall,
         "one_step_cycle": cycle,
         "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
