@@ -560,3 +560,90 @@ def test_a_full_disk_on_a_trajectory_file_names_it_and_records_the_run(
                                       r"\.parquet \(No space left on device\)"):
         run_sweep(parse_spec(OTHER), out, quiet=True)
     assert "No space left" in runs(out)[-1]["error"] and holder(out) is None
+
+
+def _files(out: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*"))
+            if p.is_file()}
+
+
+def test_a_large_plan_says_its_size_and_expected_time_before_any_chunk(
+        tiny: tuple[Path, pd.DataFrame], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """With the thresholds lowered so that TINY (8 designs, 3 chunks) is large: its size and
+    its expected time, from a pilot batch of its own designs, are said before the first
+    chunk is written; the pilot writes nothing, compiles nothing more and changes no bit."""
+    import re
+
+    from strider_jax.sweep import estimate, store
+    from strider_jax.sweep.results import runs
+
+    monkeypatch.setattr(estimate, "LARGE_PLAN", 8)
+    monkeypatch.setattr(estimate, "LARGE_CHUNKS", 3)
+    real, said = store.write_chunk, []
+
+    def write(table: object, path: Path) -> None:
+        said.append(capsys.readouterr().err)
+        real(table, path)
+
+    monkeypatch.setattr(store, "write_chunk", write)
+    capsys.readouterr()
+    out = tmp_path / "o"
+    summary = run_sweep(parse_spec(TINY), out)
+    assert "large plan: 8 designs in 3 chunks of 3 (8 to compute" in said[0]
+    assert re.search(r"expected [\d.]+ s at [\d,.]+ designs/s, measured on 3 designs of "
+                     r"this plan", said[0]), said[0]
+    est = summary.to_dict()["estimate"]
+    assert est["source"] == "pilot" and est["pilot"]["designs"] == 3
+    assert (est["designs"], est["chunks"], est["chunk"]) == (8, 3, 3)
+    assert est["expected_s"] > 0 and est["designs_per_s"] > 0 and est["bytes"] > 0
+    assert est == json.loads(json.dumps(est)) and runs(out)[-1]["estimate"] == est
+    assert summary.complete and summary.compile_count == 1
+    assert "said before the run: expected" in summary.format()
+    assert sorted(p.name for p in (out / "chunks").iterdir()) == [
+        f"chunk-{i:08d}.parquet" for i in range(3)]
+    pd.testing.assert_frame_equal(load(out), tiny[1], check_exact=True)
+
+
+BIG = TINY.replace("num = 4", "num = 500000")
+"""TINY's axes at 10^6 designs (333,334 chunks of 3): a large plan on TINY's kernel."""
+
+
+def test_plan_only_says_size_and_expected_time_and_writes_nothing(
+        tiny: tuple[Path, pd.DataFrame], tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """``strider sweep --plan-only``: a new 10^6-design plan (no folder is created) and a
+    partial folder of TINY (no file changes, no lock); --json carries the estimate."""
+    import re
+
+    spec = tmp_path / "big.toml"
+    spec.write_text(BIG)
+    new = tmp_path / "new"
+    assert main(["sweep", str(spec), "--out", str(new), "--plan-only", "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["plan_only"] and not new.exists()
+    est = got["estimate"]
+    assert (est["n_designs"], est["designs"], est["chunks"]) == (10**6, 10**6, 333_334)
+    assert est["source"] == "pilot" and est["pilot"]["designs"] == 3
+    assert est["expected_s"] == pytest.approx(333_334 * est["pilot"]["batch_s"])
+    assert est["text"].startswith("expected ") and got["computed_chunks"] == 0
+    out = copy_of(tiny, tmp_path)
+    manifest = load_manifest(out)
+    del manifest["chunks"]
+    (out / "manifest.json").write_text(json.dumps({**manifest, "status": "incomplete"}))
+    chunk(out, 1).unlink()
+    before = _files(out)
+    small = tmp_path / "tiny.toml"
+    small.write_text(TINY)
+    assert main(["sweep", str(small), "--out", str(out), "--plan-only"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert re.fullmatch(r"tiny: plan only, nothing computed or written: 8 designs in 3 "
+                        r"chunks of 3 \(3 designs in 1 chunk to compute, about \d+ B of "
+                        r"results\)", lines[0]), lines[0]
+    assert lines[1].startswith("expected ") and "2/3 chunks" in lines[2]
+    assert _files(out) == before and holder(out) is None
+    with pytest.raises(ValueError, match="different sweep"):
+        run_sweep(parse_spec(BIG), out, plan_only=True)
+    valid = Path(__file__).parents[1] / "sweeps" / "valid_region.toml"
+    assert main(["sweep", str(valid), "--out", str(new), "--plan-only"]) == 2
+    assert "round by round" in capsys.readouterr().err and not new.exists()

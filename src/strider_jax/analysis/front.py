@@ -532,10 +532,12 @@ def front_of_sweep(sweep_dir: str | Path, objectives: Sequence[Objective] | None
     return pareto_front(frame, objectives, where=where, axes=manifest.get("axes", ()))
 
 
-def write_front(front: Front, out: str | Path, settings: Mapping[str, Any]) -> Path:
-    """Write the front's table (``front.parquet``) and ``front.json`` (objectives,
-    hypervolume, reference point, and the sweep's simulation ``settings`` under
-    ``config``, which ``strider crosscheck --from`` simulates with) into ``out``."""
+def write_front(front: Front, out: str | Path, settings: Mapping[str, Any],
+                extra: Mapping[str, Any] | None = None) -> Path:
+    """Write the front's table (``front.parquet``) and ``front.json`` (``extra`` first,
+    e.g. whether the sweep is partial; objectives, hypervolume, reference point, and the
+    sweep's simulation ``settings`` under ``config``, which ``strider crosscheck --from``
+    simulates with) into ``out``."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise FrontError(f"--out {str(out)!r} is a file, not a directory")
@@ -545,7 +547,7 @@ def write_front(front: Front, out: str | Path, settings: Mapping[str, Any]) -> P
     if "failure" in table:
         table["failure"] = table["failure"].astype(str)
     table.to_parquet(path, index=False)
-    meta = {k: v for k, v in front.to_json().items() if k != "designs"}
+    meta = {**(extra or {}), **{k: v for k, v in front.to_json().items() if k != "designs"}}
     meta["config"] = dict(settings)
     (out / FRONT_META).write_text(json.dumps(meta, indent=2))
     return path

@@ -51,7 +51,8 @@ def format_front(front: object, limit: int | None = None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Check the input (no JAX), compute, print and write the front."""
+    """Check the input (no JAX), compute, print and write the front; a partial sweep says
+    so first (the first line, the first keys of --json and front.json)."""
     from strider_jax.analysis.front import front_of_sweep, parse_objectives, precheck, write_front
     from strider_jax.cli._common import print_json
 
@@ -60,16 +61,18 @@ def run(args: argparse.Namespace) -> int:
     objectives = parse_objectives(args.objective)
     precheck(args.dir, objectives, args.robust)
     front = front_of_sweep(args.dir, objectives, args.robust)
+    from strider_jax.sweep.results import completeness
+
+    part = completeness(args.dir)
+    note = part.note()
+    partial = {"partial": not part.complete, "missing_chunks": list(part.missing), "note": note}
     if args.out is not None:
         from strider_jax.sweep.results import sweep_settings
 
-        write_front(front, args.out, sweep_settings(args.dir))
+        write_front(front, args.out, sweep_settings(args.dir), extra=partial)
     if args.json:
-        print_json(front.to_json())
+        print_json({**partial, **front.to_json()})
         return 0
-    from strider_jax.sweep.results import partial_note
-
-    note = partial_note(args.dir)
     if note:
         print(note)
     senses = ", ".join(o.text() for o in front.objectives)

@@ -87,6 +87,6 @@ def run(args: argparse.Namespace) -> int:
     path = build_report(args.dir, args.out, args.sobol_n, args.paper_n, frame=frame,
                         manifest=manifest, compare=others or None, robust=robust,
                         robust_samples=args.robust_samples, robust_top=args.robust_top,
-                        strobe=not args.no_strobe, progress=not args.quiet)
+                        strobe=not args.no_strobe, progress=not args.quiet, note=note)
     print(f"wrote {path}")
     return 0

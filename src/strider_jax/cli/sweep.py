@@ -31,6 +31,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--force-new", action="store_true",
                         help="discard DIR's results and start over (needed when DIR holds "
                         "another spec's results)")
+    parser.add_argument("--plan-only", action="store_true",
+                        help="say the plan's size (designs, chunks, bytes of results) and its "
+                        "expected time, timed on one compiled batch of its own designs, then "
+                        "stop: nothing is written (a large plan says both before its first "
+                        "chunk anyway)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary text")
     group = parser.add_argument_group(
@@ -48,8 +53,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the sweep; exit 0 when this run finished its share, 130 when interrupted, 1 when
-    a chunk could not be written."""
+    """Run the sweep (or only plan it); exit 0 when this run finished its share (or its
+    plan), 130 when interrupted, 1 when a chunk could not be written."""
     from strider_jax.cli._common import enable_x64, print_json
     from strider_jax.sweep.spec import load_spec
 
@@ -72,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         summary = run_sweep(spec, args.out, precision=args.precision, chunk=args.chunk,
                             devices=args.devices, quiet=args.quiet or args.json,
-                            force_new=args.force_new)
+                            force_new=args.force_new, plan_only=args.plan_only)
     except OSError as err:  # a full or failing disk: the finished chunks are kept
         print(f"strider: error: {err}", file=sys.stderr)
         return 1
@@ -80,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
         print_json(summary.to_dict())
     elif not args.quiet:
         print(summary.format())
-    if not summary.interrupted:
+    if not (summary.interrupted or summary.plan_only):
         _walk_after(args)
     return 130 if summary.interrupted else 0
 

@@ -26,7 +26,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Print the ranked rows."""
+    """Print the ranked rows; a partial sweep says so first (the first line, the first keys
+    of --json)."""
     from strider_jax.cli._common import print_json
     from strider_jax.sweep import failure_counts, load_manifest, top_designs
     from strider_jax.sweep.results import completeness
@@ -38,9 +39,9 @@ def run(args: argparse.Namespace) -> int:
     axes = list(manifest.get("axes", []))
     if args.json:
         records = rows.astype({"failure": str}).to_dict("records") if len(rows) else []
-        print_json({"dir": args.dir, "by": args.by, "descending": args.desc,
-                    "partial": not part.complete, "missing_chunks": list(part.missing),
-                    "rows": records})
+        print_json({"partial": not part.complete, "note": part.note(), "dir": args.dir,
+                    "by": args.by, "descending": args.desc,
+                    "missing_chunks": list(part.missing), "rows": records})
         return 0
     if part.note():
         print(part.note())

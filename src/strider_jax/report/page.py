@@ -65,6 +65,7 @@ td,th{border:1px solid #ccc;padding:.25em .5em;text-align:right}
 th{background:#f2f2f2}td.l,th.l{text-align:left}
 .yes{background:#dff0d8}.no{background:#f2dede}.na{background:#f5f5f5}
 img{max-width:100%;border:1px solid #eee;margin:.4em 0}
+.partial{background:#fcf8e3;border:1px solid #e0c36b;padding:.4em .6em;font-weight:bold}
 .note{color:#555;font-size:.9em}
 .answer{background:#f7fbff;border:1px solid #cde;padding:.2em 1em}
 """
@@ -164,8 +165,11 @@ def build_report(directory: str | Path, out: str | Path, sobol_n: int = 128,
                  evaluate: Evaluate | None = None, max_heatmaps: int = 3,
                  compare: Mapping[str, pd.DataFrame] | None = None,
                  robust: pd.DataFrame | None = None, robust_samples: int = 0,
-                 robust_top: int = 5, strobe: bool = True, progress: bool = False) -> Path:
+                 robust_top: int = 5, strobe: bool = True, progress: bool = False,
+                 note: str | None = None) -> Path:
     """Write the one-page HTML report of a sweep directory.
+
+    A partial sweep (chunks missing) says so in the page's first line and its title.
 
     Args:
         directory: sweep results directory (read with ``strider_jax.sweep``).
@@ -189,6 +193,8 @@ def build_report(directory: str | Path, out: str | Path, sobol_n: int = 128,
         robust_top: designs in the answer.
         strobe: draw the strobe picture of the best step (simulates it again).
         progress: show a progress bar over the report's stages (tqdm, on stderr).
+        note: the page's first line (default: where ``directory`` is a results folder,
+            :func:`strider_jax.sweep.results.partial_note`, None for a complete sweep).
 
     Returns:
         The path written.
@@ -215,6 +221,10 @@ def build_report(directory: str | Path, out: str | Path, sobol_n: int = 128,
     manifest = dict(manifest)
     if len(frame) == 0:
         raise ValueError(f"sweep directory {str(directory)!r} holds no results")
+    if note is None and (Path(directory) / "manifest.json").is_file():
+        from strider_jax.sweep.results import partial_note
+
+        note = partial_note(directory)
     axes = swept_axes(frame, manifest)
     config = sweep_config(manifest)
     models = None
@@ -237,7 +247,8 @@ def build_report(directory: str | Path, out: str | Path, sobol_n: int = 128,
         bar.set_description_str(started[-1])
 
     begin()
-    parts: list[str] = [f"<h1>STriDER sweep report: {html.escape(str(directory))}</h1>",
+    parts: list[str] = [*([f"<p class=partial>{html.escape(note)}</p>"] if note else []),
+                        f"<h1>STriDER sweep report: {html.escape(str(directory))}</h1>",
                         f"<p class=note>generated {datetime.now(UTC):%Y-%m-%d %H:%M} "
                         "UTC by strider_jax</p>", "<h2>Answer</h2>",
                         _answer_section(frame, axes, config, robust, robust_samples,
@@ -293,7 +304,8 @@ def build_report(directory: str | Path, out: str | Path, sobol_n: int = 128,
         parts.append("<h2>Models compared</h2>")
         parts.append(_models_section(models))
     body = "\n".join(parts)
-    page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>STriDER sweep report"
+    title = "STriDER sweep report" + (" (partial)" if note else "")
+    page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{title}"
             f"</title><style>{_CSS}</style></head><body>{body}</body></html>")
     begin()
     out = Path(out)

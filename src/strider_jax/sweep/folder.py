@@ -22,12 +22,14 @@ from strider_jax.core.config import Config
 from strider_jax.core.design import Design
 from strider_jax.core.provenance import provenance
 from strider_jax.sweep import distributed, results, store
+from strider_jax.sweep.estimate import PlanSize, is_large
 from strider_jax.sweep.kernel import Kernel, auto_chunk
 from strider_jax.sweep.lock import LOCK_FILE, FolderLock, join_run
 from strider_jax.sweep.pipeline import Pipeline
 from strider_jax.sweep.spec import SweepSpec
 
-__all__ = ["Missing", "RunLock", "finalize", "plan", "reporter", "versions"]
+__all__ = ["Missing", "RunLock", "finalize", "plan", "plan_size", "preview", "reporter",
+           "versions"]
 
 _BEST_FILE = "best"
 
@@ -67,11 +69,6 @@ def _new_manifest(spec: SweepSpec, config: Config, spec_hash: str, chunk: int,
     }
 
 
-LARGE_PLAN = 10**7
-"""Designs from which a run first says its plan's size (and, after the first chunk, the
-expected time)."""
-
-
 def _row_bytes(spec: SweepSpec, config: Config) -> int:
     """Results bytes per design, about: every metric and swept parameter in the sweep's
     float width, the id, ``valid`` and ``failure`` (Parquet compresses little of this)."""
@@ -81,10 +78,20 @@ def _row_bytes(spec: SweepSpec, config: Config) -> int:
     return (len(METRIC_NAMES) + len(spec.axis_names)) * itemsize + 8 + 2
 
 
+def plan_size(spec: SweepSpec, config: Config, chunk: int, n_chunks: int,
+              missing: Sequence[int]) -> PlanSize:
+    """The size of computing the chunks ``missing`` (a :class:`Missing`) of the plan."""
+    designs = (missing.designs(chunk, spec.n_designs) if isinstance(missing, Missing)
+               else len(missing) * chunk)
+    return PlanSize(spec.n_designs, n_chunks, chunk, designs, len(missing),
+                    designs * _row_bytes(spec, config))
+
+
 def check_plan(out: Path, spec: SweepSpec, config: Config, chunk: int, designs_left: int,
                say: Callable[[str], None]) -> None:
     """Refuse a plan whose results would not fit on the disk of ``out``, or whose chunk
-    would not fit in memory, before anything is written; say the size of a large one.
+    would not fit in memory, before anything is written; say the size of a large one
+    (:func:`strider_jax.sweep.estimate.is_large`).
 
     Raises:
         ValueError: naming the size and the limit.
@@ -108,11 +115,12 @@ def check_plan(out: Path, spec: SweepSpec, config: Config, chunk: int, designs_l
             f"a chunk of {chunk:,} designs needs about {chunk_bytes / 1e9:,.3g} GB of memory; "
             f"at most half of this machine's {memory / 1e9:,.3g} GB: pass a smaller --chunk "
             "(or [run] chunk)")
-    if spec.n_designs >= LARGE_PLAN:
+    chunks_left = -(-designs_left // chunk)
+    if is_large(designs_left, chunks_left):
         n_chunks = -(-spec.n_designs // chunk)
         say(f"large plan: {spec.n_designs:,} designs in {n_chunks:,} chunks of {chunk:,} "
-            f"({designs_left:,} to compute, about {need / 1e9:,.3g} GB of results); the "
-            "expected time follows the first chunk")
+            f"({designs_left:,} to compute, about {need / 1e9:,.3g} GB of results); timing "
+            "a batch of its designs for the expected time")
 
 
 def _memory_bytes() -> int | None:
@@ -201,6 +209,48 @@ def _remnant(path: Path) -> bool:
                                                       name.endswith(".tmp"))
 
 
+def _check_same_sweep(out: Path, manifest: dict[str, Any], spec_hash: str) -> None:
+    if manifest.get("spec_hash") != spec_hash:
+        raise ValueError(
+            f"{str(out)!r} holds results of a different sweep ({manifest.get('name')!r}, "
+            f"{manifest.get('precision')}, spec hash {manifest.get('spec_hash', '?')[:12]} "
+            f"!= {spec_hash[:12]}); pass --force-new to discard them, or choose another --out")
+
+
+def _check_not_foreign(out: Path) -> None:
+    if out.exists() and any(not _remnant(p) for p in out.iterdir()):
+        raise ValueError(f"{str(out)!r} exists and is not a sweep results directory (no "
+                         f"{store.MANIFEST}); choose another --out")
+
+
+def preview(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: int | None,
+            devices: Sequence[Any], force_new: bool) -> tuple[int, int, Missing]:
+    """What :func:`plan` would plan, read only (``strider sweep --plan-only``): (chunk,
+    n_chunks, missing chunks); no lock is taken and nothing is written or repaired (the
+    chunks present count as done, unverified).
+
+    Raises:
+        ValueError: as the run would refuse: another sweep's or a non-results folder, a
+            damaged manifest, a plan too big for the disk or memory.
+    """
+    ours = (out / store.MANIFEST).is_file() or bool(store._chunk_files(out))
+    if ours and not force_new:
+        manifest = store.read_manifest(out, ("spec_hash", "n_designs", "chunk", "n_chunks",
+                                              "axes"))
+        _check_same_sweep(out, manifest, spec_hash)
+        size, n = int(manifest["chunk"]), int(manifest["n_chunks"])
+        done = np.array(sorted(i for i in store.done_chunks(out) if i < n), np.int64)
+    else:
+        if not ours:
+            _check_not_foreign(out)
+        size = chunk or spec.chunk or auto_chunk(devices, config, spec.trajectories,
+                                                 spec.n_designs)
+        n, done = -(-spec.n_designs // size), np.zeros(0, np.int64)
+    missing = Missing(n, done)
+    check_plan(out, spec, config, size, missing.designs(size, spec.n_designs), lambda m: None)
+    return size, n, missing
+
+
 def _prepare(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: int | None,
              devices: Sequence[Any], info: distributed.ProcessInfo, force_new: bool,
              quiet: bool) -> tuple[int, int]:
@@ -218,12 +268,7 @@ def _prepare(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: 
         except ValueError as err:
             manifest = _rebuild_manifest(out, spec, config, spec_hash, chunk, devices, info,
                                          err, say)
-        if manifest.get("spec_hash") != spec_hash:
-            raise ValueError(
-                f"{str(out)!r} holds results of a different sweep ({manifest.get('name')!r}, "
-                f"{manifest.get('precision')}, spec hash {manifest.get('spec_hash', '?')[:12]} "
-                f"!= {spec_hash[:12]}); pass --force-new to discard them, or choose another --out"
-            )
+        _check_same_sweep(out, manifest, spec_hash)
         left = spec.n_designs - sum(int(r.get("rows", 0)) for r in
                                      store.chunk_records(out).values())
         check_plan(out, spec, config, int(manifest["chunk"]), max(left, 0), say)
@@ -235,9 +280,8 @@ def _prepare(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: 
             say(f"removed {removed} unfinished temporary file(s)")
         _repair(out, manifest, say)
         return int(manifest["chunk"]), int(manifest["n_chunks"])
-    elif out.exists() and any(not _remnant(p) for p in out.iterdir()):
-        raise ValueError(f"{str(out)!r} exists and is not a sweep results directory (no "
-                         f"{store.MANIFEST}); choose another --out")
+    else:
+        _check_not_foreign(out)
     chunk = chunk or spec.chunk or auto_chunk(devices, config, spec.trajectories,
                                               spec.n_designs)
     check_plan(out, spec, config, chunk, spec.n_designs, say)
@@ -246,7 +290,10 @@ def _prepare(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: 
     if spec.text:
         (out / store.SPEC_FILE).write_text(spec.text)
     manifest = _new_manifest(spec, config, spec_hash, chunk, devices, info)
-    store.write_json(manifest, manifest_path)
+    try:
+        store.write_json(manifest, manifest_path)
+    except OSError as err:
+        raise store.write_error(manifest_path, err) from err
     return chunk, int(manifest["n_chunks"])
 
 
@@ -410,5 +457,8 @@ def finalize(out: Path, spec: SweepSpec, config: Config, base: Design, n_chunks:
                         counts=results.failure_counts(out),
                         chunks={str(i): r for i, r in store.chunk_records(out).items()},
                         trajectories=store.trajectory_records(out))
-        store.write_json(manifest, out / store.MANIFEST)
+        try:
+            store.write_json(manifest, out / store.MANIFEST)
+        except OSError as err:
+            raise store.write_error(out / store.MANIFEST, err) from err
     return True, n_best, best_s

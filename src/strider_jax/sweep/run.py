@@ -25,7 +25,8 @@ import pandas as pd
 
 from strider_jax.core.provenance import provenance
 from strider_jax.sweep import distributed, results, store
-from strider_jax.sweep.folder import LARGE_PLAN, finalize, plan
+from strider_jax.sweep.estimate import Estimate, PlanSize, is_large, run_pilot
+from strider_jax.sweep.folder import RunLock, finalize, plan, plan_size, preview, reporter
 from strider_jax.sweep.kernel import Kernel, select_devices
 from strider_jax.sweep.pipeline import Batch, Pipeline
 from strider_jax.sweep.spec import SweepSpec, load_spec
@@ -88,11 +89,15 @@ class _Stopper:
 def run_sweep(spec_or_path: SweepSpec | str | Path, out_dir: str | Path, *,
               precision: str | None = None, chunk: int | None = None,
               devices: int | Sequence[Any] | None = None, quiet: bool = False,
-              force_new: bool = False, writers: int = 2) -> SweepSummary:
+              force_new: bool = False, writers: int = 2,
+              plan_only: bool = False) -> SweepSummary:
     """Run (or resume) a sweep into ``out_dir``.
 
     Only the chunks missing from ``out_dir`` are computed. With several processes
-    (:func:`strider_jax.sweep.distributed.initialize` first) each computes its share.
+    (:func:`strider_jax.sweep.distributed.initialize` first) each computes its share. A
+    large plan (:func:`strider_jax.sweep.estimate.is_large`) says its size before anything
+    is written and its expected time, from a timed pilot batch of its own designs, before
+    the first chunk runs (:mod:`strider_jax.sweep.estimate`).
 
     Args:
         spec_or_path: a :class:`SweepSpec` or the path of a spec file.
@@ -104,9 +109,13 @@ def run_sweep(spec_or_path: SweepSpec | str | Path, out_dir: str | Path, *,
         quiet: no progress bar and no messages.
         force_new: discard any results in ``out_dir`` and start over.
         writers: Parquet writer threads.
+        plan_only: say the plan's size and expected time (the pilot runs whatever the
+            plan's size), then stop: no lock, nothing written (``strider sweep
+            --plan-only``).
 
     Returns:
-        A :class:`SweepSummary` of the directory and this run.
+        A :class:`SweepSummary` of the directory and this run (``estimate``: the plan's
+        size and expected time, where said).
 
     The folder is locked for the run (:mod:`strider_jax.sweep.lock`); every chunk
     present is checked against its record first, and damaged ones are recomputed; a
@@ -121,6 +130,10 @@ def run_sweep(spec_or_path: SweepSpec | str | Path, out_dir: str | Path, *,
     call_t0 = time.perf_counter()
     spec = spec_or_path if isinstance(spec_or_path, SweepSpec) else load_spec(spec_or_path)
     if spec.sample is not None and spec.sample.method == "valid":
+        if plan_only:
+            raise ValueError("--plan-only: a [sample] method = \"valid\" sweep chooses its "
+                             "designs round by round from the results so far; its size is "
+                             f"[sample] n = {spec.sample.n:,} designs")
         from strider_jax.sweep.sampling import run_valid_sweep
 
         return run_valid_sweep(spec, out_dir, precision=precision, devices=devices,
@@ -134,17 +147,29 @@ def run_sweep(spec_or_path: SweepSpec | str | Path, out_dir: str | Path, *,
     info = distributed.process_info()
     out = Path(out_dir)
     spec_hash = spec.hash(precision)
-    chunk_size, n_chunks, missing, run_lock = plan(out, spec, config, spec_hash, chunk, devs,
-                                                    info, force_new, quiet)
+    if plan_only:
+        chunk_size, n_chunks, missing = preview(out, spec, config, spec_hash, chunk, devs,
+                                                force_new)
+        run_lock = RunLock()
+    else:
+        chunk_size, n_chunks, missing, run_lock = plan(out, spec, config, spec_hash, chunk,
+                                                        devs, info, force_new, quiet)
     try:
         mine = missing[info.index::info.count]
         names = tuple(spec.axis_names)
         kernel = Kernel(config, names, devs, chunk_size, trajectories=spec.trajectories)
         pipe = Pipeline(kernel, base, spec.invalid, spec.robust, spec.tolerances)
+        size = plan_size(spec, config, chunk_size, n_chunks, mine)
+        large = is_large(missing.designs(chunk_size, spec.n_designs), len(missing))
+        label = f"{spec.name} {info.label}".strip()
+        if plan_only:
+            estimate = _estimate(pipe, spec, size)
+            return _summary(out, spec, spec_hash, config, names, devs, info, kernel, size,
+                            call_t0, _Done(), 0.0, estimate, plan_only=True)
         meta = {"spec_hash": spec_hash, "precision": config.precision.value}
         started, t0 = store.now(), time.perf_counter()
-        n_mine = mine.designs(chunk_size, spec.n_designs)
         done = _Done()
+        estimate: Estimate | None = None
 
         def record(error: str | None = None) -> float:
             """This run's record (also of a failed or aborted run, best effort then)."""
@@ -154,7 +179,8 @@ def run_sweep(spec_or_path: SweepSpec | str | Path, out_dir: str | Path, *,
                 return _write_run_record(out, started, info, devs, chunk_size, done.chunks,
                                          done.designs, elapsed, done.first_chunk_s,
                                          interrupted, kernel.compile_count,
-                                         config.precision.value, error)
+                                         config.precision.value, error,
+                                         estimate.to_dict() if estimate else None)
             except OSError:
                 if error is None:
                     raise
@@ -165,34 +191,73 @@ def run_sweep(spec_or_path: SweepSpec | str | Path, out_dir: str | Path, *,
             run_lock.release()
 
         try:
-            _compute_chunks(pipe, spec, out, mine, chunk_size, meta, writers, quiet,
-                            f"{spec.name} {info.label}".strip(), n_mine, t0, done, abort)
+            with _Stopper(quiet, abort) as stopper:
+                if large and mine:
+                    estimate = _estimate(pipe, spec, size, stopper.event.is_set)
+                    reporter(quiet)(f"{label}: {estimate.text()}; Ctrl-C stops after the "
+                                    "chunks in flight, and the same command resumes")
+                if not stopper.event.is_set():
+                    _compute_chunks(pipe, spec, out, mine, chunk_size, meta, writers, quiet,
+                                    label, size.designs, t0, done, stopper)
+                done.stopped = stopper.event.is_set()
         except BaseException as err:
             record(f"{type(err).__name__}: {err}")
             raise
         elapsed = time.perf_counter() - t0
-        computed_chunks, computed_designs = done.chunks, done.designs
-        interrupted = done.stopped and computed_chunks < len(mine)
+        interrupted = done.stopped and done.chunks < len(mine)
         rate = record()
-        complete, n_best, best_s = (False, 0, 0.0) if interrupted else finalize(
-            out, spec, config, base, n_chunks, devs)
-        counts = results.failure_counts(out)
-        best = results.top_designs(out, 5) if counts["rows"] else pd.DataFrame()
-        return SweepSummary(
-            out_dir=str(out), name=spec.name, spec_hash=spec_hash,
-            precision=config.precision.value, axes=names, n_designs=spec.n_designs,
-            chunk=chunk_size, n_chunks=n_chunks, chunks_done=counts["chunks"], rows=counts["rows"],
-            invalid=counts["invalid"], invalid_by=counts["invalid_by"],
-            valid=counts["valid"], failures=counts["failures"], computed_chunks=computed_chunks,
-            computed_designs=computed_designs, elapsed_s=elapsed,
-            designs_per_s=rate, complete=complete,
-            interrupted=interrupted, devices=tuple(str(d) for d in devs),
-            process_index=info.index, process_count=info.count,
-            compile_count=kernel.compile_count, best_trajectories=n_best,
-            best_trajectories_s=best_s, total_s=time.perf_counter() - call_t0, best=best,
-        )
+        try:
+            complete, n_best, best_s = (False, 0, 0.0) if interrupted else finalize(
+                out, spec, config, base, n_chunks, devs)
+        except BaseException as err:  # e.g. a full disk writing the best trajectories
+            record(f"{type(err).__name__}: {err}")
+            raise
+        return _summary(out, spec, spec_hash, config, names, devs, info, kernel, size,
+                        call_t0, done, elapsed, estimate, rate=rate, complete=complete,
+                        interrupted=interrupted, n_best=n_best, best_s=best_s)
     finally:
         run_lock.release()
+
+
+def _estimate(pipe: Pipeline, spec: SweepSpec, size: PlanSize,
+              stopped: Callable[[], bool] = lambda: False) -> Estimate:
+    """The plan's size and expected time from a pilot batch on ``pipe``."""
+    pilot = run_pilot(pipe, spec.space, spec.n_designs, stopped) if size.chunks else None
+    why = ("pilot" if pilot is not None else "nothing left to compute" if not size.chunks
+           else "stopped before the pilot finished" if stopped()
+           else "every pilot design breaks a parameter rule")
+    return Estimate(size, pilot, why)
+
+
+def _summary(out: Path, spec: SweepSpec, spec_hash: str, config: Any, names: tuple[str, ...],
+             devs: Sequence[Any], info: distributed.ProcessInfo, kernel: Kernel,
+             size: PlanSize, call_t0: float, done: _Done, elapsed: float,
+             estimate: Estimate | None, *,
+             rate: float = 0.0, complete: bool | None = None, interrupted: bool = False,
+             n_best: int = 0, best_s: float = 0.0, plan_only: bool = False) -> SweepSummary:
+    """The :class:`SweepSummary` of the folder and this run (a plan-only run reads the
+    folder's counts if it has any)."""
+    counts = (results.failure_counts(out) if (out / store.MANIFEST).is_file()
+              else {"chunks": 0, "rows": 0, "invalid": 0, "invalid_by": {}, "valid": 0,
+                    "failures": {}})
+    if complete is None:
+        complete = counts["chunks"] >= size.n_chunks
+    best = results.top_designs(out, 5) if counts["rows"] else pd.DataFrame()
+    return SweepSummary(
+        out_dir=str(out), name=spec.name, spec_hash=spec_hash,
+        precision=config.precision.value, axes=names, n_designs=spec.n_designs,
+        chunk=size.chunk, n_chunks=size.n_chunks,
+        chunks_done=counts["chunks"], rows=counts["rows"],
+        invalid=counts["invalid"], invalid_by=counts["invalid_by"],
+        valid=counts["valid"], failures=counts["failures"], computed_chunks=done.chunks,
+        computed_designs=done.designs, elapsed_s=elapsed,
+        designs_per_s=rate, complete=complete,
+        interrupted=interrupted, devices=tuple(str(d) for d in devs),
+        process_index=info.index, process_count=info.count,
+        compile_count=kernel.compile_count, best_trajectories=n_best,
+        best_trajectories_s=best_s, total_s=time.perf_counter() - call_t0, best=best,
+        estimate=estimate, plan_only=plan_only,
+    )
 
 
 @dataclass
@@ -208,11 +273,11 @@ class _Done:
 def _compute_chunks(pipe: Pipeline, spec: SweepSpec, out: Path, mine: Sequence[int],
                     chunk_size: int, meta: dict[str, Any], writers: int, quiet: bool,
                     label: str, n_mine: int, t0: float, done: _Done,
-                    abort: Callable[[], None]) -> _Done:
+                    stopper: _Stopper) -> _Done:
     """Dispatch this process's chunks ``mine`` one after another, collect each while the
     next computes and write it on a pool of ``writers`` threads (a progress bar of
-    ``n_mine`` designs), counting in ``done``; Ctrl-C stops after the chunks in flight, and
-    so does SIGTERM within :data:`TERM_GRACE_S` (else ``abort()``, then exit 143)."""
+    ``n_mine`` designs), counting in ``done``; ``stopper`` (Ctrl-C, SIGTERM) stops it after
+    the chunks in flight."""
     from tqdm.auto import tqdm
 
     bar = tqdm(total=n_mine, unit="designs", unit_scale=True, desc=label, disable=quiet,
@@ -240,15 +305,9 @@ def _compute_chunks(pipe: Pipeline, spec: SweepSpec, out: Path, mine: Sequence[i
             done.designs += n
             if done.first_chunk_s is None:
                 done.first_chunk_s = time.perf_counter() - t0
-                if n_mine >= LARGE_PLAN and not quiet:
-                    hours = n_mine / max(done.designs, 1) * done.first_chunk_s / 3600
-                    print(f"strider: first chunk after {done.first_chunk_s:.1f} s (compile "
-                          f"included): about {hours:,.3g} h for the {n_mine:,} designs at "
-                          "that rate (Ctrl-C stops after the chunks in flight; run again "
-                          "to resume)", file=sys.stderr)
             bar.update(n)
 
-    with _Stopper(quiet, abort) as stopper, ThreadPoolExecutor(max_workers=writers) as pool:
+    with ThreadPoolExecutor(max_workers=writers) as pool:
         try:
             for index in mine:
                 if stopper.event.is_set():
@@ -269,7 +328,6 @@ def _compute_chunks(pipe: Pipeline, spec: SweepSpec, out: Path, mine: Sequence[i
             drain(0)
         finally:
             bar.close()
-    done.stopped = stopper.event.is_set()
     return done
 
 
@@ -277,9 +335,11 @@ def _write_run_record(out: Path, started: str, info: distributed.ProcessInfo,
                       devs: Sequence[Any], chunk_size: int, computed_chunks: int,
                       computed_designs: int, elapsed: float, first_chunk_s: float | None,
                       interrupted: bool, compile_count: int, precision: str,
-                      error: str | None = None) -> float:
+                      error: str | None = None,
+                      estimate: dict[str, Any] | None = None) -> float:
     """Write this process's record of the run to ``runs/`` (``error``: why a failed run
-    ended); returns its designs/s."""
+    ended; ``estimate``: the expected time said before the run); returns its designs/s.
+    Written again under the same name when a later stage of the run fails."""
     rate = computed_designs / elapsed if elapsed > 0 else 0.0
     record = {"started": started, "finished": store.now(), "host": socket.gethostname(),
               "pid": os.getpid(), **distributed.describe(info, devs), "chunk": chunk_size,
@@ -287,8 +347,11 @@ def _write_run_record(out: Path, started: str, info: distributed.ProcessInfo,
               "elapsed_s": elapsed, "first_chunk_s": first_chunk_s,
               "designs_per_s": rate, "interrupted": interrupted,
               "compile_count": compile_count, "precision": precision, "error": error,
-              **provenance()}
+              "estimate": estimate, **provenance()}
     stamp = started.replace(":", "").replace("-", "").replace("+", "_")
-    store.write_json(record, out / store.RUNS /
-                     f"{stamp}-{socket.gethostname()}-{os.getpid()}.json")
+    path = out / store.RUNS / f"{stamp}-{socket.gethostname()}-{os.getpid()}.json"
+    try:
+        store.write_json(record, path)
+    except OSError as err:
+        raise store.write_error(path, err) from err
     return rate

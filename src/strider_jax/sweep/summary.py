@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
+
+if TYPE_CHECKING:
+    from strider_jax.sweep.estimate import Estimate
 
 __all__ = ["SweepSummary", "COST_COLUMNS", "format_rows", "cost_weights_text"]
 
@@ -48,6 +51,9 @@ class SweepSummary:
         process_count: processes in the run.
         compile_count: compilations of the sweep kernel in this process (1 expected).
         best: the best designs by cost (full rows), best first.
+        estimate: the plan's size and expected time, said before the first chunk (a large
+            plan or ``plan_only``; :mod:`strider_jax.sweep.estimate`), else None.
+        plan_only: the run only planned (``--plan-only``): nothing computed or written.
     """
 
     out_dir: str
@@ -78,6 +84,8 @@ class SweepSummary:
     best_trajectories_s: float = 0.0
     total_s: float = 0.0
     best: pd.DataFrame = field(default_factory=pd.DataFrame, compare=False)
+    estimate: Estimate | None = None
+    plan_only: bool = False
 
     def best_records(self) -> list[dict[str, Any]]:
         """The best designs as ``[{design_id, <axes>, cost terms, failure}]``."""
@@ -93,6 +101,7 @@ class SweepSummary:
     def to_dict(self) -> dict[str, Any]:
         """JSON-able summary (``--json``)."""
         out = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "best"}
+        out["estimate"] = self.estimate.to_dict() if self.estimate is not None else None
         out["axes"] = list(self.axes)
         out["devices"] = list(self.devices)
         out["best"] = self.best_records()
@@ -101,6 +110,13 @@ class SweepSummary:
     def format(self) -> str:
         """Readable multi-line summary."""
         lines = []
+        if self.plan_only and self.estimate is not None:
+            lines.append(f"{self.name}: plan only, nothing computed or written: "
+                         f"{self.estimate.size.text()}")
+            lines.append(self.estimate.text())
+            lines.append(f"{self.out_dir} holds {self.chunks_done}/{self.n_chunks} chunks; run "
+                         "without --plan-only to compute the rest")
+            return "\n".join(lines)
         state = "complete" if self.complete else (
             "interrupted" if self.interrupted else "incomplete")
         ok = self.failures.get("ok", 0)
@@ -114,6 +130,8 @@ class SweepSummary:
                          f"= {self.designs_per_s:.1f} designs/s on {len(self.devices)} "
                          f"device(s) [{self.devices[0] if self.devices else '-'}]{where}, "
                          "first compile included")
+        if self.estimate is not None and self.estimate.expected_s is not None:
+            lines.append(f"said before the run: {self.estimate.text()}")
         if self.total_s:
             parts = f"simulation {self.elapsed_s:.1f} s"
             if self.best_trajectories_s:
