@@ -165,6 +165,87 @@ def test_damage_after_a_finished_sweep(copy: Path, ref: pd.DataFrame, damage: st
     assert settle(copy, ref) == "equal"
 
 
+def _partial(out: Path) -> str:
+    """Make a finished TINY copy partial (chunk 2 and its record gone, the manifest as a run
+    leaves it before the last chunk); returns the partial note."""
+    manifest = load_manifest(out)
+    for key in ("chunks", "trajectories"):
+        manifest.pop(key, None)
+    (out / "manifest.json").write_text(json.dumps({**manifest, "status": "incomplete"}))
+    _chunk(out, 2).unlink()
+    (out / "records" / "chunk-00000002.json").unlink()
+    return "partial: 2 of 3 chunks (1 missing: chunk-00000002); best of what is there"
+
+
+def _mark_valid(out: Path, i: int) -> None:
+    """Rewrite chunk ``i`` (with its record) with every row a valid step: TINY's 0.3 s
+    steps end before touchdown, and the front is taken over valid steps."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(_chunk(out, i))
+    k = table.schema.get_field_index("valid")
+    table = table.set_column(k, "valid", pa.array([True] * table.num_rows))
+    results_mod.write_chunk(table, _chunk(out, i))
+
+
+def test_top_report_and_front_on_a_partial_sweep_say_so_first(
+        copy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The first line of ``top``, ``front`` and ``report`` (stdout and the HTML page), the
+    first key of ``top --json`` and ``front --json`` and of ``front.json`` say partial;
+    ``front`` on a damaged chunk names it (its pre-JAX check verifies the chunks)."""
+    line = _partial(copy)
+    _mark_valid(copy, 0)
+    capsys.readouterr()
+    assert main(["top", str(copy), "--all"]) == 0
+    assert capsys.readouterr().out.splitlines()[0] == line
+    for argv in (["top", str(copy), "--json"],
+                 ["front", str(copy), "--json", "--out", str(tmp_path / "f")]):
+        assert main(argv) == 0
+        text = capsys.readouterr().out
+        assert text.splitlines()[1] == '  "partial": true,', argv
+        got = json.loads(text)
+        assert got["note"] == line and got["missing_chunks"] == [2], argv
+    assert len(got["designs"]) >= 1  # the front of chunk 0's three valid rows
+    front_json = json.loads((tmp_path / "f" / "front.json").read_text())
+    assert next(iter(front_json)) == "partial" and front_json["note"] == line
+    assert main(["front", str(copy)]) == 0
+    assert capsys.readouterr().out.splitlines()[0] == line
+    html = tmp_path / "r.html"
+    assert main(["report", str(copy), "--out", str(html), "--sobol-n", "0", "--paper-n", "0",
+                 "--no-strobe", "--quiet"]) == 0
+    assert capsys.readouterr().out.splitlines()[0] == line
+    page = html.read_text()
+    assert page.split("<body>", 1)[1].startswith(f"<p class=partial>{line}</p>")
+    assert "<title>STriDER sweep report (partial)</title>" in page
+    _chunk(copy, 1).write_bytes(_chunk(copy, 1).read_bytes()[:60])
+    assert main(["front", str(copy)]) == 2
+    assert "chunk-00000001.parquet" in capsys.readouterr().err
+
+
+def test_a_full_disk_at_the_last_manifest_write_names_it_and_records_the_run(
+        tmp_path: Path, ref: pd.DataFrame, monkeypatch: pytest.MonkeyPatch) -> None:
+    """ENOSPC on the final manifest (every chunk written): the error names manifest.json,
+    the run's record is rewritten with the error, and a rerun finishes the folder."""
+    real, calls = results_mod._write_file, []
+
+    def full(path: Path, data: bytes) -> None:
+        if path.name.startswith(".manifest.json"):
+            calls.append(path)
+            if len(calls) == 2:  # 1: the new folder's, 2: the finished sweep's
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        real(path, data)
+
+    monkeypatch.setattr(results_mod, "_write_file", full)
+    out = tmp_path / "sweep"
+    with pytest.raises(OSError, match=r"could not write \S*manifest\.json \(No space left"):
+        run_sweep(parse_spec(TINY), out, quiet=True)
+    assert len(runs(out)) == 1 and "manifest.json" in runs(out)[0]["error"]
+    assert runs(out)[0]["interrupted"] and holder(out) is None
+    monkeypatch.setattr(results_mod, "_write_file", real)
+    assert settle(out, ref) == "equal"
+
+
 @pytest.mark.parametrize(("code", "target"), [
     (errno.ENOSPC, ".chunk-00000001"), (errno.EIO, ".chunk-00000000"),
     (errno.ENOSPC, ".chunk-00000002.json"), (errno.EIO, ".manifest.json"),

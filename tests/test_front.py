@@ -128,7 +128,8 @@ def test_bad_objectives_and_empty_valid_set():
 
 def _fake_sweep(path: Path, valid: bool, spec_hash: str = "a" * 64) -> Path:
     (path / "chunks").mkdir(parents=True)
-    (path / "manifest.json").write_text(json.dumps({"spec_hash": spec_hash, "axes": ["l3"]}))
+    (path / "manifest.json").write_text(json.dumps({"spec_hash": spec_hash, "axes": ["l3"],
+                                                    "chunk": len(_frame()), "n_chunks": 1}))
     _frame().assign(valid=valid).drop(columns="failure").to_parquet(
         path / "chunks" / "chunk-00000000.parquet")
     return path

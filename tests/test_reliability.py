@@ -647,3 +647,37 @@ def test_plan_only_says_size_and_expected_time_and_writes_nothing(
     valid = Path(__file__).parents[1] / "sweeps" / "valid_region.toml"
     assert main(["sweep", str(valid), "--out", str(new), "--plan-only"]) == 2
     assert "round by round" in capsys.readouterr().err and not new.exists()
+
+
+def test_a_full_disk_on_the_best_trajectories_names_the_file_and_records_the_run(
+        other: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """ENOSPC writing ``trajectories/best.parquet`` (after every chunk): the error names it
+    and the run's record is rewritten with the error. The best designs are re-run on the
+    ``other`` fixture's compiled trajectory kernel (batch 3), failed steps included, since
+    TINY's 0.3 s steps all end before touchdown."""
+    import functools
+
+    from strider_jax.sweep import folder, results, store
+    from strider_jax.sweep.kernel import Kernel
+    from strider_jax.sweep.results import runs
+
+    def kernel(config, names, devices, batch, trajectories=False):  # noqa: ANN001, ANN202
+        return Kernel(config, names, devices, 3, trajectories=trajectories)
+
+    monkeypatch.setattr(folder, "Kernel", kernel)
+    monkeypatch.setattr(results, "top_designs",
+                        functools.partial(results.top_designs, ok_only=False))
+    real = store._write_file
+
+    def full(path: Path, data: bytes) -> None:
+        if path.name.startswith(".best."):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        real(path, data)
+
+    monkeypatch.setattr(store, "_write_file", full)
+    out = tmp_path / "o"
+    with pytest.raises(OSError, match=r"could not write \S*trajectories/best\.parquet \(No "
+                                      r"space left on device\)"):
+        run_sweep(parse_spec(OTHER + "best = 2\n"), out, quiet=True)
+    assert len(runs(out)) == 1 and "best.parquet" in runs(out)[0]["error"]
+    assert holder(out) is None and len(load(out)) == 8

@@ -440,11 +440,14 @@ def load_robust_table(robust_dir: str | Path, sweep_dir: str | Path,
 def precheck(sweep_dir: str | Path, objectives: Sequence[Objective],
              robust_dir: str | Path | None = None) -> None:
     """The bad-input checks of ``strider front`` on the files alone (pyarrow, no JAX):
-    ``sweep_dir`` is a sweep, every objective a column (or derivable), a valid row exists,
-    and ``robust_dir`` holds a robustness table of the same sweep.
+    ``sweep_dir`` is a sweep whose chunks verify, every objective a column (or derivable),
+    a valid row exists, and ``robust_dir`` holds a robustness table of the same sweep.
 
     Raises:
-        FrontError: naming the directory, the objective or the table.
+        FrontError: naming the directory, the objective or the table (and saying first
+            that the sweep is partial, where it is).
+        ValueError: a damaged, foreign or missing chunk file (named), or a damaged
+            manifest.
     """
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -453,7 +456,9 @@ def precheck(sweep_dir: str | Path, objectives: Sequence[Objective],
     if not (sweep_dir / "manifest.json").is_file():
         raise FrontError(f"{str(sweep_dir)!r} is not a sweep results directory (no "
                          "manifest.json)")
-    files = sorted((sweep_dir / "chunks").glob("chunk-*.parquet"))  # sweep/results.py layout
+    from strider_jax.sweep.results import partial_note, verified_chunks
+
+    files = verified_chunks(sweep_dir)  # damaged, foreign or missing ones named
     columns: dict[str, bool] = {}
     n_valid = n_rows = 0
     for path in files:
@@ -484,9 +489,10 @@ def precheck(sweep_dir: str | Path, objectives: Sequence[Objective],
                             for c, num in columns.items()})
     check_objectives(numeric, objectives, f"sweep {str(sweep_dir)!r}")
     if files and not n_valid:
-        raise FrontError(f"sweep {str(sweep_dir)!r} has no valid design (of {n_rows} rows): "
-                         "the front is taken over valid steps; sample the valid region "
-                         "first ([sample] method = \"valid\")")
+        note = partial_note(sweep_dir)
+        raise FrontError((f"{note}. " if note else "") + f"sweep {str(sweep_dir)!r} has no "
+                         f"valid design (of {n_rows} rows): the front is taken over valid "
+                         "steps; sample the valid region first ([sample] method = \"valid\")")
 
 
 def _same_sweep(source: Path, sweep_dir: Path) -> bool:

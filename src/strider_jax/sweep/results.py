@@ -55,6 +55,7 @@ __all__ = [
     "table_frame",
     "runs",
     "sweep_settings",
+    "verified_chunks",
 ]
 
 
@@ -332,6 +333,17 @@ def completeness(out: str | Path) -> Completeness:
 def partial_note(out: str | Path) -> str | None:
     """:meth:`Completeness.note` of ``out``: a first line for a partial sweep, else None."""
     return completeness(out).note()
+
+
+def verified_chunks(out: str | Path) -> list[Path]:
+    """The chunk files of a results directory, each checked against its record and its
+    place (as every reader here does).
+
+    Raises:
+        ValueError: not a results directory, a damaged manifest, or a damaged, foreign or
+            missing chunk file (named).
+    """
+    return _verified_files(_require_sweep(Path(out)))
 
 
 def runs(out: str | Path) -> list[dict[str, Any]]:
