@@ -60,7 +60,8 @@ HOST_ONLY = (
     "strider_jax.core.failure", "strider_jax.core.names", "strider_jax.tables.masks",
     "strider_jax.tables.frames", "strider_jax.tables.kinematics", "strider_jax.sweep",
     "strider_jax.sweep.spec", "strider_jax.sweep.axes", "strider_jax.sweep.store",
-    "strider_jax.sweep.results", "strider_jax.sweep.summary", "strider_jax.refine",
+    "strider_jax.sweep.results", "strider_jax.sweep.summary", "strider_jax.sweep.estimate",
+    "strider_jax.refine",
     "strider_jax.refine.files", "strider_jax.robust.tolerances", "strider_jax.robust.settings",
     "strider_jax.analysis.studies", "strider_jax.analysis.compare", "strider_jax.report.page",
 )

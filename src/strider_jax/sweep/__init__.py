@@ -7,6 +7,7 @@ Modules, one idea each: :mod:`~strider_jax.sweep.spec` (spec files, no JAX),
 :mod:`~strider_jax.sweep.axes` (design spaces), :mod:`~strider_jax.sweep.kernel` (the
 jitted sharded kernel), :mod:`~strider_jax.sweep.pipeline` (dispatch, collect, chunk
 tables), :mod:`~strider_jax.sweep.folder` (the results folder's lifecycle),
+:mod:`~strider_jax.sweep.estimate` (a plan's size and expected time),
 :mod:`~strider_jax.sweep.run` (:func:`run_sweep`), :mod:`~strider_jax.sweep.evaluate`
 (:func:`evaluate`), :mod:`~strider_jax.sweep.store` (atomic, verified chunk files),
 :mod:`~strider_jax.sweep.results` (readers and queries, no JAX),
