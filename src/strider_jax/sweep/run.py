@@ -194,8 +194,9 @@ def run_sweep(spec_or_path: SweepSpec | str | Path, out_dir: str | Path, *,
             with _Stopper(quiet, abort) as stopper:
                 if large and mine:
                     estimate = _estimate(pipe, spec, size, stopper.event.is_set)
-                    reporter(quiet)(f"{label}: {estimate.text()}; Ctrl-C stops after the "
-                                    "chunks in flight, and the same command resumes")
+                    if not stopper.event.is_set():
+                        reporter(quiet)(f"{label}: {estimate.text()}; Ctrl-C stops after "
+                                        "the chunks in flight, and the same command resumes")
                 if not stopper.event.is_set():
                     _compute_chunks(pipe, spec, out, mine, chunk_size, meta, writers, quiet,
                                     label, size.designs, t0, done, stopper)

@@ -129,7 +129,8 @@ class SweepSummary:
             lines.append(f"this run: {self.computed_designs} designs in {self.elapsed_s:.1f} s "
                          f"= {self.designs_per_s:.1f} designs/s on {len(self.devices)} "
                          f"device(s) [{self.devices[0] if self.devices else '-'}]{where}, "
-                         "first compile included")
+                         "first compile included" + (" (in the pilot batch)" if self.estimate
+                                                     and self.estimate.pilot else ""))
         if self.estimate is not None and self.estimate.expected_s is not None:
             lines.append(f"said before the run: {self.estimate.text()}")
         if self.total_s:
