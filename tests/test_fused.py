@@ -146,14 +146,18 @@ def test_kernel_agrees_with_xla_f64(reference, contact: str) -> None:
     _assert_same(_run(contact, engine="kernel"), _xla(reference, contact))
 
 
-# Known discrepancy, open in issue 27: on the merged code the fp32 kernel lands design 29 of
-# the agreement set 0.23 s early in lift-off contact (step_time 1.0985 s against 1.3280 s in
-# fp64 and in the XLA engine's fp32), same failure code; fp64 agrees to 1e-9. Strict: the
-# test fails as soon as the kernel agrees again, so the mark must then go.
+# Known discrepancy (issue 27), diagnosed: design 31 of the agreement set (the 30th whose
+# fp32 and fp64 codes agree) ends IMMEDIATE_CONTACT in every engine, but the fp32 kernel
+# ends it at 1.0985 s instead of 1.3280 s. In fp32 the foot's constraint drifts to -6.2e-7 m
+# while it slides (fp64: 2.5e-11 m), and after lift-off it sinks to -7.6e-7 m in the XLA
+# engine's fp32, 2.4e-7 m above the back-contact threshold (-penetration_tol = -1e-6 m);
+# the kernel's fp32 rounding (libm sin/cos against XLA's) crosses it 0.5 ms after lift-off.
+# A grazing event within fp32 rounding of its tolerance, not a kernel error; fp64 agrees to
+# 1e-9. Strict: the test fails as soon as the kernel agrees again, so the mark must then go.
 @pytest.mark.parametrize("contact", [
     "lenient",
     pytest.param("liftoff", marks=pytest.mark.xfail(
-        strict=True, reason="fp32 kernel lands design 29 early in lift-off (issue 27)")),
+        strict=True, reason="fp32 back-contact graze of design 31 (see above)")),
 ])
 def test_kernel_agrees_with_xla_f32(reference, contact: str) -> None:
     exact, ref = _xla(reference, contact), _xla(reference, contact, "f32")
