@@ -26,7 +26,7 @@ from numba import njit
 
 from strider_jax.engines.kernel._cache import CACHE
 from strider_jax.engines.kernel.constants import MODE_LIFTOFF
-from strider_jax.engines.kernel.equations import run_free, run_liftoff
+from strider_jax.engines.kernel.equations import read_design, run_free, run_liftoff
 
 __all__ = ["SLICE", "run_cpu", "worker_count"]
 
@@ -41,7 +41,7 @@ def _free_f64(P, S, settings, n_steps, mode, zoh, lo, hi):  # noqa: ANN001, ANN2
     cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
            settings[6], n_steps, mode, zoh)
     for i in range(lo, hi):
-        run_free(P, S, i, cfg, np.float64)
+        run_free(read_design(P, i), S, i, cfg, np.float64)
 
 
 @njit(**_OPTIONS)
@@ -49,7 +49,7 @@ def _free_f32(P, S, settings, n_steps, mode, zoh, lo, hi):  # noqa: ANN001, ANN2
     cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
            settings[6], n_steps, mode, zoh)
     for i in range(lo, hi):
-        run_free(P, S, i, cfg, np.float32)
+        run_free(read_design(P, i), S, i, cfg, np.float32)
 
 
 @njit(**_OPTIONS)
@@ -57,7 +57,7 @@ def _liftoff_f64(P, S, settings, n_steps, mode, zoh, lo, hi):  # noqa: ANN001, A
     cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
            settings[6], n_steps, mode, zoh)
     for i in range(lo, hi):
-        run_liftoff(P, S, i, cfg, np.float64)
+        run_liftoff(read_design(P, i), S, i, cfg, np.float64)
 
 
 @njit(**_OPTIONS)
@@ -65,7 +65,7 @@ def _liftoff_f32(P, S, settings, n_steps, mode, zoh, lo, hi):  # noqa: ANN001, A
     cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
            settings[6], n_steps, mode, zoh)
     for i in range(lo, hi):
-        run_liftoff(P, S, i, cfg, np.float32)
+        run_liftoff(read_design(P, i), S, i, cfg, np.float32)
 
 
 def worker_count() -> int:

@@ -51,7 +51,7 @@ from numba.extending import register_jitable
 
 from strider_jax.engines.kernel.constants import MODE_STRICT
 
-__all__ = ["run_free", "run_liftoff"]
+__all__ = ["read_design", "run_free", "run_liftoff"]
 
 # failure codes (strider_jax.core.failure.Failure) and contact phases
 # (strider_jax.physics.contact.Phase), restated as plain ints for the kernel;
@@ -809,18 +809,19 @@ def write_state(S, i, state, T):
 
 
 @register_jitable
-def run_free(P, S, i, cfg, T):
-    """Run design ``i`` of a free mode (lenient, strict) from its release state ``S[i]``
+def run_free(p, S, i, cfg, T):
+    """Run design ``p`` of a free mode (lenient, strict) from its release state ``S[i]``
     until its step has ended (at most ``n_steps``), writing the final state to ``S[i]``.
 
     Args:
-        P: designs, (B, N_PARAMS) in the precision ``T``.
+        p: the design's :data:`N_PARAMS` floats in the precision ``T``: the tuple of
+            :func:`read_design` (held in registers), or a row or column view of the designs
+            (read from memory at each use; the GPU's column layout).
         S: states, (B, N_STATE): the release state in, the final state out.
-        i: the design's row.
+        i: the design's row of ``S``.
         cfg: the settings tuple (module docstring).
         T: ``numpy.float32`` or ``numpy.float64``.
     """
-    p = read_design(P, i)
     state = read_state(S, i)
     while state[6] == RUNNING and state[3] < cfg[7]:
         state = free_step(p, cfg, state, T)
@@ -828,9 +829,8 @@ def run_free(P, S, i, cfg, T):
 
 
 @register_jitable
-def run_liftoff(P, S, i, cfg, T):
+def run_liftoff(p, S, i, cfg, T):
     """:func:`run_free` for lift-off mode."""
-    p = read_design(P, i)
     state = read_state(S, i)
     while state[6] == RUNNING and state[3] < cfg[7]:
         state = liftoff_step(p, cfg, state, T)
