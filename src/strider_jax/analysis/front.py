@@ -486,11 +486,14 @@ def load_robust_table(robust_dir: str | Path, sweep_dir: str | Path,
 def precheck(sweep_dir: str | Path, objectives: Sequence[Objective],
              robust_dir: str | Path | None = None) -> None:
     """The bad-input checks of ``strider front`` on the files alone (pyarrow, no JAX):
-    ``sweep_dir`` is a sweep, every objective a column (or derivable), a valid row exists,
-    and ``robust_dir`` holds a robustness table of the same sweep.
+    ``sweep_dir`` is a sweep whose chunks verify, every objective a column (or derivable),
+    a valid row exists, and ``robust_dir`` holds a robustness table of the same sweep.
 
     Raises:
-        FrontError: naming the directory, the objective or the table.
+        FrontError: naming the directory, the objective or the table (and saying first
+            that the sweep is partial, where it is).
+        ValueError: a damaged, foreign or missing chunk file (named), or a damaged
+            manifest.
     """
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -499,7 +502,9 @@ def precheck(sweep_dir: str | Path, objectives: Sequence[Objective],
     if not (sweep_dir / "manifest.json").is_file():
         raise FrontError(f"{str(sweep_dir)!r} is not a sweep results directory (no "
                          "manifest.json)")
-    files = sorted((sweep_dir / "chunks").glob("chunk-*.parquet"))  # sweep/results.py layout
+    from strider_jax.sweep.results import partial_note, verified_chunks
+
+    files = verified_chunks(sweep_dir)  # damaged, foreign or missing ones named
     columns: dict[str, bool] = {}
     n_valid = n_rows = 0
     for path in files:
@@ -530,9 +535,10 @@ def precheck(sweep_dir: str | Path, objectives: Sequence[Objective],
                             for c, num in columns.items()})
     check_objectives(numeric, objectives, f"sweep {str(sweep_dir)!r}")
     if files and not n_valid:
-        raise FrontError(f"sweep {str(sweep_dir)!r} has no valid design (of {n_rows} rows): "
-                         "the front is taken over valid steps; sample the valid region "
-                         "first ([sample] method = \"valid\")")
+        note = partial_note(sweep_dir)
+        raise FrontError((f"{note}. " if note else "") + f"sweep {str(sweep_dir)!r} has no "
+                         f"valid design (of {n_rows} rows): the front is taken over valid "
+                         "steps; sample the valid region first ([sample] method = \"valid\")")
 
 
 def _same_sweep(source: Path, sweep_dir: Path) -> bool:
@@ -578,10 +584,12 @@ def front_of_sweep(sweep_dir: str | Path, objectives: Sequence[Objective] | None
     return pareto_front(frame, objectives, where=where, axes=manifest.get("axes", ()))
 
 
-def write_front(front: Front, out: str | Path, settings: Mapping[str, Any]) -> Path:
-    """Write the front's table (``front.parquet``) and ``front.json`` (objectives,
-    hypervolume, reference point, and the sweep's simulation ``settings`` under
-    ``config``, which ``strider crosscheck --from`` simulates with) into ``out``."""
+def write_front(front: Front, out: str | Path, settings: Mapping[str, Any],
+                extra: Mapping[str, Any] | None = None) -> Path:
+    """Write the front's table (``front.parquet``) and ``front.json`` (``extra`` first,
+    e.g. whether the sweep is partial; objectives, hypervolume, reference point, and the
+    sweep's simulation ``settings`` under ``config``, which ``strider crosscheck --from``
+    simulates with) into ``out``."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise FrontError(f"--out {str(out)!r} is a file, not a directory")
@@ -591,7 +599,7 @@ def write_front(front: Front, out: str | Path, settings: Mapping[str, Any]) -> P
     if "failure" in table:
         table["failure"] = table["failure"].astype(str)
     table.to_parquet(path, index=False)
-    meta = {k: v for k, v in front.to_json().items() if k != "designs"}
+    meta = {**(extra or {}), **{k: v for k, v in front.to_json().items() if k != "designs"}}
     meta["config"] = dict(settings)
     (out / FRONT_META).write_text(json.dumps(meta, indent=2))
     return path

@@ -61,7 +61,8 @@ def format_front(front: object, limit: int | None = None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Check the input (no JAX), compute, print and write the front."""
+    """Check the input (no JAX), compute, print and write the front; a partial sweep says
+    so first (the first line, the first keys of --json and front.json)."""
     from strider_jax.analysis.front import front_of_sweep, parse_objectives, precheck, write_front
     from strider_jax.cli._common import print_json
 
@@ -85,16 +86,18 @@ def run(args: argparse.Namespace) -> int:
         enable_x64()
         front = with_walks(front, args.walk, args.walk_path,
                            options=WalkOptions(reset=args.walk_reset))
+    from strider_jax.sweep.results import completeness
+
+    part = completeness(args.dir)
+    note = part.note()
+    partial = {"partial": not part.complete, "missing_chunks": list(part.missing), "note": note}
     if args.out is not None:
         from strider_jax.sweep.results import sweep_settings
 
-        write_front(front, args.out, sweep_settings(args.dir))
+        write_front(front, args.out, sweep_settings(args.dir), extra=partial)
     if args.json:
-        print_json(front.to_json())
+        print_json({**partial, **front.to_json()})
         return 0
-    from strider_jax.sweep.results import partial_note
-
-    note = partial_note(args.dir)
     if note:
         print(note)
     senses = ", ".join(o.text() for o in front.objectives)
