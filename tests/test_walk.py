@@ -160,8 +160,10 @@ def _landing(design, options):
 # Jointed legs against the rod model, the walk's first step against today's 3D single step
 # at the default 0.5 ms: the locks are the same rigid stance legs, but a locked abductor
 # about the hub plane's normal instead of the vertical is a soft constraint (time constant
-# 4 ms) along another axis, so the step moves by 0.2-0.5 % (STEPPER, design 343; 3-6 % at
-# 1 ms). Tolerance: 1 % of step time and stride, 1 cm and 1 deg on the landing triangle.
+# 4 ms) along another axis, so the step moves by 0.2-0.5 % here (STEPPER, design 343; 3-6 %
+# at 1 ms). Tolerance: 1 % of step time and stride, 1 cm and 1 deg on the landing triangle.
+# Not every design stays within it: where the swing foot stays on the ground longer after
+# release the step moves more (unrounded design 495: 6 % stride; docs/model.md, Walking 9).
 JOINTED_TOL = dict(step=0.01, side=0.01, angle=1.0)
 
 
