@@ -6,7 +6,7 @@ Structure (each body's frame at its proximal joint, aligned with the world at re
 ``qpos = 0`` on every hinge is the release pose):
 
 * ``hub``: the body, free joint, at the hip centre H. Three hip links leave it.
-* Stance legs ``L`` (+y) and ``R`` (-y): ``pelvis_*`` (hip abductor about z, hip rotator
+* Stance legs ``L`` (+y) and ``R`` (-y): ``pelvis_*`` (hip abductor, hip rotator
   about the hip link's centre line, here the lateral axis) -> ``thigh_*`` (hip flexure)
   -> ``shank_*`` (knee) -> foot sphere. The abductors have turned the two stance hip links
   into line (along y, from H to ``A = H +- l2 y``), so both rotator axes are the lateral
@@ -127,7 +127,8 @@ class TripodOptions:
         solver_iterations: MuJoCo constraint-solver iterations, in [1, 1000].
         stance_legs: ``rod`` (the two stance legs straight rods from ``A`` to ``S``, the
             single-step cross-check) or ``jointed`` (each with the swing leg's thigh
-            ``l3`` and shank ``l4``, knee bent; the walk: every leg can take every role).
+            ``l3`` and shank ``l4``, knee bent: the walk's ``legs = "identical"``, which
+            needs ``l1`` set from the legs, ``jointed_design``).
         abductor_axis: ``vertical`` (every abductor turns its hip link about the hub's
             z axis: the stance hip links stay horizontal, the cross-check) or ``body``
             (about the normal ``n = e_2 x y`` of the hub's plane, the plane of the three
