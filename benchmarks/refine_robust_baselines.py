@@ -58,9 +58,11 @@ import datetime as dt
 import json
 import math
 import platform
+import sys
 import threading
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -126,8 +128,12 @@ def main() -> None:
     ap.add_argument("--source", default=None, help="sweep/robust/refine directory of starts")
     ap.add_argument("--tries", type=int, default=16,
                     help="random valid starts: batches of 256 box points at most")
-    ap.add_argument("--derivatives", choices=("forward", "reverse"), default="reverse",
-                    help="the gradient method's derivatives (default reverse)")
+    ap.add_argument("--derivatives", choices=("differences", "forward", "reverse"),
+                    default="differences",
+                    help="the gradient method's derivatives (default differences, "
+                         "refine_robust's)")
+    ap.add_argument("--also-reverse", action="store_true",
+                    help="also time the reverse pass (r beside the gradient method's)")
     ap.add_argument("--methods", default=",".join(METHODS))
     ap.add_argument("--lockstep", action="store_true",
                     help="run the Nelder-Mead and CMA-ES starts side by side, one batched "
@@ -162,6 +168,7 @@ def main() -> None:
     from strider_jax.robust.tolerances import Tolerances
 
     t_all = time.perf_counter()
+    load_start = _load()
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     config = Config(t_max=args.t_max)
     rs = RobustSettings(samples=args.samples, seed=args.seed)
@@ -180,10 +187,14 @@ def main() -> None:
     # refine_robust's value-only trials run on
     forward_config = config.replace(early_exit=True, save_trajectory=False)
     values = cached_batch_problem(box, tol, forward_config, key, "forward")
-    batched = mode == "reverse"
+    batched = mode != "forward"
     grad_config = derivative_config(config, mode)
-    grad_fun = (cached_batch_problem(box, tol, grad_config, key) if batched
-                else cached_problem(box, tol, grad_config, key))
+    if mode == "differences":
+        grad_fun = values
+    elif batched:
+        grad_fun = cached_batch_problem(box, tol, grad_config, key)
+    else:
+        grad_fun = cached_problem(box, tol, grad_config, key)
 
     slack = jnp.asarray(validity_slack(rs), dtype)
 
@@ -198,16 +209,31 @@ def main() -> None:
     u0j = jnp.asarray(u0, dtype)
     t_fwd = t_vg = first_fwd = first_vg = ratio = t_xla = math.nan
     grad_evals = 0
+    reverse_timing: dict[str, float] = {}
     if "gradient" in methods:  # r is what the gradient method's budget needs
         m = jax.eval_shape(values, u0j, starts)[1].shape[-1]
         lam = jnp.zeros((n, m), dtype)
         # the program refine_robust runs (one call of all N starts: ALSettings.chunk = 0)
-        vg = constrained.compiled_evaluate(grad_fun, mode, batched)
+        rho = jnp.full((n,), 10.0, dtype)
+        vg = (partial(constrained.difference_evaluate, values, step=rs.solver.fd_step)
+              if mode == "differences" else constrained.compiled_evaluate(grad_fun, mode,
+                                                                          batched))
         xla = jax.jit(jax.vmap(cached_problem(box, tol, forward_config.replace(engine="xla"),
                                               key)))
-        (t_fwd, t_vg, t_xla), (first_fwd, first_vg, _) = _call_times(
-            [(merit, (u0j, starts)), (vg, (u0j, starts, lam, jnp.full((n,), 10.0, dtype))),
-             (xla, (u0j, starts))])
+        calls = [(merit, (u0j, starts)), (vg, (u0j, starts, lam, rho)), (xla, (u0j, starts))]
+        if args.also_reverse:  # the reverse pass and the forward of its own engine
+            rev_fun = cached_batch_problem(box, tol, derivative_config(config, "reverse"), key)
+            calls += [(constrained.compiled_evaluate(rev_fun, "reverse", True),
+                       (u0j, starts, lam, rho)), (jax.jit(rev_fun), (u0j, starts))]
+        times, firsts = _call_times(calls)
+        (t_fwd, t_vg, t_xla), (first_fwd, first_vg) = times[:3], firsts[:2]
+        if args.also_reverse:
+            reverse_timing = {"value_and_grad_call_s": times[3], "own_forward_call_s": times[4],
+                              "value_and_grad_compile_s": firsts[3] - times[3],
+                              "r_own_forward": times[3] / times[4],
+                              "r_xla_forward": times[3] / t_xla,
+                              "r_kernel_forward": times[3] / t_fwd}
+            print("reverse", reverse_timing, flush=True)
         ratio = t_vg / t_fwd
         grad_evals = max(2, int(args.budget // ratio))
         print(f"[{time.perf_counter() - t_all:.0f} s] {n} starts, S = {rs.samples}: forward "
@@ -239,6 +265,9 @@ def main() -> None:
                       "lockstep": args.lockstep,
                       "forward_engine": forward_config.resolved_engine().value,
                       "xla_forward_call_s": t_xla if math.isfinite(t_xla) else None,
+                      "derivatives": mode, "reverse_timing": reverse_timing or None,
+                      "command": "python " + " ".join(sys.argv),
+                      "load_average": {"start": load_start, "now": _load()},
                       # measured only where the gradient method runs (else None)
                       **{k: v if math.isfinite(v) else None for k, v in (
                           ("forward_call_s", t_fwd), ("value_and_grad_call_s", t_vg),
@@ -412,6 +441,14 @@ def main() -> None:
         finish("random", best_u, time.perf_counter() - t0)
 
     write(final=True)
+
+
+def _load() -> str:
+    """The machine's load average (``/proc/loadavg``), for beside the timings."""
+    try:
+        return Path("/proc/loadavg").read_text().strip()
+    except OSError:
+        return "n/a"
 
 
 def _time_to(trace: dict[str, list[float]] | None, target: float | None) -> float | None:

@@ -223,3 +223,16 @@ def test_a_rejected_trial_evaluates_no_gradient():
     np.testing.assert_array_equal(res.gradients, 1 + res.iterations)
     assert np.all(res.evaluations > res.gradients), "some trials must have been rejected"
     np.testing.assert_allclose(res.u[0], 0.5, atol=1e-3)
+
+
+def test_forward_differences_reach_the_quadratic_kkt_point():
+    """``derivatives = "differences"`` (the Jacobian from ``P + 1`` forwards, as on the
+    kernel engine): the same KKT point, to the differences' ``O(h)`` error."""
+    starts = jnp.array([[0.0, 0.0], [1.0, 1.0], [0.2, 0.9], [0.6, 0.1]])
+    res = C.minimize(_quadratic, starts, settings=TIGHT.replace(derivatives="differences",
+                                                                tol=1e-5))
+    assert res.stop_labels == ["kkt"] * 4
+    np.testing.assert_allclose(res.u, np.tile([0.55, 0.45], (4, 1)), atol=1e-4)
+    np.testing.assert_allclose(res.multipliers[:, 0], 0.7, atol=1e-3)
+    with pytest.raises(ValueError, match="fd_step"):
+        C.ALSettings(derivatives="differences", fd_step=0.0)

@@ -52,3 +52,29 @@ def test_reverse_gradient_of_robust_cost_and_merit_matches_central_differences(c
     res = evaluate_robust(base, TOL, SETTINGS.samples, SETTINGS.seed,
                           config=config.replace(early_exit=True))
     np.testing.assert_allclose(float(f[0]), float(res.robust_cost[0]), rtol=1e-7)
+
+
+def test_kernel_differences_match_the_reverse_gradient():
+    """``derivatives = "differences"``: forward differences of ``(f, c)`` on the kernel
+    engine (:func:`strider_jax.refine.constrained.difference_evaluate`) against the reverse
+    pass of the batch engine (lenient contact, the program of the test above)."""
+    config = Config(t_max=1.0, contact="lenient", early_exit=False)
+    box = robust_box(NAMES)
+    fun = cached_batch_problem(box, TOL, config, SETTINGS)
+    evaluate = constrained.compiled_evaluate(fun, "reverse", True)
+    values = cached_batch_problem(box, TOL, config.replace(early_exit=True, engine="kernel"),
+                                  SETTINGS, "forward")
+    base = make_design({"shank_angle0_deg": -14.5})
+    u = np.clip(box.to_unit(box.values(base)), 0.0, 1.0)
+    # the shape of the test above (its compiled program): five points near the design
+    rows = jnp.asarray(np.clip(u[None] + np.linspace(-0.02, 0.02, 5)[:, None], 0.0, 1.0))
+    bases = stack_designs([base] * 5).astype(jnp.float64)
+    m = jax.eval_shape(fun, rows, bases)[1].shape[-1]
+    lam, rho = jnp.full((5, m), 1.0), jnp.full((5,), 10.0)
+    rev = evaluate(rows, bases, lam, rho)
+    fd = constrained.difference_evaluate(values, rows, bases, lam, rho, step=1e-6)
+    np.testing.assert_allclose(np.asarray(fd[0]), np.asarray(rev[0]), rtol=1e-7)  # L
+    g_rev, g_fd = np.asarray(rev[1]), np.asarray(fd[1])
+    assert np.all(np.isfinite(g_fd)) and np.max(np.abs(g_rev)) > 0.0
+    np.testing.assert_allclose(g_fd, g_rev, rtol=2e-3, atol=1e-3 * np.max(np.abs(g_rev)))
+    assert fd[5].shape == (5, m, box.size)  # the constraints' Jacobian is kept

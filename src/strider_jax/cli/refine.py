@@ -78,6 +78,11 @@ def add_parser(subparsers: Any) -> None:
                         help="constrained: CVaR level of robust_cost (default 1 = mean)")
     parser.add_argument("--tol", type=float, default=1e-4,
                         help="constrained: KKT residual at which a start stops (default 1e-4)")
+    parser.add_argument("--derivatives", choices=("differences", "reverse", "forward"),
+                        default=None,
+                        help="constrained: how gradients are taken (default differences: "
+                             "P + 1 forwards of the kernel engine; reverse: one reverse pass "
+                             "of the XLA batch engine; forward: P tangents)")
     parser.set_defaults(run=run)
 
 

@@ -52,9 +52,11 @@ def run_constrained(args: argparse.Namespace) -> int:
     names = _names(args.params)
     bounds = parse_bounds(args.bounds)
     flat = settings_from_args(args)
+    solver = RobustSettings().solver.replace(max_evals=args.steps, tol=args.tol)
+    if getattr(args, "derivatives", None):
+        solver = solver.replace(derivatives=args.derivatives)
     settings = RobustSettings(samples=args.samples, seed=args.seed, cvar_alpha=args.cvar,
-                              solver=RobustSettings().solver.replace(max_evals=args.steps,
-                                                                     tol=args.tol))
+                              solver=solver)
     log = progress_log(args.json)
     if args.source:
         from strider_jax.crosscheck.confirm import designs_from_dir

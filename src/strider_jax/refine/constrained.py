@@ -104,7 +104,12 @@ __all__ = [
     "minimize",
     "kkt_residual",
     "compiled_evaluate",
+    "difference_evaluate",
+    "DERIVATIVES",
 ]
+
+DERIVATIVES: tuple[str, ...] = ("reverse", "forward", "differences")
+"""The values of :attr:`ALSettings.derivatives`."""
 
 Fun = Callable[[jax.Array, Any], tuple[jax.Array, jax.Array]]
 """``fun(u (P,), aux) -> (f (), c (M,))`` for one start."""
@@ -133,10 +138,15 @@ class ALSettings:
         nonmonotone: ``M_nm``, accepted values the Armijo test compares against.
         alpha_min: the line search fails (and forces an outer update) below this ``alpha``.
         derivatives: ``reverse`` (one ``value_and_grad`` of ``L``: one forward and one
-            reverse pass, whatever ``M``) or ``forward`` (``jacfwd`` of ``(f, c)``: P
+            reverse pass, whatever ``M``), ``forward`` (``jacfwd`` of ``(f, c)``: P
             tangents in one forward pass, which also works through an early-exit
             ``while_loop``; the Jacobian is kept, so an outer update needs no new
-            evaluation).
+            evaluation) or ``differences`` (forward differences of ``(f, c)``: the point
+            and its ``P`` neighbours ``u + h e_p`` in one call of the value function, so
+            it runs on a forward-only engine such as the kernel engine; the Jacobian is
+            kept as in forward mode; :func:`difference_evaluate`).
+        fd_step: ``h`` of ``differences``, in units of the box (a neighbour past the upper
+            bound is taken at ``u - h e_p``).
         direction: ``quasi_newton`` (projected Newton on ``B + rho J_A^T J_A``, module
             docstring) or ``spg`` (the spectral projected gradient alone).
         max_step: largest quasi-Newton step ``||d||_inf`` (fraction of the box).
@@ -165,15 +175,16 @@ class ALSettings:
     nonmonotone: int = 5
     alpha_min: float = 1e-8
     derivatives: str = "reverse"
+    fd_step: float = 1e-6
     direction: str = "quasi_newton"
     max_step: float = 0.25
     inner_max: int = 10
     chunk: int = 0
 
     def __post_init__(self) -> None:
-        if self.derivatives not in ("reverse", "forward"):
+        if self.derivatives not in DERIVATIVES:
             raise ValueError(f"derivatives = {self.derivatives!r} is invalid; allowed: "
-                             "reverse|forward")
+                             f"{'|'.join(DERIVATIVES)}")
         if self.direction not in ("quasi_newton", "spg"):
             raise ValueError(f"direction = {self.direction!r} is invalid; allowed: "
                              "quasi_newton|spg")
@@ -296,9 +307,12 @@ class ALState:
 
 
 def _evaluate(fun: Fun, u: jax.Array, aux: Any, lam: jax.Array, rho: jax.Array,
-              derivatives: str = "reverse", batched: bool = False) -> tuple[jax.Array, ...]:
+              derivatives: str = "reverse", batched: bool = False,
+              fd_step: float = 1e-6) -> tuple[jax.Array, ...]:
     """``(L, grad L, f, c, jac_f, jac_c)`` of N starts (one evaluation each); ``batched``:
     ``fun`` takes all N starts at once (:func:`minimize`)."""
+    if derivatives == "differences":
+        return difference_evaluate(fun if batched else jax.vmap(fun), u, aux, lam, rho, fd_step)
     if batched:
         return _evaluate_batched(fun, u, aux, lam, rho, derivatives)
 
@@ -347,6 +361,45 @@ def _evaluate_batched(fun: BatchFun, u: jax.Array, aux: Any, lam: jax.Array, rho
     return value, g, f, c, jf, jc
 
 
+def difference_evaluate(values: BatchFun, u: jax.Array, aux: Any, lam: jax.Array,
+                        rho: jax.Array, step: float = 1e-6) -> tuple[jax.Array, ...]:
+    """:func:`_evaluate`'s ``(L, grad L, f, c, jac_f, jac_c)`` of N starts by forward
+    differences: one call of ``values`` on the ``N (P + 1)`` points ``u`` and
+    ``u + s_p h e_p`` (``s_p = -1`` where ``u_p + h > 1``, else 1),
+
+    $$\\partial_p F(u) \\approx \\frac{F(u + s_p h e_p) - F(u)}{s_p h},
+      \\qquad F = (f, c),$$
+
+    so ``values`` may be a host function on a forward-only engine (the kernel engine); it
+    is traceable when ``values`` is. Error ``O(h |F''|)`` plus rounding ``O(eps |F| / h)``.
+
+    Args:
+        values: ``values(u (K, P), aux (K,)) -> (f (K,), c (K, M))``.
+        u: points, (N, P) in [0, 1]; aux: per-start data (N,) or None.
+        lam, rho: multipliers (N, M) and penalties (N,) of ``L``.
+        step: ``h`` (units of the box).
+    """
+    n, p = u.shape
+    sign = jnp.where(u + step <= 1.0, 1.0, -1.0)
+    h = step * sign
+    eye = jnp.eye(p, dtype=u.dtype)
+    points = jnp.concatenate([u[:, None], u[:, None] + h[:, :, None] * eye[None]], axis=1)
+    rows = None if aux is None else jax.tree.map(lambda x: jnp.repeat(x, p + 1, axis=0), aux)
+    f_all, c_all = values(points.reshape(n * (p + 1), p), rows)
+    f_all = jnp.reshape(jnp.asarray(f_all), (n, p + 1))
+    c_all = jnp.reshape(jnp.asarray(c_all), (n, p + 1, -1))
+    f, c = f_all[:, 0], c_all[:, 0]
+    jf = (f_all[:, 1:] - f[:, None]) / h
+    jc = jnp.swapaxes((c_all[:, 1:] - c[:, None]) / h[:, :, None], 1, 2)
+    value, g = _lagrangian(f, c, jf, jc, lam, rho)
+    return value, g, f, c, jf, jc
+
+
+def _keeps_jacobian(s: ALSettings) -> bool:
+    """Whether the evaluations return the constraints' Jacobian (forward mode, differences)."""
+    return s.derivatives != "reverse"
+
+
 def _lagrangian(f: jax.Array, c: jax.Array, jf: jax.Array, jc: jax.Array, lam: jax.Array,
                 rho: jax.Array) -> tuple[jax.Array, jax.Array]:
     """``L`` and ``grad L = grad f - jc^T mu`` from the Jacobian (one start or a batch)."""
@@ -362,12 +415,15 @@ def _al_rows(f: jax.Array, c: jax.Array, lam: jax.Array, rho: jax.Array) -> jax.
 
 
 @functools.lru_cache(maxsize=16)
-def compiled_evaluate(fun: Fun | BatchFun, derivatives: str = "reverse", batched: bool = False
-                      ) -> Callable[..., tuple[jax.Array, ...]]:
+def compiled_evaluate(fun: Fun | BatchFun, derivatives: str = "reverse", batched: bool = False,
+                      fd_step: float = 1e-6) -> Callable[..., tuple[jax.Array, ...]]:
     """``jit(evaluate)(u, aux, lam, rho) -> (L, grad L, f, c, jac_f, jac_c)`` of N starts
     for ``fun`` (``batched``: a :data:`BatchFun`), cached per function object and mode (so
-    a caller that times it shares its compilation with :func:`minimize`)."""
-    return jax.jit(partial(_evaluate, fun, derivatives=derivatives, batched=batched))
+    a caller that times it shares its compilation with :func:`minimize`). For
+    ``differences`` through a host-side ``fun`` (the kernel engine) use
+    :func:`difference_evaluate` unjitted (:func:`minimize` does)."""
+    return jax.jit(partial(_evaluate, fun, derivatives=derivatives, batched=batched,
+                           fd_step=fd_step))
 
 
 def _rows(mask: jax.Array, new: jax.Array, old: jax.Array) -> jax.Array:
@@ -467,7 +523,8 @@ def init(fun: Fun, u0: jax.Array, aux: Any = None, settings: ALSettings | None =
     settings = settings or ALSettings()
     u, lam, rho = _start(fun, u0, aux, settings, lam0)
     return _init_state(u, lam, rho, _slack(slack, lam, settings),
-                       *_evaluate(fun, u, aux, lam, rho, settings.derivatives), settings)
+                       *_evaluate(fun, u, aux, lam, rho, settings.derivatives,
+                                  fd_step=settings.fd_step), settings)
 
 
 def _slack(slack: Any, lam: jax.Array, settings: ALSettings) -> jax.Array:
@@ -532,7 +589,8 @@ def update(fun: Fun, state: ALState, aux: Any = None,
     settings = settings or ALSettings()
     trial = _trial(state)
     return _accept(state, trial, *_evaluate(fun, trial, aux, state.lam, state.rho,
-                                            settings.derivatives), settings)
+                                            settings.derivatives, fd_step=settings.fd_step),
+                   settings)
 
 
 def _trial(state: ALState) -> jax.Array:
@@ -575,7 +633,7 @@ def _accept(state: ALState, trial: jax.Array, value: jax.Array, g: jax.Array, f:
     step_taken = accept & ~state.refresh
     spectral = jnp.where(step_taken, jnp.clip(bb, s.step_min, s.step_max), state.spectral)
     if s.direction == "quasi_newton":
-        if s.derivatives == "forward":
+        if _keeps_jacobian(s):
             # y of the Lagrangian f - mu^T c at the new multiplier estimate
             mu_new = jnp.maximum(0.0, state.lam - state.rho[:, None] * c)
             dgl = (jac_f - state.jac_f) - jnp.einsum("nm,nmp->np", mu_new,
@@ -623,7 +681,7 @@ def _accept(state: ALState, trial: jax.Array, value: jax.Array, g: jax.Array, f:
     jc = _rows(accept, jac_c, state.jac_c)
     lam_out = _rows(outer, lam_new, state.lam)
     refresh = outer
-    if s.derivatives == "forward":
+    if _keeps_jacobian(s):
         # the Jacobian at u is known: the new L and its gradient need no new evaluation
         value_o, g_o = _lagrangian(f_new, c_new, jf, jc, lam_out, rho_new)
         value_new = jnp.where(outer, value_o, value_new)
@@ -633,7 +691,7 @@ def _accept(state: ALState, trial: jax.Array, value: jax.Array, g: jax.Array, f:
         refresh = jnp.zeros_like(outer)
     new_direction = _search_direction(u, g_new, spectral, hessian, jc, c_new, lam_out,
                                       rho_new, s)
-    if s.derivatives == "forward":
+    if _keeps_jacobian(s):
         direction = _rows(accept | outer, new_direction, state.direction)
     else:
         direction = _rows(accept & ~outer, new_direction, state.direction)
@@ -710,14 +768,16 @@ def minimize(fun: Fun | BatchFun, u0: Any, aux: Any = None,
 
     Each round evaluates every start's trial point by ``values`` (a forward: ``f`` and
     ``c``), decides the Armijo test from those values, and only then evaluates the
-    gradient (reverse or forward mode, ``settings.derivatives``) of the starts whose trial
+    gradient (reverse or forward mode, or differences through ``values``,
+    ``settings.derivatives``) of the starts whose trial
     is accepted (or that refresh after an outer update), gathered into calls of
     ``settings.chunk`` starts: a rejected trial costs one forward and no gradient. The
     result is the one :func:`update` would give (to rounding between the two programs).
 
     Args:
         fun: ``fun(u, aux) -> (f, c)`` for one start, or with ``batched`` for all N at
-            once (:data:`BatchFun`), traceable; differentiated.
+            once (:data:`BatchFun`), traceable; differentiated (not used with
+            ``differences``, whose derivatives come from ``values``).
         u0: start points, (N, P).
         aux: per-start data with leading axis N (or None).
         settings: solver settings.
@@ -747,14 +807,18 @@ def minimize(fun: Fun | BatchFun, u0: Any, aux: Any = None,
     if u0.ndim != 2:
         raise ValueError(f"u0 must have shape (N, P), got {u0.shape}")
     n = u0.shape[0]
-    # one compiled gradient evaluation serves the start, every accepted trial and refresh
-    evaluate = compiled_evaluate(fun, settings.derivatives, batched)
     if values is None:
         values = jax.jit(fun if batched else jax.vmap(fun))
+    u = jnp.clip(u0, 0.0, 1.0)
+    differences = settings.derivatives == "differences"
+    if differences:  # P + 1 points per start through values (host-side: not traced)
+        evaluate = partial(difference_evaluate, values, step=settings.fd_step)
+        m = np.shape(values(u, aux)[1])[-1]
+    else:  # one compiled gradient evaluation serves the start, every trial and refresh
+        evaluate = compiled_evaluate(fun, settings.derivatives, batched)
+        m = jax.eval_shape(fun if batched else jax.vmap(fun), u, aux)[1].shape[-1]
     accept = jax.jit(_accept, static_argnums=8)
     screen = jax.jit(_screen, static_argnums=3)
-    u = jnp.clip(u0, 0.0, 1.0)
-    m = jax.eval_shape(fun if batched else jax.vmap(fun), u, aux)[1].shape[-1]
     lam = jnp.zeros((n, m), u.dtype)
     rho = jnp.full((n,), settings.rho0, u.dtype)
     chunk = settings.chunk or n
@@ -773,9 +837,12 @@ def minimize(fun: Fun | BatchFun, u0: Any, aux: Any = None,
             out = [o.at[part].set(g[:len(part)]) for o, g in zip(out, got, strict=True)]
         return tuple(out)
 
-    zeros = jax.eval_shape(evaluate, u, aux, lam, rho)
-    empty = tuple(jnp.zeros(z.shape, z.dtype) for z in zeros)
-    first = gradients(u, np.ones(n, bool), lam, rho, empty)
+    if differences:
+        first = evaluate(u, aux, lam, rho)
+    else:
+        zeros = jax.eval_shape(evaluate, u, aux, lam, rho)
+        empty = tuple(jnp.zeros(z.shape, z.dtype) for z in zeros)
+        first = gradients(u, np.ones(n, bool), lam, rho, empty)
     state = jax.jit(_init_state, static_argnums=10)(u, lam, rho, _slack(slack, lam, settings),
                                                     *first, settings)
     trial_of = jax.jit(_trial)

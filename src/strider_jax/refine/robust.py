@@ -20,9 +20,11 @@ valid nominal step. The last constraints keep each CG on its link.
 
 **Method.** The augmented Lagrangian of :mod:`strider_jax.refine.constrained` (PHR, projected
 quasi-Newton on the box): every trial's value by the fastest forward engine
-(:func:`robust_batch_problem` with ``engine="forward"``), and for an accepted trial one
-reverse pass of ``L`` through the batch engine (:mod:`strider_jax.engines.reverse`),
-whatever the number of constraints ``7 (S + 1) + 4``: a failed or invalid trial still has
+(:func:`robust_batch_problem` with ``engine="forward"``), and for an accepted trial the
+Jacobian of ``(f, c)`` by forward differences on that engine (``P + 1`` forwards in one
+call; default) or one reverse pass of ``L`` through the batch engine
+(:mod:`strider_jax.engines.reverse`), whatever the number of constraints ``7 (S + 1) + 4``
+(``derivatives``, :class:`RobustSettings`): a failed or invalid trial still has
 finite margins and a gradient, so the iterate moves back along the boundary instead of
 stopping at it. Each
 start stops on its KKT residual (``kkt``) or its evaluation budget (``budget``).
@@ -107,15 +109,18 @@ class RobustSettings(ObjectiveSettings):
         margin_offset: ``delta``, the constraints ask ``m / s >= delta`` [scales], >= 0.
         solver: the augmented-Lagrangian settings (``max_evals`` is the budget per start in
             evaluations: every trial's value, and a gradient for each accepted one);
-            ``derivatives = reverse`` by default: one reverse pass through the batch engine
-            (:mod:`strider_jax.engines.reverse`), whatever ``P`` and ``S``, against ``P``
-            tangents in forward mode (docs/refine-robust.md measures both).
+            ``derivatives = differences`` by default: forward differences of ``(f, c)``
+            from ``P + 1`` forwards of the kernel engine in one call (on the 2-core CPU
+            5-6x less wall time per gradient than the reverse pass and no reverse program
+            to compile; docs/refine-robust.md); ``reverse`` is one reverse pass through the
+            batch engine (:mod:`strider_jax.engines.reverse`), whatever ``P`` and ``S``;
+            ``forward`` ``P`` tangents through the XLA loop.
     """
 
     margin_offset: float = 0.05
     solver: constrained.ALSettings = dataclasses.field(
         default_factory=lambda: constrained.ALSettings(tol=1e-4, max_evals=60,
-                                                       derivatives="reverse"))
+                                                       derivatives="differences"))
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -245,11 +250,14 @@ def validity_slack(settings: RobustSettings) -> np.ndarray:
 def derivative_config(config: Config | None, derivatives: str) -> Config:
     """The simulation settings for ``derivatives``: reverse mode needs the fixed-horizon
     scan (``early_exit=False``, :func:`strider_jax.refine.gradient_config`); forward mode
-    runs through the early-exit loop as given."""
+    runs through the early-exit loop as given; differences are forwards of the fastest
+    forward engine (``early_exit=True``)."""
     from strider_jax.refine import gradient_config
 
     if derivatives == "reverse":
         return gradient_config(config)
+    if derivatives == "differences":  # forwards only: the fastest forward engine
+        return (config or Config()).replace(early_exit=True, save_trajectory=False)
     return (config or Config()).replace(save_trajectory=False)
 
 
@@ -367,9 +375,14 @@ def refine_robust(starts: Design, names: Sequence[str] = ROBUST_NAMES,
     key = problem_key(settings)
     forward = (config or Config()).replace(early_exit=True, save_trajectory=False)
     values = cached_batch_problem(box, tolerances, forward, key, "forward")
-    batched = settings.solver.derivatives == "reverse"
-    fun = (cached_batch_problem(box, tolerances, grad_config, key) if batched
-           else cached_problem(box, tolerances, grad_config, key))
+    derivatives = settings.solver.derivatives
+    batched = derivatives != "forward"
+    if derivatives == "differences":
+        fun = values
+    elif batched:
+        fun = cached_batch_problem(box, tolerances, grad_config, key)
+    else:
+        fun = cached_problem(box, tolerances, grad_config, key)
     res = constrained.minimize(fun, jnp.asarray(u0, dtype), starts, settings.solver, log=log,
                                slack=validity_slack(settings), batched=batched, values=values)
 
