@@ -38,7 +38,8 @@ of 5 alternating calls, so that a change of load hits both alike).
 **Scoring**: every returned design is evaluated by
 :func:`~strider_jax.robust.objective.evaluate_robust` with the same draws; per method the median and
 best ``robust_cost``, median and lowest ``p_valid``, the fraction of valid nominal steps
-and the wall time (compilation included). The JSON's ``summary`` holds
+and the wall time (compilation outside: each baseline's batch shape is compiled before
+its clock starts, the gradient method's by the timing of ``r``). The JSON's ``summary`` holds
 ``gradient_median_robust_cost``, ``best_baseline_median_robust_cost`` (the lowest median
 among the baselines), ``gradient_wall_s``, ``best_baseline_wall_s`` (that baseline's),
 ``min_p_valid`` (the lowest ``p_valid`` of the gradient method's designs) and the ratio
@@ -62,7 +63,6 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -211,13 +211,18 @@ def main() -> None:
     grad_evals = 0
     reverse_timing: dict[str, float] = {}
     if "gradient" in methods:  # r is what the gradient method's budget needs
-        m = jax.eval_shape(values, u0j, starts)[1].shape[-1]
+        m = np.shape(values(u0j, starts)[1])[-1]  # the kernel engine is host-side
         lam = jnp.zeros((n, m), dtype)
         # the program refine_robust runs (one call of all N starts: ALSettings.chunk = 0)
         rho = jnp.full((n,), 10.0, dtype)
-        vg = (partial(constrained.difference_evaluate, values, step=rs.solver.fd_step)
-              if mode == "differences" else constrained.compiled_evaluate(grad_fun, mode,
-                                                                          batched))
+        if mode == "differences":  # as refine_robust pays it: the trial's forward, then
+            # the P neighbours of every start in one call
+            def vg(u: Any, a: Any, lm: Any, r: Any) -> Any:
+                return constrained.difference_evaluate(values, u, a, lm, r,
+                                                       step=rs.solver.fd_step,
+                                                       at=values(u, a))
+        else:
+            vg = constrained.compiled_evaluate(grad_fun, mode, batched)
         xla = jax.jit(jax.vmap(cached_problem(box, tol, forward_config.replace(engine="xla"),
                                               key)))
         calls = [(merit, (u0j, starts)), (vg, (u0j, starts, lam, rho)), (xla, (u0j, starts))]
@@ -302,6 +307,11 @@ def main() -> None:
     def rep(i: int, m: int) -> Any:
         return jax.tree.map(lambda x: jnp.repeat(x[i:i + 1], m, 0), starts)
 
+    def warm(m: int) -> None:
+        """Compile the forward of a batch of ``m`` points (outside the wall times: the
+        kernel engine's JAX programs compile per batch size)."""
+        merit_rows(np.repeat(u0[:1], m, 0), rep(0, m))
+
     if "gradient" in methods:
         t0 = time.perf_counter()
         settings = rs.replace(solver=rs.solver.replace(max_evals=grad_evals))
@@ -346,6 +356,7 @@ def main() -> None:
     if "nelder_mead" in methods:
         from scipy.optimize import minimize
 
+        warm(n if args.lockstep else 1)
         t0 = time.perf_counter()
         seen_nm: list[list] = [[] for _ in range(n)]
 
@@ -382,6 +393,7 @@ def main() -> None:
         import cma
 
         t0 = time.perf_counter()
+
         def gaussian(seed: int) -> Callable[..., np.ndarray]:
             """Each strategy's own normal stream (pycma's ``seed`` reseeds NumPy's global one,
             which strategies run side by side would share)."""
@@ -394,6 +406,8 @@ def main() -> None:
                                                             "maxfevals": args.budget})
                       for i in range(n)]
         pop = strategies[0].popsize
+        warm(pop * n if args.lockstep else pop)
+        t0 = time.perf_counter()  # the strategies' set-up counted, the compilation not
         seen_cma: list[list] = [[] for _ in range(n)]
         cma_used = [0] * n
 
@@ -426,6 +440,7 @@ def main() -> None:
         results["cma"]["forward_equivalents_used"] = float(np.median(cma_used))
 
     if "random" in methods:
+        warm(n)
         t0 = time.perf_counter()
         rng = np.random.default_rng(args.seed + 7)
         best_u = u0.copy()

@@ -164,7 +164,10 @@ class FrontSettings:
     weights: int = 8
     starts_per_weight: int = 1
     augmentation: float = 0.01
-    robust: RobustSettings = dataclasses.field(default_factory=RobustSettings)
+    # its own default derivatives (the robust refinement's changed to differences on the
+    # kernel engine, which this lane-wise problem has not been measured with)
+    robust: RobustSettings = dataclasses.field(default_factory=lambda: RobustSettings(
+        solver=RobustSettings().solver.replace(derivatives="reverse")))
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "objectives", check_gradient_objectives(self.objectives))

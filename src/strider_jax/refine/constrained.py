@@ -156,7 +156,8 @@ class ALSettings:
             slowly).
         chunk: starts per gradient call of :func:`minimize` (0: all N in one call); the
             starts that need a gradient are gathered into calls of this many rows, so a
-            rejected trial costs its forward only.
+            rejected trial costs its forward only (``differences``: one call of every
+            start's neighbours, whose cost is per design on the kernel engine).
     """
 
     tol: float = 1e-5
@@ -362,7 +363,9 @@ def _evaluate_batched(fun: BatchFun, u: jax.Array, aux: Any, lam: jax.Array, rho
 
 
 def difference_evaluate(values: BatchFun, u: jax.Array, aux: Any, lam: jax.Array,
-                        rho: jax.Array, step: float = 1e-6) -> tuple[jax.Array, ...]:
+                        rho: jax.Array, step: float = 1e-6,
+                        at: tuple[jax.Array, jax.Array] | None = None
+                        ) -> tuple[jax.Array, ...]:
     """:func:`_evaluate`'s ``(L, grad L, f, c, jac_f, jac_c)`` of N starts by forward
     differences: one call of ``values`` on the ``N (P + 1)`` points ``u`` and
     ``u + s_p h e_p`` (``s_p = -1`` where ``u_p + h > 1``, else 1),
@@ -378,19 +381,27 @@ def difference_evaluate(values: BatchFun, u: jax.Array, aux: Any, lam: jax.Array
         u: points, (N, P) in [0, 1]; aux: per-start data (N,) or None.
         lam, rho: multipliers (N, M) and penalties (N,) of ``L``.
         step: ``h`` (units of the box).
+        at: ``(f (N,), c (N, M))`` at ``u`` where already known (a trial's forward, by the
+            same ``values``): then only the ``N P`` neighbours are evaluated.
     """
     n, p = u.shape
     sign = jnp.where(u + step <= 1.0, 1.0, -1.0)
     h = step * sign
     eye = jnp.eye(p, dtype=u.dtype)
-    points = jnp.concatenate([u[:, None], u[:, None] + h[:, :, None] * eye[None]], axis=1)
-    rows = None if aux is None else jax.tree.map(lambda x: jnp.repeat(x, p + 1, axis=0), aux)
-    f_all, c_all = values(points.reshape(n * (p + 1), p), rows)
-    f_all = jnp.reshape(jnp.asarray(f_all), (n, p + 1))
-    c_all = jnp.reshape(jnp.asarray(c_all), (n, p + 1, -1))
-    f, c = f_all[:, 0], c_all[:, 0]
-    jf = (f_all[:, 1:] - f[:, None]) / h
-    jc = jnp.swapaxes((c_all[:, 1:] - c[:, None]) / h[:, :, None], 1, 2)
+    points = u[:, None] + h[:, :, None] * eye[None]
+    if at is None:
+        points = jnp.concatenate([u[:, None], points], axis=1)
+    k = points.shape[1]
+    rows = None if aux is None else jax.tree.map(lambda x: jnp.repeat(x, k, axis=0), aux)
+    f_all, c_all = values(points.reshape(n * k, p), rows)
+    f_all = jnp.reshape(jnp.asarray(f_all), (n, k))
+    c_all = jnp.reshape(jnp.asarray(c_all), (n, k, -1))
+    if at is None:
+        f, c, f_all, c_all = f_all[:, 0], c_all[:, 0], f_all[:, 1:], c_all[:, 1:]
+    else:
+        f, c = jnp.asarray(at[0]), jnp.asarray(at[1])
+    jf = (f_all - f[:, None]) / h
+    jc = jnp.swapaxes((c_all - c[:, None]) / h[:, :, None], 1, 2)
     value, g = _lagrangian(f, c, jf, jc, lam, rho)
     return value, g, f, c, jf, jc
 
@@ -811,9 +822,10 @@ def minimize(fun: Fun | BatchFun, u0: Any, aux: Any = None,
         values = jax.jit(fun if batched else jax.vmap(fun))
     u = jnp.clip(u0, 0.0, 1.0)
     differences = settings.derivatives == "differences"
-    if differences:  # P + 1 points per start through values (host-side: not traced)
+    if differences:  # P neighbours per start through values (host-side: not traced)
         evaluate = partial(difference_evaluate, values, step=settings.fd_step)
-        m = np.shape(values(u, aux)[1])[-1]
+        at_start = values(u, aux)
+        m = np.shape(at_start[1])[-1]
     else:  # one compiled gradient evaluation serves the start, every trial and refresh
         evaluate = compiled_evaluate(fun, settings.derivatives, batched)
         m = jax.eval_shape(fun if batched else jax.vmap(fun), u, aux)[1].shape[-1]
@@ -827,6 +839,8 @@ def minimize(fun: Fun | BatchFun, u0: Any, aux: Any = None,
                   fill: tuple[jax.Array, ...]) -> tuple[jax.Array, ...]:
         """The evaluation's outputs at the rows ``need``, ``fill`` elsewhere."""
         rows = np.flatnonzero(need)
+        if differences:  # every start's neighbours in one call; f, c are the trial's
+            return evaluate(points, aux, lam, rho, at=(fill[2], fill[3]))
         if len(rows) == n and chunk == n:
             return evaluate(points, aux, lam, rho)
         out = list(fill)
@@ -838,7 +852,7 @@ def minimize(fun: Fun | BatchFun, u0: Any, aux: Any = None,
         return tuple(out)
 
     if differences:
-        first = evaluate(u, aux, lam, rho)
+        first = evaluate(u, aux, lam, rho, at=at_start)
     else:
         zeros = jax.eval_shape(evaluate, u, aux, lam, rho)
         empty = tuple(jnp.zeros(z.shape, z.dtype) for z in zeros)
