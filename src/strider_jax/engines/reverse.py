@@ -26,8 +26,9 @@ without (the residuals of 25 steps stacked: memory traffic and one slice per res
 step), and compiles in 196 s against 439 s.
 
 Measured again 2026-12-20 on the 2-core CPU (load 3-7, f64, lift-off, t_max 1.2 s): a
-value-and-gradient of the robust problem costs 7.3 forwards of this engine at 8 starts x 17
-designs (5.2 XLA early-exit forwards, 39 kernel-engine forwards) and 18 at 2 x 3; without the
+value-and-gradient of the robust problem costs 7.3-9.4 forwards of this engine at 8 starts x
+17 designs (5.2-6.7 XLA early-exit forwards, 39-66 kernel-engine forwards; two runs,
+docs/refine-robust.md) and 18 at 2 x 3; without the
 block checkpoint (each step still checkpointed, the step inputs stacked) it was no faster
 (2.66 s against 2.51 s at 2 x 3), so the cost is the steps' transposes, not the block
 recomputation. The robust refinement therefore takes its gradients by forward differences
