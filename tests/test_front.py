@@ -128,7 +128,8 @@ def test_bad_objectives_and_empty_valid_set():
 
 def _fake_sweep(path: Path, valid: bool, spec_hash: str = "a" * 64) -> Path:
     (path / "chunks").mkdir(parents=True)
-    (path / "manifest.json").write_text(json.dumps({"spec_hash": spec_hash, "axes": ["l3"]}))
+    (path / "manifest.json").write_text(json.dumps({"spec_hash": spec_hash, "axes": ["l3"],
+                                                    "chunk": len(_frame()), "n_chunks": 1}))
     _frame().assign(valid=valid).drop(columns="failure").to_parquet(
         path / "chunks" / "chunk-00000000.parquet")
     return path
@@ -162,6 +163,8 @@ def test_cli_bad_input_exits_2_before_jax(tmp_path):
         ((str(empty),), "no valid design"),
         ((str(good), "--robust", str(robust)), "robustness table of another sweep"),
         ((str(tmp_path / "missing"),), "not a sweep results directory"),
+        ((str(good), "--walk", "0"), "steps = 0 is invalid"),
+        ((str(good), "--walk", "3", "--walk-path", "up"), "path = 'up' is invalid"),
     ]
     proc = subprocess.run([sys.executable, "-c", _CASES, json.dumps([c[0] for c in cases])],
                           capture_output=True, text=True, check=True,

@@ -34,8 +34,9 @@ compiles.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -292,6 +293,9 @@ class Front:
             for extra in ("p_valid", "robust_cost", "cost"):
                 if extra in row and extra not in rec and pd.notna(row[extra]):
                     rec[extra] = float(row[extra])
+            for key in WALK_KEYS:  # strider front --walk N
+                if key in row:
+                    rec[key] = _walk_value(row[key])
             rec["params"] = {a: float(row[a]) for a in self.axes if a in row}
             designs.append(rec)
         return {"objectives": [{"name": o.name, "sense": o.sense} for o in self.objectives],
@@ -299,6 +303,48 @@ class Front:
                 "reference_point": [float(r) for r in self.reference],
                 "reference_source": list(self.reference_source),
                 "n_rows": self.n_rows, "n_valid": self.n_valid}
+
+
+WALK_KEYS: tuple[str, ...] = ("steps_taken", "walk_failure", "walks", "map_max_abs_eigenvalue",
+                              "self_correcting", "map_failure")
+"""Per-design keys that :func:`with_walks` adds (``crosscheck.walk.WALK_COLUMNS``)."""
+
+
+def _walk_value(x: Any) -> Any:
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def with_walks(front: Front, steps: int, path: str = "straight", options: Any = None,
+               with_map: bool = True) -> Front:
+    """The front with each design walked ``steps`` steps along ``path`` in the 3D tripod
+    (:func:`strider_jax.crosscheck.walk.walk_designs`): columns ``steps_taken``,
+    ``walk_failure``, ``walks`` (all N taken), ``walk_wall_s`` and, for designs whose first
+    step settles on a usable triangle, the straight gait's map ``map_max_abs_eigenvalue``,
+    ``self_correcting`` (``map_failure`` says why where it is NaN).
+
+    Raises:
+        ValueError: bad ``steps`` or ``path`` (before any walk), ``jax_enable_x64`` off.
+    """
+    from strider_jax.core.gait import path_letters
+    from strider_jax.crosscheck.confirm import design_from_frame
+    from strider_jax.crosscheck.walk import walk_designs
+
+    path_letters(path, steps)
+    if front.designs.empty:
+        extra = pd.DataFrame({k: pd.Series(dtype=object) for k in WALK_KEYS})
+        return replace(front, designs=pd.concat([front.designs, extra], axis=1))
+    designs = design_from_frame(front.designs)
+    if designs.batch_shape != (len(front.designs),):
+        raise ValueError("the front's table has no design parameter column to walk "
+                         f"(batch {designs.batch_shape} for {len(front.designs)} rows)")
+    table = walk_designs(designs, steps=steps, path=path, options=options, with_map=with_map)
+    table.index = front.designs.index
+    kept = front.designs.drop(columns=[c for c in table if c in front.designs])
+    return replace(front, designs=pd.concat([kept, table], axis=1))
 
 
 def _with_derived(frame: pd.DataFrame, objectives: Sequence[Objective]) -> pd.DataFrame:
@@ -440,11 +486,14 @@ def load_robust_table(robust_dir: str | Path, sweep_dir: str | Path,
 def precheck(sweep_dir: str | Path, objectives: Sequence[Objective],
              robust_dir: str | Path | None = None) -> None:
     """The bad-input checks of ``strider front`` on the files alone (pyarrow, no JAX):
-    ``sweep_dir`` is a sweep, every objective a column (or derivable), a valid row exists,
-    and ``robust_dir`` holds a robustness table of the same sweep.
+    ``sweep_dir`` is a sweep whose chunks verify, every objective a column (or derivable),
+    a valid row exists, and ``robust_dir`` holds a robustness table of the same sweep.
 
     Raises:
-        FrontError: naming the directory, the objective or the table.
+        FrontError: naming the directory, the objective or the table (and saying first
+            that the sweep is partial, where it is).
+        ValueError: a damaged, foreign or missing chunk file (named), or a damaged
+            manifest.
     """
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -453,7 +502,9 @@ def precheck(sweep_dir: str | Path, objectives: Sequence[Objective],
     if not (sweep_dir / "manifest.json").is_file():
         raise FrontError(f"{str(sweep_dir)!r} is not a sweep results directory (no "
                          "manifest.json)")
-    files = sorted((sweep_dir / "chunks").glob("chunk-*.parquet"))  # sweep/results.py layout
+    from strider_jax.sweep.results import partial_note, verified_chunks
+
+    files = verified_chunks(sweep_dir)  # damaged, foreign or missing ones named
     columns: dict[str, bool] = {}
     n_valid = n_rows = 0
     for path in files:
@@ -484,9 +535,10 @@ def precheck(sweep_dir: str | Path, objectives: Sequence[Objective],
                             for c, num in columns.items()})
     check_objectives(numeric, objectives, f"sweep {str(sweep_dir)!r}")
     if files and not n_valid:
-        raise FrontError(f"sweep {str(sweep_dir)!r} has no valid design (of {n_rows} rows): "
-                         "the front is taken over valid steps; sample the valid region "
-                         "first ([sample] method = \"valid\")")
+        note = partial_note(sweep_dir)
+        raise FrontError((f"{note}. " if note else "") + f"sweep {str(sweep_dir)!r} has no "
+                         f"valid design (of {n_rows} rows): the front is taken over valid "
+                         "steps; sample the valid region first ([sample] method = \"valid\")")
 
 
 def _same_sweep(source: Path, sweep_dir: Path) -> bool:
@@ -532,10 +584,12 @@ def front_of_sweep(sweep_dir: str | Path, objectives: Sequence[Objective] | None
     return pareto_front(frame, objectives, where=where, axes=manifest.get("axes", ()))
 
 
-def write_front(front: Front, out: str | Path, settings: Mapping[str, Any]) -> Path:
-    """Write the front's table (``front.parquet``) and ``front.json`` (objectives,
-    hypervolume, reference point, and the sweep's simulation ``settings`` under
-    ``config``, which ``strider crosscheck --from`` simulates with) into ``out``."""
+def write_front(front: Front, out: str | Path, settings: Mapping[str, Any],
+                extra: Mapping[str, Any] | None = None) -> Path:
+    """Write the front's table (``front.parquet``) and ``front.json`` (``extra`` first,
+    e.g. whether the sweep is partial; objectives, hypervolume, reference point, and the
+    sweep's simulation ``settings`` under ``config``, which ``strider crosscheck --from``
+    simulates with) into ``out``."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise FrontError(f"--out {str(out)!r} is a file, not a directory")
@@ -545,7 +599,7 @@ def write_front(front: Front, out: str | Path, settings: Mapping[str, Any]) -> P
     if "failure" in table:
         table["failure"] = table["failure"].astype(str)
     table.to_parquet(path, index=False)
-    meta = {k: v for k, v in front.to_json().items() if k != "designs"}
+    meta = {**(extra or {}), **{k: v for k, v in front.to_json().items() if k != "designs"}}
     meta["config"] = dict(settings)
     (out / FRONT_META).write_text(json.dumps(meta, indent=2))
     return path
