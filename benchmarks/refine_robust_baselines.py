@@ -160,6 +160,7 @@ def main() -> None:
         problem_key,
         refine_robust,
         robust_box,
+        robust_problems,
         robust_refinement_table,
         validity_slack,
     )
@@ -186,15 +187,7 @@ def main() -> None:
     # every method's forward: the fastest forward engine (Config(engine="auto")), the one
     # refine_robust's value-only trials run on
     forward_config = config.replace(early_exit=True, save_trajectory=False)
-    values = cached_batch_problem(box, tol, forward_config, key, "forward")
-    batched = mode != "forward"
-    grad_config = derivative_config(config, mode)
-    if mode == "differences":
-        grad_fun = values
-    elif batched:
-        grad_fun = cached_batch_problem(box, tol, grad_config, key)
-    else:
-        grad_fun = cached_problem(box, tol, grad_config, key)
+    values, grad_fun, batched = robust_problems(box, tol, config, key, mode)
 
     slack = jnp.asarray(validity_slack(rs), dtype)
 

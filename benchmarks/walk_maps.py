@@ -22,21 +22,10 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
+from strider_jax.cli._common import jsonable as _plain  # noqa: E402
 from strider_jax.crosscheck._common import split_designs  # noqa: E402
 from strider_jax.crosscheck.confirm import designs_from_dir  # noqa: E402
 from strider_jax.crosscheck.walk import WalkOptions, step_map, walk  # noqa: E402
-
-
-def _plain(x: object) -> object:
-    if isinstance(x, dict):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_plain(v) for v in x]
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not np.isfinite(x):
-        return None
-    return x
 
 
 def main(source: str, out: str) -> None:

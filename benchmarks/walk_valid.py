@@ -25,6 +25,7 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
+from strider_jax.cli._common import jsonable as _plain  # noqa: E402
 from strider_jax.crosscheck._common import split_designs  # noqa: E402
 from strider_jax.crosscheck.confirm import designs_from_dir  # noqa: E402
 from strider_jax.crosscheck.tripod import rollout_tripod_c, tripod_step  # noqa: E402
@@ -32,19 +33,6 @@ from strider_jax.crosscheck.walk import WalkOptions, step_map, walk  # noqa: E40
 from strider_jax.crosscheck.walk_reset import RESET_MOTORS  # noqa: E402
 
 TURNS = "LRLLRLRRL"  # steps 2..10: alternating L/R with two repeated letters (two turns)
-
-
-def _plain(x: object) -> object:
-    """JSON types: NumPy scalars to Python, non-finite floats to None."""
-    if isinstance(x, dict):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_plain(v) for v in x]
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not np.isfinite(x):
-        return None
-    return x
 
 
 def _count(values: list[str]) -> dict[str, int]:

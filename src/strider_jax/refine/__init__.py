@@ -88,6 +88,7 @@ _ROBUST_NAMES = (
     "cached_problem",
     "robust_batch_problem",
     "cached_batch_problem",
+    "robust_problems",
     "derivative_config",
     "constraint_offsets",
     "validity_slack",

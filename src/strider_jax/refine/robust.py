@@ -338,6 +338,26 @@ def _batch(design: Design) -> Design:
     return design
 
 
+
+def robust_problems(box: Any, tolerances: Tolerances, config: Config | None, key: Any,
+                    derivatives: str) -> tuple[Callable, Callable, bool]:
+    """The robust problem's value-only program and the one its derivatives come from.
+
+    Returns ``(values, fun, batched)``: ``values`` on the fastest forward engine (the
+    line-search trials'; ``early_exit``, no trajectory), ``fun`` the program ``derivatives``
+    (``differences``, ``reverse`` or ``forward``) differentiates (``values`` itself for
+    forward differences), and whether ``fun`` takes every start in one batched call.
+    """
+    forward = (config or Config()).replace(early_exit=True, save_trajectory=False)
+    values = cached_batch_problem(box, tolerances, forward, key, "forward")
+    if derivatives == "differences":
+        return values, values, True
+    grad_config = derivative_config(config, derivatives)
+    if derivatives != "forward":
+        return values, cached_batch_problem(box, tolerances, grad_config, key), True
+    return values, cached_problem(box, tolerances, grad_config, key), False
+
+
 def refine_robust(starts: Design, names: Sequence[str] = ROBUST_NAMES,
                   bounds: Mapping[str, tuple[float, float]] | None = None,
                   config: Config | None = None, tolerances: Tolerances | None = None,
@@ -374,15 +394,8 @@ def refine_robust(starts: Design, names: Sequence[str] = ROBUST_NAMES,
     draws = unit_draws(settings.samples, settings.seed, dtype)
     key = problem_key(settings)
     forward = (config or Config()).replace(early_exit=True, save_trajectory=False)
-    values = cached_batch_problem(box, tolerances, forward, key, "forward")
-    derivatives = settings.solver.derivatives
-    batched = derivatives != "forward"
-    if derivatives == "differences":
-        fun = values
-    elif batched:
-        fun = cached_batch_problem(box, tolerances, grad_config, key)
-    else:
-        fun = cached_problem(box, tolerances, grad_config, key)
+    values, fun, batched = robust_problems(box, tolerances, config, key,
+                                           settings.solver.derivatives)
     res = constrained.minimize(fun, jnp.asarray(u0, dtype), starts, settings.solver, log=log,
                                slack=validity_slack(settings), batched=batched, values=values)
 
