@@ -55,6 +55,19 @@ def _renderer(model: Any, width: int, height: int) -> Any:
         ) from None
 
 
+
+def _check_frames(camera: str, width: int, height: int, fps: float) -> None:
+    """Refuse a camera not in :data:`CAMERAS`, a frame outside 16..1280 x 16..720 px or a
+    frame rate outside (0, 1000] per second, naming the argument and its range."""
+    if camera not in CAMERAS:
+        raise ValueError(f"camera = {camera!r} is invalid; allowed: {'|'.join(CAMERAS)}")
+    if not (16 <= width <= 1280 and 16 <= height <= 720):
+        raise ValueError(f"frame size {width}x{height} is invalid; allowed: width in "
+                         "[16, 1280], height in [16, 720] px")
+    if not 0.0 < fps <= 1000.0:
+        raise ValueError(f"fps = {fps!r} is invalid; allowed range (0, 1000]")
+
+
 def render_step(design: Design, options: TripodOptions | None = None, camera: str = "side",
                 width: int = 640, height: int = 480, fps: float = 30.0,
                 tail: float = 0.3) -> tuple[list[np.ndarray], np.ndarray]:
@@ -79,13 +92,7 @@ def render_step(design: Design, options: TripodOptions | None = None, camera: st
 
     from strider_jax.crosscheck.tripod import rollout_tripod_c
 
-    if camera not in CAMERAS:
-        raise ValueError(f"camera = {camera!r} is invalid; allowed: {'|'.join(CAMERAS)}")
-    if not (16 <= width <= 1280 and 16 <= height <= 720):
-        raise ValueError(f"frame size {width}x{height} is invalid; allowed: width in "
-                         "[16, 1280], height in [16, 720] px")
-    if not 0.0 < fps <= 1000.0:
-        raise ValueError(f"fps = {fps!r} is invalid; allowed range (0, 1000]")
+    _check_frames(camera, width, height, fps)
     if not tail >= 0.0:
         raise ValueError(f"tail = {tail!r} is invalid; allowed: >= 0 s")
     options = options or TripodOptions()
@@ -121,13 +128,7 @@ def render_walk(walk: Any, camera: str = "track", width: int = 640, height: int 
     """
     import mujoco
 
-    if camera not in CAMERAS:
-        raise ValueError(f"camera = {camera!r} is invalid; allowed: {'|'.join(CAMERAS)}")
-    if not (16 <= width <= 1280 and 16 <= height <= 720):
-        raise ValueError(f"frame size {width}x{height} is invalid; allowed: width in "
-                         "[16, 1280], height in [16, 720] px")
-    if not 0.0 < fps <= 1000.0:
-        raise ValueError(f"fps = {fps!r} is invalid; allowed range (0, 1000]")
+    _check_frames(camera, width, height, fps)
     steps = [s for s in walk.steps if s.model is not None and len(s.qpos)]
     if not steps:
         raise ValueError("the walk has no step to render")

@@ -56,6 +56,7 @@ from strider_jax.core.config import Config, Contact, Precision
 from strider_jax.core.design import Design, stack_designs, validate_design
 from strider_jax.core.failure import Failure
 from strider_jax.crosscheck._common import (
+    DesignValues,
     batch_models,
     design_values,
     hermite_root,
@@ -79,6 +80,7 @@ __all__ = [
     "TripodRollout",
     "TripodStep",
     "TripodCrosscheck",
+    "release_loop",
     "rollout_tripod_c",
     "rollout_tripod_mjx",
     "tripod_step",
@@ -178,9 +180,18 @@ def rollout_tripod_c(design: Design, options: TripodOptions | None = None,
     import mujoco
 
     options = options or TripodOptions()
-    v = design_values(design)
     model = tripod_model(design, options, q0)
-    data = mujoco.MjData(model)
+    return release_loop(model, mujoco.MjData(model), design_values(design), options, tail)
+
+
+def release_loop(model: Any, data: Any, v: DesignValues, options: TripodOptions,
+                 tail: float = 0.0) -> TripodRollout:
+    """:func:`rollout_tripod_c`'s loop on a given MuJoCo ``model`` and its state ``data``
+    (advanced in place, so a caller can go on from the end: the walk). The controller sets
+    the first four actuators (rotators, flexure, knee); a model with more (the walk's
+    ``all_motors``) leaves the others as they are."""
+    import mujoco
+
     layout = _layout(model)
     sl = layout.slices()
     arm = v.scalar("arm_height")
@@ -189,8 +200,9 @@ def rollout_tripod_c(design: Design, options: TripodOptions | None = None,
     for k in range(options.n_steps):
         mujoco.mj_kinematics(model, data)
         qpos.append(data.qpos.copy())
-        data.ctrl[:] = _controls_np(v, options, data.qpos, data.qvel, data.site_xpos[layout.site_k],
-                                    data.site_xpos[layout.site_f], layout)
+        data.ctrl[:4] = _controls_np(v, options, data.qpos, data.qvel,
+                                     data.site_xpos[layout.site_k],
+                                     data.site_xpos[layout.site_f], layout)
         mujoco.mj_step(model, data)
         obs.append(data.sensordata.copy())
         z_foot, z_hip = obs[-1][sl["pos_F"]][2], obs[-1][sl["pos_H"]][2]

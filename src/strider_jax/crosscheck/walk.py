@@ -84,8 +84,8 @@ from strider_jax.crosscheck.mjcf_tripod import (
 from strider_jax.crosscheck.tripod import (
     TripodRollout,
     TripodStep,
-    _controls_np,
     _layout,
+    release_loop,
     tripod_step,
 )
 from strider_jax.crosscheck.walk_reset import RESET_MOTORS
@@ -542,31 +542,9 @@ class _Sim:
         self.dadr = np.array(self.layout.dof)
 
     def step_phase(self) -> TripodRollout:
-        """Exactly :func:`rollout_tripod_c`'s loop (``tail = 0``), keeping the state."""
-        mj, m, d, opt = self.mj, self.model, self.data, self.options
-        sl = self.layout.slices()
-        arm = self.v.scalar("arm_height")
-        obs, qpos = [], []
-        armed, stop_at = False, opt.n_steps
-        for k in range(opt.n_steps):
-            mj.mj_kinematics(m, d)
-            qpos.append(d.qpos.copy())
-            d.ctrl[:4] = _controls_np(self.v, opt, d.qpos, d.qvel,
-                                     d.site_xpos[self.layout.site_k],
-                                     d.site_xpos[self.layout.site_f], self.layout)
-            mj.mj_step(m, d)
-            obs.append(d.sensordata.copy())
-            z_foot, z_hip = obs[-1][sl["pos_F"]][2], obs[-1][sl["pos_H"]][2]
-            if not np.all(np.isfinite(obs[-1])) or z_hip <= 0.0:
-                break
-            if armed and z_foot <= 0.0 and stop_at == opt.n_steps:
-                stop_at = k + 1
-            armed = armed or z_foot > arm
-            if k >= stop_at:
-                break
-        obs_arr = np.array(obs)
-        return TripodRollout(t=np.arange(len(obs_arr)) * opt.dt, obs=obs_arr, slices=sl,
-                             qpos=np.array(qpos), options=opt)
+        """:func:`~strider_jax.crosscheck.tripod.rollout_tripod_c`'s loop (``tail = 0``),
+        keeping the state."""
+        return release_loop(self.model, self.data, self.v, self.options)
 
     def points(self) -> dict[str, np.ndarray]:
         self.mj.mj_kinematics(self.model, self.data)
