@@ -76,12 +76,9 @@ case ",$phases," in *,kernel,*)
   timeout 120 python3 -c "from strider_jax.engines.kernel.engine import kernel_available as k; from strider_jax import Config; print('cuda kernel compiles:', k(Config(precision='f32'), 'cuda'))" \
     || echo "kernel import failed"
   timeout 120 python3 - <<'PY' || echo "kernel resource query failed"
-import os
 from strider_jax import Config
 from strider_jax.engines.kernel import engine, gpu
-for name in ("_liftoff_f32", "_liftoff_f32_memory", "_free_f32"):
-    os.environ["STRIDER_KERNEL_GPU_DESIGNS"] = "memory" if "memory" in name else "registers"
-    engine._compiled.cache_clear()
+for name in ("_liftoff_f32", "_free_f32"):
     contact = "liftoff" if "liftoff" in name else "lenient"
     engine.kernel_available(Config(precision="f32", contact=contact), "cuda")
     k = getattr(gpu, name)
@@ -93,14 +90,6 @@ PY
     --out "$out/bench-kernel.json" > "$out/bench-kernel.log" 2>&1
   echo "kernel bench rc=$? (124 = timed out; bench-kernel.json holds every batch measured)"
   summarise "$out/bench-kernel.json" || tail -n 20 "$out/bench-kernel.log"
-  # the same kernel with the designs in memory (transposed, read at each use) instead of
-  # registers: STRIDER_KERNEL_GPU_DESIGNS (strider_jax.engines.kernel.gpu.design_layout)
-  STRIDER_KERNEL_GPU_DESIGNS=memory timeout ${KERNEL_S:-150} python3 -m benchmarks.run \
-    --cases jax --contact liftoff --precision f32 --sizes ${KERNEL_SIZES:-1000000} \
-    --engines kernel --t-max 1.2 --repeat 2 --out "$out/bench-kernel-memory.json" \
-    > "$out/bench-kernel-memory.log" 2>&1
-  echo "kernel (designs in memory) bench rc=$?"
-  summarise "$out/bench-kernel-memory.json" || tail -n 20 "$out/bench-kernel-memory.log"
   ;;
 esac
 

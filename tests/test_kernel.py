@@ -122,16 +122,3 @@ def test_numpy_row_stack_shim(monkeypatch) -> None:
     monkeypatch.setattr(np, "row_stack", sentinel)
     assert not numpy_row_stack_shim() and getattr(np, "row_stack") is sentinel  # noqa: B009
 
-
-def test_gpu_design_layout_names_the_variable(monkeypatch) -> None:
-    """``$STRIDER_KERNEL_GPU_DESIGNS`` picks where a GPU thread keeps its design; a bad
-    value is refused with the variable's name and the allowed values."""
-    from strider_jax.engines.kernel.gpu import design_layout
-
-    monkeypatch.delenv("STRIDER_KERNEL_GPU_DESIGNS", raising=False)
-    assert design_layout() == "registers"
-    monkeypatch.setenv("STRIDER_KERNEL_GPU_DESIGNS", "memory")
-    assert design_layout() == "memory"
-    monkeypatch.setenv("STRIDER_KERNEL_GPU_DESIGNS", "shared")
-    with pytest.raises(ValueError, match="STRIDER_KERNEL_GPU_DESIGNS.*registers\\|memory"):
-        design_layout()

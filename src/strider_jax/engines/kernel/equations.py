@@ -814,9 +814,8 @@ def run_free(p, S, i, cfg, T):
     until its step has ended (at most ``n_steps``), writing the final state to ``S[i]``.
 
     Args:
-        p: the design's :data:`N_PARAMS` floats in the precision ``T``: the tuple of
-            :func:`read_design` (held in registers), or a row or column view of the designs
-            (read from memory at each use; the GPU's column layout).
+        p: the design's :data:`N_PARAMS` floats in the precision ``T``, the tuple of
+            :func:`read_design` (held in registers).
         S: states, (B, N_STATE): the release state in, the final state out.
         i: the design's row of ``S``.
         cfg: the settings tuple (module docstring).

@@ -16,15 +16,11 @@ makes of it); remove it once numba-cuda stops using the name.
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
-__all__ = ["DESIGN_LAYOUTS", "THREADS_PER_BLOCK", "design_layout", "numpy_row_stack_shim",
-           "run_cuda"]
+__all__ = ["THREADS_PER_BLOCK", "numpy_row_stack_shim", "run_cuda"]
 
 THREADS_PER_BLOCK = 128
-DESIGN_LAYOUTS = ("registers", "memory")
 
 
 def numpy_row_stack_shim() -> bool:
@@ -58,30 +54,12 @@ def _free_f64(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numb
 
 
 @cuda.jit(cache=CACHE)
-def _free_f64_memory(PT, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numba)
-    i = cuda.grid(1)
-    if i < S.shape[0]:
-        cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
-               settings[6], n_steps, mode, zoh)
-        run_free(PT[:, i], S, i, cfg, np.float64)
-
-
-@cuda.jit(cache=CACHE)
 def _free_f32(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numba)
     i = cuda.grid(1)
     if i < S.shape[0]:
         cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
                settings[6], n_steps, mode, zoh)
         run_free(read_design(P, i), S, i, cfg, np.float32)
-
-
-@cuda.jit(cache=CACHE)
-def _free_f32_memory(PT, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numba)
-    i = cuda.grid(1)
-    if i < S.shape[0]:
-        cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
-               settings[6], n_steps, mode, zoh)
-        run_free(PT[:, i], S, i, cfg, np.float32)
 
 
 @cuda.jit(cache=CACHE)
@@ -94,42 +72,12 @@ def _liftoff_f64(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (n
 
 
 @cuda.jit(cache=CACHE)
-def _liftoff_f64_memory(PT, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numba)
-    i = cuda.grid(1)
-    if i < S.shape[0]:
-        cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
-               settings[6], n_steps, mode, zoh)
-        run_liftoff(PT[:, i], S, i, cfg, np.float64)
-
-
-@cuda.jit(cache=CACHE)
 def _liftoff_f32(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numba)
     i = cuda.grid(1)
     if i < S.shape[0]:
         cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
                settings[6], n_steps, mode, zoh)
         run_liftoff(read_design(P, i), S, i, cfg, np.float32)
-
-
-@cuda.jit(cache=CACHE)
-def _liftoff_f32_memory(PT, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numba)
-    i = cuda.grid(1)
-    if i < S.shape[0]:
-        cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
-               settings[6], n_steps, mode, zoh)
-        run_liftoff(PT[:, i], S, i, cfg, np.float32)
-
-
-def design_layout() -> str:
-    """Where a thread keeps its design's :data:`N_PARAMS` floats:
-    ``$STRIDER_KERNEL_GPU_DESIGNS`` = ``registers`` (the default: read once into a tuple)
-    or ``memory`` (the designs transposed to (N_PARAMS, B), so a warp's loads coalesce, and
-    read at each use through the L1 cache: fewer registers, fewer spills)."""
-    value = os.environ.get("STRIDER_KERNEL_GPU_DESIGNS", "registers").strip() or "registers"
-    if value not in DESIGN_LAYOUTS:
-        raise ValueError(f"STRIDER_KERNEL_GPU_DESIGNS = {value!r} is invalid; allowed: "
-                         f"{'|'.join(DESIGN_LAYOUTS)}")
-    return value
 
 
 def run_cuda(P: np.ndarray, S: np.ndarray, settings: np.ndarray, n_steps: int, mode: int,
@@ -140,25 +88,20 @@ def run_cuda(P: np.ndarray, S: np.ndarray, settings: np.ndarray, n_steps: int, m
 
     Raises:
         RuntimeError: no CUDA GPU is usable.
-        ValueError: a bad ``$STRIDER_KERNEL_GPU_DESIGNS``.
     """
     if not cuda.is_available():
         raise RuntimeError("numba.cuda finds no usable CUDA GPU")
-    memory = design_layout() == "memory"
     f32 = P.dtype == np.float32
-    kernels = {(True, True): _liftoff_f32, (True, False): _liftoff_f64,
-               (False, True): _free_f32, (False, False): _free_f64}
-    if memory:
-        kernels = {(True, True): _liftoff_f32_memory, (True, False): _liftoff_f64_memory,
-                   (False, True): _free_f32_memory, (False, False): _free_f64_memory}
-    kernel = kernels[(mode == MODE_LIFTOFF, f32)]
+    if mode == MODE_LIFTOFF:
+        kernel = _liftoff_f32 if f32 else _liftoff_f64
+    else:
+        kernel = _free_f32 if f32 else _free_f64
     n = P.shape[0]
     if n == 0:  # compile: one row that has already ended (failure 0) runs no step
         P, S = np.zeros((1, N_PARAMS), P.dtype), np.zeros((1, N_STATE), S.dtype)
-    designs = np.ascontiguousarray(P.T) if memory else P
     d_states = cuda.to_device(S)
     blocks = -(-S.shape[0] // THREADS_PER_BLOCK)
-    kernel[blocks, THREADS_PER_BLOCK](cuda.to_device(designs), d_states,
+    kernel[blocks, THREADS_PER_BLOCK](cuda.to_device(P), d_states,
                                       cuda.to_device(settings), np.int64(n_steps),
                                       np.int64(mode), np.int64(zoh))
     out = d_states.copy_to_host()
