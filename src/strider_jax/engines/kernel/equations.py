@@ -250,6 +250,40 @@ def trig(y):
             (math.sin(y[0]), math.sin(y[1]), math.sin(y[2]), math.sin(y[3])))
 
 
+NEAR_ANGLE = 0.1
+"""Largest ``|q - q_0|`` [rad] for which :func:`trig_near` uses its series (beyond, libm)."""
+
+
+@register_jitable
+def _rotate(c0, s0, q0, q, T):
+    """``(cos q, sin q)`` from ``(cos q0, sin q0)`` by the angle sum with ``d = q - q0``:
+    ``cos d`` and ``sin d`` from their Taylor series to ``d^10`` and ``d^9`` (truncation below
+    ``3e-19`` for ``|d| <= NEAR_ANGLE``, under fp64 rounding); libm where ``|d|`` is larger
+    or not finite."""
+    d = q - q0
+    if not abs(d) <= T(NEAR_ANGLE):
+        return math.cos(q), math.sin(q)
+    d2 = d * d
+    sd = d * (T(1.0) + d2 * (T(-1.0 / 6.0) + d2 * (T(1.0 / 120.0) + d2 * (
+        T(-1.0 / 5040.0) + d2 * T(1.0 / 362880.0)))))
+    cd = T(1.0) + d2 * (T(-0.5) + d2 * (T(1.0 / 24.0) + d2 * (T(-1.0 / 720.0) + d2 * (
+        T(1.0 / 40320.0) + d2 * T(-1.0 / 3628800.0)))))
+    return c0 * cd - s0 * sd, s0 * cd + c0 * sd
+
+
+@register_jitable
+def trig_near(c0, s0, y0, y, T):
+    """:func:`trig` of ``y`` from ``(c0, s0) = trig(y0)`` for a state ``y`` near ``y0`` (the
+    RK4 stages and the points within a step): four angle sums (:func:`_rotate`) in place of
+    four libm ``sincos`` calls, which took a third of the CPU kernel's time. Agrees with
+    :func:`trig` to a few ulp."""
+    a0, b0 = _rotate(c0[0], s0[0], y0[0], y[0], T)
+    a1, b1 = _rotate(c0[1], s0[1], y0[1], y[1], T)
+    a2, b2 = _rotate(c0[2], s0[2], y0[2], y[2], T)
+    a3, b3 = _rotate(c0[3], s0[3], y0[3], y[3], T)
+    return (a0, a1, a2, a3), (b0, b1, b2, b3)
+
+
 @register_jitable
 def _bias_row(a0, a1, a2, a3, sj, cj, c, s, y):
     """``h_j = sum_k A_jk sin(q_j - q_k) qd_k^2`` for row ``j`` (``A_j.``, ``sin q_j``,
@@ -333,16 +367,10 @@ def foot_x(p, s):
 
 
 @register_jitable
-def free_dynamics(p, y, Q, held, T):
-    """``dy/dt = (qd, M^{-1}(Q - h - G), 0, 0)`` (10,); ``Q`` held where ``held``, else the
-    controller's at ``y`` (:func:`strider_jax.physics.modes.free.dynamics`)."""
-    c, s = trig(y)
-    return free_dynamics_cs(p, y, c, s, Q, held, T)
-
-
-@register_jitable
 def free_dynamics_cs(p, y, c, s, Q, held, T):
-    """:func:`free_dynamics` with ``(cos q, sin q)`` of ``y`` given."""
+    """``dy/dt = (qd, M^{-1}(Q - h - G), 0, 0)`` (10,) at ``y`` with ``(c, s) = trig(y)``;
+    ``Q`` held where ``held``, else the controller's at ``y``
+    (:func:`strider_jax.physics.modes.free.dynamics`)."""
     if not held:
         Q = generalized_forces(p, y)
     M, b = equation_terms(p, c, s, y, Q)
@@ -384,22 +412,15 @@ def _flight(p, y, c, s, Q, J0, J1, a0, T):
 
 
 @register_jitable
-def liftoff_dynamics(p, cfg, y, phase, anchor, Q, held, redecide, slip, T):
-    """The lift-off dynamics at ``y`` in ``phase`` (or a phase decided there)
-    (:func:`strider_jax.physics.modes.liftoff.liftoff_dynamics` on
+def liftoff_dynamics_cs(p, cfg, y, c, s, phase, anchor, Q, held, redecide, slip, T):
+    """The lift-off dynamics at ``y`` (``(c, s) = trig(y)``) in ``phase`` (or a phase decided
+    there) (:func:`strider_jax.physics.modes.liftoff.liftoff_dynamics` on
     :func:`strider_jax.physics.contact.contact_dynamics`).
 
     Returns:
         ``(f (10,), signals (lambda_t, lambda_n, v_x), a_x, stick_force (2,), phase,
         slide_margin, consistent)``.
     """
-    c, s = trig(y)
-    return liftoff_dynamics_cs(p, cfg, y, c, s, phase, anchor, Q, held, redecide, slip, T)
-
-
-@register_jitable
-def liftoff_dynamics_cs(p, cfg, y, c, s, phase, anchor, Q, held, redecide, slip, T):
-    """:func:`liftoff_dynamics` with ``(cos q, sin q)`` of ``y`` given."""
     if not held:
         Q = generalized_forces(p, y)
     M, b = equation_terms(p, c, s, y, Q)
@@ -520,16 +541,23 @@ def free_step(p, cfg, state, T):
     zoh = cfg[9] != 0
     Q = generalized_forces(p, y0)
     half_h = T(0.5) * h
-    k2 = free_dynamics(p, axpy10(y0, half_h, f0), Q, zoh, T)
-    k3 = free_dynamics(p, axpy10(y0, half_h, k2), Q, zoh, T)
-    k4 = free_dynamics(p, axpy10(y0, h, k3), Q, zoh, T)
+    c0, s0 = trig(y0)
+    y2 = axpy10(y0, half_h, f0)
+    c2, s2 = trig_near(c0, s0, y0, y2, T)
+    k2 = free_dynamics_cs(p, y2, c2, s2, Q, zoh, T)
+    y3 = axpy10(y0, half_h, k2)
+    c3, s3 = trig_near(c0, s0, y0, y3, T)
+    k3 = free_dynamics_cs(p, y3, c3, s3, Q, zoh, T)
+    y4 = axpy10(y0, h, k3)
+    c4, s4 = trig_near(c0, s0, y0, y4, T)
+    k4 = free_dynamics_cs(p, y4, c4, s4, Q, zoh, T)
     y1 = rk4_combine(y0, f0, k2, k3, k4, h, T)
-    c1, s1 = trig(y1)
+    c1, s1 = trig_near(c0, s0, y0, y1, T)
     f1 = free_dynamics_cs(p, y1, c1, s1, Q, False, T)
     finite = is_finite(y1, f1, cfg[6])
     if not finite:
         y1, f1 = y0, f0
-        c1, s1 = trig(y1)
+        c1, s1 = c0, s0
     p0, v0 = foot0
     p1, v1 = foot_height_rate(p, c1, s1, y1)
     foot = hermite_coefficients(p0, v0, p1, v1, h, T)
@@ -539,7 +567,7 @@ def free_step(p, cfg, state, T):
     if crossing:
         y_end = interpolate10(y0, f0, y1, f1, s_end, h, T)
         foot_end = (hermite_value(foot, s_end), v1)
-        c_end, s_end_q = trig(y_end)
+        c_end, s_end_q = trig_near(c0, s0, y0, y_end, T)
     else:
         y_end = y1
         foot_end = (p1, v1)
@@ -606,27 +634,33 @@ def liftoff_step(p, cfg, state, T):
     zoh = cfg[9] != 0
     Q = generalized_forces(p, y0)
     half_h = T(0.5) * h
-    e2 = liftoff_dynamics(p, cfg, axpy10(y0, half_h, f0), phase, anchor, Q, zoh, False,
-                          False, T)
-    e3 = liftoff_dynamics(p, cfg, axpy10(y0, half_h, e2[0]), phase, anchor, Q, zoh, False,
-                          False, T)
-    e4 = liftoff_dynamics(p, cfg, axpy10(y0, h, e3[0]), phase, anchor, Q, zoh, False,
-                          False, T)
+    c0, s0 = trig(y0)
+    y2 = axpy10(y0, half_h, f0)
+    c2, s2 = trig_near(c0, s0, y0, y2, T)
+    e2 = liftoff_dynamics_cs(p, cfg, y2, c2, s2, phase, anchor, Q, zoh, False, False, T)
+    y3 = axpy10(y0, half_h, e2[0])
+    c3, s3 = trig_near(c0, s0, y0, y3, T)
+    e3 = liftoff_dynamics_cs(p, cfg, y3, c3, s3, phase, anchor, Q, zoh, False, False, T)
+    y4 = axpy10(y0, h, e3[0])
+    c4, s4 = trig_near(c0, s0, y0, y4, T)
+    e4 = liftoff_dynamics_cs(p, cfg, y4, c4, s4, phase, anchor, Q, zoh, False, False, T)
     y1 = rk4_combine(y0, f0, e2[0], e3[0], e4[0], h, T)
-    c1, s1 = trig(y1)
+    c1, s1 = trig_near(c0, s0, y0, y1, T)
     e1 = liftoff_dynamics_cs(p, cfg, y1, c1, s1, phase, anchor, Q, False, False, False, T)
     consistent = e2[6] and e3[6] and e4[6] and e1[6]
     finite = is_finite(y1, e1[0], cfg[6]) and consistent
     f1 = e1[0]
     if not finite:
         y1, f1 = y0, f0
-        c1, s1 = trig(y1)
+        c1, s1 = c0, s0
     sig1 = e1[1] if finite else sig0
     in_contact = phase != FREE
     sig_mid = sig0  # the mid-step signals enter only the contact switches' slopes
     if finite and in_contact:
         y_mid = interpolate10(y0, f0, y1, f1, T(0.5), h, T)
-        sig_mid = liftoff_dynamics(p, cfg, y_mid, phase, anchor, Q, zoh, False, False, T)[1]
+        c_mid, s_mid = trig_near(c0, s0, y0, y_mid, T)
+        sig_mid = liftoff_dynamics_cs(p, cfg, y_mid, c_mid, s_mid, phase, anchor, Q, zoh,
+                                      False, False, T)[1]
 
     sliding = phase >= SLIDE_FORWARD
     sticking = phase == STICK
@@ -679,7 +713,7 @@ def liftoff_step(p, cfg, state, T):
     switch = lift or slip or stop
     if first >= 0:
         y_end = interpolate10(y0, f0, y1, f1, s_end, h, T)
-        c_end, s_end_q = trig(y_end)
+        c_end, s_end_q = trig_near(c0, s0, y0, y_end, T)
     else:
         y_end = y1
         c_end, s_end_q = c1, s1
@@ -710,8 +744,7 @@ def liftoff_step(p, cfg, state, T):
         clearance, clearance_time = flown, flown_time
     slid = zero
     if sliding and finite:
-        x0 = foot_x(p, (math.sin(y0[0]), math.sin(y0[1]), math.sin(y0[2]),
-                        math.sin(y0[3])))
+        x0 = foot_x(p, s0)
         slid = s_dir * (x_end - x0)
 
     hip_height = -c_end[0]
