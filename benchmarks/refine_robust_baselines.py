@@ -306,12 +306,17 @@ def main() -> None:
         merit_rows(np.repeat(u0[:1], m, 0), rep(0, m))
 
     if "gradient" in methods:
-        t0 = time.perf_counter()
+        bounds = dict(zip(box.names, zip(box.low, box.high, strict=True), strict=True))
         settings = rs.replace(solver=rs.solver.replace(max_evals=grad_evals))
-        ref = refine_robust(starts, box.names, dict(zip(box.names, zip(box.low, box.high,
-                                                                         strict=True),
-                                                        strict=True)),
-                            config, tol, settings)
+        # compile apart, as warm() does for the baselines: a first, identical run compiles
+        # the solver's own programs (its state updates and line search, whose static
+        # settings include max_evals) and every batch size the differences take, which
+        # would otherwise fall in the first evaluations' wall times (about 1.5 s)
+        t0 = time.perf_counter()
+        refine_robust(starts, box.names, bounds, config, tol, settings)
+        gradient_warm_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        ref = refine_robust(starts, box.names, bounds, config, tol, settings)
         wall = time.perf_counter() - t0
         fr = ref.final_robust
         results["gradient"] = _summ(fr.robust_cost, fr.p_valid, np.asarray(fr.nominal.valid),
@@ -319,6 +324,7 @@ def main() -> None:
         results["gradient"]["stop"] = ref.solver.stop_labels
         results["gradient"]["designs"] = _designs(ref.final, box)
         results["gradient"]["derivatives"] = mode
+        results["gradient"]["warm_up_s"] = gradient_warm_s
         results["gradient"]["evaluations"] = ref.solver.evaluations.tolist()
         results["gradient"]["gradients"] = ref.solver.gradients.tolist()
         # a trial is one forward; an accepted one's gradient r - 1 more (value-only trials)

@@ -14,6 +14,7 @@ constants, and (marked ``gpu``) the CUDA kernel against the CPU kernel.
 
 from __future__ import annotations
 
+import jax
 import numpy as np
 import pytest
 
@@ -122,3 +123,22 @@ def test_numpy_row_stack_shim(monkeypatch) -> None:
     monkeypatch.setattr(np, "row_stack", sentinel)
     assert not numpy_row_stack_shim() and getattr(np, "row_stack") is sentinel  # noqa: B009
 
+
+
+def test_batch_sizes_share_compiled_programs(designs) -> None:
+    """Batches of 5 and 9 designs pad to 16 rows for the engine's JAX programs: the second
+    size compiles nothing, and each design's result is the one it gets in a bigger batch."""
+    from strider_jax.core.batching import padded_size
+    from strider_jax.engines.kernel import engine
+
+    assert [padded_size(n) for n in (0, 1, 16, 17, 65536, 65537)] == [
+        16, 16, 16, 32, 65536, 2 * 65536]
+    config = Config(contact="liftoff", t_max=0.3)
+    d = designs.astype(config.dtype)
+    few = _as_numpy(simulate_kernel(jax.tree.map(lambda x: x[:5], d), config))
+    compiled = (engine._prepare._cache_size(), engine._finish._cache_size())
+    more = _as_numpy(simulate_kernel(jax.tree.map(lambda x: x[:9], d), config))
+    assert (engine._prepare._cache_size(), engine._finish._cache_size()) == compiled
+    for name, value in few.items():
+        np.testing.assert_array_equal(value, more[name][:5], err_msg=name)
+        assert value.shape == (5,), name

@@ -364,8 +364,8 @@ def _evaluate_batched(fun: BatchFun, u: jax.Array, aux: Any, lam: jax.Array, rho
 
 def difference_evaluate(values: BatchFun, u: jax.Array, aux: Any, lam: jax.Array,
                         rho: jax.Array, step: float = 1e-6,
-                        at: tuple[jax.Array, jax.Array] | None = None
-                        ) -> tuple[jax.Array, ...]:
+                        at: tuple[jax.Array, jax.Array] | None = None,
+                        need: np.ndarray | None = None) -> tuple[jax.Array, ...]:
     """:func:`_evaluate`'s ``(L, grad L, f, c, jac_f, jac_c)`` of N starts by forward
     differences: one call of ``values`` on the ``N (P + 1)`` points ``u`` and
     ``u + s_p h e_p`` (``s_p = -1`` where ``u_p + h > 1``, else 1),
@@ -374,7 +374,8 @@ def difference_evaluate(values: BatchFun, u: jax.Array, aux: Any, lam: jax.Array
       \\qquad F = (f, c),$$
 
     so ``values`` may be a host function on a forward-only engine (the kernel engine); it
-    is traceable when ``values`` is. Error ``O(h |F''|)`` plus rounding ``O(eps |F| / h)``.
+    is traceable when ``values`` is and ``need`` is None. Error ``O(h |F''|)`` plus rounding
+    ``O(eps |F| / h)``.
 
     Args:
         values: ``values(u (K, P), aux (K,)) -> (f (K,), c (K, M))``.
@@ -383,19 +384,59 @@ def difference_evaluate(values: BatchFun, u: jax.Array, aux: Any, lam: jax.Array
         step: ``h`` (units of the box).
         at: ``(f (N,), c (N, M))`` at ``u`` where already known (a trial's forward, by the
             same ``values``): then only the ``N P`` neighbours are evaluated.
+        need: (N,) bool, with ``at``, on the host: only the neighbours of these starts
+            are evaluated; the others get zero derivatives (:func:`minimize`: a start whose
+            trial was rejected needs none). The arrays keep their N rows, so the programs
+            around ``values`` compile once.
     """
-    n, p = u.shape
-    sign = jnp.where(u + step <= 1.0, 1.0, -1.0)
-    h = step * sign
-    eye = jnp.eye(p, dtype=u.dtype)
-    points = u[:, None] + h[:, :, None] * eye[None]
-    if at is None:
+    points, h = _neighbours(u, step, at is None)
+    n, k, p = points.shape
+    if need is None:
+        rows = None if aux is None else jax.tree.map(lambda x: jnp.repeat(x, k, axis=0), aux)
+        f_all, c_all = values(points.reshape(n * k, p), rows)
+    else:
+        if at is None:
+            raise ValueError("difference_evaluate: need requires at (f, c at u)")
+        f_all, c_all = _needed_values(values, np.asarray(points), aux, np.asarray(need), at)
+    return _differences(jnp.asarray(f_all), jnp.asarray(c_all), at, h, lam, rho)
+
+
+@partial(jax.jit, static_argnums=(1, 2))
+def _neighbours(u: jax.Array, step: float, with_u: bool) -> tuple[jax.Array, jax.Array]:
+    """The points of :func:`difference_evaluate`, (N, P (+ 1), P) (``u`` first where
+    ``with_u``), and the signed steps ``h`` (N, P)."""
+    p = u.shape[1]
+    h = step * jnp.where(u + step <= 1.0, 1.0, -1.0)
+    points = u[:, None] + h[:, :, None] * jnp.eye(p, dtype=u.dtype)[None]
+    if with_u:
         points = jnp.concatenate([u[:, None], points], axis=1)
-    k = points.shape[1]
-    rows = None if aux is None else jax.tree.map(lambda x: jnp.repeat(x, k, axis=0), aux)
-    f_all, c_all = values(points.reshape(n * k, p), rows)
-    f_all = jnp.reshape(jnp.asarray(f_all), (n, k))
-    c_all = jnp.reshape(jnp.asarray(c_all), (n, k, -1))
+    return points, h
+
+
+def _needed_values(values: BatchFun, points: np.ndarray, aux: Any, need: np.ndarray,
+                   at: tuple[jax.Array, jax.Array]) -> tuple[np.ndarray, np.ndarray]:
+    """``values`` at the points of the starts in ``need`` (host arrays, (N, P) and
+    (N, P, M)); the other starts' rows repeat ``at`` (zero differences)."""
+    n, k, p = points.shape
+    idx = np.flatnonzero(need)
+    f_all = np.repeat(np.asarray(at[0])[:, None], k, axis=1)
+    c_all = np.repeat(np.asarray(at[1])[:, None], k, axis=1)
+    if len(idx):
+        rows = None if aux is None else jax.tree.map(
+            lambda x: np.repeat(np.asarray(x)[idx], k, axis=0), aux)
+        f_sub, c_sub = values(points[idx].reshape(len(idx) * k, p), rows)
+        f_all[idx] = np.reshape(np.asarray(f_sub), (len(idx), k))
+        c_all[idx] = np.reshape(np.asarray(c_sub), (len(idx), k, -1))
+    return f_all, c_all
+
+
+@jax.jit
+def _differences(f_all: jax.Array, c_all: jax.Array, at: tuple[jax.Array, jax.Array] | None,
+                 h: jax.Array, lam: jax.Array, rho: jax.Array) -> tuple[jax.Array, ...]:
+    """The forward differences and ``L``, ``grad L`` of :func:`difference_evaluate`."""
+    n = h.shape[0]
+    f_all = jnp.reshape(f_all, (n, -1))
+    c_all = jnp.reshape(c_all, (n, f_all.shape[1], -1))
     if at is None:
         f, c, f_all, c_all = f_all[:, 0], c_all[:, 0], f_all[:, 1:], c_all[:, 1:]
     else:
@@ -839,8 +880,10 @@ def minimize(fun: Fun | BatchFun, u0: Any, aux: Any = None,
                   fill: tuple[jax.Array, ...]) -> tuple[jax.Array, ...]:
         """The evaluation's outputs at the rows ``need``, ``fill`` elsewhere."""
         rows = np.flatnonzero(need)
-        if differences:  # every start's neighbours in one call; f, c are the trial's
-            return evaluate(points, aux, lam, rho, at=(fill[2], fill[3]))
+        if differences:  # the neighbours of the starts in need, in one call; f, c are the
+            # trial's (a start whose trial was rejected needs no derivatives: P forwards
+            # saved each)
+            return evaluate(points, aux, lam, rho, at=(fill[2], fill[3]), need=need)
         if len(rows) == n and chunk == n:
             return evaluate(points, aux, lam, rho)
         out = list(fill)

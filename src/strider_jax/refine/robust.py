@@ -55,6 +55,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from strider_jax.core.batching import pad_rows, padded_size, take_rows
 from strider_jax.core.config import Config
 from strider_jax.core.design import PARAM_NAMES, Design, validate_design
 from strider_jax.core.names import MARGIN_NAMES
@@ -226,8 +227,15 @@ def robust_batch_problem(box: Any, tolerances: Tolerances, draws: UnitDraws, con
     post = jax.jit(finish)
 
     def values(u: jax.Array, base: Design) -> tuple[jax.Array, jax.Array]:
-        design, flat = build(u, base)
-        return post(design, simulate(flat, config, validate=False).result)
+        # build and post compile for a few padded batch sizes (the differences' batch
+        # follows the starts in need); the simulation runs the real rows only
+        k = u.shape[0]
+        m = padded_size(k)
+        design, flat = build(*pad_rows((u, base), m))
+        per = jax.tree.leaves(flat)[0].shape[0] // m  # the nominal design and its copies
+        result = simulate(take_rows(flat, k * per), config, validate=False).result
+        f, c = post(design, pad_rows(result, m * per))
+        return jnp.asarray(np.asarray(f)[:k]), jnp.asarray(np.asarray(c)[:k])
 
     return values
 

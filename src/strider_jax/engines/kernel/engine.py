@@ -24,6 +24,7 @@ with one warning.
 from __future__ import annotations
 
 import functools
+import math
 import traceback
 from collections.abc import Callable
 from functools import partial
@@ -33,6 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from strider_jax.core.batching import pad_rows, padded_size, take_rows
 from strider_jax.core.config import Config, Contact, ControlHold
 from strider_jax.core.design import Design
 from strider_jax.core.types import State, StepResult
@@ -156,14 +158,18 @@ def simulate_kernel(designs: Design, config: Config, target: str | None = None,
     if isinstance(run, str):
         raise KernelUnavailable(f"the {target} kernel does not compile here ({run})")
     shape = designs.batch_shape
-    flat = jax.tree.map(lambda x: jnp.reshape(x, (-1, *x.shape[len(shape):])), designs)
+    n = math.prod(shape)
+    m = padded_size(n)  # the JAX programs compile for a few sizes; the loop runs n rows
+    flat = pad_rows(jax.tree.map(
+        lambda x: np.reshape(np.asarray(x), (n, *x.shape[len(shape):])), designs), m)
     start, params, states = _prepare(flat, config)
     rows = np.array(states, dtype=dtype, order="C")  # a writable host copy
     hold = int(config.control_hold is ControlHold.ZOH)
-    params = np.array(params, dtype=dtype, order="C")  # writable: one compiled signature
-    rows = run(params, rows, settings_row(config),
-               modes.n_steps(config), _MODES[config.contact], hold)
+    params = np.array(params[:n], dtype=dtype, order="C")  # writable: one compiled signature
+    rows[:n] = run(params, rows[:n], settings_row(config), modes.n_steps(config),
+                   _MODES[config.contact], hold)
     result, steps = _finish(flat, start, jnp.asarray(rows), config)
-    result = jax.tree.map(lambda x: jnp.reshape(x, shape), result)
-    steps = jnp.reshape(steps, shape)
+    result, steps = jax.tree.map(lambda x: jnp.asarray(np.reshape(x, shape)),
+                                 take_rows((result, steps), n))
     return (result, steps) if with_steps else result
+
