@@ -354,7 +354,7 @@ def test_trajectory_files_are_recorded_and_verified(
         load_trajectories(out)
 
 
-def test_top_and_report_say_partial_in_their_first_line(
+def test_top_report_plot_and_robust_say_partial_first(
         tiny: tuple[Path, pd.DataFrame], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:
     out = copy_of(tiny, tmp_path)
@@ -375,6 +375,18 @@ def test_top_and_report_say_partial_in_their_first_line(
     monkeypatch.setattr(page, "build_report", lambda directory, path, *a, **k: path)
     assert main(["report", str(out), "--out", str(tmp_path / "r.html")]) == 0
     assert capsys.readouterr().out.splitlines()[0] == line
+    png = tmp_path / "hm.png"
+    assert main(["plot", "heatmap", str(out), "--x", "l3", "--y", "k", "--out", str(png)]) == 0
+    assert capsys.readouterr().out.splitlines()[0] == line and png.is_file()
+    # strider robust (its simulations stubbed: the table of the designs it was handed)
+    import strider_jax.analysis.robustness as robustness
+
+    monkeypatch.setattr(robustness, "robust_designs",
+                        lambda frame, *a, **k: frame.head(1).copy())
+    attrs = robustness.robust_designs_of_sweep(out, top=1, samples=2).attrs
+    assert list(attrs)[:3] == ["partial", "note", "missing_chunks"]
+    assert attrs["partial"] and attrs["note"] == line and attrs["missing_chunks"] == [2]
+    assert not robustness.robust_designs_of_sweep(tiny[0], top=1, samples=2).attrs["partial"]
 
 
 _WALK = r'''

@@ -123,7 +123,9 @@ def robust_designs_of_sweep(directory: str | Path, top: int = 10,
     """:func:`robust_designs` of a sweep directory, in the sweep's config (contact mode).
 
     The tolerances default to the sweep spec's ``[tolerances]`` table, else
-    :class:`Tolerances`; ``attrs`` also hold ``source`` (the directory).
+    :class:`Tolerances`; ``attrs`` also hold ``source`` (the directory) and, first,
+    ``partial``, ``note`` and ``missing_chunks`` (:func:`strider_jax.sweep.completeness`: a
+    partial sweep's best of what is there).
 
     Raises:
         ValueError: a bad argument (before anything compiles), not a sweep directory, or a
@@ -145,7 +147,10 @@ def robust_designs_of_sweep(directory: str | Path, top: int = 10,
                            cvar_alpha, tolerances, weight)
     if not len(frame):
         raise ValueError(f"sweep {str(directory)!r} has no successful design to perturb")
-    frame.attrs["source"] = str(directory)
+    part = sweep.completeness(directory)
+    frame.attrs = {"partial": not part.complete, "note": part.note(),
+                   "missing_chunks": list(part.missing), **frame.attrs,
+                   "source": str(directory)}
     return frame
 
 

@@ -104,7 +104,17 @@ def load_trajectories(directory: str) -> Any | None:
     return traj if traj is not None and len(traj) else None
 
 
-def _save(fig: Any, out: str, dpi: int) -> None:
+def _save(fig: Any, out: str, dpi: int, directory: str | None = None) -> None:
+    """Write ``fig``; a figure of a partial sweep (``directory``) says so, in its top-left
+    corner and first on stdout."""
+    note = None
+    if directory is not None:
+        from strider_jax.sweep.results import partial_note
+
+        note = partial_note(directory)
+    if note:
+        print(note)
+        fig.text(0.005, 0.995, note, ha="left", va="top", fontsize=7, color="firebrick")
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)
@@ -124,7 +134,8 @@ def run(args: argparse.Namespace) -> int:
         objectives = parse_objectives(args.objective)
         precheck(args.dir, objectives, args.robust)
         front = front_of_sweep(args.dir, objectives, args.robust)
-        _save(front_figure(front.valid, front.designs, front.objectives), args.out, args.dpi)
+        _save(front_figure(front.valid, front.designs, front.objectives), args.out, args.dpi,
+              args.dir)
         return 0
     frame, manifest = load_sweep(args.dir)
     from strider_jax.plots._common import swept_axes
@@ -141,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
         fig = pairs_figure(frame, axes, args.metric, args.reduce)
     else:
         fig = _oat(args, frame, manifest, axes)
-    _save(fig, args.out, args.dpi)
+    _save(fig, args.out, args.dpi, args.dir)
     return 0
 
 

@@ -65,8 +65,10 @@ def run(args: argparse.Namespace) -> int:
     axes = list(manifest.get("axes", [])) or None
     designs = records(frame, axes)
     if args.json:
-        print_json({"dir": args.dir, **frame.attrs, "designs": designs})
+        print_json({**frame.attrs, "dir": args.dir, "designs": designs})
         return 0
+    if frame.attrs["note"]:
+        print(frame.attrs["note"])
     print(f"{manifest.get('name')}: {len(designs)} designs x {args.samples} copies "
           f"({frame.attrs['contact']} contact, seed {args.seed}, cvar {args.cvar:g})")
     for d in designs:
