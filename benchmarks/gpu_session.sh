@@ -2,8 +2,8 @@
 # All GPU work of one device session, in one command, each phase time-boxed (default total
 # about 11 minutes: setup 20 s, tests 160 s, kernel 150 s, bench 310 s, pallas 40 s).
 #   bash benchmarks/gpu_session.sh [PHASES]
-# PHASES: comma list of tests,kernel,bench,pallas (default) and the optional crosscheck,sweep,
-# refine, robust.
+# PHASES: comma list of tests,kernel,bench,pallas (default) and the optional variants,
+# crosscheck, sweep, refine, robust.
 #   tests:  tests/test_gpu.py (GPU against CPU), tests/test_kernel.py (the CUDA kernel against
 #           the CPU kernel, the kernel against xla) and tests/test_fused.py (fused and kernel
 #           against xla, slow ones included) on the GPU
@@ -11,6 +11,9 @@
 #           per design) beside xla, liftoff f32, paper box, t_max 1.2 s, KERNEL_SIZES
 #           (default 1e6): issue 27's gpu_f32_kernel_designs_per_s and
 #           gpu_f32_xla_designs_per_s (bench-kernel.json, rewritten after every batch size)
+#   variants: benchmarks/kernel_gpu_variants.py: the lift-off f32 CUDA kernel recompiled
+#           with max_registers, fastmath and other block sizes, side by side on the same
+#           KERNEL_SIZES designs (bench-variants.json, rewritten after every variant)
 #   bench:  python -m benchmarks.run --cases mjx,jax: MJX at B = 4096 against both JAX
 #           engines, then xla, fused and kernel side by side, f32 and f64, lenient and liftoff,
 #           batch 1e3..1e6 (the JSON is rewritten after every row, so a time-out keeps
@@ -22,7 +25,7 @@
 #           `strider crosscheck --model 3d --from`). Needs cma in .whl. ROBUST_METHODS
 #           picks the methods (default: the script's, all four).
 # Wheels: bash benchmarks/fetch_wheels.sh here first, and carry .whl (mujoco, mujoco-mjx).
-# Time boxes: TESTS_S, KERNEL_S, BENCH_S, PALLAS_S, CROSS_S, SWEEP_S, REFINE_S, ROBUST_S; also SIZES, PRECISIONS,
+# Time boxes: TESTS_S, KERNEL_S, VARIANTS_S, BENCH_S, PALLAS_S, CROSS_S, SWEEP_S, REFINE_S, ROBUST_S; also SIZES, PRECISIONS,
 # CONTACTS, LANES (fused lane counts, each a row), MJX_DISTINCT, KERNEL_SIZES, ENGINES.
 # Everything goes to $OUT: session.log (this script's output), tests.log, bench-kernel.json,
 # bench-kernel.log, bench.json, bench.log, and the optional phases' files (at most 8 files
@@ -90,6 +93,15 @@ PY
     --out "$out/bench-kernel.json" > "$out/bench-kernel.log" 2>&1
   echo "kernel bench rc=$? (124 = timed out; bench-kernel.json holds every batch measured)"
   summarise "$out/bench-kernel.json" || tail -n 20 "$out/bench-kernel.log"
+  ;;
+esac
+
+case ",$phases," in *,variants,*)
+  phase variants
+  timeout ${VARIANTS_S:-150} python3 -m benchmarks.kernel_gpu_variants --n ${KERNEL_SIZES:-1000000} \
+    --out "$out/bench-variants.json" > "$out/bench-variants.log" 2>&1
+  echo "variants rc=$? (124 = timed out; bench-variants.json holds every variant measured)"
+  tail -n 12 "$out/bench-variants.log" | cut -c1-400
   ;;
 esac
 

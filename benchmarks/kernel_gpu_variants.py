@@ -1,0 +1,124 @@
+"""The CUDA kernel's compile options, measured side by side on one GPU (issue 27).
+
+The lift-off f32 kernel (:mod:`strider_jax.engines.kernel.gpu`) is latency-bound: 192
+registers a thread leave about 10 warps a multiprocessor. This recompiles the same kernel
+(its Python function, ``numba.cuda.jit``) under each variant, runs each on the same paper-box
+designs from the same release states (``t_max`` 1.2 s), and reports designs/s (median of
+``--repeat`` after a warm-up; compile apart), registers and local memory a thread, and how
+far its final states are from the default build's (failure codes that differ; the largest
+difference of ``t``, ``y``, relative to their scale). Variants: ``max_registers`` (forcing
+spills for occupancy), ``fastmath`` (approximate division, square root and transcendentals,
+flush-to-zero) and the block size.
+
+    python -m benchmarks.kernel_gpu_variants --n 1000000 --out bench-variants.json
+
+The JSON is rewritten after every variant, so a time-out keeps what ran.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+VARIANTS: list[tuple[str, dict[str, Any], int]] = [
+    ("default", {}, 128),
+    ("block64", {}, 64),
+    ("block256", {}, 256),
+    ("maxreg128", {"max_registers": 128}, 128),
+    ("maxreg96", {"max_registers": 96}, 128),
+    ("maxreg64", {"max_registers": 64}, 128),
+    ("fastmath", {"fastmath": True}, 128),
+    ("fastmath_maxreg128", {"fastmath": True, "max_registers": 128}, 128),
+]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, default=1_000_000)
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--variants", default=",".join(v[0] for v in VARIANTS))
+    ap.add_argument("--out", default="bench-variants.json")
+    args = ap.parse_args()
+
+    import jax
+
+    from benchmarks.run import paper_box
+    from strider_jax import Config, design_from_columns
+    from strider_jax.engines.kernel import engine, gpu
+    from strider_jax.engines.kernel.constants import MODE_LIFTOFF
+    from strider_jax.physics import modes
+
+    cuda = gpu.cuda
+    config = Config(precision="f32", contact="liftoff", engine="kernel", t_max=1.2)
+    design = design_from_columns(paper_box(args.n), args.n, dtype=config.dtype)
+    _, params, states = engine._prepare(design, config)
+    P = np.array(params, np.float32, order="C")
+    S0 = np.array(states, np.float32, order="C")
+    d_P = cuda.to_device(P)
+    d_set = cuda.to_device(engine.settings_row(config))
+    n_steps = np.int64(modes.n_steps(config))
+    wanted = args.variants.split(",")
+    out: dict[str, Any] = {"n": args.n, "device": str(jax.devices()[0]),
+                           "device_kind": getattr(jax.devices()[0], "device_kind", ""),
+                           "variants": {}}
+    reference = None
+    for name, options, block in VARIANTS:
+        if name not in wanted:
+            continue
+        row: dict[str, Any] = {"options": options, "block": block}
+        try:
+            t0 = time.perf_counter()
+            kernel = cuda.jit(**options)(gpu._liftoff_f32.py_func)
+            blocks = -(-args.n // block)
+
+            def launch(kernel: Any = kernel, blocks: int = blocks, block: int = block
+                       ) -> np.ndarray:
+                d_s = cuda.to_device(S0)
+                kernel[blocks, block](d_P, d_s, d_set, n_steps, np.int64(MODE_LIFTOFF),
+                                      np.int64(0))
+                cuda.synchronize()
+                return d_s.copy_to_host()
+
+            final = launch()
+            row["compile_and_first_s"] = time.perf_counter() - t0
+            times = []
+            for _ in range(args.repeat):
+                t0 = time.perf_counter()
+                launch()
+                times.append(time.perf_counter() - t0)
+            row["run_s"] = statistics.median(times)
+            row["designs_per_s"] = args.n / row["run_s"]
+            for key, query in (("registers", "get_regs_per_thread"),
+                               ("local_bytes", "get_local_mem_per_thread")):
+                try:
+                    row[key] = getattr(kernel, query)()
+                except Exception:  # noqa: BLE001 (numba's CUDA simulator has neither)
+                    row[key] = None
+            if reference is None:
+                reference = final
+            row["vs_default"] = _difference(final, reference)
+        except Exception as error:  # noqa: BLE001 (a variant that fails is a result)
+            row["error"] = f"{type(error).__name__}: {error}"[:500]
+        out["variants"][name] = row
+        print(name, json.dumps(row), flush=True)
+        Path(args.out).write_text(json.dumps(out, indent=2))
+
+
+def _difference(final: np.ndarray, reference: np.ndarray) -> dict[str, float]:
+    """Failure codes that differ (fraction) and the largest relative difference of the
+    end time and the final joint state between two runs' final state rows."""
+    t, fail, y = 20, 25, slice(0, 10)  # the state row (engines/kernel/layout.py)
+    scale_y = max(float(np.nanmax(np.abs(reference[:, y]))), 1e-30)
+    return {"failure_differs": float(np.mean(final[:, fail] != reference[:, fail])),
+            "max_dt_s": float(np.nanmax(np.abs(final[:, t] - reference[:, t]))),
+            "max_dy_rel": float(np.nanmax(np.abs(final[:, y] - reference[:, y])) / scale_y)}
+
+
+if __name__ == "__main__":
+    main()
