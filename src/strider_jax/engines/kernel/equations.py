@@ -21,6 +21,11 @@ the XLA engine to rounding):
 - :mod:`strider_jax.physics.modes.free` and :mod:`strider_jax.physics.modes.liftoff`: one
   step of each mode, with the lift-off step's ``REFINE_MARGIN`` shrinking and its switch location.
 
+One deliberate departure from the operation order: ``(cos q, sin q)`` at the RK4 stages and
+at points within a step come from the step's start by the angle sum (:func:`trig_near`, a
+series in ``q - q_0``) instead of libm, which agrees to a few ulp and saves three quarters
+of the ``sincos`` calls.
+
 A physics change lands in the JAX modes, here and in the reference (``docs/architecture.md``).
 
 Typing: every float literal is written ``T(value)`` with ``T`` the precision's NumPy scalar
