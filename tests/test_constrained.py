@@ -236,3 +236,29 @@ def test_forward_differences_reach_the_quadratic_kkt_point():
     np.testing.assert_allclose(res.multipliers[:, 0], 0.7, atol=1e-3)
     with pytest.raises(ValueError, match="fd_step"):
         C.ALSettings(derivatives="differences", fd_step=0.0)
+
+
+def test_differences_of_the_starts_in_need_only():
+    """``need``: the starts in need get the same differences as in a call for all; the
+    others zero derivatives and their own (f, c), and ``values`` sees only the needed
+    points."""
+    values = jax.jit(jax.vmap(_quadratic))
+    seen = []
+
+    def counted(u, aux):
+        seen.append(np.shape(u)[0])
+        return values(u, aux)
+
+    u = jnp.array([[0.1, 0.2], [0.5, 0.4], [0.9, 0.3], [0.3, 0.7]])
+    lam, rho = jnp.full((4, 1), 0.5), jnp.full((4,), 10.0)
+    at = values(u, None)
+    full = C.difference_evaluate(values, u, None, lam, rho, at=at)
+    need = np.array([True, False, True, False])
+    part = C.difference_evaluate(counted, u, None, lam, rho, at=at, need=need)
+    assert seen == [2 * 2]  # two starts x P = 2 neighbours
+    for a, b in zip(full, part, strict=True):
+        np.testing.assert_array_equal(np.asarray(b)[need], np.asarray(a)[need])
+    np.testing.assert_array_equal(np.asarray(part[4])[~need], 0.0)  # jac_f
+    np.testing.assert_array_equal(np.asarray(part[2]), np.asarray(at[0]))
+    with pytest.raises(ValueError, match="need requires at"):
+        C.difference_evaluate(values, u, None, lam, rho, need=need)

@@ -415,8 +415,9 @@ def _neighbours(u: jax.Array, step: float, with_u: bool) -> tuple[jax.Array, jax
 
 def _needed_values(values: BatchFun, points: np.ndarray, aux: Any, need: np.ndarray,
                    at: tuple[jax.Array, jax.Array]) -> tuple[np.ndarray, np.ndarray]:
-    """``values`` at the points of the starts in ``need`` (host arrays, (N, P) and
-    (N, P, M)); the other starts' rows repeat ``at`` (zero differences)."""
+    """``f`` (N, K) and ``c`` (N, K, M) at the points (N, K, P) of the starts in ``need``
+    (host arrays; ``values`` is called on those starts' points only); the other starts'
+    rows repeat ``at`` (zero differences)."""
     n, k, p = points.shape
     idx = np.flatnonzero(need)
     f_all = np.repeat(np.asarray(at[0])[:, None], k, axis=1)
