@@ -234,8 +234,8 @@ def robust_batch_problem(box: Any, tolerances: Tolerances, draws: UnitDraws, con
         design, flat = build(*pad_rows((u, base), m))
         per = jax.tree.leaves(flat)[0].shape[0] // m  # the nominal design and its copies
         result = simulate(take_rows(flat, k * per), config, validate=False).result
-        f, c = post(design, pad_rows(result, m * per))
-        return jnp.asarray(np.asarray(f)[:k]), jnp.asarray(np.asarray(c)[:k])
+        f, c = take_rows(post(design, pad_rows(result, m * per)), k)
+        return jnp.asarray(f), jnp.asarray(c)
 
     return values
 

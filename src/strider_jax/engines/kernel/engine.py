@@ -172,4 +172,3 @@ def simulate_kernel(designs: Design, config: Config, target: str | None = None,
     result, steps = jax.tree.map(lambda x: jnp.asarray(np.reshape(x, shape)),
                                  take_rows((result, steps), n))
     return (result, steps) if with_steps else result
-

@@ -417,6 +417,14 @@ def _flight(p, y, c, s, Q, J0, J1, a0, T):
 
 
 @register_jitable
+def free_dynamics_near(p, y, start, Q, held, T):
+    """:func:`free_dynamics_cs` at ``y`` near the step's start ``start = (c0, s0, y0)``
+    (:func:`trig_near`)."""
+    c, s = trig_near(start[0], start[1], start[2], y, T)
+    return free_dynamics_cs(p, y, c, s, Q, held, T)
+
+
+@register_jitable
 def liftoff_dynamics_cs(p, cfg, y, c, s, phase, anchor, Q, held, redecide, slip, T):
     """The lift-off dynamics at ``y`` (``(c, s) = trig(y)``) in ``phase`` (or a phase decided
     there) (:func:`strider_jax.physics.modes.liftoff.liftoff_dynamics` on
@@ -489,6 +497,14 @@ def liftoff_dynamics_cs(p, cfg, y, c, s, phase, anchor, Q, held, redecide, slip,
     return f, (force0, force1, v0), a_x, (stick0, stick1), phase, margin, consistent
 
 
+@register_jitable
+def liftoff_dynamics_near(p, cfg, y, start, phase, anchor, Q, held, T):
+    """:func:`liftoff_dynamics_cs` in ``phase`` (no re-decision, no slip) at ``y`` near the
+    step's start ``start = (c0, s0, y0)`` (:func:`trig_near`)."""
+    c, s = trig_near(start[0], start[1], start[2], y, T)
+    return liftoff_dynamics_cs(p, cfg, y, c, s, phase, anchor, Q, held, False, False, T)
+
+
 # ---------------------------------------------------------------- running statistics
 @register_jitable
 def _channel_peak(v0, r0, v1, r1, s_end, h, T):
@@ -547,15 +563,10 @@ def free_step(p, cfg, state, T):
     Q = generalized_forces(p, y0)
     half_h = T(0.5) * h
     c0, s0 = trig(y0)
-    y2 = axpy10(y0, half_h, f0)
-    c2, s2 = trig_near(c0, s0, y0, y2, T)
-    k2 = free_dynamics_cs(p, y2, c2, s2, Q, zoh, T)
-    y3 = axpy10(y0, half_h, k2)
-    c3, s3 = trig_near(c0, s0, y0, y3, T)
-    k3 = free_dynamics_cs(p, y3, c3, s3, Q, zoh, T)
-    y4 = axpy10(y0, h, k3)
-    c4, s4 = trig_near(c0, s0, y0, y4, T)
-    k4 = free_dynamics_cs(p, y4, c4, s4, Q, zoh, T)
+    start = (c0, s0, y0)
+    k2 = free_dynamics_near(p, axpy10(y0, half_h, f0), start, Q, zoh, T)
+    k3 = free_dynamics_near(p, axpy10(y0, half_h, k2), start, Q, zoh, T)
+    k4 = free_dynamics_near(p, axpy10(y0, h, k3), start, Q, zoh, T)
     y1 = rk4_combine(y0, f0, k2, k3, k4, h, T)
     c1, s1 = trig_near(c0, s0, y0, y1, T)
     f1 = free_dynamics_cs(p, y1, c1, s1, Q, False, T)
@@ -640,15 +651,11 @@ def liftoff_step(p, cfg, state, T):
     Q = generalized_forces(p, y0)
     half_h = T(0.5) * h
     c0, s0 = trig(y0)
-    y2 = axpy10(y0, half_h, f0)
-    c2, s2 = trig_near(c0, s0, y0, y2, T)
-    e2 = liftoff_dynamics_cs(p, cfg, y2, c2, s2, phase, anchor, Q, zoh, False, False, T)
-    y3 = axpy10(y0, half_h, e2[0])
-    c3, s3 = trig_near(c0, s0, y0, y3, T)
-    e3 = liftoff_dynamics_cs(p, cfg, y3, c3, s3, phase, anchor, Q, zoh, False, False, T)
-    y4 = axpy10(y0, h, e3[0])
-    c4, s4 = trig_near(c0, s0, y0, y4, T)
-    e4 = liftoff_dynamics_cs(p, cfg, y4, c4, s4, phase, anchor, Q, zoh, False, False, T)
+    start = (c0, s0, y0)
+    e2 = liftoff_dynamics_near(p, cfg, axpy10(y0, half_h, f0), start, phase, anchor, Q, zoh, T)
+    e3 = liftoff_dynamics_near(p, cfg, axpy10(y0, half_h, e2[0]), start, phase, anchor, Q, zoh,
+                               T)
+    e4 = liftoff_dynamics_near(p, cfg, axpy10(y0, h, e3[0]), start, phase, anchor, Q, zoh, T)
     y1 = rk4_combine(y0, f0, e2[0], e3[0], e4[0], h, T)
     c1, s1 = trig_near(c0, s0, y0, y1, T)
     e1 = liftoff_dynamics_cs(p, cfg, y1, c1, s1, phase, anchor, Q, False, False, False, T)
@@ -663,9 +670,7 @@ def liftoff_step(p, cfg, state, T):
     sig_mid = sig0  # the mid-step signals enter only the contact switches' slopes
     if finite and in_contact:
         y_mid = interpolate10(y0, f0, y1, f1, T(0.5), h, T)
-        c_mid, s_mid = trig_near(c0, s0, y0, y_mid, T)
-        sig_mid = liftoff_dynamics_cs(p, cfg, y_mid, c_mid, s_mid, phase, anchor, Q, zoh,
-                                      False, False, T)[1]
+        sig_mid = liftoff_dynamics_near(p, cfg, y_mid, start, phase, anchor, Q, zoh, T)[1]
 
     sliding = phase >= SLIDE_FORWARD
     sticking = phase == STICK
