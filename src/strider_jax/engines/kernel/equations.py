@@ -260,20 +260,45 @@ NEAR_ANGLE = 0.1
 
 
 @register_jitable
-def _rotate(c0, s0, q0, q, T):
+def rotate_series(c0, s0, q0, q, T):
     """``(cos q, sin q)`` from ``(cos q0, sin q0)`` by the angle sum with ``d = q - q0``:
     ``cos d`` and ``sin d`` from their Taylor series to ``d^10`` and ``d^9`` (truncation below
-    ``3e-19`` for ``|d| <= NEAR_ANGLE``, under fp64 rounding); libm where ``|d|`` is larger
-    or not finite."""
+    ``3e-19`` for ``|d| <= NEAR_ANGLE``, under fp64 rounding). No branch: the SIMD lanes
+    (:mod:`~strider_jax.engines.kernel.lanes`) check :func:`far_from` instead."""
     d = q - q0
-    if not abs(d) <= T(NEAR_ANGLE):
-        return math.cos(q), math.sin(q)
     d2 = d * d
     sd = d * (T(1.0) + d2 * (T(-1.0 / 6.0) + d2 * (T(1.0 / 120.0) + d2 * (
         T(-1.0 / 5040.0) + d2 * T(1.0 / 362880.0)))))
     cd = T(1.0) + d2 * (T(-0.5) + d2 * (T(1.0 / 24.0) + d2 * (T(-1.0 / 720.0) + d2 * (
         T(1.0 / 40320.0) + d2 * T(-1.0 / 3628800.0)))))
     return c0 * cd - s0 * sd, s0 * cd + c0 * sd
+
+
+@register_jitable
+def _rotate(c0, s0, q0, q, T):
+    """:func:`rotate_series`, or libm where ``|q - q0| > NEAR_ANGLE`` or not finite."""
+    if not abs(q - q0) <= T(NEAR_ANGLE):
+        return math.cos(q), math.sin(q)
+    return rotate_series(c0, s0, q0, q, T)
+
+
+@register_jitable
+def far_from(y0, y, T):
+    """Whether an angle of ``y`` is beyond :data:`NEAR_ANGLE` of ``y0``'s (or not finite):
+    where :func:`trig_near` takes libm (no short circuit, for SIMD lanes)."""
+    near = T(NEAR_ANGLE)
+    return not ((abs(y[0] - y0[0]) <= near) & (abs(y[1] - y0[1]) <= near)
+                & (abs(y[2] - y0[2]) <= near) & (abs(y[3] - y0[3]) <= near))
+
+
+@register_jitable
+def trig_series(c0, s0, y0, y, T):
+    """:func:`trig_near` without its libm branch (valid where not :func:`far_from`)."""
+    a0, b0 = rotate_series(c0[0], s0[0], y0[0], y[0], T)
+    a1, b1 = rotate_series(c0[1], s0[1], y0[1], y[1], T)
+    a2, b2 = rotate_series(c0[2], s0[2], y0[2], y[2], T)
+    a3, b3 = rotate_series(c0[3], s0[3], y0[3], y[3], T)
+    return (a0, a1, a2, a3), (b0, b1, b2, b3)
 
 
 @register_jitable
@@ -636,21 +661,27 @@ def _switch_fraction(active, g0, dg0, g1, dg1, h, inv_h, T):
 
 
 @register_jitable
-def liftoff_step(p, cfg, state, T):
-    """One RK4 step of lift-off mode in the current contact phase, ending at a switch
-    (:func:`strider_jax.physics.modes.liftoff.step`); returns the new state tuple."""
-    (y0, f0, t, step, foot0, armed, failure, lowest, clearance, clearance_time, peaks,
-     contact) = state
-    phase, anchor, sig0, a_x0, liftoff_time, slide_distance, slide_margin = contact
-    dt, t_max, t_last, tol = cfg[0], cfg[1], cfg[2], cfg[3]
-    zero, one = T(0.0), T(1.0)
-    ratio = slide_margin / T(REFINE_MARGIN)
-    refine = clip(ratio * ratio, T(MIN_STEP_FRACTION), one)
-    h = fmin(dt * refine, t_max - t)
-    zoh = cfg[9] != 0
-    Q = generalized_forces(p, y0)
-    half_h = T(0.5) * h
+def liftoff_start(p, cfg, state, T):
+    """The lift-off step's size and what it holds from its start: ``(h, Q, c0, s0)``, with
+    ``h`` shrunk near a jam (``REFINE_MARGIN``) and ``(c0, s0) = trig(y0)``."""
+    y0, t, contact = state[0], state[2], state[11]
+    ratio = contact[6] / T(REFINE_MARGIN)
+    refine = clip(ratio * ratio, T(MIN_STEP_FRACTION), T(1.0))
+    h = fmin(cfg[0] * refine, cfg[1] - t)
     c0, s0 = trig(y0)
+    return h, generalized_forces(p, y0), c0, s0
+
+
+@register_jitable
+def liftoff_stages(p, cfg, state, h, Q, c0, s0, T):
+    """The RK4 stages of a lift-off step in its phase, its end point and, in contact, its
+    midpoint's contact signals: ``(stages_consistent, y1, c1, s1, e1, sig_mid)`` with ``e1``
+    the dynamics at ``y1`` (:func:`liftoff_dynamics_cs`). The SIMD lanes compute the same
+    (:mod:`~strider_jax.engines.kernel.lanes`)."""
+    y0, f0, contact = state[0], state[1], state[11]
+    phase, anchor = contact[0], contact[1]
+    zoh = cfg[9] != 0
+    half_h = T(0.5) * h
     start = (c0, s0, y0)
     e2 = liftoff_dynamics_near(p, cfg, axpy10(y0, half_h, f0), start, phase, anchor, Q, zoh, T)
     e3 = liftoff_dynamics_near(p, cfg, axpy10(y0, half_h, e2[0]), start, phase, anchor, Q, zoh,
@@ -659,7 +690,32 @@ def liftoff_step(p, cfg, state, T):
     y1 = rk4_combine(y0, f0, e2[0], e3[0], e4[0], h, T)
     c1, s1 = trig_near(c0, s0, y0, y1, T)
     e1 = liftoff_dynamics_cs(p, cfg, y1, c1, s1, phase, anchor, Q, False, False, False, T)
-    consistent = e2[6] and e3[6] and e4[6] and e1[6]
+    sig_mid = contact[2]  # the mid-step signals enter only the contact switches' slopes
+    if phase != FREE:
+        y_mid = interpolate10(y0, f0, y1, e1[0], T(0.5), h, T)
+        sig_mid = liftoff_dynamics_near(p, cfg, y_mid, start, phase, anchor, Q, zoh, T)[1]
+    return e2[6] and e3[6] and e4[6], y1, c1, s1, e1, sig_mid
+
+
+@register_jitable
+def liftoff_step(p, cfg, state, T):
+    """One RK4 step of lift-off mode in the current contact phase, ending at a switch
+    (:func:`strider_jax.physics.modes.liftoff.step`); returns the new state tuple."""
+    h, Q, c0, s0 = liftoff_start(p, cfg, state, T)
+    consistent, y1, c1, s1, e1, sig_mid = liftoff_stages(p, cfg, state, h, Q, c0, s0, T)
+    return liftoff_finish(p, cfg, state, h, Q, c0, s0, consistent, y1, c1, s1, e1, sig_mid, T)
+
+
+@register_jitable
+def liftoff_finish(p, cfg, state, h, Q, c0, s0, consistent, y1, c1, s1, e1, sig_mid, T):
+    """The rest of :func:`liftoff_step` from :func:`liftoff_start` and
+    :func:`liftoff_stages`: the finite check, the switches, the outcome, the statistics."""
+    (y0, f0, t, step, foot0, armed, failure, lowest, clearance, clearance_time, peaks,
+     contact) = state
+    phase, anchor, sig0, a_x0, liftoff_time, slide_distance, slide_margin = contact
+    t_last, tol = cfg[2], cfg[3]
+    zero, one = T(0.0), T(1.0)
+    consistent = consistent and e1[6]
     finite = is_finite(y1, e1[0], cfg[6]) and consistent
     f1 = e1[0]
     if not finite:
@@ -667,10 +723,8 @@ def liftoff_step(p, cfg, state, T):
         c1, s1 = c0, s0
     sig1 = e1[1] if finite else sig0
     in_contact = phase != FREE
-    sig_mid = sig0  # the mid-step signals enter only the contact switches' slopes
-    if finite and in_contact:
-        y_mid = interpolate10(y0, f0, y1, f1, T(0.5), h, T)
-        sig_mid = liftoff_dynamics_near(p, cfg, y_mid, start, phase, anchor, Q, zoh, T)[1]
+    if not (finite and in_contact):
+        sig_mid = sig0
 
     sliding = phase >= SLIDE_FORWARD
     sticking = phase == STICK
