@@ -27,11 +27,21 @@ from numba import njit
 from strider_jax.engines.kernel._cache import CACHE
 from strider_jax.engines.kernel.constants import MODE_LIFTOFF
 from strider_jax.engines.kernel.equations import read_design, run_free, run_liftoff
+from strider_jax.engines.kernel.lanes import (
+    LANES,
+    run_liftoff_lanes_f32,
+    run_liftoff_lanes_f64,
+)
 
 __all__ = ["SLICE", "run_cpu", "worker_count"]
 
 SLICE = 16
 """Designs per task handed to a thread (small, so that slow designs spread evenly)."""
+
+LANES_SLICE = 4 * LANES
+"""Fewest designs per task of the lift-off lanes (:mod:`~strider_jax.engines.kernel.lanes`):
+a lane whose design ends takes the task's next, so a task holds several lanes' worth;
+tasks are half a thread's share of the batch, at least this."""
 
 _OPTIONS = {"nogil": True, "cache": CACHE, "error_model": "numpy"}
 
@@ -83,22 +93,40 @@ def _pool(workers: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(workers, thread_name_prefix="strider-kernel")
 
 
+def _run_parallel(run, args: tuple, n: int, size: int) -> None:  # noqa: ANN001
+    """``run(*args, lo, hi)`` over ``0..n-1`` in tasks of ``size`` designs on the pool."""
+    workers = worker_count()
+    if workers == 1 or n <= size:
+        run(*args, np.int64(0), np.int64(n))
+        return
+    tasks = [_pool(workers).submit(run, *args, np.int64(lo), np.int64(min(lo + size, n)))
+             for lo in range(0, n, size)]
+    for task in tasks:
+        task.result()
+
+
 def run_cpu(P: np.ndarray, S: np.ndarray, settings: np.ndarray, n_steps: int, mode: int,
             zoh: int) -> np.ndarray:
     """Run every design of ``P`` (B, N_PARAMS) from ``S`` (B, N_STATE), in place; returns
-    ``S``. ``settings`` (7,) in the same dtype (float32 or float64)."""
+    ``S``. ``settings`` (7,) in the same dtype (float32 or float64).
+
+    Lift-off mode runs in SIMD lanes (:mod:`~strider_jax.engines.kernel.lanes`); the designs
+    they hand off (a step that moves an angle beyond ``NEAR_ANGLE``) go on in the scalar
+    kernel from where they stopped, which gives what the scalar kernel gives alone."""
     f32 = P.dtype == np.float32
-    if mode == MODE_LIFTOFF:
-        run = _liftoff_f32 if f32 else _liftoff_f64
-    else:
-        run = _free_f32 if f32 else _free_f64
-    args = (P, S, settings, np.int64(n_steps), np.int64(mode), np.int64(zoh))
-    n, workers = P.shape[0], worker_count()
-    if workers == 1 or n <= SLICE:
-        run(*args, np.int64(0), np.int64(n))
+    n = P.shape[0]
+    tail = (settings, np.int64(n_steps), np.int64(mode), np.int64(zoh))
+    if mode != MODE_LIFTOFF:
+        _run_parallel(_free_f32 if f32 else _free_f64, (P, S, *tail), n, SLICE)
         return S
-    tasks = [_pool(workers).submit(run, *args, np.int64(lo), np.int64(min(lo + SLICE, n)))
-             for lo in range(0, n, SLICE)]
-    for task in tasks:
-        task.result()
+    handoff = np.zeros(n, np.int8)
+    share = -(-n // (2 * worker_count()))
+    _run_parallel(run_liftoff_lanes_f32 if f32 else run_liftoff_lanes_f64,
+                  (P, S, handoff, *tail), n, max(LANES_SLICE, share))
+    rest = np.flatnonzero(handoff)
+    if rest.size:
+        P_rest, S_rest = P[rest], S[rest]
+        _run_parallel(_liftoff_f32 if f32 else _liftoff_f64, (P_rest, S_rest, *tail),
+                      rest.size, SLICE)
+        S[rest] = S_rest
     return S
