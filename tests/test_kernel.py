@@ -91,6 +91,35 @@ def test_restated_constants_match() -> None:
     assert equations.JAM_FRACTION == JAM_FRACTION
 
 
+@pytest.mark.parametrize("precision", ["f64", "f32"])
+def test_simd_lanes_equal_the_scalar_kernel(designs, precision: str) -> None:
+    """The CPU's lift-off lanes (:mod:`strider_jax.engines.kernel.lanes`) give the scalar
+    kernel's final states bit for bit on the random set (the same operations, vectorised),
+    with the designs they hand off (an angle beyond ``NEAR_ANGLE`` in a step) finished by
+    the scalar kernel; at least one design here is handed off."""
+    from strider_jax.engines.kernel import cpu, engine
+    from strider_jax.physics import modes
+
+    config = Config(contact="liftoff", t_max=T_MAX, precision=precision)
+    _, params, states = engine._prepare(designs.astype(config.dtype), config)
+    dtype = np.dtype(config.dtype)
+    n = designs.batch_shape[0]
+    P, S = np.array(params, dtype)[:n], np.array(states, dtype)[:n]
+    tail = (engine.settings_row(config), np.int64(modes.n_steps(config)),
+            np.int64(engine.MODE_LIFTOFF), np.int64(0))
+    scalar = S.copy()
+    (cpu._liftoff_f32 if precision == "f32" else cpu._liftoff_f64)(
+        P, scalar, *tail, np.int64(0), np.int64(n))
+    lanes = cpu.run_cpu(P, S.copy(), *tail)
+    np.testing.assert_array_equal(lanes, scalar)
+    handoff, alone = np.zeros(n, np.int8), S.copy()
+    (cpu.run_liftoff_lanes_f32 if precision == "f32" else cpu.run_liftoff_lanes_f64)(
+        P, alone, handoff, *tail, np.int64(0), np.int64(n))
+    assert 1 <= handoff.sum() < n // 10, handoff.sum()
+    running = alone[:, 25] == RUNNING
+    assert np.all(running[handoff == 1]) and not np.any(running[handoff == 0])
+
+
 @pytest.mark.gpu
 @pytest.mark.parametrize("precision", ["f64", "f32"])
 def test_cuda_kernel_agrees_with_cpu_kernel(designs, precision: str) -> None:
@@ -122,7 +151,6 @@ def test_numpy_row_stack_shim(monkeypatch) -> None:
     sentinel = object()
     monkeypatch.setattr(np, "row_stack", sentinel)
     assert not numpy_row_stack_shim() and getattr(np, "row_stack") is sentinel  # noqa: B009
-
 
 
 def test_batch_sizes_share_compiled_programs(designs) -> None:

@@ -1,35 +1,41 @@
 """The lift-off kernel on the CPU with designs in SIMD lanes: :data:`LANES` designs step in
-lockstep, their RK4 stages in one vectorised loop.
+lockstep, their RK4 stages in loops that LLVM vectorises.
 
 The scalar kernel (:func:`~strider_jax.engines.kernel.equations.run_liftoff`) keeps one
 design in a thread's registers and runs at the scalar units' limit; the arithmetic of a
 step is the same for every design, so the vector units can do it for :data:`LANES` designs
-at once. Each step of a block of lanes is
+at once. Each step of a thread's lanes is
 
 1. per lane (scalar): :func:`~strider_jax.engines.kernel.equations.liftoff_start` (step
-   size, held forces, libm ``sincos`` at the step's start), into columns of a lane table;
-2. all lanes at once (one loop that LLVM vectorises): the RK4 stages, the end point's and
-   the midpoint's dynamics of :func:`~strider_jax.engines.kernel.equations.liftoff_stages`,
-   with the branch-free angle sum
-   (:func:`~strider_jax.engines.kernel.equations.trig_series`);
+   size, held forces, libm ``sincos`` at the step's start), into the lane table;
+2. all lanes at once (vectorised loops): the RK4 stages, the end point's and the midpoint's
+   dynamics of :func:`~strider_jax.engines.kernel.equations.liftoff_stages`, with the
+   branch-free angle sum (:func:`~strider_jax.engines.kernel.equations.trig_series`);
 3. per lane (scalar): :func:`~strider_jax.engines.kernel.equations.liftoff_finish` (the
-   finite check, the switches, the outcome, the statistics). A lane whose step moved an angle
-   beyond :data:`~strider_jax.engines.kernel.equations.NEAR_ANGLE`
-   (:func:`~strider_jax.engines.kernel.equations.far_from`, where the scalar code takes libm)
-   runs the whole scalar :func:`~strider_jax.engines.kernel.equations.liftoff_step` instead.
+   finite check, the switches, the outcome, the statistics).
 
 A lane whose design has ended takes the next design of the thread's slice, so the lanes stay
-full. Same operations in the same order as the scalar kernel, with no fast-math and no FMA
-contraction: the final states equal the scalar kernel's bit for bit (``tests/test_kernel.py``).
+full. A lane whose step moves an angle beyond
+:data:`~strider_jax.engines.kernel.equations.NEAR_ANGLE`
+(:func:`~strider_jax.engines.kernel.equations.far_from`, where the scalar code takes libm)
+stops at that step's start and is handed off: the scalar kernel goes on from there
+(:func:`~strider_jax.engines.kernel.cpu.run_cpu`). Same operations in the same order as
+the scalar kernel, with no fast-math and no FMA contraction: the final states equal the
+scalar kernel's bit for bit (``tests/test_kernel.py``).
 
-Two things make LLVM vectorise step 2, both confined to this module:
+What makes LLVM vectorise step 2, all confined to this module:
 
-- the functions the loop calls are compiled inlined at numba's level (copies of the
-  equations registered with ``inline="always"``: :func:`_inline_copies`); numba otherwise
-  links them after its loop vectoriser has run;
-- LLVM's limit on run-time alias checks (``-runtime-memory-check-threshold``, 8 by default)
-  is raised, because the loop reads and writes some 100 rows of one table
+- :func:`~strider_jax.engines.kernel.equations.liftoff_dynamics_cs` is compiled inlined into
+  the loop at numba's level (a copy registered with ``inline="always"``:
+  :func:`_inline_copy`); numba otherwise links it after its loop vectoriser has run;
+- the lane table is flat, ``row * LANES + lane``, with unsigned indices (no wrap-around
+  select, so the loads stay affine in the lane) and constant rows, and each block of outputs
+  is its own array, so that LLVM's run-time alias checks stay few; their limit
+  (``-runtime-memory-check-threshold``, 8 by default) is raised all the same
   (:func:`_allow_alias_checks`).
+
+And what makes steps 1 and 3 fast: while the finish and the lane loop compile, LLVM inlines
+nearly everything into them (:class:`_InlineDeep`), so no tuple goes through memory.
 """
 
 from __future__ import annotations
@@ -51,20 +57,14 @@ __all__ = ["LANES", "run_liftoff_lanes_f32", "run_liftoff_lanes_f64"]
 LANES = 16
 """Designs stepping in lockstep per thread (one AVX-512 register of fp32, two of fp64)."""
 
-_VECTOR_PATH = ("liftoff_dynamics_cs",
-                )
-"""The equations the vectorised loop calls (all of them, transitively)."""
 
 
-def _inline_copies(module: types.ModuleType, names: tuple[str, ...]) -> dict[str, object]:
-    """Copies of ``module``'s functions ``names``, registered with ``inline="always"`` and
-    calling each other (the same source, compiled inlined)."""
-    space = dict(vars(module))
-    for name in names:
-        fn = getattr(module, name)
-        copy = types.FunctionType(fn.__code__, space, name, fn.__defaults__, fn.__closure__)
-        space[name] = register_jitable(inline="always")(copy)
-    return space
+def _inline_copy(fn: types.FunctionType) -> types.FunctionType:
+    """A copy of the equation ``fn`` registered with ``inline="always"`` (the same source
+    and globals, compiled inlined where it is called)."""
+    copy = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__, fn.__defaults__,
+                              fn.__closure__)
+    return register_jitable(inline="always")(copy)
 
 
 def _allow_alias_checks() -> None:
@@ -110,10 +110,7 @@ O3_INLINE_THRESHOLD = 250
 """LLVM's ``-O3`` inline threshold (``InlineConstants::OptAggressiveThreshold``)."""
 event.register("numba:compile", _InlineDeep())
 
-_inl = _inline_copies(eq, _VECTOR_PATH)
-_axpy10, _rk4_combine = _inl["axpy10"], _inl["rk4_combine"]
-_interpolate10, _trig_series = _inl["interpolate10"], _inl["trig_series"]
-_far_from, _dynamics = _inl["far_from"], _inl["liftoff_dynamics_cs"]
+_dynamics = _inline_copy(eq.liftoff_dynamics_cs)
 
 _U = np.uint64
 """Lane-table indices are unsigned: numba adds no wrap-around select, so that the loads
@@ -182,10 +179,10 @@ def _dynamics_lanes(X, O, held, cfg, T):
     start (the vectorised loop)."""
     for i in range(LANES):
         y0, y = _col10(X, _Y0, i), _col10(X, _YIN, i)
-        c, s = _trig_series(_col4(X, _C0, i), _col4(X, _S0, i), y0, y, T)
+        c, s = eq.trig_series(_col4(X, _C0, i), _col4(X, _S0, i), y0, y, T)
         e = _dynamics(_design(X, i), cfg, y, c, s, int(X[_U(_PHASE * LANES + i)]),
                       X[_U(_ANCHOR * LANES + i)], _col4(X, _Q, i), held, False, False, T)
-        far = _far_from(y0, y, T) | (X[_U(_FAR * LANES + i)] != T(0.0))
+        far = eq.far_from(y0, y, T) | (X[_U(_FAR * LANES + i)] != T(0.0))
         X[_U(_FAR * LANES + i)] = T(1.0) if far else T(0.0)
         _put10(O, _F, i, e[0])
         O[_U(_SIG * LANES + i)], O[_U((_SIG + 1) * LANES + i)] = e[1][0], e[1][1]
@@ -201,15 +198,15 @@ def _dynamics_lanes(X, O, held, cfg, T):
 def _stage_point(X, a, K, T):
     """``X[_YIN] = y0 + a h f`` for every lane, ``f`` the rates of block ``K``."""
     for i in range(LANES):
-        _put10(X, _YIN, i, _axpy10(_col10(X, _Y0, i), a * X[_U(_H * LANES + i)],
-                                   _col10(K, _F, i)))
+        _put10(X, _YIN, i, eq.axpy10(_col10(X, _Y0, i), a * X[_U(_H * LANES + i)],
+                                     _col10(K, _F, i)))
 
 
 @register_jitable
 def _end_point(X, E, T):
     """``X[_Y1] = X[_YIN]`` = the RK4 combination of the stages, for every lane."""
     for i in range(LANES):
-        y1 = _rk4_combine(_col10(X, _Y0, i), _col10(E[_E0], _F, i), _col10(E[_E2], _F, i),
+        y1 = eq.rk4_combine(_col10(X, _Y0, i), _col10(E[_E0], _F, i), _col10(E[_E2], _F, i),
                           _col10(E[_E3], _F, i), _col10(E[_E4], _F, i),
                           X[_U(_H * LANES + i)], T)
         _put10(X, _Y1, i, y1)
@@ -220,7 +217,7 @@ def _end_point(X, E, T):
 def _midpoint(X, E, T):
     """``X[_YIN]`` = the Hermite midpoint of the step, for every lane."""
     for i in range(LANES):
-        _put10(X, _YIN, i, _interpolate10(_col10(X, _Y0, i), _col10(E[_E0], _F, i),
+        _put10(X, _YIN, i, eq.interpolate10(_col10(X, _Y0, i), _col10(E[_E0], _F, i),
                                           _col10(X, _Y1, i), _col10(E[_E1], _F, i),
                                           T(0.5), X[_U(_H * LANES + i)], T))
 
