@@ -1,12 +1,15 @@
 """The kernel engine on the CPU: serial ``numba.njit(nogil=True)`` loops, one thread per core.
 
 One native function per contact-mode family (free, lift-off) and precision runs the whole
-step loop of designs ``lo..hi-1`` (:func:`~strider_jax.engines.kernel.equations.run_free`,
-:func:`~strider_jax.engines.kernel.equations.run_liftoff`). :func:`run_cpu` hands slices of
-:data:`SLICE` designs to a pool of :func:`worker_count` threads; the functions release the
-GIL, so the slices run on all cores at once (numba's ``nogil`` threading pattern). This
-replaces numba's ``parallel=True``/``prange``, whose parfor passes tripled the cold compile
-(33 s against 11 s, measured on the 2-core CI machine) at the same run time.
+step loop of designs ``lo..hi-1``: the free modes one design at a time
+(:func:`~strider_jax.engines.kernel.equations.run_free`), lift-off 16 designs at a time in
+SIMD lanes (:func:`~strider_jax.engines.kernel.lanes.run_liftoff_lanes`), whose hand-offs
+finish in the scalar loop (:func:`~strider_jax.engines.kernel.equations.run_liftoff`).
+:func:`run_cpu` hands slices of designs to a pool of :func:`worker_count` threads; the
+functions release the GIL, so the slices run on all cores at once (numba's ``nogil``
+threading pattern). This replaces numba's ``parallel=True``/``prange``, whose parfor passes
+tripled the cold compile (33 s against 11 s, measured on the 2-core CI machine) at the same
+run time.
 
 ``error_model="numpy"``: a division by zero gives ``inf``/``nan`` as in XLA (numba's default
 raises ``ZeroDivisionError`` and checks every division). ``fastmath`` stays off, so fp64

@@ -26,6 +26,10 @@ at points within a step come from the step's start by the angle sum (:func:`trig
 series in ``q - q_0``) instead of libm, which agrees to a few ulp and saves three quarters
 of the ``sincos`` calls.
 
+The lift-off step is three functions, :func:`liftoff_start`, :func:`liftoff_stages` and
+:func:`liftoff_finish`: the CPU's SIMD lanes (:mod:`~strider_jax.engines.kernel.lanes`) run
+the start and the finish per lane and restate only the stages, vectorised.
+
 A physics change lands in the JAX modes, here and in the reference (``docs/architecture.md``).
 
 Typing: every float literal is written ``T(value)`` with ``T`` the precision's NumPy scalar
