@@ -581,24 +581,46 @@ def running_statistics(p, foot0, armed, t, lowest, clearance, clearance_time, pe
 
 # ---------------------------------------------------------------- one step of each mode
 @register_jitable
-def free_step(p, cfg, state, T):
-    """One RK4 step of the free modes (:func:`strider_jax.physics.modes.free.step`) on a running
-    state; returns the new state tuple."""
-    (y0, f0, t, step, foot0, armed, failure, lowest, clearance, clearance_time, peaks,
-     contact) = state
-    h = cfg[0]
-    tol = cfg[3]
+def free_start(p, cfg, state, T):
+    """The free step's size and what it holds from its start: ``(h, Q, c0, s0)`` with
+    ``(c0, s0) = trig(y0)``."""
+    c0, s0 = trig(state[0])
+    return cfg[0], generalized_forces(p, state[0]), c0, s0
+
+
+@register_jitable
+def free_stages(p, cfg, state, h, Q, c0, s0, T):
+    """The RK4 stages of a free step and its end point: ``(y1, c1, s1, f1)`` with ``f1`` the
+    dynamics at ``y1``. The SIMD lanes compute the same
+    (:mod:`~strider_jax.engines.kernel.lanes`)."""
+    y0, f0 = state[0], state[1]
     zoh = cfg[9] != 0
-    Q = generalized_forces(p, y0)
     half_h = T(0.5) * h
-    c0, s0 = trig(y0)
     start = (c0, s0, y0)
     k2 = free_dynamics_near(p, axpy10(y0, half_h, f0), start, Q, zoh, T)
     k3 = free_dynamics_near(p, axpy10(y0, half_h, k2), start, Q, zoh, T)
     k4 = free_dynamics_near(p, axpy10(y0, h, k3), start, Q, zoh, T)
     y1 = rk4_combine(y0, f0, k2, k3, k4, h, T)
     c1, s1 = trig_near(c0, s0, y0, y1, T)
-    f1 = free_dynamics_cs(p, y1, c1, s1, Q, False, T)
+    return y1, c1, s1, free_dynamics_cs(p, y1, c1, s1, Q, False, T)
+
+
+@register_jitable
+def free_step(p, cfg, state, T):
+    """One RK4 step of the free modes (:func:`strider_jax.physics.modes.free.step`) on a running
+    state; returns the new state tuple."""
+    h, Q, c0, s0 = free_start(p, cfg, state, T)
+    y1, c1, s1, f1 = free_stages(p, cfg, state, h, Q, c0, s0, T)
+    return free_finish(p, cfg, state, h, c0, s0, y1, c1, s1, f1, T)
+
+
+@register_jitable
+def free_finish(p, cfg, state, h, c0, s0, y1, c1, s1, f1, T):
+    """The rest of :func:`free_step` from :func:`free_start` and :func:`free_stages`: the
+    finite check, the touchdown, the outcome, the statistics."""
+    (y0, f0, t, step, foot0, armed, failure, lowest, clearance, clearance_time, peaks,
+     contact) = state
+    tol = cfg[3]
     finite = is_finite(y1, f1, cfg[6])
     if not finite:
         y1, f1 = y0, f0
