@@ -97,9 +97,12 @@ def main() -> None:
             for key, query in (("registers", "get_regs_per_thread"),
                                ("local_bytes", "get_local_mem_per_thread")):
                 try:
-                    row[key] = getattr(kernel, query)()
+                    value = getattr(kernel, query)()
                 except Exception:  # noqa: BLE001 (numba's CUDA simulator has neither)
-                    row[key] = None
+                    value = None
+                # keyed by signature when the kernel has compiled (one signature here)
+                row[key] = next(iter(value.values()), None) if isinstance(value, dict) \
+                    else value
             if reference is None:
                 reference = final
             row["vs_default"] = _difference(final, reference)

@@ -1,10 +1,10 @@
 """The kernel engine on the CPU: serial ``numba.njit(nogil=True)`` loops, one thread per core.
 
 One native function per contact-mode family (free, lift-off) and precision runs the whole
-step loop of designs ``lo..hi-1``: the free modes one design at a time
-(:func:`~strider_jax.engines.kernel.equations.run_free`), lift-off 16 designs at a time in
-SIMD lanes (:func:`~strider_jax.engines.kernel.lanes.run_liftoff_lanes`), whose hand-offs
-finish in the scalar loop (:func:`~strider_jax.engines.kernel.equations.run_liftoff`).
+step loop of designs ``lo..hi-1``, 16 designs at a time in SIMD lanes
+(:mod:`~strider_jax.engines.kernel.lanes`), whose hand-offs finish in the scalar loops
+(:func:`~strider_jax.engines.kernel.equations.run_free`,
+:func:`~strider_jax.engines.kernel.equations.run_liftoff`).
 :func:`run_cpu` hands slices of designs to a pool of :func:`worker_count` threads; the
 functions release the GIL, so the slices run on all cores at once (numba's ``nogil``
 threading pattern). This replaces numba's ``parallel=True``/``prange``, whose parfor passes
@@ -32,6 +32,8 @@ from strider_jax.engines.kernel.constants import MODE_LIFTOFF
 from strider_jax.engines.kernel.equations import read_design, run_free, run_liftoff
 from strider_jax.engines.kernel.lanes import (
     LANES,
+    run_free_lanes_f32,
+    run_free_lanes_f64,
     run_liftoff_lanes_f32,
     run_liftoff_lanes_f64,
 )
@@ -42,7 +44,7 @@ SLICE = 16
 """Designs per task handed to a thread (small, so that slow designs spread evenly)."""
 
 LANES_SLICE = 4 * LANES
-"""Fewest designs per task of the lift-off lanes (:mod:`~strider_jax.engines.kernel.lanes`):
+"""Fewest designs per task of the lanes (:mod:`~strider_jax.engines.kernel.lanes`):
 a lane whose design ends takes the task's next, so a task holds several lanes' worth;
 tasks are half a thread's share of the batch, at least this."""
 
@@ -113,23 +115,24 @@ def run_cpu(P: np.ndarray, S: np.ndarray, settings: np.ndarray, n_steps: int, mo
     """Run every design of ``P`` (B, N_PARAMS) from ``S`` (B, N_STATE), in place; returns
     ``S``. ``settings`` (7,) in the same dtype (float32 or float64).
 
-    Lift-off mode runs in SIMD lanes (:mod:`~strider_jax.engines.kernel.lanes`); the designs
+    Every mode runs in SIMD lanes (:mod:`~strider_jax.engines.kernel.lanes`); the designs
     they hand off (a step that moves an angle beyond ``NEAR_ANGLE``) go on in the scalar
     kernel from where they stopped, which gives what the scalar kernel gives alone."""
     f32 = P.dtype == np.float32
     n = P.shape[0]
     tail = (settings, np.int64(n_steps), np.int64(mode), np.int64(zoh))
-    if mode != MODE_LIFTOFF:
-        _run_parallel(_free_f32 if f32 else _free_f64, (P, S, *tail), n, SLICE)
-        return S
+    if mode == MODE_LIFTOFF:
+        lanes = run_liftoff_lanes_f32 if f32 else run_liftoff_lanes_f64
+        scalar = _liftoff_f32 if f32 else _liftoff_f64
+    else:
+        lanes = run_free_lanes_f32 if f32 else run_free_lanes_f64
+        scalar = _free_f32 if f32 else _free_f64
     handoff = np.zeros(n, np.int8)
     share = -(-n // (2 * worker_count()))
-    _run_parallel(run_liftoff_lanes_f32 if f32 else run_liftoff_lanes_f64,
-                  (P, S, handoff, *tail), n, max(LANES_SLICE, share))
+    _run_parallel(lanes, (P, S, handoff, *tail), n, max(LANES_SLICE, share))
     rest = np.flatnonzero(handoff)
     if rest.size:
         P_rest, S_rest = P[rest], S[rest]
-        _run_parallel(_liftoff_f32 if f32 else _liftoff_f64, (P_rest, S_rest, *tail),
-                      rest.size, SLICE)
+        _run_parallel(scalar, (P_rest, S_rest, *tail), rest.size, SLICE)
         S[rest] = S_rest
     return S

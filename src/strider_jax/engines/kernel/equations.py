@@ -626,7 +626,9 @@ def free_finish(p, cfg, state, h, c0, s0, y1, c1, s1, f1, T):
         y1, f1 = y0, f0
         c1, s1 = c0, s0
     p0, v0 = foot0
-    p1, v1 = foot_height_rate(p, c1, s1, y1)
+    # a step not taken ends where it started: the foot as the state holds it (recomputing
+    # it from y0 would differ by the libm's rounding, which the statistics can see)
+    p1, v1 = foot_height_rate(p, c1, s1, y1) if finite else foot0
     foot = hermite_coefficients(p0, v0, p1, v1, h, T)
     zero = T(0.0)
     crossing = finite and armed and p1 < zero
@@ -757,7 +759,9 @@ def liftoff_finish(p, cfg, state, h, Q, c0, s0, consistent, y1, c1, s1, e1, sig_
     s_dir = _slide_direction(phase, T)
     mu = p[33]
     p0, v0 = foot0
-    p1, v1 = foot_height_rate(p, c1, s1, y1)
+    # a step not taken ends where it started: the foot as the state holds it (recomputing
+    # it from y0 would differ by the libm's rounding, which the statistics can see)
+    p1, v1 = foot_height_rate(p, c1, s1, y1) if finite else foot0
     inv_h = one / (h if h > zero else one)
     q0, qm, q1 = _forces(sig0, mu), _forces(sig_mid, mu), _forces(sig1, mu)
     four, three = T(4.0), T(3.0)

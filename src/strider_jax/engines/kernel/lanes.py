@@ -52,7 +52,8 @@ from strider_jax.engines.kernel import equations as eq
 from strider_jax.engines.kernel._cache import CACHE
 from strider_jax.engines.kernel.constants import N_PARAMS
 
-__all__ = ["LANES", "run_liftoff_lanes_f32", "run_liftoff_lanes_f64"]
+__all__ = ["LANES", "run_free_lanes_f32", "run_free_lanes_f64", "run_liftoff_lanes_f32",
+           "run_liftoff_lanes_f64"]
 
 LANES = 16
 """Designs stepping in lockstep per thread (one AVX-512 register of fp32, two of fp64)."""
@@ -104,13 +105,14 @@ class _InlineDeep(event.Listener):
                 _llvm.set_option("", f"--inline-threshold={O3_INLINE_THRESHOLD}")
 
 
-INLINE_DEEP = ("liftoff_finish", "run_liftoff_lanes")
+INLINE_DEEP = ("liftoff_finish", "free_finish", "run_lanes")
 DEEP_INLINE_THRESHOLD = 20000
 O3_INLINE_THRESHOLD = 250
 """LLVM's ``-O3`` inline threshold (``InlineConstants::OptAggressiveThreshold``)."""
 event.register("numba:compile", _InlineDeep())
 
 _dynamics = _inline_copy(eq.liftoff_dynamics_cs)
+_free_dynamics = _inline_copy(eq.free_dynamics_cs)
 
 _U = np.uint64
 """Lane-table indices are unsigned: numba adds no wrap-around select, so that the loads
@@ -170,26 +172,43 @@ def _design(X, i):
             X[_U(31 * LANES + i)], X[_U(32 * LANES + i)], X[_U(33 * LANES + i)])
 
 
+@register_jitable(inline="always")
+def _point(X, i, T):
+    """Lane ``i``'s point ``X[_YIN]`` and its ``(c, s)`` by the angle sum from the step's start
+    (:func:`~strider_jax.engines.kernel.equations.trig_series`); marks the lane far where
+    the point is :func:`~strider_jax.engines.kernel.equations.far_from` the start."""
+    y0, y = _col10(X, _Y0, i), _col10(X, _YIN, i)
+    c, s = eq.trig_series(_col4(X, _C0, i), _col4(X, _S0, i), y0, y, T)
+    far = eq.far_from(y0, y, T) | (X[_U(_FAR * LANES + i)] != T(0.0))
+    X[_U(_FAR * LANES + i)] = T(1.0) if far else T(0.0)
+    return y, c, s
+
+
 @register_jitable
 def _dynamics_lanes(X, O, held, cfg, T):
     """:func:`~strider_jax.engines.kernel.equations.liftoff_dynamics_cs` of every lane at
-    its point ``X[_YIN]``, ``(c, s)`` by the angle sum from the step's start
-    (:func:`~strider_jax.engines.kernel.equations.trig_series`), into the block ``O``; marks
-    the lanes whose point is :func:`~strider_jax.engines.kernel.equations.far_from` the
-    start (the vectorised loop)."""
+    its point (:func:`_point`), into the block ``O`` (a vectorised loop)."""
     for i in range(LANES):
-        y0, y = _col10(X, _Y0, i), _col10(X, _YIN, i)
-        c, s = eq.trig_series(_col4(X, _C0, i), _col4(X, _S0, i), y0, y, T)
+        y, c, s = _point(X, i, T)
         e = _dynamics(_design(X, i), cfg, y, c, s, int(X[_U(_PHASE * LANES + i)]),
                       X[_U(_ANCHOR * LANES + i)], _col4(X, _Q, i), held, False, False, T)
-        far = eq.far_from(y0, y, T) | (X[_U(_FAR * LANES + i)] != T(0.0))
-        X[_U(_FAR * LANES + i)] = T(1.0) if far else T(0.0)
         _put10(O, _F, i, e[0])
         O[_U(_SIG * LANES + i)], O[_U((_SIG + 1) * LANES + i)] = e[1][0], e[1][1]
         O[_U((_SIG + 2) * LANES + i)], O[_U(_AX * LANES + i)] = e[1][2], e[2]
         O[_U(_STICK * LANES + i)], O[_U((_STICK + 1) * LANES + i)] = e[3]
         O[_U(_PH * LANES + i)], O[_U(_MARGIN * LANES + i)] = T(e[4]), e[5]
         O[_U(_OK * LANES + i)] = T(1.0) if e[6] else T(0.0)
+        _put4(O, _C, i, c)
+        _put4(O, _S, i, s)
+
+
+@register_jitable
+def _free_dynamics_lanes(X, O, held, T):
+    """:func:`~strider_jax.engines.kernel.equations.free_dynamics_cs` of every lane at its
+    point (:func:`_point`), into the block ``O`` (rates, c, s; a vectorised loop)."""
+    for i in range(LANES):
+        y, c, s = _point(X, i, T)
+        _put10(O, _F, i, _free_dynamics(_design(X, i), y, c, s, _col4(X, _Q, i), held, T))
         _put4(O, _C, i, c)
         _put4(O, _S, i, s)
 
@@ -242,15 +261,52 @@ def _stages(X, E, cfg, T):
 
 
 @register_jitable
-def _start(p, X, E, j, state, cfg, T):
-    """Step 1 for lane ``j``: its start rows."""
-    h, Q, c0, s0 = eq.liftoff_start(p, cfg, state, T)
+def _free_stages(X, E, cfg, T):
+    """:func:`~strider_jax.engines.kernel.equations.free_stages` for every lane at once."""
+    zoh = cfg[9] != 0
+    for i in range(LANES):
+        X[_U(_FAR * LANES + i)] = T(0.0)
+    _stage_point(X, T(0.5), E[_E0], T)
+    _free_dynamics_lanes(X, E[_E2], zoh, T)
+    _stage_point(X, T(0.5), E[_E2], T)
+    _free_dynamics_lanes(X, E[_E3], zoh, T)
+    _stage_point(X, T(1.0), E[_E3], T)
+    _free_dynamics_lanes(X, E[_E4], zoh, T)
+    _end_point(X, E, T)
+    _free_dynamics_lanes(X, E[_E1], False, T)
+
+
+@register_jitable
+def _put_start(X, E, j, state, h, Q, c0, s0):
     _put10(X, _Y0, j, state[0])
     _put10(E[_E0], _F, j, state[1])
     _put4(X, _C0, j, c0)
     _put4(X, _S0, j, s0)
     _put4(X, _Q, j, Q)
     X[_U(_H * LANES + j)] = h
+
+
+@register_jitable
+def _free_start(p, X, E, j, state, cfg, T):
+    """Step 1 of a free mode for lane ``j``: its start rows."""
+    h, Q, c0, s0 = eq.free_start(p, cfg, state, T)
+    _put_start(X, E, j, state, h, Q, c0, s0)
+
+
+@register_jitable
+def _free_finish(p, X, E, j, state, cfg, T):
+    """Step 3 of a free mode for lane ``j`` (not far): the lane's new state."""
+    B = E[_E1]
+    return eq.free_finish(p, cfg, state, X[_U(_H * LANES + j)], _col4(X, _C0, j),
+                          _col4(X, _S0, j), _col10(X, _Y1, j), _col4(B, _C, j),
+                          _col4(B, _S, j), _col10(B, _F, j), T)
+
+
+@register_jitable
+def _start(p, X, E, j, state, cfg, T):
+    """Step 1 for lane ``j``: its start rows."""
+    h, Q, c0, s0 = eq.liftoff_start(p, cfg, state, T)
+    _put_start(X, E, j, state, h, Q, c0, s0)
     X[_U(_PHASE * LANES + j)] = T(state[11][0])
     X[_U(_ANCHOR * LANES + j)] = state[11][1]
 
@@ -297,47 +353,66 @@ def _take(P, S, X, L, lane, j, nxt, hi, cfg, T):
     return nxt
 
 
-@register_jitable
-def run_liftoff_lanes(P, S, handoff, lo, hi, cfg, T):
-    """Run designs ``lo..hi-1`` of lift-off mode from their release states ``S[i]`` to their
-    ends, :data:`LANES` at a time, writing the final states to ``S`` (as
-    :func:`~strider_jax.engines.kernel.equations.run_liftoff` for each). A design whose step
-    moves an angle beyond :data:`~strider_jax.engines.kernel.equations.NEAR_ANGLE` (where
-    the scalar code takes libm) stops at that step's start with ``handoff[i] = 1``, for the
-    scalar kernel to go on from there."""
-    X = np.zeros(_X_ROWS * LANES, P.dtype)
-    E = np.zeros((_BLOCKS, _E_ROWS * LANES), P.dtype)
-    L = np.zeros((LANES, S.shape[1]), S.dtype)
-    lane = np.full(LANES, -1, np.int64)
-    nxt = lo
-    for j in range(LANES):
-        nxt = _take(P, S, X, L, lane, j, nxt, hi, cfg, T)
-    while True:
-        busy = False
+def _lanes_loop(start, stages, finish):  # noqa: ANN001, ANN202
+    """The lanes' loop over a thread's designs for one mode family, from its per-lane
+    ``start``, all-lane ``stages`` and per-lane ``finish``."""
+
+    @register_jitable
+    def run_lanes(P, S, handoff, lo, hi, cfg, T):
+        """Run designs ``lo..hi-1`` from their release states ``S[i]`` to their ends,
+        :data:`LANES` at a time, writing the final states to ``S`` (as the scalar kernel's
+        loop for each). A design whose step moves an angle beyond
+        :data:`~strider_jax.engines.kernel.equations.NEAR_ANGLE` (where the scalar code takes
+        libm) stops at that step's start with ``handoff[i] = 1``, for the scalar kernel to
+        go on from there."""
+        X = np.zeros(_X_ROWS * LANES, P.dtype)
+        E = np.zeros((_BLOCKS, _E_ROWS * LANES), P.dtype)
+        L = np.zeros((LANES, S.shape[1]), S.dtype)
+        lane = np.full(LANES, -1, np.int64)
+        nxt = lo
         for j in range(LANES):
-            if lane[j] >= 0:
-                busy = True
-                _start(eq.read_design(P, lane[j]), X, E, j, eq.read_state(L, j), cfg, T)
-        if not busy:
-            break
-        _stages(X, E, cfg, T)
-        for j in range(LANES):
-            d = lane[j]
-            if d < 0:
-                continue
-            state = eq.read_state(L, j)
-            if X[_U(_FAR * LANES + j)] != T(0.0):
-                handoff[d] = 1
-            else:
-                state = _finish(eq.read_design(P, d), X, E, j, state, cfg, T)
-                if _running(state, cfg):
-                    eq.write_state(L, j, state, T)
-                    continue
-            eq.write_state(S, d, state, T)
             nxt = _take(P, S, X, L, lane, j, nxt, hi, cfg, T)
+        while True:
+            busy = False
+            for j in range(LANES):
+                if lane[j] >= 0:
+                    busy = True
+                    start(eq.read_design(P, lane[j]), X, E, j, eq.read_state(L, j), cfg, T)
+            if not busy:
+                break
+            stages(X, E, cfg, T)
+            for j in range(LANES):
+                d = lane[j]
+                if d < 0:
+                    continue
+                state = eq.read_state(L, j)
+                if X[_U(_FAR * LANES + j)] != T(0.0):
+                    handoff[d] = 1
+                else:
+                    state = finish(eq.read_design(P, d), X, E, j, state, cfg, T)
+                    if _running(state, cfg):
+                        eq.write_state(L, j, state, T)
+                        continue
+                eq.write_state(S, d, state, T)
+                nxt = _take(P, S, X, L, lane, j, nxt, hi, cfg, T)
+
+    return run_lanes
+
+
+run_liftoff_lanes = _lanes_loop(_start, _stages, _finish)
+"""Lift-off: :func:`_lanes_loop` of :func:`_start`, :func:`_stages`, :func:`_finish`."""
+run_free_lanes = _lanes_loop(_free_start, _free_stages, _free_finish)
+"""The free modes (lenient, strict): :func:`_lanes_loop` of their start, stages, finish."""
 
 
 _OPTIONS = {"nogil": True, "cache": CACHE, "error_model": "numpy"}
+
+
+@register_jitable
+def _settings(settings, n_steps, mode, zoh):
+    """The settings tuple ``cfg`` of :mod:`~strider_jax.engines.kernel.equations`."""
+    return (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
+            settings[6], n_steps, mode, zoh)
 
 
 @njit(**_OPTIONS)
@@ -345,15 +420,29 @@ def run_liftoff_lanes_f64(P, S, handoff, settings, n_steps, mode, zoh, lo,  # no
                           hi):  # noqa: ANN001
     """Designs ``lo..hi-1`` of ``P`` (B, N_PARAMS) from ``S`` (B, N_STATE), fp64, in place;
     ``handoff`` (B,) int8 marks the designs left to the scalar kernel."""
-    cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
-           settings[6], n_steps, mode, zoh)
-    run_liftoff_lanes(P, S, handoff, lo, hi, cfg, np.float64)
+    run_liftoff_lanes(P, S, handoff, lo, hi, _settings(settings, n_steps, mode, zoh),
+                      np.float64)
 
 
 @njit(**_OPTIONS)
 def run_liftoff_lanes_f32(P, S, handoff, settings, n_steps, mode, zoh, lo,  # noqa: ANN001, ANN201
                           hi):  # noqa: ANN001
     """:func:`run_liftoff_lanes_f64` in fp32."""
-    cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
-           settings[6], n_steps, mode, zoh)
-    run_liftoff_lanes(P, S, handoff, lo, hi, cfg, np.float32)
+    run_liftoff_lanes(P, S, handoff, lo, hi, _settings(settings, n_steps, mode, zoh),
+                      np.float32)
+
+
+@njit(**_OPTIONS)
+def run_free_lanes_f64(P, S, handoff, settings, n_steps, mode, zoh, lo,  # noqa: ANN001, ANN201
+                       hi):  # noqa: ANN001
+    """:func:`run_liftoff_lanes_f64` for the free modes (``mode`` lenient or strict)."""
+    run_free_lanes(P, S, handoff, lo, hi, _settings(settings, n_steps, mode, zoh),
+                   np.float64)
+
+
+@njit(**_OPTIONS)
+def run_free_lanes_f32(P, S, handoff, settings, n_steps, mode, zoh, lo,  # noqa: ANN001, ANN201
+                       hi):  # noqa: ANN001
+    """:func:`run_free_lanes_f64` in fp32."""
+    run_free_lanes(P, S, handoff, lo, hi, _settings(settings, n_steps, mode, zoh),
+                   np.float32)
