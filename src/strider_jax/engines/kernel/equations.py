@@ -26,9 +26,11 @@ at points within a step come from the step's start by the angle sum (:func:`trig
 series in ``q - q_0``) instead of libm, which agrees to a few ulp and saves three quarters
 of the ``sincos`` calls.
 
-The lift-off step is three functions, :func:`liftoff_start`, :func:`liftoff_stages` and
-:func:`liftoff_finish`: the CPU's SIMD lanes (:mod:`~strider_jax.engines.kernel.lanes`) run
-the start and the finish per lane and restate only the stages, vectorised.
+Each mode's step is three functions (:func:`free_start`, :func:`free_stages`,
+:func:`free_finish`; :func:`liftoff_start`, :func:`liftoff_stages`, :func:`liftoff_finish`):
+the CPU's SIMD lanes (:mod:`~strider_jax.engines.kernel.lanes`) run the start and the
+finish per lane and restate only the stages, vectorised. A step that is not taken (not
+finite) keeps the state's foot height and rate.
 
 A physics change lands in the JAX modes, here and in the reference (``docs/architecture.md``).
 

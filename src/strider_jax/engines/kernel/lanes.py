@@ -1,5 +1,6 @@
-"""The lift-off kernel on the CPU with designs in SIMD lanes: :data:`LANES` designs step in
-lockstep, their RK4 stages in loops that LLVM vectorises.
+"""The kernel on the CPU with designs in SIMD lanes: :data:`LANES` designs step in lockstep,
+their RK4 stages in loops that LLVM vectorises. Shown here for lift-off; the free modes
+(:func:`run_free_lanes`) are the same loop with their own start, stages and finish.
 
 The scalar kernel (:func:`~strider_jax.engines.kernel.equations.run_liftoff`) keeps one
 design in a thread's registers and runs at the scalar units' limit; the arithmetic of a
@@ -25,7 +26,8 @@ scalar kernel's bit for bit (``tests/test_kernel.py``).
 
 What makes LLVM vectorise step 2, all confined to this module:
 
-- :func:`~strider_jax.engines.kernel.equations.liftoff_dynamics_cs` is compiled inlined into
+- the dynamics (:func:`~strider_jax.engines.kernel.equations.liftoff_dynamics_cs`,
+  :func:`~strider_jax.engines.kernel.equations.free_dynamics_cs`) are compiled inlined into
   the loop at numba's level (a copy registered with ``inline="always"``:
   :func:`_inline_copy`); numba otherwise links it after its loop vectoriser has run;
 - the lane table is flat, ``row * LANES + lane``, with unsigned indices (no wrap-around
@@ -82,7 +84,7 @@ class _InlineDeep(event.Listener):
     """While the functions of :data:`INLINE_DEEP` compile, LLVM's inliner takes nearly
     everything (``-inline-threshold`` :data:`DEEP_INLINE_THRESHOLD`): the scalar finish and
     the lane loop then run as one function each, with no tuples passed through memory
-    (measured: f32 lift-off 7.3e3 -> 1.1e4 designs/s on 2 cores). Everywhere else, and for
+    (measured: f32 lift-off 7.8e3 -> 1.33e4 designs/s on 2 cores). Everywhere else, and for
     their callees compiled before them, LLVM keeps its ``-O3`` threshold (compile time)."""
 
     def __init__(self) -> None:
