@@ -174,7 +174,7 @@ def _design(X, i):
             X[_U(31 * LANES + i)], X[_U(32 * LANES + i)], X[_U(33 * LANES + i)])
 
 
-@register_jitable(inline="always")
+@register_jitable
 def _point(X, i, T):
     """Lane ``i``'s point ``X[_YIN]`` and its ``(c, s)`` by the angle sum from the step's start
     (:func:`~strider_jax.engines.kernel.equations.trig_series`); marks the lane far where
