@@ -114,10 +114,9 @@ def test_simd_lanes_equal_the_scalar_kernel(designs, contact: str, precision: st
                   (True, False): cpu._free_f32, (False, False): cpu._free_f64}[f32, liftoff]
     run_scalar(P, scalar, *tail, np.int64(0), np.int64(n))
     np.testing.assert_array_equal(cpu.run_cpu(P, S.copy(), *tail), scalar)
-    run_lanes = {(True, True): cpu.run_liftoff_lanes_f32, (False, True): cpu.run_liftoff_lanes_f64,
-                 (True, False): cpu.run_free_lanes_f32, (False, False): cpu.run_free_lanes_f64}
+    run_lanes = cpu.run_liftoff_lanes_rows if liftoff else cpu.run_free_lanes_rows
     handoff, alone = np.zeros(n, np.int8), S.copy()
-    run_lanes[f32, liftoff](P, alone, handoff, *tail, np.int64(0), np.int64(n))
+    run_lanes(P, alone, handoff, *tail, np.int64(0), np.int64(n), dtype.type)
     assert 1 <= handoff.sum() < n // 10, handoff.sum()
     running = alone[:, 25] == RUNNING
     assert np.all(running[handoff == 1]) and not np.any(running[handoff == 0])

@@ -30,13 +30,7 @@ from numba import njit
 from strider_jax.engines.kernel._cache import CACHE
 from strider_jax.engines.kernel.constants import MODE_LIFTOFF
 from strider_jax.engines.kernel.equations import read_design, run_free, run_liftoff
-from strider_jax.engines.kernel.lanes import (
-    LANES,
-    run_free_lanes_f32,
-    run_free_lanes_f64,
-    run_liftoff_lanes_f32,
-    run_liftoff_lanes_f64,
-)
+from strider_jax.engines.kernel.lanes import LANES, run_free_lanes_rows, run_liftoff_lanes_rows
 
 __all__ = ["SLICE", "run_cpu", "worker_count"]
 
@@ -122,14 +116,16 @@ def run_cpu(P: np.ndarray, S: np.ndarray, settings: np.ndarray, n_steps: int, mo
     n = P.shape[0]
     tail = (settings, np.int64(n_steps), np.int64(mode), np.int64(zoh))
     if mode == MODE_LIFTOFF:
-        lanes = run_liftoff_lanes_f32 if f32 else run_liftoff_lanes_f64
+        lanes = run_liftoff_lanes_rows
         scalar = _liftoff_f32 if f32 else _liftoff_f64
     else:
-        lanes = run_free_lanes_f32 if f32 else run_free_lanes_f64
+        lanes = run_free_lanes_rows
         scalar = _free_f32 if f32 else _free_f64
     handoff = np.zeros(n, np.int8)
     share = -(-n // (2 * worker_count()))
-    _run_parallel(lanes, (P, S, handoff, *tail), n, max(LANES_SLICE, share))
+    precision = np.float32 if f32 else np.float64
+    _run_parallel(lambda *a: lanes(*a, precision), (P, S, handoff, *tail), n,
+                  max(LANES_SLICE, share))
     rest = np.flatnonzero(handoff)
     if rest.size:
         P_rest, S_rest = P[rest], S[rest]

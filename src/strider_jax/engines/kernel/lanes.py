@@ -54,8 +54,7 @@ from strider_jax.engines.kernel import equations as eq
 from strider_jax.engines.kernel._cache import CACHE
 from strider_jax.engines.kernel.constants import N_PARAMS
 
-__all__ = ["LANES", "run_free_lanes_f32", "run_free_lanes_f64", "run_liftoff_lanes_f32",
-           "run_liftoff_lanes_f64"]
+__all__ = ["LANES", "run_free_lanes_rows", "run_liftoff_lanes_rows"]
 
 LANES = 16
 """Designs stepping in lockstep per thread (one AVX-512 register of fp32, two of fp64)."""
@@ -418,33 +417,16 @@ def _settings(settings, n_steps, mode, zoh):
 
 
 @njit(**_OPTIONS)
-def run_liftoff_lanes_f64(P, S, handoff, settings, n_steps, mode, zoh, lo,  # noqa: ANN001, ANN201
-                          hi):  # noqa: ANN001
-    """Designs ``lo..hi-1`` of ``P`` (B, N_PARAMS) from ``S`` (B, N_STATE), fp64, in place;
-    ``handoff`` (B,) int8 marks the designs left to the scalar kernel."""
-    run_liftoff_lanes(P, S, handoff, lo, hi, _settings(settings, n_steps, mode, zoh),
-                      np.float64)
+def run_liftoff_lanes_rows(P, S, handoff, settings, n_steps, mode, zoh, lo, hi,  # noqa: ANN001, ANN201
+                           T):  # noqa: ANN001
+    """Lift-off designs ``lo..hi-1`` of ``P`` (B, N_PARAMS) from ``S`` (B, N_STATE), in
+    place, in precision ``T`` (``numpy.float32`` or ``numpy.float64``, one compiled program
+    each); ``handoff`` (B,) int8 marks the designs left to the scalar kernel."""
+    run_liftoff_lanes(P, S, handoff, lo, hi, _settings(settings, n_steps, mode, zoh), T)
 
 
 @njit(**_OPTIONS)
-def run_liftoff_lanes_f32(P, S, handoff, settings, n_steps, mode, zoh, lo,  # noqa: ANN001, ANN201
-                          hi):  # noqa: ANN001
-    """:func:`run_liftoff_lanes_f64` in fp32."""
-    run_liftoff_lanes(P, S, handoff, lo, hi, _settings(settings, n_steps, mode, zoh),
-                      np.float32)
-
-
-@njit(**_OPTIONS)
-def run_free_lanes_f64(P, S, handoff, settings, n_steps, mode, zoh, lo,  # noqa: ANN001, ANN201
-                       hi):  # noqa: ANN001
-    """:func:`run_liftoff_lanes_f64` for the free modes (``mode`` lenient or strict)."""
-    run_free_lanes(P, S, handoff, lo, hi, _settings(settings, n_steps, mode, zoh),
-                   np.float64)
-
-
-@njit(**_OPTIONS)
-def run_free_lanes_f32(P, S, handoff, settings, n_steps, mode, zoh, lo,  # noqa: ANN001, ANN201
-                       hi):  # noqa: ANN001
-    """:func:`run_free_lanes_f64` in fp32."""
-    run_free_lanes(P, S, handoff, lo, hi, _settings(settings, n_steps, mode, zoh),
-                   np.float32)
+def run_free_lanes_rows(P, S, handoff, settings, n_steps, mode, zoh, lo, hi,  # noqa: ANN001, ANN201
+                        T):  # noqa: ANN001
+    """:func:`run_liftoff_lanes_rows` for the free modes (``mode`` lenient or strict)."""
+    run_free_lanes(P, S, handoff, lo, hi, _settings(settings, n_steps, mode, zoh), T)
