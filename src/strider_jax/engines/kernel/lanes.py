@@ -60,7 +60,6 @@ LANES = 16
 """Designs stepping in lockstep per thread (one AVX-512 register of fp32, two of fp64)."""
 
 
-
 def _inline_copy(fn: types.FunctionType) -> types.FunctionType:
     """A copy of the equation ``fn`` registered with ``inline="always"`` (the same source
     and globals, compiled inlined where it is called)."""
@@ -120,7 +119,7 @@ _U = np.uint64
 stay affine in the lane (which the vectoriser needs)."""
 
 # rows of the lane table X (rows x LANES, flat): the step's start, the point the dynamics
-# are evaluated at, whether a point was far from the start (scalar fallback), the end point
+# are evaluated at, whether a point was far from the start (a hand-off), the end point
 _P, _Y0, _C0, _S0, _Q, _H, _PHASE, _ANCHOR = 0, 34, 44, 48, 52, 56, 57, 58
 _YIN, _FAR, _Y1, _X_ROWS = 59, 69, 70, 80
 # rows of a block of the dynamics table E (one block each: the start's f, the RK4 stages
