@@ -397,6 +397,15 @@ def foot_height_rate(p, c, s, y):
 
 
 @register_jitable
+def foot_at_end(p, c1, s1, y1, finite, foot0):
+    """Foot height and rate at a step's end ``y1``: :func:`foot_height_rate`, but a step not
+    taken (not ``finite``) ends where it started, with the foot ``foot0`` as the state holds
+    it (recomputing it from ``y0`` would differ by the libm's rounding, which the running
+    statistics can see)."""
+    return foot_height_rate(p, c1, s1, y1) if finite else foot0
+
+
+@register_jitable
 def foot_x(p, s):
     """Foot position along x, ``sum l_i sin q_i`` [m]."""
     return p[0] * s[0] + p[1] * s[1] + p[2] * s[2] + p[3] * s[3]
@@ -628,9 +637,7 @@ def free_finish(p, cfg, state, h, c0, s0, y1, c1, s1, f1, T):
         y1, f1 = y0, f0
         c1, s1 = c0, s0
     p0, v0 = foot0
-    # a step not taken ends where it started: the foot as the state holds it (recomputing
-    # it from y0 would differ by the libm's rounding, which the statistics can see)
-    p1, v1 = foot_height_rate(p, c1, s1, y1) if finite else foot0
+    p1, v1 = foot_at_end(p, c1, s1, y1, finite, foot0)
     foot = hermite_coefficients(p0, v0, p1, v1, h, T)
     zero = T(0.0)
     crossing = finite and armed and p1 < zero
@@ -761,9 +768,7 @@ def liftoff_finish(p, cfg, state, h, Q, c0, s0, consistent, y1, c1, s1, e1, sig_
     s_dir = _slide_direction(phase, T)
     mu = p[33]
     p0, v0 = foot0
-    # a step not taken ends where it started: the foot as the state holds it (recomputing
-    # it from y0 would differ by the libm's rounding, which the statistics can see)
-    p1, v1 = foot_height_rate(p, c1, s1, y1) if finite else foot0
+    p1, v1 = foot_at_end(p, c1, s1, y1, finite, foot0)
     inv_h = one / (h if h > zero else one)
     q0, qm, q1 = _forces(sig0, mu), _forces(sig_mid, mu), _forces(sig1, mu)
     four, three = T(4.0), T(3.0)
