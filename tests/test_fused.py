@@ -146,31 +146,44 @@ def test_kernel_agrees_with_xla_f64(reference, contact: str) -> None:
     _assert_same(_run(contact, engine="kernel"), _xla(reference, contact))
 
 
-# Known discrepancy (issue 27), diagnosed: design 31 of the agreement set (the 30th whose
-# fp32 and fp64 codes agree) ends IMMEDIATE_CONTACT in every engine, but the fp32 kernel
-# ends it at 1.0985 s instead of 1.3280 s. In fp32 the foot's constraint drifts to -6.2e-7 m
-# while it slides (fp64: 2.5e-11 m), and after lift-off it sinks to -7.6e-7 m in the XLA
-# engine's fp32, 2.4e-7 m above the back-contact threshold (-penetration_tol = -1e-6 m);
-# the kernel's fp32 rounding (libm sin/cos against XLA's) crosses it 0.5 ms after lift-off.
-# A grazing event within fp32 rounding of its tolerance, not a kernel error; fp64 agrees to
-# 1e-9. Strict: the test fails as soon as the kernel agrees again, so the mark must then go.
-@pytest.mark.parametrize("contact", [
-    "lenient",
-    pytest.param("liftoff", marks=pytest.mark.xfail(
-        strict=True, reason="fp32 back-contact graze of design 31 (see above)")),
-])
-def test_kernel_agrees_with_xla_f32(reference, contact: str) -> None:
-    exact, ref = _xla(reference, contact), _xla(reference, contact, "f32")
-    got = _run(contact, "f32", "kernel")
-    np.testing.assert_array_equal(got["failure"], ref["failure"])
-    same = ref["failure"] == exact["failure"]  # elsewhere fp32 flips the outcome itself
-    assert same.sum() >= 0.8 * len(same)
+def _f32_bounds(exact: dict, ref: dict, same: np.ndarray) -> dict[str, float]:
+    """Per metric: 1e-5 of its scale, twice the XLA engine's own fp32 error, 1e-6."""
+    bounds = {}
     for name in METRIC_NAMES:
         scale = np.abs(ref[name][same]).max()
-        own = np.abs(ref[name] - exact[name])[same].max()  # XLA's own fp32 error
-        np.testing.assert_allclose(got[name][same], exact[name][same], rtol=0.0,
-                                   atol=F32_SCALE * scale + 2.0 * own + F32_ATOL,
-                                   err_msg=name)
+        own = np.abs(ref[name] - exact[name])[same].max()
+        bounds[name] = F32_SCALE * scale + 2.0 * own + F32_ATOL
+    return bounds
+
+
+def _agrees(got: dict, ref: dict, exact: dict, same: np.ndarray,
+            bounds: dict[str, float]) -> np.ndarray:
+    """Per design: the fp32 XLA engine's failure code and, where the fp32 and fp64 codes
+    agree (``same``), every metric within ``bounds`` of the fp64 result."""
+    ok = got["failure"] == ref["failure"]
+    for name in METRIC_NAMES:
+        ok &= ~same | (np.abs(got[name] - exact[name]) <= bounds[name])
+    return ok
+
+
+@pytest.mark.parametrize("contact", ["lenient", "liftoff"])
+def test_kernel_agrees_with_xla_f32(reference, contact: str) -> None:
+    """fp32: every design agrees (:func:`_agrees`).
+
+    At fp32's default ``penetration_tol`` (1e-5 m, :data:`strider_jax.core.config.PENETRATION_TOL`).
+    At fp64's 1e-6 m, design 4 of the set in lift-off grazes the back-contact threshold: the
+    XLA engine (fp32 and fp64) and the fp64 kernel end it LANDED_BEHIND at 1.3881 s, the
+    fp32 kernel IMMEDIATE_CONTACT at 1.1864 s. While the foot slides, fp32 holds its
+    constraint to 1.5e-6 m (fp64: 1.5e-11 m); after lift-off (1.1862 s) the XLA engine's
+    fp32 foot sinks to -7.6e-7 m, 2.4e-7 m above -1e-6 m, and the kernel's rounding (libm's
+    sin and cos against XLA's) crosses it 0.2 ms after lift-off.
+    """
+    exact, ref = _xla(reference, contact), _xla(reference, contact, "f32")
+    got = _run(contact, "f32", "kernel")
+    same = ref["failure"] == exact["failure"]  # elsewhere fp32 flips the outcome itself
+    assert same.sum() >= 0.8 * len(same)
+    apart = ~_agrees(got, ref, exact, same, _f32_bounds(exact, ref, same))
+    assert not apart.any(), np.flatnonzero(apart)
 
 
 def test_kernel_that_cannot_compile_falls_back_to_xla(reference, monkeypatch) -> None:

@@ -46,6 +46,10 @@ def test_gpu_agrees_with_cpu(contact: str) -> None:
         np.testing.assert_allclose(same[name][ok], ref[name][ok], rtol=1e-7, atol=1e-10,
                                    err_msg=name)
     single = _run(gpu, "f32", contact)
+    # margin_floor = penetration_tol + lowest foot: compare the lowest foot (the precisions'
+    # default tolerances differ, strider_jax.core.config.PENETRATION_TOL)
+    single["margin_floor"] += (Config().resolved_penetration_tol
+                               - Config(precision="f32").resolved_penetration_tol)
     both = ok & (single["failure"] == 0)
     assert both.sum() >= 0.9 * ok.sum()
     both &= np.abs(ref["end_ratio"]) < 10.0

@@ -186,10 +186,10 @@ def test_lenient_and_strict_floor_margins():
     strict = simulate(design, LENIENT.replace(contact="strict")).result
     assert int(lenient.failure) == int(Failure.OK) and not bool(lenient.valid)
     dip = float(lenient.initial_penetration)
-    assert float(lenient.margin_floor) == pytest.approx(LENIENT.penetration_tol - dip,
+    assert float(lenient.margin_floor) == pytest.approx(LENIENT.resolved_penetration_tol - dip,
                                                          rel=1e-12)
     assert int(strict.failure) == int(Failure.IMMEDIATE_CONTACT)
-    assert float(strict.margin_floor) < -LENIENT.penetration_tol
+    assert float(strict.margin_floor) < -LENIENT.resolved_penetration_tol
     ref = simulate_reference({"contact": "lenient", "t_max": 1.0})
     assert ref.metrics["margin_floor"] == pytest.approx(float(lenient.margin_floor), abs=1e-6)
 

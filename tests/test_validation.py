@@ -53,10 +53,22 @@ def test_unknown_parameter():
     ({"dt": math.nan}, r"dt = nan"),
     ({"contact": "sticky"}, r"contact = 'sticky' is invalid; allowed: lenient\|strict"),
     ({"precision": "f16"}, r"precision = 'f16'"),
+    ({"penetration_tol": -1e-6}, r"penetration_tol = -1e-06 is invalid; allowed range \[0"),
+    ({"penetration_tol": math.nan}, r"penetration_tol = nan"),
 ])
 def test_invalid_config(changes, match):
     with pytest.raises(ValueError, match=match):
         Config(**changes)
+
+
+def test_penetration_tol_defaults_to_the_precisions():
+    """None (the default) is the precision's tolerance, also after ``replace``; a value
+    given is kept in either precision."""
+    assert Config().resolved_penetration_tol == 1e-6
+    assert Config(precision="f32").resolved_penetration_tol == 1e-5
+    assert Config().replace(precision="f32").resolved_penetration_tol == 1e-5
+    assert Config(precision="f32", penetration_tol=2e-6).resolved_penetration_tol == 2e-6
+    assert Config.from_dict(Config(precision="f32").to_dict()) == Config(precision="f32")
 
 
 def test_set_parsing_errors():

@@ -147,7 +147,7 @@ def robust_designs_of_sweep(directory: str | Path, top: int = 10,
                            cvar_alpha, tolerances, weight)
     if not len(frame):
         raise ValueError(f"sweep {str(directory)!r} has no successful design to perturb")
-    part = sweep.completeness(directory)
+    part = sweep.completeness(directory, manifest)
     frame.attrs = {"partial": not part.complete, "note": part.note(),
                    "missing_chunks": list(part.missing), **frame.attrs,
                    "source": str(directory)}

@@ -16,8 +16,8 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["Config", "Contact", "ControlHold", "Engine", "Precision", "SETTING_KEYS",
-           "MODEL_KEYS", "model_settings"]
+__all__ = ["Config", "Contact", "ControlHold", "Engine", "PENETRATION_TOL", "Precision",
+           "SETTING_KEYS", "MODEL_KEYS", "model_settings"]
 
 SETTING_KEYS: tuple[str, ...] = ("contact", "control_hold", "dt", "t_max", "precision", "engine")
 """The :class:`Config` fields a ``NAME=VALUE`` setting (``--set``, spec and design files)
@@ -98,6 +98,12 @@ class Precision(enum.Enum):
         return jnp.float32 if self is Precision.F32 else jnp.float64
 
 
+PENETRATION_TOL: dict[str, float] = {"f64": 1e-6, "f32": 1e-5}
+"""The default ``Config.penetration_tol`` [m] of each precision: above what the precision's
+rounding makes of a foot the ground holds at zero (lift-off contact: fp64 1.5e-11 m, fp32
+1.5e-6 m; docs/model.md, "Contact modes")."""
+
+
 @dataclass(frozen=True)
 class Config:
     """Static settings of one simulated step.
@@ -117,7 +123,9 @@ class Config:
             pass (``jax.checkpoint``): memory per design ~ one state per block.
         save_trajectory: also return the state at every step (forces ``early_exit=False``).
         penetration_tol: strict-mode penetration tolerance; in liftoff mode the depth of a
-            return to the ground before arming that counts as ``immediate_contact`` [m].
+            return to the ground before arming that counts as ``immediate_contact`` [m],
+            in [0, 1]; None (default): :data:`PENETRATION_TOL` of the precision (the value
+            used: :attr:`resolved_penetration_tol`).
         baumgarte: natural frequency ``omega`` of the critically damped Baumgarte drift
             control of the liftoff contact, ``a_F = a_F^* - 2 omega v_F - omega^2 e_F``
             [1/s], in [0, 0.2/dt] (0 = off).
@@ -140,7 +148,7 @@ class Config:
     early_exit: bool = True
     checkpoint: bool = True
     save_trajectory: bool = False
-    penetration_tol: float = 1e-6
+    penetration_tol: float | None = None
     baumgarte: float = 20.0
     switch_steps: int = 100
     max_speed: float = 1e3
@@ -165,7 +173,8 @@ class Config:
             raise ValueError(
                 f"block_size = {self.block_size!r} is invalid; allowed: int in [1, 10000]"
             )
-        _check_range("penetration_tol", self.penetration_tol, 0.0, 1.0, "m")
+        if self.penetration_tol is not None:
+            _check_range("penetration_tol", self.penetration_tol, 0.0, 1.0, "m")
         _check_range("baumgarte", self.baumgarte, 0.0, 0.2 / self.dt, "1/s")
         if not (isinstance(self.switch_steps, int) and 0 <= self.switch_steps <= 10_000):
             raise ValueError(
@@ -179,6 +188,13 @@ class Config:
         """Number of RK4 steps of ``dt`` in ``[0, t_max]``; a contact mode may add spare
         steps (:func:`strider_jax.physics.modes.n_steps`)."""
         return max(1, round(self.t_max / self.dt))
+
+    @property
+    def resolved_penetration_tol(self) -> float:
+        """``penetration_tol``, or the precision's default (:data:`PENETRATION_TOL`) [m]."""
+        if self.penetration_tol is None:
+            return PENETRATION_TOL[self.precision.value]
+        return self.penetration_tol
 
     @property
     def dtype(self) -> Any:

@@ -302,7 +302,7 @@ def detect_events(v: DesignValues, rollout: Rollout, config: Config) -> Events:
             return Events(int(code), k, (k - 1 + s) * dt)
         if -math.cos(q[k, 0]) <= 0.0:
             return Events(int(Failure.FELL), k, k * dt)
-        if strict and not armed and np.min(p[: k + 1]) < -config.penetration_tol:
+        if strict and not armed and np.min(p[: k + 1]) < -config.resolved_penetration_tol:
             return Events(int(Failure.IMMEDIATE_CONTACT), k, k * dt)
         if k >= modes.n_steps(config):
             return Events(int(Failure.NO_TOUCHDOWN), k, k * dt)

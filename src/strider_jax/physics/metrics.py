@@ -52,7 +52,7 @@ def _margins(design: Design, final: State, config: Config, step_time: jax.Array,
     """
     raw = {
         "margin_release": release_margin(design),
-        "margin_floor": config.penetration_tol + final.lowest_unarmed,
+        "margin_floor": config.resolved_penetration_tol + final.lowest_unarmed,
         "margin_clearance": final.clearance - design.min_clearance,
         "margin_ahead": x_foot,
         "margin_upright": design.max_end_lean_deg - jnp.abs(end_lean_deg),

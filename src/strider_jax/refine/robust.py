@@ -95,7 +95,7 @@ where Table 2 steps at all, docs/liftoff.md section 3); other names take
 _CG_SCALE = 0.01  # m, scale of the CG-on-link constraint
 _N_LINKS = 4  # stance, pelvis, thigh, shank: one CG-on-link constraint each
 # the offset applies to every margin but margin_floor: under lift-off contact the swing foot
-# never dips, so margin_floor is the constant penetration_tol (1e-6 m), valid but never
+# never dips, so margin_floor is the constant penetration_tol (fp64 1e-6 m), valid but never
 # 0.05 scales away from its boundary
 _OFFSET_MASK = np.array([0.0 if n == "margin_floor" else 1.0 for n in MARGIN_NAMES])
 

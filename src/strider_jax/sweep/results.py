@@ -320,10 +320,11 @@ class Completeness:
                 f"missing: {names}{more}); best of what is there")
 
 
-def completeness(out: str | Path) -> Completeness:
+def completeness(out: str | Path, manifest: dict[str, Any] | None = None) -> Completeness:
     """The chunks of ``out`` present and missing against its manifest's plan (no chunk is
-    read; the readers verify what is there)."""
-    manifest = load_manifest(out)
+    read; the readers verify what is there); ``manifest``: ``out``'s, where the caller has
+    loaded it (:func:`load_manifest`)."""
+    manifest = load_manifest(out) if manifest is None else manifest
     n = int(manifest["n_chunks"])
     done = {i for i in done_chunks(Path(out)) if i < n}
     missing = tuple(i for i in range(n) if i not in done) if len(done) < n else ()

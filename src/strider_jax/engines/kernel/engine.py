@@ -110,7 +110,7 @@ def settings_row(config: Config) -> np.ndarray:
     JAX modes round these Python floats."""
     omega = config.baumgarte
     values = [config.dt, config.t_max, config.t_max - 1e-3 * config.dt,
-              config.penetration_tol, -2.0 * omega, omega**2, config.max_speed]
+              config.resolved_penetration_tol, -2.0 * omega, omega**2, config.max_speed]
     return np.array(values, dtype=np.dtype(config.dtype))
 
 

@@ -203,9 +203,10 @@ def _dynamics_lanes(X, O, held, cfg, T):
 
 
 @register_jitable
-def _free_dynamics_lanes(X, O, held, T):
+def _free_dynamics_lanes(X, O, held, cfg, T):
     """:func:`~strider_jax.engines.kernel.equations.free_dynamics_cs` of every lane at its
-    point (:func:`_point`), into the block ``O`` (rates, c, s; a vectorised loop)."""
+    point (:func:`_point`), into the block ``O`` (rates, c, s; a vectorised loop; ``cfg``
+    unused, the signature of :func:`_dynamics_lanes`)."""
     for i in range(LANES):
         y, c, s = _point(X, i, T)
         _put10(O, _F, i, _free_dynamics(_design(X, i), y, c, s, _col4(X, _Q, i), held, T))
@@ -241,39 +242,35 @@ def _midpoint(X, E, T):
                                           T(0.5), X[_U(_H * LANES + i)], T))
 
 
-@register_jitable
-def _stages(X, E, cfg, T):
-    """:func:`~strider_jax.engines.kernel.equations.liftoff_stages` for every lane at once,
-    from the start rows of ``X`` to the blocks of ``E`` (vectorised loops)."""
-    zoh = cfg[9] != 0
-    for i in range(LANES):
-        X[_U(_FAR * LANES + i)] = T(0.0)
-    _stage_point(X, T(0.5), E[_E0], T)
-    _dynamics_lanes(X, E[_E2], zoh, cfg, T)
-    _stage_point(X, T(0.5), E[_E2], T)
-    _dynamics_lanes(X, E[_E3], zoh, cfg, T)
-    _stage_point(X, T(1.0), E[_E3], T)
-    _dynamics_lanes(X, E[_E4], zoh, cfg, T)
-    _end_point(X, E, T)
-    _dynamics_lanes(X, E[_E1], False, cfg, T)
-    _midpoint(X, E, T)
-    _dynamics_lanes(X, E[_EM], zoh, cfg, T)
+def _rk4_lanes(dynamics_lanes, midpoint):  # noqa: ANN001, ANN202
+    """The RK4 stages of every lane at once, from the start rows of ``X`` to the blocks of
+    ``E`` (vectorised loops), with the mode's ``dynamics_lanes``; ``midpoint``: also the
+    dynamics at the step's Hermite midpoint (block ``_EM``, lift-off's contact signals)."""
+
+    @register_jitable
+    def stages(X, E, cfg, T):
+        zoh = cfg[9] != 0
+        for i in range(LANES):
+            X[_U(_FAR * LANES + i)] = T(0.0)
+        _stage_point(X, T(0.5), E[_E0], T)
+        dynamics_lanes(X, E[_E2], zoh, cfg, T)
+        _stage_point(X, T(0.5), E[_E2], T)
+        dynamics_lanes(X, E[_E3], zoh, cfg, T)
+        _stage_point(X, T(1.0), E[_E3], T)
+        dynamics_lanes(X, E[_E4], zoh, cfg, T)
+        _end_point(X, E, T)
+        dynamics_lanes(X, E[_E1], False, cfg, T)
+        if midpoint:
+            _midpoint(X, E, T)
+            dynamics_lanes(X, E[_EM], zoh, cfg, T)
+
+    return stages
 
 
-@register_jitable
-def _free_stages(X, E, cfg, T):
-    """:func:`~strider_jax.engines.kernel.equations.free_stages` for every lane at once."""
-    zoh = cfg[9] != 0
-    for i in range(LANES):
-        X[_U(_FAR * LANES + i)] = T(0.0)
-    _stage_point(X, T(0.5), E[_E0], T)
-    _free_dynamics_lanes(X, E[_E2], zoh, T)
-    _stage_point(X, T(0.5), E[_E2], T)
-    _free_dynamics_lanes(X, E[_E3], zoh, T)
-    _stage_point(X, T(1.0), E[_E3], T)
-    _free_dynamics_lanes(X, E[_E4], zoh, T)
-    _end_point(X, E, T)
-    _free_dynamics_lanes(X, E[_E1], False, T)
+_stages = _rk4_lanes(_dynamics_lanes, True)
+""":func:`~strider_jax.engines.kernel.equations.liftoff_stages` for every lane at once."""
+_free_stages = _rk4_lanes(_free_dynamics_lanes, False)
+""":func:`~strider_jax.engines.kernel.equations.free_stages` for every lane at once."""
 
 
 @register_jitable

@@ -95,7 +95,7 @@ def step(design: Design, consts: ChainConstants, state: State, config: Config) -
     x_foot = foot_position(design, y_end[:4])[0]
     hip_height = -jnp.cos(y_end[0])
     penetrated = (config.contact is Contact.STRICT) & ~state.armed & (
-        stats["lowest_unarmed"] < -config.penetration_tol)
+        stats["lowest_unarmed"] < -config.resolved_penetration_tol)
     failure = outcome([
         (~finite, Failure.DIVERGED),
         (crossing & (x_foot <= 0.0), Failure.LANDED_BEHIND),

@@ -168,7 +168,7 @@ def _first_switch(design: Design, state: State, config: Config, h: jax.Array,
     s_dir = slide_direction(contact.phase)
     mu = design.mu
     (p0, v0), (p1, v1) = state.foot, foot1
-    tol = config.penetration_tol
+    tol = config.resolved_penetration_tol
     sig0, sig1 = contact.signals, jnp.where(finite, e1.signals, contact.signals)
 
     # switch functions g (start value, start rate, end value, end rate), one row each:
