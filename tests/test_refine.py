@@ -115,6 +115,8 @@ def test_tables_and_plot(batched, tmp_path):
     assert table["best"].sum() == 1
     assert table.loc[table["best"], "failure"].astype(str).item() == "ok"
     assert table["improved"].iloc[:2].all() and not table["improved"].iloc[2]
+    assert table["valid"].tolist() == np.asarray(batched.run.result.valid).tolist()
+    assert table["start_valid"].tolist() == np.asarray(batched.run.result0.valid).tolist()
     table.to_parquet(tmp_path / "refine.parquet")
     frame = convergence_frame(batched.run)
     assert len(frame) == batched.run.history["value"].size
@@ -123,6 +125,28 @@ def test_tables_and_plot(batched, tmp_path):
     fig = convergence_figure(frame, best=batched.best)
     fig.savefig(tmp_path / "convergence.png")
     assert (tmp_path / "convergence.png").stat().st_size > 0
+
+
+def test_a_valid_start_accepts_only_valid_trials(nominal):
+    """The cost has no term for the margins without a failure code (clearance, upright), so
+    an ok trial may lower it by leaving the valid region: from a start that makes a valid
+    step such a trial is infeasible (rejected); from one that does not, an ok trial is."""
+    import dataclasses
+
+    import jax
+
+    from strider_jax.core.design import PARAM_NAMES
+    from strider_jax.refine.loop import _feasible
+    from strider_jax.refine.objective import Evaluation
+
+    result = jax.tree.map(lambda x: np.concatenate([np.asarray(x)] * 2), nominal[0].run.result)
+    result = dataclasses.replace(result, failure=np.zeros(2, np.int32),
+                                 valid=np.array([True, False]))
+    ev = Evaluation(value=np.ones(2), gradient=np.zeros((2, len(PARAM_NAMES))), result=result)
+    design, box = stack_designs([make_design()] * 2), make_box(NAMES)
+    assert _feasible(ev, design, box).tolist() == [True, True]
+    assert _feasible(ev, design, box, np.array([True, True])).tolist() == [True, False]
+    assert _feasible(ev, design, box, np.array([False, False])).tolist() == [True, True]
 
 
 def _sweep_dir(tmp_path):

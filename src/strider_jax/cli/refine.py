@@ -177,10 +177,12 @@ def _print_summary(summary: dict[str, Any]) -> None:
     def describe(best: dict[str, Any]) -> tuple[str, Any, list[str]]:
         headline = (f"best: start {best['start_id']} (design {best['design_id']}), cost "
                     f"{best['start_cost']:.6g} -> {best['cost']:.6g} in {best['iterations']} "
-                    f"steps ({best['stop']})")
+                    f"steps ({best['stop']}; "
+                    f"{'a valid step' if best['valid'] else 'not a valid step'})")
         terms = [f"  {name:>18s} = {value:.6g}" for name, value in best["terms"].items()]
         return headline, best["design"], terms
 
-    print_summary(summary, f"starts: {summary['starts']} ({summary['ok_starts']} ok), "
-                  f"improved: {summary['improved']}, wall {summary['wall_s']:.1f} s",
+    print_summary(summary, f"starts: {summary['starts']} ({summary['ok_starts']} ok, "
+                  f"{summary['valid_starts']} valid), improved: {summary['improved']}, "
+                  f"valid after: {summary['valid']}, wall {summary['wall_s']:.1f} s",
                   "no ok design: nothing can win", describe)

@@ -254,11 +254,16 @@ class Run:
     wall_s: float
 
 
-def _feasible(ev: Evaluation, design: Design, box: Box) -> np.ndarray:
+def _feasible(ev: Evaluation, design: Design, box: Box,
+              keep_valid: np.ndarray | None = None) -> np.ndarray:
+    """An ok step with a finite value and gradient and every CG on its link; where
+    ``keep_valid``, also a valid step (a start that makes one never trades it for a lower
+    cost: the cost has no term for the margins without a failure code of their own)."""
     grad_u = ev.gradient[:, [_PARAM_INDEX[n] for n in box.names]]
     cg_inside = ~np.any(cg_outside(design.cg, design.length), axis=-1)
-    return ((np.asarray(ev.result.failure) == int(Failure.OK)) & np.isfinite(ev.value)
-            & np.all(np.isfinite(grad_u), axis=-1) & cg_inside)
+    ok = ((np.asarray(ev.result.failure) == int(Failure.OK)) & np.isfinite(ev.value)
+          & np.all(np.isfinite(grad_u), axis=-1) & cg_inside)
+    return ok if keep_valid is None else ok & (~keep_valid | np.asarray(ev.result.valid, bool))
 
 
 def _grad_u(ev: Evaluation, box: Box) -> np.ndarray:
@@ -281,7 +286,8 @@ def minimize(base: Design, objective: Objective, box: Box, u0: Any,
         log_every: steps between reports.
 
     Returns:
-        A :class:`Run`. A start that is not an ok design stops at once (``failed_start``).
+        A :class:`Run`. A start that is not an ok design stops at once (``failed_start``);
+        from a start that makes a valid step, only valid trials are accepted.
     """
     t0 = time.perf_counter()
     config = gradient_config(config)
@@ -298,13 +304,15 @@ def minimize(base: Design, objective: Objective, box: Box, u0: Any,
     base = base.astype(dtype)
     apply = jax.jit(box.apply)
 
-    def run_eval(points: jax.Array) -> tuple[Evaluation, np.ndarray, jax.Array]:
+    def run_eval(points: jax.Array, keep_valid: np.ndarray | None = None,
+                 ) -> tuple[Evaluation, np.ndarray, jax.Array]:
         design = apply(base, points)
         ev = value_and_gradient(design, objective, config, chunk)
-        feasible = _feasible(ev, design, box)
+        feasible = _feasible(ev, design, box, keep_valid)
         return ev, feasible, jnp.asarray(_grad_u(ev, box), dtype)
 
     ev0, feasible0, grad0 = run_eval(u)
+    valid0 = np.asarray(ev0.result.valid, bool)
     loop = _init(u, jnp.asarray(ev0.value, dtype), grad0, jnp.asarray(feasible0), settings)
     keys = ("value", "best_value", "pg_norm", "alpha", "accepted", "trial_value", "failure")
     history: dict[str, list[np.ndarray]] = {k: [] for k in keys}
@@ -323,7 +331,7 @@ def minimize(base: Design, objective: Objective, box: Box, u0: Any,
         if not np.any(np.asarray(loop.stop) == int(Stop.RUNNING)):
             break
         loop, trial = _propose(loop, settings)
-        ev, feasible, grad = run_eval(trial)
+        ev, feasible, grad = run_eval(trial, valid0)
         loop, accepted = _accept(loop, trial, jnp.asarray(ev.value, dtype), grad,
                                  jnp.asarray(feasible), settings)
         record(loop, accepted, ev)

@@ -41,9 +41,11 @@ class Refinement:
 
     @property
     def best(self) -> int | None:
-        """Index of the start whose final design has the lowest cost among ok ones."""
-        cost = np.where(np.asarray(self.run.result.failure) == int(Failure.OK),
-                        np.asarray(self.run.result.cost), np.inf)
+        """Index of the start whose final design has the lowest cost among those that make a
+        valid step, else among the ok ones (valid steps first, as every ranking here)."""
+        ok = np.asarray(self.run.result.failure) == int(Failure.OK)
+        valid = ok & np.asarray(self.run.result.valid, bool)
+        cost = np.where(valid if valid.any() else ok, np.asarray(self.run.result.cost), np.inf)
         return None if not np.any(np.isfinite(cost)) else int(np.argmin(cost))
 
 

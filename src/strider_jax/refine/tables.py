@@ -109,20 +109,25 @@ def refinement_table(ref: Refinement, design_id: Any | None = None) -> Any:
     parameter, ``start_<c>`` and ``final_<c>`` for the cost and its terms, ``start_failure``
     and ``failure`` (categoricals of labels), ``iterations``, ``pg_norm`` (normalised
     coordinates), ``stop`` (categorical of :class:`Stop` labels), ``projected``,
-    ``improved`` (final cost strictly lower, both ok) and ``best``.
+    ``start_valid`` and ``valid`` (a valid step, every margin > 0), ``improved`` (final
+    cost strictly lower, both ok, and valid where the start was) and ``best``.
     """
     import pandas as pd
+
 
     run = ref.run
     n = len(run.value)
     data = start_final_columns(ref.start, ref.final, run.result0, run.result, design_id)
+    data["start_valid"] = valid0 = np.asarray(run.result0.valid, bool)
+    data["valid"] = valid1 = np.asarray(run.result.valid, bool)
     data["iterations"] = run.iterations.astype(np.int64)
     data["pg_norm"] = run.pg_norm.astype(float)
     data["stop"] = stop_categorical([Stop(int(s)).label for s in run.stop], COST)
     data["projected"] = np.asarray(ref.projected, bool)
     ok0 = np.asarray(run.result0.failure) == int(Failure.OK)
     ok1 = np.asarray(run.result.failure) == int(Failure.OK)
-    data["improved"] = ok0 & ok1 & (data["final_cost"] < data["start_cost"])
+    data["improved"] = (ok0 & ok1 & (valid1 | ~valid0)
+                        & (data["final_cost"] < data["start_cost"]))
     data["best"] = best_flag(n, ref.best)
     return pd.DataFrame(data)
 
@@ -155,9 +160,10 @@ def refinement_summary(ref: Refinement, table: Any) -> dict[str, Any]:
     """A JSON-able summary of a refinement and its :func:`refinement_table`.
 
     Returns:
-        ``{"params", "bounds", "starts", "ok_starts", "improved", "best"}``; ``best`` is
-        None when no start ends ok, else the winning start's ids, cost before and after,
-        cost terms, free parameters before and after, iterations, ``pg_norm`` and ``stop``.
+        ``{"params", "bounds", "starts", "ok_starts", "valid_starts", "valid", "improved",
+        "best"}`` (``valid``: final designs that make a valid step); ``best`` is None when
+        no start ends ok, else the winning start's ids, cost before and after, cost terms,
+        free parameters before and after, iterations, ``pg_norm``, ``stop`` and ``valid``.
     """
     box = ref.run.box
     summary: dict[str, Any] = {
@@ -165,10 +171,13 @@ def refinement_summary(ref: Refinement, table: Any) -> dict[str, Any]:
         "bounds": {n: [lo, hi] for n, lo, hi in zip(box.names, box.low, box.high, strict=True)},
         "starts": int(len(table)),
         "ok_starts": int((table["start_failure"] == "ok").sum()),
+        "valid_starts": int(table["start_valid"].sum()),
+        "valid": int(table["valid"].sum()),
         "improved": int(table["improved"].sum()),
         "best": None,
     }
     if ref.best is not None:
         # Refinement.best is an ok start, so its failure label is "ok"
-        summary["best"] = best_record(table.iloc[ref.best], box.names)
+        row = table.iloc[ref.best]
+        summary["best"] = {**best_record(row, box.names), "valid": bool(row["valid"])}
     return summary
