@@ -102,3 +102,33 @@ def test_cli_errors_are_clear(argv, match, capsys):
     err = capsys.readouterr().err
     assert err.startswith("strider: error: ")
     assert match in err
+
+
+def test_a_closed_pipe_ends_quietly(monkeypatch):
+    """``strider top DIR | head -1``: the reader leaves while the command writes; the
+    command ends with 141 (128 + SIGPIPE) and no traceback, also from ``--help``."""
+    import os
+    import sys
+
+    from strider_jax.cli import _common
+
+    def flood(args) -> None:
+        print("row\n" * 100_000, end="")
+
+    for argv, patch in ((["info", "nowhere"], True), (["top", "--help"], False)):
+        read, write = os.pipe()
+        os.close(read)
+        saved = os.dup(1)
+        os.dup2(write, 1)
+        os.close(write)
+        stream = os.fdopen(1, "w", closefd=False)
+        monkeypatch.setattr(sys, "stdout", stream)
+        if patch:
+            monkeypatch.setattr(_common, "claim_outputs", flood)
+        try:
+            code = main(argv)
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+            monkeypatch.undo()
+        assert code == 141, argv

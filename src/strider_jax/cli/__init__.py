@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -73,14 +74,32 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``strider`` console script."""
+    try:
+        return _run(argv)
+    except BrokenPipeError:
+        # the reader left (`strider top DIR | head`): no traceback, and nothing more to the
+        # closed pipe at exit (Python's documented recipe); 141 = 128 + SIGPIPE, as a shell
+        # reports a command that the signal stopped
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
+
+
+def _run(argv: Sequence[str] | None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit:  # --help, --version or a usage error, printed: flush it here
+        sys.stdout.flush()
+        raise
     try:
         from strider_jax.cli._common import claim_outputs
 
         claim_outputs(args)
         enable_compilation_cache()
-        return int(args.run(args) or 0)
+        code = int(args.run(args) or 0)
+        sys.stdout.flush()  # here, so that a closed pipe is caught in main
+        return code
     except ValueError as err:
         print(f"strider: error: {err}", file=sys.stderr)
         return 2
