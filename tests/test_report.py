@@ -234,6 +234,10 @@ def test_cli_report_on_a_sweep(tmp_path, capsys):
     assert main(["report", str(tmp_path / "out"), "--out", str(html), "--paper-n", "2",
                  "--force"]) == 2
     assert "--paper-n = 2 is invalid" in capsys.readouterr().err
+    assert main(["report", str(tmp_path / "out"), "--out", str(html), "--sobol-n", "100",
+                 "--force"]) == 2  # refused before any stage runs
+    assert "--sobol-n = 100 is invalid; Sobol sampling needs a power of two" in \
+        capsys.readouterr().err
     assert main(["report", str(tmp_path / "none"), "--out", str(html), "--force"]) == 2
     assert "does not exist" in capsys.readouterr().err
 

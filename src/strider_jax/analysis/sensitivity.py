@@ -40,7 +40,7 @@ from strider_jax.core.config import Config
 from strider_jax.core.design import PARAM_NAMES, PARAMS, Design, design_to_columns
 from strider_jax.core.failure import Failure
 from strider_jax.core.names import METRIC_NAMES
-from strider_jax.core.params import Box, check_names
+from strider_jax.core.params import Box, check_names, check_sobol_n
 from strider_jax.physics.simulate import simulate_step
 
 __all__ = [
@@ -334,8 +334,7 @@ def sobol_sample(box: Box, n: int, seed: int = 0, second_order: bool = False) ->
     """
     from SALib.sample import sobol as salib_sobol
 
-    if not (isinstance(n, int) and n >= 2 and n & (n - 1) == 0):
-        raise ValueError(f"n = {n!r} is invalid; Sobol sampling needs a power of two >= 2")
+    check_sobol_n(n)
     if not isinstance(seed, int | np.integer) or isinstance(seed, bool):
         raise ValueError(f"seed = {seed!r} is invalid; it must be an integer")
     return salib_sobol.sample(box.problem(), n, calc_second_order=second_order,

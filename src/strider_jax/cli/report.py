@@ -51,9 +51,10 @@ def add_parser(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Write the report."""
     from strider_jax.cli._common import enable_x64
+    from strider_jax.core.params import check_sobol_n
 
-    if args.sobol_n < 0:
-        raise ValueError(f"--sobol-n = {args.sobol_n} is invalid; allowed: 0 or a power of two")
+    if args.sobol_n != 0:  # 0: no Sobol section
+        check_sobol_n(args.sobol_n, "--sobol-n")
     if args.paper_n != 0 and args.paper_n < 3:
         raise ValueError(f"--paper-n = {args.paper_n} is invalid; allowed: 0 or >= 3")
     if args.robust_samples < 0:

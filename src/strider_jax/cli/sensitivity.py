@@ -83,7 +83,10 @@ def _names(text: str | None, known: tuple[str, ...], what: str) -> list[str] | N
 def run(args: argparse.Namespace) -> int:
     """Run the requested analysis."""
     from strider_jax.cli._common import enable_x64
+    from strider_jax.core.params import check_sobol_n
 
+    if args.kind == "sobol":
+        check_sobol_n(args.n, "--n")
     enable_x64()
     return _local(args) if args.kind == "local" else _sobol(args)
 

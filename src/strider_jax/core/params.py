@@ -41,6 +41,7 @@ __all__ = [
     "rod_inertia",
     "cg_outside",
     "check_values",
+    "check_sobol_n",
     "invalid_rows",
 ]
 
@@ -247,6 +248,17 @@ def check_values(columns: Mapping[str, Any]) -> None:
                 f"{c} = {np.ravel(cv)[idx or 0]:g} m lies outside its link{where}: "
                 f"the CG must satisfy 0 <= {c} <= {length} = {np.ravel(lv)[idx or 0]:g} m"
             )
+
+
+def check_sobol_n(n: Any, name: str = "n") -> None:
+    """Saltelli's Sobol sample takes ``n`` base samples, a power of two >= 2.
+
+    Raises:
+        ValueError: otherwise, naming ``name``.
+    """
+    if isinstance(n, bool) or not (isinstance(n, int) and n >= 2 and n & (n - 1) == 0):
+        raise ValueError(f"{name} = {n!r} is invalid; Sobol sampling needs a power of two "
+                         ">= 2 (e.g. 64, 128, 256)")
 
 
 def invalid_rows(columns: Mapping[str, Any], fixed: Callable[[str], Any]
