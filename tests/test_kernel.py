@@ -79,6 +79,18 @@ def test_kernel_agrees_with_xla_on_random_designs(designs, contact: str) -> None
     assert np.all(bad != int(Failure.OK)), bad  # every other refused design fails
 
 
+@pytest.mark.parametrize("contact", ["lenient", "liftoff"])
+def test_no_peak_after_the_step_ends(designs, contact: str) -> None:
+    """The foot's clearance peak lies within the step, also for a design that diverges:
+    ``max_speed`` 5 rad/s stops many mid-step (a step not taken keeps the state's foot;
+    recomputing it from ``y0`` could lift it by an ulp and date the peak ``dt`` late)."""
+    got = _as_numpy(simulate_kernel(designs, Config(contact=contact, t_max=T_MAX,
+                                                    max_speed=5.0)))
+    assert np.sum(got["failure"] == int(Failure.DIVERGED)) >= 50
+    late = got["clearance_peak_time"] > got["step_time"] + 1e-12
+    assert not late.any(), np.flatnonzero(late)
+
+
 def test_restated_constants_match() -> None:
     """The kernel restates the outcome codes, phases and step-control constants."""
     assert equations.RUNNING == RUNNING
@@ -178,3 +190,53 @@ def test_batch_sizes_share_compiled_programs(designs) -> None:
     for name, value in few.items():
         np.testing.assert_array_equal(value, more[name][:5], err_msg=name)
         assert value.shape == (5,), name
+
+
+def test_a_failing_run_falls_back_and_bad_threads_are_refused(designs, monkeypatch) -> None:
+    """A kernel that compiles but fails on a batch (a scalar hand-off loop that cannot
+    compile, say) gives the XLA engine's results and one warning; a bad
+    ``STRIDER_KERNEL_THREADS`` is the user's error, named, not a fallback."""
+    from strider_jax import simulate
+    from strider_jax.engines.kernel import engine
+
+    def runner(P, S, *args):  # noqa: ANN001, ANN202
+        if len(P):
+            raise RuntimeError("lowering failed\nsecond line")
+        return S
+
+    few = jax.tree.map(lambda x: x[:4], designs)
+    config = Config(contact="lenient", t_max=0.3)
+    engine._compiled.cache_clear()
+    monkeypatch.setattr(engine, "_load", lambda target: runner)
+    try:
+        with pytest.warns(RuntimeWarning, match=r"the cpu kernel failed \(RuntimeError: "
+                                                r"lowering failed\); falling back"):
+            got = _as_numpy(simulate(few, config.replace(engine="kernel")).result)
+    finally:
+        engine._compiled.cache_clear()
+    ref = _as_numpy(simulate(few, config.replace(engine="xla")).result)
+    for name, value in ref.items():
+        np.testing.assert_array_equal(got[name], value, err_msg=name)
+    monkeypatch.undo()
+    monkeypatch.setenv("STRIDER_KERNEL_THREADS", "two")
+    with pytest.raises(ValueError, match="STRIDER_KERNEL_THREADS = 'two' is invalid"):
+        simulate_kernel(few, config)
+
+
+def test_no_writable_cache_directory_compiles_without_a_disk_cache() -> None:
+    """Where no numba cache locator finds a writable directory, the kernels are defined
+    without ``cache=True`` (which would raise "no locator available")."""
+    from strider_jax.engines.kernel import _cache
+
+    class Nowhere:
+        @classmethod
+        def from_function(cls, py_func, py_file):  # noqa: ANN001, ANN206
+            return None
+
+    class Here(Nowhere):
+        @classmethod
+        def from_function(cls, py_func, py_file):  # noqa: ANN001, ANN206
+            return cls()
+
+    assert not _cache.writable([Nowhere, Nowhere])
+    assert _cache.writable([Nowhere, Here])

@@ -5,8 +5,10 @@ numba keys a cached function on its own source file's stamp only: a change to
 call, would load the stale program (a known numba limitation: the cache does not follow
 dependencies). :func:`install` registers cache locators, ahead of numba's own, that add a
 hash of every source file of this package to the stamp of the functions defined here. It
-uses numba's (private) ``CacheImpl._locator_classes``; where that is missing the kernels
-compile without a disk cache (:data:`CACHE`).
+uses numba's (private) ``CacheImpl._locator_classes``; where that is missing, or no cache
+directory is writable, the kernels compile without a disk cache (:data:`CACHE`). numba-cuda
+keeps a cache module of its own (``numba.cuda.core.caching``): ``gpu.py`` installs the same
+locators there.
 
 Where the cache lives (numba's own rule): ``$NUMBA_CACHE_DIR`` where that is set, else
 ``__pycache__`` beside ``cpu.py``, else (a read-only install) numba's user-wide cache
@@ -20,7 +22,7 @@ import hashlib
 from pathlib import Path
 from typing import Any
 
-__all__ = ["CACHE", "install"]
+__all__ = ["CACHE", "install", "writable"]
 
 _HERE = Path(__file__).resolve().parent
 
@@ -49,20 +51,32 @@ def _locator(base: Any, stamp: str) -> Any:
     return KernelLocator
 
 
-def install() -> bool:
-    """Register the locators (once); False where numba's cache API is not as expected."""
+def install(caching: Any = None) -> bool:
+    """Register the locators (once) in numba's cache module ``caching`` (default
+    ``numba.core.caching``; numba-cuda has its own, ``numba.cuda.core.caching``); False where
+    its cache API is not as expected or no cache directory is writable (:func:`writable`)."""
     try:
-        from numba.core import caching
-
+        if caching is None:
+            from numba.core import caching
         classes = caching.CacheImpl._locator_classes
-        bases = (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator,
-                 caching.UserWideCacheLocator)
+        bases = tuple(getattr(caching, name, None) or getattr(caching, f"_{name}")
+                      for name in ("UserProvidedCacheLocator", "InTreeCacheLocator",
+                                   "UserWideCacheLocator"))
     except (ImportError, AttributeError):
         return False
     if not any(getattr(c, "__name__", "") == "KernelLocator" for c in classes):
         stamp = _stamp()
         classes[:0] = [_locator(base, stamp) for base in bases]
-    return True
+    return writable(classes)
+
+
+def writable(classes: Any) -> bool:
+    """Whether one of numba's cache ``classes`` finds a writable cache directory for this
+    package's functions. Where none does, ``cache=True`` would make numba raise ("no
+    locator available") as the kernels are defined, so they compile without a disk cache
+    instead (a read-only install with no writable home)."""
+    return any(cls.from_function(_stamp, str(_HERE / "cpu.py")) is not None
+               for cls in classes)
 
 
 CACHE = install()

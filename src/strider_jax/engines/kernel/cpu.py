@@ -80,9 +80,12 @@ def _liftoff_f32(P, S, settings, n_steps, mode, zoh, lo, hi):  # noqa: ANN001, A
 def worker_count() -> int:
     """Threads for :func:`run_cpu`: ``$STRIDER_KERNEL_THREADS`` where set, else the cores
     this process may run on."""
-    value = os.environ.get("STRIDER_KERNEL_THREADS", "")
-    if value.strip():
-        return max(1, int(value))
+    value = os.environ.get("STRIDER_KERNEL_THREADS", "").strip()
+    if value:
+        if not value.isdigit() or int(value) < 1:
+            raise ValueError(f"STRIDER_KERNEL_THREADS = {value!r} is invalid; allowed: an "
+                             "integer >= 1 (unset: the cores this process may run on)")
+        return int(value)
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
         os.cpu_count() or 1)
 

@@ -87,6 +87,8 @@ def _compiled(target: str, dtype_name: str, mode: int) -> Runner | str:
         dtype = np.dtype(dtype_name)
         run(np.zeros((0, N_PARAMS), dtype), np.zeros((0, N_STATE), dtype),
             np.zeros(7, dtype), 1, mode, 0)
+    except ValueError:  # bad input (STRIDER_KERNEL_THREADS): the user's to fix, not cached
+        raise
     except Exception as error:  # noqa: BLE001 (any import or compile failure: fall back)
         where = traceback.extract_tb(error.__traceback__)[-1]
         message = str(error).splitlines()[0] if str(error) else ""
@@ -154,6 +156,10 @@ def simulate_kernel(designs: Design, config: Config, target: str | None = None,
     if target not in ("cpu", "cuda"):
         raise ValueError(f"target = {target!r} is invalid; allowed: cpu|cuda")
     dtype = np.dtype(config.dtype)
+    if target == "cpu":  # bad input first, not as a failed kernel (no fall-back)
+        from strider_jax.engines.kernel.cpu import worker_count
+
+        worker_count()
     run = _compiled(target, dtype.name, _MODES[config.contact])
     if isinstance(run, str):
         raise KernelUnavailable(f"the {target} kernel does not compile here ({run})")
@@ -166,8 +172,13 @@ def simulate_kernel(designs: Design, config: Config, target: str | None = None,
     rows = np.array(states, dtype=dtype, order="C")  # a writable host copy
     hold = int(config.control_hold is ControlHold.ZOH)
     params = np.array(params[:n], dtype=dtype, order="C")  # writable: one compiled signature
-    rows[:n] = run(params, rows[:n], settings_row(config), modes.n_steps(config),
-                   _MODES[config.contact], hold)
+    try:  # the first hand-off compiles the scalar loop (a compile that may fail here)
+        rows[:n] = run(params, rows[:n], settings_row(config), modes.n_steps(config),
+                       _MODES[config.contact], hold)
+    except Exception as error:  # noqa: BLE001 (a numba failure: fall back, never crash)
+        message = str(error).splitlines()[0] if str(error) else ""
+        raise KernelUnavailable(f"the {target} kernel failed ({type(error).__name__}: "
+                                f"{message})") from error
     result, steps = _finish(flat, start, jnp.asarray(rows), config)
     result, steps = jax.tree.map(lambda x: jnp.asarray(np.reshape(x, shape)),
                                  take_rows((result, steps), n))

@@ -837,7 +837,7 @@ def liftoff_finish(p, cfg, state, h, Q, c0, s0, consistent, y1, c1, s1, e1, sig_
         e_end = e1
     jam = switch and not e_end[6]
 
-    foot_end = foot_height_rate(p, c_end, s_end_q, y_end)
+    foot_end = foot_at_end(p, c_end, s_end_q, y_end, finite, foot0)
     lowest, flown, flown_time, peaks = running_statistics(
         p, foot0, armed, t, lowest, clearance, clearance_time, peaks, y0, f0, y1, f1,
         (p1, v1), foot_end[0], s_end, h, T)

@@ -35,13 +35,29 @@ numpy_row_stack_shim()
 
 from numba import cuda  # noqa: E402 (after the shim)
 
-from strider_jax.engines.kernel._cache import CACHE  # noqa: E402
+from strider_jax.engines.kernel._cache import install  # noqa: E402
 from strider_jax.engines.kernel.constants import MODE_LIFTOFF, N_PARAMS, N_STATE  # noqa: E402
 from strider_jax.engines.kernel.equations import (  # noqa: E402
     read_design,
     run_free,
     run_liftoff,
 )
+
+
+def _cuda_cache() -> bool:
+    """numba's disk cache for the CUDA kernels, keyed on the package's sources too
+    (:mod:`~strider_jax.engines.kernel._cache`): numba-cuda keeps its own cache module
+    (``numba.cuda.core.caching``), whose locators see only ``gpu.py``'s stamp; numba's
+    built-in CUDA target uses numba's."""
+    try:
+        from numba.cuda.core import caching
+    except ImportError:
+        caching = None
+    return install(caching)
+
+
+CACHE = _cuda_cache()
+"""Whether the CUDA kernels may use numba's disk cache."""
 
 
 @cuda.jit(cache=CACHE)
