@@ -50,7 +50,7 @@ def test_validity_thresholds_are_parameters():
     assert PARAMS["min_clearance"].default == 0.02 and PARAMS["min_clearance"].unit == "m"
     assert PARAMS["max_end_lean_deg"].default == 10.0
     make_design(min_clearance=0.0, max_end_lean_deg=90.0)
-    with pytest.raises(ValueError, match=r"min_clearance = -0\.01 .*allowed range \[0, inf\] m"):
+    with pytest.raises(ValueError, match=r"min_clearance = -0\.01 .*allowed range \[0, inf\) m"):
         make_design(min_clearance=-0.01)
     with pytest.raises(ValueError, match=r"max_end_lean_deg = 0\.0 .*\(0, 90\] deg"):
         make_design(max_end_lean_deg=0.0)
@@ -74,7 +74,7 @@ def test_range_rule(name, value, bad):
 
 def test_range_error_names_field_value_design_and_range():
     with pytest.raises(ValueError, match=r"kd = -1\.0 \(design 1\) is invalid: flexure PD "
-                                         r"damping; allowed range \[0, inf\] N m s/rad"):
+                                         r"damping; allowed range \[0, inf\) N m s/rad"):
         check_values({"kd": np.array([1.0, -1.0, -2.0])})
 
 
@@ -131,7 +131,7 @@ def test_one_box_for_sampling_and_refinement():
     np.testing.assert_allclose(box.to_unit(box.from_unit(u)), u)
     assert box.problem()["bounds"][1] == [0.0, math.log(10.0)]
     with pytest.raises(ValueError, match=r"m4: the range \[-1, 1\] leaves the allowed range "
-                                         r"\(0, inf\] kg"):
+                                         r"\(0, inf\) kg"):
         Box(("m4",), (-1.0,), (1.0,))
     assert Box(("w1",), (0.5,), (2.0,)).size == 1  # a weight may be sampled ...
     with pytest.raises(ValueError, match="cost weight"):

@@ -231,7 +231,7 @@ def test_bad_input_is_refused_before_compiling(capsys):
         parse_bounds(["l3=a:b"])
     with pytest.raises(ValueError, match="need finite LO < HI"):
         make_box(("l3",), {"l3": (0.8, 0.6)})
-    with pytest.raises(ValueError, match=r"leave its allowed range \(0, inf\]"):
+    with pytest.raises(ValueError, match=r"leave its allowed range \(0, inf\)"):
         make_box(("l3",), {"l3": (-1.0, 0.6)})
     with pytest.raises(ValueError, match="not free"):
         make_box(("l3",), {"l4": (1.0, 1.2)})

@@ -13,7 +13,7 @@ from strider_jax.core.settings import parse_assignments, read_design_file
 
 
 @pytest.mark.parametrize(("overrides", "match"), [
-    ({"l3": 0.0}, r"l3 = 0\.0 .*\(0, inf\]"),
+    ({"l3": 0.0}, r"l3 = 0\.0 .*\(0, inf\)"),
     ({"l4": -1.0}, r"l4 = -1\.0"),
     ({"c4": 1.5}, r"c4 = 1\.5 m lies outside its link.*0 <= c4 <= l4"),
     ({"c2": -0.01}, r"c2 = -0\.01"),

@@ -74,9 +74,11 @@ class Param(NamedTuple):
     allow_inf: bool = False
 
     def range_text(self) -> str:
-        """The allowed range with its unit, e.g. ``(0, inf] m``."""
-        bracket = "(" if self.low_open else "["
-        return f"{bracket}{self.low:g}, {self.high:g}] {self.unit}".rstrip()
+        """The allowed range with its unit, e.g. ``(0, inf) m``; an infinite end is open
+        unless infinity is a value (``allow_inf``: ``(0, inf] N m``)."""
+        left = "(" if self.low_open or math.isinf(self.low) else "["
+        right = "]" if math.isfinite(self.high) or self.allow_inf else ")"
+        return f"{left}{self.low:g}, {self.high:g}{right} {self.unit}".rstrip()
 
     def below(self, value: Any) -> Any:
         """``value`` is under the lower bound (``<=`` for an open bound), elementwise."""
