@@ -115,3 +115,12 @@ def test_plot_errors_exit_2(grid_dir, tmp_path, capsys, argv, match):
     argv = [a.replace("{dir}", str(grid_dir)) for a in argv]
     assert main(["plot", *argv, "--out", str(tmp_path / "x.png")]) == 2
     assert match in capsys.readouterr().err
+
+
+def test_repeated_reduce_fixings_merge() -> None:
+    from strider_jax.cli.plot import reduce_text
+
+    assert reduce_text(None) == "min" and reduce_text(["best"]) == "best"
+    assert reduce_text(["at:c4=0.3", "at:k=10"]) == "at:c4=0.3,k=10"
+    with pytest.raises(ValueError, match=r"--reduce is given 2 times \(min, at:k=10\)"):
+        reduce_text(["min", "at:k=10"])

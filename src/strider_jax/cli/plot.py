@@ -71,9 +71,27 @@ def add_parser(subparsers: Any) -> None:
 
 def _metric_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--metric", default="cost", help="metric shown (default cost)")
-    p.add_argument("--reduce", default="min",
+    p.add_argument("--reduce", action="append",
                    help="reduction of the other axes: min|max|mean|median|best|"
-                        "at:NAME=VALUE[,NAME=VALUE] (default min)")
+                        "at:NAME=VALUE[,NAME=VALUE] (default min; at: may repeat, "
+                        "--reduce at:c4=0.3 --reduce at:k=10 = at:c4=0.3,k=10)")
+
+
+def reduce_text(given: list[str] | None) -> str:
+    """The one ``--reduce`` of the repeated option: ``min`` when none is given, several
+    ``at:`` fixings merged into one.
+
+    Raises:
+        ValueError: two reductions that are not both ``at:``.
+    """
+    if not given:
+        return "min"
+    if len(given) == 1:
+        return given[0]
+    if not all(text.startswith("at:") for text in given):
+        raise ValueError(f"--reduce is given {len(given)} times ({', '.join(given)}); give "
+                         "one reduction, or only at:NAME=VALUE fixings (they merge)")
+    return "at:" + ",".join(text[3:] for text in given)
 
 
 def load_sweep(directory: str) -> tuple[Any, dict[str, Any]]:
@@ -125,6 +143,8 @@ def run(args: argparse.Namespace) -> int:
     """Draw the requested figure (JAX loads only where a figure simulates designs)."""
     if args.dpi < 10 or args.dpi > 1200:
         raise ValueError(f"--dpi = {args.dpi} is invalid; allowed range [10, 1200]")
+    if hasattr(args, "reduce"):
+        args.reduce = reduce_text(args.reduce)
     if args.kind == "step":
         return _run_step(args)
     if args.kind == "front":
