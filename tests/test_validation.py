@@ -90,6 +90,14 @@ def test_design_file_errors(tmp_path):
     bad.write_text("l3 = 0.6\nbogus = 1\n")
     with pytest.raises(ValueError, match="unknown setting 'bogus'"):
         read_design_file(bad)
+    for text, match in (("l3 = true\n", r"l3 = True is not a number"),
+                        ('l3 = "abc"\n', r"l3 = 'abc' is not a number"),
+                        ("[settings]\nl3 = 0.6\n", r"settings must be a value, not a table")):
+        bad.write_text(text)
+        with pytest.raises(ValueError, match=r"design file '.*bad\.toml': " + match):
+            read_design_file(bad)
+    bad.write_text('l3 = 0.6\ncontact = "strict"\n')
+    assert read_design_file(bad) == {"l3": 0.6, "contact": "strict"}
 
 
 @pytest.mark.parametrize(("argv", "match"), [

@@ -131,7 +131,8 @@ def read_design_file(path: str | Path) -> dict[str, Any]:
     """Flat settings from a TOML file of ``name = value`` lines (top level only).
 
     Raises:
-        ValueError: the file is missing, not TOML, or has an unknown key.
+        ValueError: the file is missing, not TOML, has an unknown key, a table, or a design
+            parameter that is not a number (named with the file).
     """
     path = Path(path)
     if not path.is_file():
@@ -141,9 +142,12 @@ def read_design_file(path: str | Path) -> dict[str, Any]:
     except tomllib.TOMLDecodeError as err:
         raise ValueError(f"design file {str(path)!r} is not valid TOML: {err}") from None
     for name, value in data.items():
-        split_settings({name: None})
         if isinstance(value, dict):
-            raise ValueError(f"design file {str(path)!r}: {name} must be a value, not a table")
+            raise ValueError(f"design file {str(path)!r}: {name} must be a value, not a table "
+                             "(the file holds name = value lines only)")
+        design, _ = split_settings({name: value})
+        if design and (isinstance(value, bool) or not isinstance(value, int | float)):
+            raise ValueError(f"design file {str(path)!r}: {name} = {value!r} is not a number")
     return dict(data)
 
 
