@@ -101,6 +101,7 @@ def test_every_front_design_is_valid_and_non_dominated():
     js = front.to_json()
     assert [o["name"] for o in js["objectives"]] == [o.name for o in DEFAULT_OBJECTIVES]
     assert set(js) >= {"objectives", "designs", "hypervolume", "reference_point"}
+    assert js["n_unstable"] == sum(d["stability_margin"] <= 0 for d in js["designs"])
     assert all({"design_id", "valid", *(o.name for o in DEFAULT_OBJECTIVES)} <= set(d)
                for d in js["designs"])
     speed = np.hypot(valid["impact_vx"], valid["impact_vy"])

@@ -282,8 +282,17 @@ class Front:
     axes: tuple[str, ...] = field(default=())
     valid: pd.DataFrame | None = field(default=None, repr=False)
 
+    @property
+    def n_unstable(self) -> int:
+        """Front designs that end with the CG outside the final support
+        (``stability_margin <= 0``: the tripod must still catch itself)."""
+        if "stability_margin" not in self.designs:
+            return 0
+        return int((self.designs["stability_margin"] <= 0).sum())
+
     def to_json(self) -> dict[str, Any]:
-        """``{"objectives", "designs", "hypervolume", "reference_point", ...}``."""
+        """``{"objectives", "designs", "hypervolume", "reference_point", ...,
+        "n_unstable"}``."""
         designs = []
         for _, row in self.designs.iterrows():
             rec: dict[str, Any] = {"design_id": int(row["design_id"])}
@@ -302,7 +311,7 @@ class Front:
                 "designs": designs, "hypervolume": self.hypervolume,
                 "reference_point": [float(r) for r in self.reference],
                 "reference_source": list(self.reference_source),
-                "n_rows": self.n_rows, "n_valid": self.n_valid}
+                "n_rows": self.n_rows, "n_valid": self.n_valid, "n_unstable": self.n_unstable}
 
 
 WALK_KEYS: tuple[str, ...] = ("steps_taken", "walk_failure", "walks", "map_max_abs_eigenvalue",

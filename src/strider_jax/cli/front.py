@@ -112,6 +112,10 @@ def run(args: argparse.Namespace) -> int:
     from strider_jax.analysis.front import tradeoff_words
 
     print("trade-off: " + "; ".join(tradeoff_words(front)))
+    if front.n_unstable:
+        print(f"{front.n_unstable} of {len(front.designs)} front designs end with the CG "
+              "outside the final support (stability_margin <= 0): valid steps after which "
+              "the tripod must still catch itself")
     if args.walk is not None:
         n_walk = int(front.designs["walks"].sum()) if len(front.designs) else 0
         print(f"walks: {n_walk} of {len(front.designs)} front designs take {args.walk} steps "

@@ -422,8 +422,7 @@ def _front_html(frame: pd.DataFrame, axes: Sequence[str], robust: pd.DataFrame |
     if "p_valid" not in front.designs or not front.designs["p_valid"].notna().any():
         words += ("<li>most robust: not known without a robustness table (strider robust "
                   "DIR --out DIR2, then strider report --robust DIR2)</li>")
-    unstable = int((front.designs["stability_margin"] <= 0).sum()) \
-        if "stability_margin" in front.designs else 0
+    unstable = front.n_unstable
     cols = ["design_id", *[o.name for o in front.objectives],
             *[c for c in ("p_valid", "cost") if c in front.designs], *axes]
     shown = spread_rows(front, 12)
