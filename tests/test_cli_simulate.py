@@ -26,6 +26,12 @@ def test_simulate_json_both_engines_agree(capsys):
     assert ours["failure"] == ref["failure"] == "ok"
     for key in KEYS - {"failure"}:
         assert ours[key] == pytest.approx(ref[key], rel=1e-4, abs=1e-6), key
+    # ok but not valid: the verdict names each margin that is not > 0, in both engines
+    assert ours["valid"] is ref["valid"] is False
+    assert ours["verdict"] == ref["verdict"] and ours["verdict"].startswith(
+        "not a valid step: margin_")
+    assert ours["contact"] == ref["contact"] == "lenient"
+    assert ours["time_loop"] == "xla"  # auto: one design runs on the XLA engine
 
 
 def test_simulate_design_file_and_figures(tmp_path, capsys):

@@ -44,9 +44,32 @@ def _jax_run(settings: dict[str, Any], need_trajectory: bool) -> tuple[dict[str,
               for name, v in solution.result.to_dict().items() if name != "failure"}
     failure = Failure(int(solution.result.failure))
     values.update(failure=failure.label, message=failure.message, engine="jax",
+                  time_loop=_time_loop(config), verdict=verdict(values),
                   precision=config.precision.value, dt=config.dt,
                   contact=config.contact.value)
     return values, (design, solution)
+
+
+def _time_loop(config: Any) -> str:
+    """The JAX engine's time loop that ran one design: ``xla``, ``fused`` or ``kernel``
+    (``auto`` picks xla for one design; a kernel that cannot compile falls back to xla)."""
+    from strider_jax.core.config import Engine
+    from strider_jax.engines.kernel import kernel_available
+
+    loop = config.resolved_engine(batch=1)
+    if loop is Engine.KERNEL and not kernel_available(config):
+        loop = Engine.XLA
+    return loop.value
+
+
+def verdict(values: dict[str, Any]) -> str:
+    """``"a valid step"``, or ``"not a valid step: margin_upright = -44.2, ..."``: the
+    margins that are not > 0 (docs/model.md, Valid step), from the metrics ``values``."""
+    from strider_jax.core.names import MARGIN_NAMES
+
+    low = [f"{name} = {values[name]:.4g}" for name in MARGIN_NAMES
+           if name in values and not values[name] > 0.0]
+    return "a valid step" if not low else "not a valid step: " + ", ".join(low)
 
 
 def _reference_run(settings: dict[str, Any]) -> dict[str, Any]:
@@ -65,7 +88,11 @@ def _reference_run(settings: dict[str, Any]) -> dict[str, Any]:
               **{k: v for k, v in config.items() if k in ("contact", "t_max")}}
     ref = simulate_reference(params)
     values = dict(ref.metrics)
-    values.update(failure=ref.failure, engine="reference", precision="f64")
+    from strider_jax.tables.masks import valid_from_margins
+
+    values.update(valid=bool(valid_from_margins({k: [v] for k, v in values.items()})[0]),
+                  failure=ref.failure, verdict=verdict(values), engine="reference",
+                  precision="f64", contact=params["contact"])
     return values
 
 
