@@ -274,10 +274,20 @@ def test_oat_rows_holds_other_axes(grid_frame):
     best = ok.loc[ok["cost"].idxmin()]
     rows = oat_rows(grid_frame, "c4")
     assert (rows["l3"] == best["l3"]).all() and (rows["l4"] == best["l4"]).all()
+    # the line runs through the best design by the ranking rule: a valid step first
+    frame = grid_frame.assign(valid=False)
+    worse = ok.loc[ok["cost"].idxmax()]
+    assert (worse["l3"], worse["l4"]) != (best["l3"], best["l4"])
+    frame.loc[frame["design_id"] == worse["design_id"], "valid"] = True
+    rows = oat_rows(frame, "c4")
+    assert (rows["l3"] == worse["l3"]).all() and (rows["l4"] == worse["l4"]).all()
     with pytest.raises(ValueError, match="not a swept value"):
         oat_rows(grid_frame, "l3", at={"l4": 1.2})
     with pytest.raises(ValueError, match="k is not a swept axis of this study besides l3"):
         oat_rows(grid_frame, "l3", at={"k": 5.0})
+    sampled = grid_frame.assign(l4=np.linspace(1.0, 1.5, len(grid_frame)))  # no grid
+    with pytest.raises(ValueError, match="1 design of the study lies on the line of l3"):
+        oat_rows(sampled, "l3")
 
 
 def test_oat_without_trajectories(grid_frame):

@@ -32,6 +32,7 @@ from strider_jax.plots._common import (
     ok_mask,
     swept_axes,
 )
+from strider_jax.tables.frames import rank_order
 
 __all__ = ["END_METRICS", "oat_rows", "foot_vertical_velocity", "curve_ids", "oat_figure"]
 
@@ -44,11 +45,13 @@ def oat_rows(frame: pd.DataFrame, param: str, at: Mapping[str, float] | None = N
     """The rows of a one-at-a-time line along ``param``, sorted by it.
 
     Every other swept axis is held at the value given in ``at``, else at the value of the
-    lowest-cost successful design (else the first row).
+    best design (:func:`~strider_jax.tables.frames.rank_order`: valid steps first, then the
+    cost; else the first row).
 
     Raises:
-        ValueError: an unknown column, an ``at`` name that is not another swept axis, or
-            an ``at`` value that is not a swept value.
+        ValueError: an unknown column, an ``at`` name that is not another swept axis, an
+            ``at`` value that is not a swept value, or fewer than two designs on the line
+            (a sampled sweep, which has no grid to hold the other axes on).
     """
     check_column(frame, param, "parameter")
     at = dict(at or {})
@@ -57,8 +60,8 @@ def oat_rows(frame: pd.DataFrame, param: str, at: Mapping[str, float] | None = N
         if name not in axes:
             raise ValueError(f"{name} is not a swept axis of this study besides {param}; "
                              f"the others are: {', '.join(axes) or 'none'}")
-    ok = ok_mask(frame)
-    anchor = frame.loc[frame.loc[ok, "cost"].idxmin()] if ok.any() else frame.iloc[0]
+    best = rank_order(frame)
+    anchor = frame.iloc[best[0]] if len(best) else frame.iloc[0]
     rows = frame
     for name in axes:
         check_column(frame, name, "axis")
@@ -70,6 +73,11 @@ def oat_rows(frame: pd.DataFrame, param: str, at: Mapping[str, float] | None = N
         if not np.isclose(nearest, value, rtol=1e-6, atol=1e-12):
             raise ValueError(f"{name} = {value:g} is not a swept value of the study")
         rows = rows[rows[name].to_numpy(float) == nearest]
+    if len(rows) < 2:
+        raise ValueError(f"{len(rows)} design of the study lies on the line of {param} "
+                         f"through design {int(anchor['design_id'])}: a one-at-a-time study "
+                         "needs a grid sweep ([axes]); a sampled one ([sample]) holds no two "
+                         "designs alike but for one parameter (use plot heatmap or pairs)")
     return rows.sort_values(param, kind="stable").reset_index(drop=True)
 
 
