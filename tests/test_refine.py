@@ -243,6 +243,16 @@ def test_bad_input_is_refused_before_compiling(capsys):
         RefineSettings(steps=0)
     assert main(["refine", "--params", "l3,zz", "--out", "unused"]) == 2
     assert "unknown design parameter 'zz'" in capsys.readouterr().err
+    # an option the method does not read is refused, not ignored
+    for argv, message in ((["--weights", "3"], "--weights applies to --method front, not to "
+                                               "--method cost"),
+                          (["--samples", "4"], "--samples applies to --method constrained or "
+                                               "front, not to --method cost"),
+                          (["--method", "constrained", "--optimizer", "adam"],
+                           "--optimizer applies to --method cost"),
+                          (["--lr", "0.1"], "--lr is the Adam step")):
+        assert main(["refine", *argv, "--out", "unused"]) == 2
+        assert message in capsys.readouterr().err
 
 
 def test_default_bounds():

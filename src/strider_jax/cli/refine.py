@@ -45,7 +45,8 @@ def add_parser(subparsers: Any) -> None:
                         "strider_jax.refine.default_bounds)")
     parser.add_argument("--steps", type=int, default=100, metavar="S",
                         help="evaluations per start at most (default 100)")
-    parser.add_argument("--optimizer", choices=("adam", "lbfgs"), default="lbfgs")
+    parser.add_argument("--optimizer", choices=("adam", "lbfgs"), default="lbfgs",
+                        help="cost: the optimiser (default lbfgs)")
     parser.add_argument("--lr", type=float, default=0.02,
                         help="Adam step as a fraction of the box width (default 0.02)")
     parser.add_argument("--patience", type=int, default=15,
@@ -84,6 +85,33 @@ def add_parser(subparsers: Any) -> None:
                              "P + 1 forwards of the kernel engine; reverse: one reverse pass "
                              "of the XLA batch engine; forward: P tangents)")
     parser.set_defaults(run=run)
+    _DEFAULTS.update({dest: parser.get_default(dest) for dest in METHOD_OPTIONS})
+
+
+METHOD_OPTIONS: dict[str, tuple[str, ...]] = {
+    "optimizer": ("cost",), "lr": ("cost",), "patience": ("cost",), "chunk": ("cost",),
+    "samples": ("constrained", "front"), "cvar": ("constrained", "front"),
+    "tol": ("constrained", "front"), "derivatives": ("constrained",),
+    "objective": ("front",), "weights": ("front",), "starts_per_weight": ("front",),
+}
+"""The options that only some ``--method`` values read (the rest read all of them)."""
+
+_DEFAULTS: dict[str, Any] = {}
+
+
+def check_method_options(args: argparse.Namespace) -> None:
+    """Refuse an option given (not at its default) that ``--method`` does not read.
+
+    Raises:
+        ValueError: naming the option and the methods that read it.
+    """
+    for dest, methods in METHOD_OPTIONS.items():
+        if args.method not in methods and getattr(args, dest) != _DEFAULTS.get(dest):
+            flag = "--" + dest.replace("_", "-")
+            raise ValueError(f"{flag} applies to --method {' or '.join(methods)}, not to "
+                             f"--method {args.method}")
+    if args.method == "cost" and args.optimizer != "adam" and args.lr != _DEFAULTS.get("lr"):
+        raise ValueError("--lr is the Adam step: it applies to --optimizer adam")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -92,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
     from strider_jax.sweep.lock import lock_folder
     from strider_jax.sweep.output import claim_output
 
+    check_method_options(args)
     if args.method == "front":
         from strider_jax.cli.refine_front import FRONT_OUTPUTS
 
