@@ -176,3 +176,22 @@ def test_cli_bad_input_exits_2_before_jax(tmp_path):
         assert message in err, (args, err)
     assert not got["jax"]  # every case refused before JAX was imported
     precheck(good, DEFAULT_OBJECTIVES)  # the good directory passes the checks
+
+
+def test_tradeoff_names_the_fronts_own_objectives():
+    """One line per objective of the front, its role's name where it has one: no line for
+    a criterion the front was not taken over (its best valid design may be off the front)."""
+    from strider_jax.analysis.front import tradeoff_words
+
+    frame = _frame(40)
+    words = tradeoff_words(pareto_front(frame))
+    assert [w.split(":")[0] for w in words] == [
+        "longest step", "softest landing", "steadiest CG", "most stable tripod"]
+    front = pareto_front(frame, (parse_objective("stride:max"), parse_objective("l3:min")))
+    words = tradeoff_words(front)
+    assert [w.split(":")[0] for w in words] == ["longest step", "lowest l3"]
+    best = front.designs.loc[front.designs["l3"].idxmin(), "design_id"]
+    assert words[1].startswith(f"lowest l3: design {int(best)} (l3 ")
+    robust = frame.assign(p_valid=np.linspace(0.0, 1.0, len(frame)))
+    words = tradeoff_words(pareto_front(robust), also=("p_valid",))
+    assert words[-1].startswith("most robust of the front: design ")

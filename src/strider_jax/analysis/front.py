@@ -412,18 +412,29 @@ TRADEOFF_ROLES: tuple[tuple[str, str, str], ...] = (
 """``(role, column, sense)``: the front design named for each role (:func:`tradeoff`)."""
 
 
-def tradeoff(front: Front) -> list[tuple[str, str, pd.Series]]:
-    """The front's design for each role of :data:`TRADEOFF_ROLES` whose column it has
-    (``most robust``: the highest ``p_valid``, ties by the lowest ``robust_cost``).
+def tradeoff(front: Front, also: Sequence[str] = ()) -> list[tuple[str, str, pd.Series]]:
+    """The front's best design in each of its objectives, named by its role in
+    :data:`TRADEOFF_ROLES` (else ``lowest NAME`` / ``highest NAME``); ``p_valid``: ties by
+    the lowest ``robust_cost``. The front's own objectives, and the roles of the columns
+    ``also`` (e.g. ``p_valid`` from a robustness table), marked ``of the front``: a
+    criterion the front was not taken over may have its best valid design off the front.
 
     Returns:
         ``[(role, column, row)]``.
     """
     rows = front.designs
+    roles = {(column, sense): role for role, column, sense in TRADEOFF_ROLES}
+    own = {o.name for o in front.objectives}
+    extra = [(column, sense) for role, column, sense in TRADEOFF_ROLES
+             if column in also and column not in own]
     out = []
-    for role, column, sense in TRADEOFF_ROLES:
+    for column, sense in [(o.name, o.sense) for o in front.objectives] + extra:
         if column not in rows or not rows[column].notna().any():
             continue
+        role = roles.get((column, sense), f"{'lowest' if sense == 'min' else 'highest'} "
+                                          f"{column}")
+        if column not in own:
+            role = f"{role} of the front"
         keys, ascending = [column], [sense == "min"]
         if column == "p_valid" and "robust_cost" in rows:
             keys, ascending = [column, "robust_cost"], [False, True]
@@ -433,11 +444,12 @@ def tradeoff(front: Front) -> list[tuple[str, str, pd.Series]]:
     return out
 
 
-def tradeoff_words(front: Front) -> list[str]:
-    """One line per role: ``longest step: design 759 (stride 1.52, impact_speed 3.61, ...)``."""
+def tradeoff_words(front: Front, also: Sequence[str] = ()) -> list[str]:
+    """One line per role of :func:`tradeoff`: ``longest step: design 759 (stride 1.52,
+    impact_speed 3.61, ...)``."""
     names = [o.name for o in front.objectives]
     lines = []
-    for role, column, row in tradeoff(front):
+    for role, column, row in tradeoff(front, also):
         shown = list(dict.fromkeys([column, *names]))
         values = ", ".join(f"{n} {float(row[n]):.3g}" for n in shown if n in row)
         lines.append(f"{role}: design {int(row['design_id'])} ({values})")

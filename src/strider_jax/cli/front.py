@@ -111,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
               "spread along the first objective; all in --json / --out)")
     from strider_jax.analysis.front import tradeoff_words
 
-    print("trade-off: " + "; ".join(tradeoff_words(front)))
+    print("trade-off: " + "; ".join(tradeoff_words(front, also=("p_valid",))))
     if front.n_unstable:
         print(f"{front.n_unstable} of {len(front.designs)} front designs end with the CG "
               "outside the final support (stability_margin <= 0): valid steps after which "

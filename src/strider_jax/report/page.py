@@ -418,7 +418,8 @@ def _front_html(frame: pd.DataFrame, axes: Sequence[str], robust: pd.DataFrame |
     except FrontError as err:
         return f"<h3>Pareto front</h3><p>No front: {html.escape(str(err))}.</p>"
     senses = ", ".join(html.escape(o.text()) for o in front.objectives)
-    words = "".join(f"<li>{html.escape(w)}</li>" for w in tradeoff_words(front))
+    words = "".join(f"<li>{html.escape(w)}</li>"
+                    for w in tradeoff_words(front, also=("p_valid",)))
     if "p_valid" not in front.designs or not front.designs["p_valid"].notna().any():
         words += ("<li>most robust: not known without a robustness table (strider robust "
                   "DIR --out DIR2, then strider report --robust DIR2)</li>")
