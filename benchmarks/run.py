@@ -30,6 +30,7 @@ import datetime as dt
 import json
 import platform
 import statistics
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -311,6 +312,25 @@ def _best(rows: list[dict[str, Any]], case: str, **match: Any) -> float | None:
     return max(values) if values else None
 
 
+
+def _cpu_name() -> str:
+    """The host CPU as LLVM names it (e.g. ``znver5``; it sets what numba compiles for),
+    else the platform's processor string."""
+    try:
+        import llvmlite.binding as llvm
+
+        return str(llvm.get_host_cpu_name())
+    except Exception:  # noqa: BLE001 (no llvmlite: the name only)
+        return platform.processor() or "unknown"
+
+
+def _load_average() -> str:
+    try:
+        return Path("/proc/loadavg").read_text().strip()
+    except OSError:
+        return "n/a"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the chosen cases and write the JSON results."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -358,7 +378,8 @@ def main(argv: list[str] | None = None) -> int:
     meta = {"date": dt.date.today().isoformat(), "jax": jax.__version__,
             "python": platform.python_version(), "machine": platform.machine(),
             "step_work_per_design": work, "command": "python -m benchmarks.run "
-            + " ".join(argv or [])}
+            + " ".join(sys.argv[1:] if argv is None else argv), "cpu": _cpu_name(),
+            "load_average_start": _load_average()}
     out = Path(args.out) if args.out else RESULTS / (
         f"{meta['date']}-{device.replace(' ', '_')}.json")
     out.parent.mkdir(parents=True, exist_ok=True)

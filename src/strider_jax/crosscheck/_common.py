@@ -158,8 +158,9 @@ def hermite_root(p0: float, v0: float, p1: float, v1: float, h: float) -> float:
 def import_mjx() -> Any:
     """``mujoco.mjx``, imported with its import-time notices sent to stderr.
 
-    MJX prints "Failed to import warp ..." on stdout when the optional Warp backend is
-    absent; that would corrupt ``--json`` output, so the first import is redirected.
+    MJX prints "Failed to import warp ..." on stdout (twice) when the optional Warp backend
+    is absent; that would corrupt ``--json`` output, so the first import is redirected,
+    and those lines become one note on stderr (the backend is not used here).
     """
     import io
     import sys
@@ -168,8 +169,12 @@ def import_mjx() -> Any:
         buffer = io.StringIO()
         with contextlib.redirect_stdout(buffer):
             import mujoco.mjx  # noqa: F401
-        if buffer.getvalue():
-            sys.stderr.write(buffer.getvalue())
+        lines = buffer.getvalue().splitlines()
+        rest = [line for line in lines if not line.startswith("Failed to import warp")]
+        if len(rest) < len(lines):
+            rest.insert(0, "note: MJX's optional Warp backend is not installed (not used here)")
+        if rest:
+            sys.stderr.write("\n".join(rest) + "\n")
     from mujoco import mjx
 
     return mjx
