@@ -237,6 +237,7 @@ def test_cli_top_and_info(grid: tuple[Path, object], capsys: pytest.CaptureFixtu
     assert main(["info", out, "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["counts"]["rows"] == 21 and info["runs"][0]["compile_count"] == 1
+    assert info["runs"][0]["engine"] == "kernel"  # auto, many designs, a CPU
     assert info["counts"]["valid"] == int(df["valid"].sum())
     assert info["provenance"]["strider_jax"] == info["runs"][0]["strider_jax"]
     assert info["manifest"]["versions"]["strider_jax_commit"] == info["runs"][0]["commit"]

@@ -182,6 +182,17 @@ class Kernel:
                                          in_axes=(None, 0)))
 
     @property
+    def engine(self) -> str:
+        """The time loop that runs the batches now: ``kernel`` (numba, on the host), else the
+        jitted step's ``fused`` (the fallback of a kernel that cannot compile) or ``xla``
+        (trajectories, or where ``auto`` picks it)."""
+        if self._host:
+            return Engine.KERNEL.value
+        resolved = self.config.resolved_engine(self.devices[0].platform)
+        fused_step = not self.trajectories and resolved in (Engine.FUSED, Engine.KERNEL)
+        return Engine.FUSED.value if fused_step else Engine.XLA.value
+
+    @property
     def compile_count(self) -> int:
         """How many times the kernel's jitted function has compiled in this process.
 

@@ -180,7 +180,8 @@ def run_sweep(spec_or_path: SweepSpec | str | Path, out_dir: str | Path, *,
                                          done.designs, elapsed, done.first_chunk_s,
                                          interrupted, kernel.compile_count,
                                          config.precision.value, error,
-                                         estimate.to_dict() if estimate else None)
+                                         estimate.to_dict() if estimate else None,
+                                         kernel.engine)
             except OSError:
                 if error is None:
                     raise
@@ -337,9 +338,12 @@ def _write_run_record(out: Path, started: str, info: distributed.ProcessInfo,
                       computed_designs: int, elapsed: float, first_chunk_s: float | None,
                       interrupted: bool, compile_count: int, precision: str,
                       error: str | None = None,
-                      estimate: dict[str, Any] | None = None) -> float:
+                      estimate: dict[str, Any] | None = None,
+                      engine: str | None = None) -> float:
     """Write this process's record of the run to ``runs/`` (``error``: why a failed run
-    ended; ``estimate``: the expected time said before the run); returns its designs/s.
+    ended; ``estimate``: the expected time said before the run; ``engine``: the time loop
+    that ran the last batch, :attr:`~strider_jax.sweep.kernel.Kernel.engine`); returns its
+    designs/s.
     Written again under the same name when a later stage of the run fails."""
     rate = computed_designs / elapsed if elapsed > 0 else 0.0
     record = {"started": started, "finished": store.now(), "host": socket.gethostname(),
@@ -347,7 +351,8 @@ def _write_run_record(out: Path, started: str, info: distributed.ProcessInfo,
               "chunks_computed": computed_chunks, "designs_computed": computed_designs,
               "elapsed_s": elapsed, "first_chunk_s": first_chunk_s,
               "designs_per_s": rate, "interrupted": interrupted,
-              "compile_count": compile_count, "precision": precision, "error": error,
+              "compile_count": compile_count, "precision": precision, "engine": engine,
+              "error": error,
               "estimate": estimate, **provenance()}
     stamp = started.replace(":", "").replace("-", "").replace("+", "_")
     path = out / store.RUNS / f"{stamp}-{socket.gethostname()}-{os.getpid()}.json"

@@ -333,7 +333,8 @@ def run_valid_sweep(spec: Any, out_dir: str | Path, *, precision: str | None = N
                   "elapsed_s": elapsed, "first_chunk_s": first_chunk_s,
                   "designs_per_s": computed * chunk / elapsed if elapsed > 0 else 0.0,
                   "interrupted": False, "compile_count": kernel.compile_count,
-                  "precision": config.precision.value, "method": "valid", **provenance()}
+                  "precision": config.precision.value, "engine": kernel.engine,
+                  "method": "valid", **provenance()}
         stamp = started.replace(":", "").replace("-", "").replace("+", "_")
         store.write_json(record, out / store.RUNS /
                            f"{stamp}-{socket.gethostname()}-{os.getpid()}.json")
