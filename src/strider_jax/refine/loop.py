@@ -272,7 +272,8 @@ def _grad_u(ev: Evaluation, box: Box) -> np.ndarray:
 
 def minimize(base: Design, objective: Objective, box: Box, u0: Any,
              config: Config | None = None, settings: RefineSettings | None = None,
-             log: Callable[[str], None] | None = None, log_every: int = 10) -> Run:
+             log: Callable[[str], None] | None = None, log_every: int = 10,
+             keep_valid: bool = False) -> Run:
     """Minimise ``F`` over the box from N starts at once (:mod:`strider_jax.refine`).
 
     Args:
@@ -284,10 +285,11 @@ def minimize(base: Design, objective: Objective, box: Box, u0: Any,
         settings: optimiser settings.
         log: called with a one-line progress report every ``log_every`` steps.
         log_every: steps between reports.
+        keep_valid: from a start that makes a valid step, accept only valid trials (the
+            cost refinement: its objective cannot see the margins without a failure code).
 
     Returns:
-        A :class:`Run`. A start that is not an ok design stops at once (``failed_start``);
-        from a start that makes a valid step, only valid trials are accepted.
+        A :class:`Run`. A start that is not an ok design stops at once (``failed_start``).
     """
     t0 = time.perf_counter()
     config = gradient_config(config)
@@ -312,7 +314,7 @@ def minimize(base: Design, objective: Objective, box: Box, u0: Any,
         return ev, feasible, jnp.asarray(_grad_u(ev, box), dtype)
 
     ev0, feasible0, grad0 = run_eval(u)
-    valid0 = np.asarray(ev0.result.valid, bool)
+    valid0 = np.asarray(ev0.result.valid, bool) if keep_valid else None
     loop = _init(u, jnp.asarray(ev0.value, dtype), grad0, jnp.asarray(feasible0), settings)
     keys = ("value", "best_value", "pg_norm", "alpha", "accepted", "trial_value", "failure")
     history: dict[str, list[np.ndarray]] = {k: [] for k in keys}

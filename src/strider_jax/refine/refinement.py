@@ -79,7 +79,7 @@ def refine(starts: Design, names: Sequence[str],
     u_raw = box.to_unit(box.values(starts))
     projected = np.any((u_raw < 0.0) | (u_raw > 1.0), axis=-1)
     run = minimize(starts, Objective.cost(), box, np.clip(u_raw, 0.0, 1.0), config, settings,
-                   log)
+                   log, keep_valid=True)
     dtype = gradient_config(config).dtype
     start = box.apply(starts.astype(dtype), jnp.asarray(run.u0, dtype))
     final = box.apply(starts.astype(dtype), jnp.asarray(run.u, dtype))
