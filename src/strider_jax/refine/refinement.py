@@ -26,7 +26,8 @@ class Refinement:
     Attributes:
         run: the optimiser :class:`Run` (objective: the cost).
         start: the start designs after projection into the box (N,).
-        final: the refined designs (N,): each start's best ok point.
+        final: the refined designs (N,): each start's best ok point (a valid step where
+            the start makes one).
         projected: whether a start had to be moved into the box, (N,) bool.
         config: the (differentiable) settings used.
         settings: the optimiser settings used.
