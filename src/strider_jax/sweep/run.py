@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import sys
 import threading
 import time
@@ -23,7 +22,6 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from strider_jax.core.provenance import provenance
 from strider_jax.sweep import distributed, results, store
 from strider_jax.sweep.estimate import Estimate, PlanSize, is_large, run_pilot
 from strider_jax.sweep.folder import RunLock, finalize, plan, plan_size, preview, reporter
@@ -346,18 +344,10 @@ def _write_run_record(out: Path, started: str, info: distributed.ProcessInfo,
     designs/s.
     Written again under the same name when a later stage of the run fails."""
     rate = computed_designs / elapsed if elapsed > 0 else 0.0
-    record = {"started": started, "finished": store.now(), "host": socket.gethostname(),
-              "pid": os.getpid(), **distributed.describe(info, devs), "chunk": chunk_size,
-              "chunks_computed": computed_chunks, "designs_computed": computed_designs,
-              "elapsed_s": elapsed, "first_chunk_s": first_chunk_s,
-              "designs_per_s": rate, "interrupted": interrupted,
-              "compile_count": compile_count, "precision": precision, "engine": engine,
-              "error": error,
-              "estimate": estimate, **provenance()}
-    stamp = started.replace(":", "").replace("-", "").replace("+", "_")
-    path = out / store.RUNS / f"{stamp}-{socket.gethostname()}-{os.getpid()}.json"
-    try:
-        store.write_json(record, path)
-    except OSError as err:
-        raise store.write_error(path, err) from err
+    store.write_run_record(out, started, {
+        **distributed.describe(info, devs), "chunk": chunk_size,
+        "chunks_computed": computed_chunks, "designs_computed": computed_designs,
+        "elapsed_s": elapsed, "first_chunk_s": first_chunk_s, "designs_per_s": rate,
+        "interrupted": interrupted, "compile_count": compile_count, "precision": precision,
+        "engine": engine, "error": error, "estimate": estimate})
     return rate

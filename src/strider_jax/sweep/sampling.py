@@ -41,8 +41,6 @@ simulation.
 
 from __future__ import annotations
 
-import os
-import socket
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -257,7 +255,6 @@ def run_valid_sweep(spec: Any, out_dir: str | Path, *, precision: str | None = N
     call_t0 = time.perf_counter()
     import pandas as pd
 
-    from strider_jax.core.provenance import provenance
     from strider_jax.sweep import distributed, results, store
     from strider_jax.sweep.folder import finalize, plan
     from strider_jax.sweep.kernel import Kernel, invalid_mask, select_devices
@@ -327,17 +324,13 @@ def run_valid_sweep(spec: Any, out_dir: str | Path, *, precision: str | None = N
         finally:
             bar.close()
         elapsed = time.perf_counter() - t0
-        record = {"started": started, "finished": store.now(), "host": socket.gethostname(),
-                  "pid": os.getpid(), **distributed.describe(info, devs), "chunk": chunk,
-                  "chunks_computed": computed, "designs_computed": computed * chunk,
-                  "elapsed_s": elapsed, "first_chunk_s": first_chunk_s,
-                  "designs_per_s": computed * chunk / elapsed if elapsed > 0 else 0.0,
-                  "interrupted": False, "compile_count": kernel.compile_count,
-                  "precision": config.precision.value, "engine": kernel.engine,
-                  "method": "valid", **provenance()}
-        stamp = started.replace(":", "").replace("-", "").replace("+", "_")
-        store.write_json(record, out / store.RUNS /
-                           f"{stamp}-{socket.gethostname()}-{os.getpid()}.json")
+        rate = computed * chunk / elapsed if elapsed > 0 else 0.0
+        store.write_run_record(out, started, {
+            **distributed.describe(info, devs), "chunk": chunk, "chunks_computed": computed,
+            "designs_computed": computed * chunk, "elapsed_s": elapsed,
+            "first_chunk_s": first_chunk_s, "designs_per_s": rate, "interrupted": False,
+            "compile_count": kernel.compile_count, "precision": config.precision.value,
+            "engine": kernel.engine, "method": "valid"})
         complete, n_best, best_s = finalize(out, spec, config, base, n_chunks, devs)
         counts = results.failure_counts(out)
         best = results.top_designs(out, 5) if counts["rows"] else pd.DataFrame()
@@ -348,7 +341,7 @@ def run_valid_sweep(spec: Any, out_dir: str | Path, *, precision: str | None = N
             invalid=counts["invalid"], invalid_by=counts["invalid_by"],
             valid=counts["valid"], failures=counts["failures"], computed_chunks=computed,
             computed_designs=computed * chunk, elapsed_s=elapsed,
-            designs_per_s=record["designs_per_s"], complete=complete, interrupted=False,
+            designs_per_s=rate, complete=complete, interrupted=False,
             devices=tuple(str(d) for d in devs), process_index=info.index,
             process_count=info.count, compile_count=kernel.compile_count,
             best_trajectories=n_best, best_trajectories_s=best_s,

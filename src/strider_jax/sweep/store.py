@@ -91,6 +91,7 @@ __all__ = [
     "wipe",
     "write_chunk",
     "write_json",
+    "write_run_record",
     "write_trajectories",
     "verify_trajectories",
     "write_table",
@@ -184,6 +185,28 @@ def write_error(path: Path, err: OSError) -> OSError:
     why = err.strerror or errno.errorcode.get(err.errno or 0, str(err))
     return OSError(err.errno, f"could not write {path} ({why}); the chunks finished so far "
                    "are kept: fix the disk and run the same `strider sweep` again to resume")
+
+
+def write_run_record(out: Path, started: str, fields: Mapping[str, Any]) -> Path:
+    """This process's record of a run, ``runs/<started>-<host>-<pid>.json``: ``started``,
+    ``finished`` (now), ``host``, ``pid``, then ``fields``, then the provenance (version,
+    commit). Written again under the same name when a later stage of the run fails.
+
+    Raises:
+        OSError: the write failed (:func:`write_error`: the file named, the way out).
+    """
+    from strider_jax.core.provenance import provenance
+
+    host, pid = socket.gethostname(), os.getpid()
+    record = {"started": started, "finished": now(), "host": host, "pid": pid, **fields,
+              **provenance()}
+    stamp = started.replace(":", "").replace("-", "").replace("+", "_")
+    path = out / RUNS / f"{stamp}-{host}-{pid}.json"
+    try:
+        write_json(record, path)
+    except OSError as err:
+        raise write_error(path, err) from err
+    return path
 
 
 def write_json(obj: Any, path: Path) -> None:

@@ -242,10 +242,21 @@ def _midpoint(X, E, T):
                                           T(0.5), X[_U(_H * LANES + i)], T))
 
 
+@register_jitable
+def _any_in_contact(X, T):
+    """Whether a lane's phase (``X[_PHASE]``) is not FREE (an idle lane's counts too)."""
+    contact = False
+    for i in range(LANES):
+        contact |= X[_U(_PHASE * LANES + i)] != T(eq.FREE)
+    return contact
+
+
 def _rk4_lanes(dynamics_lanes, midpoint):  # noqa: ANN001, ANN202
     """The RK4 stages of every lane at once, from the start rows of ``X`` to the blocks of
     ``E`` (vectorised loops), with the mode's ``dynamics_lanes``; ``midpoint``: also the
-    dynamics at the step's Hermite midpoint (block ``_EM``, lift-off's contact signals)."""
+    dynamics at the step's Hermite midpoint (block ``_EM``, lift-off's contact signals),
+    where a lane is in contact (the finish reads them nowhere else, as
+    :func:`~strider_jax.engines.kernel.equations.liftoff_stages` computes them)."""
 
     @register_jitable
     def stages(X, E, cfg, T):
@@ -260,7 +271,7 @@ def _rk4_lanes(dynamics_lanes, midpoint):  # noqa: ANN001, ANN202
         dynamics_lanes(X, E[_E4], zoh, cfg, T)
         _end_point(X, E, T)
         dynamics_lanes(X, E[_E1], False, cfg, T)
-        if midpoint:
+        if midpoint and _any_in_contact(X, T):
             _midpoint(X, E, T)
             dynamics_lanes(X, E[_EM], zoh, cfg, T)
 
