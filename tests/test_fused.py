@@ -168,9 +168,9 @@ def _agrees(got: dict, ref: dict, exact: dict, same: np.ndarray,
 
 @pytest.mark.parametrize("contact", ["lenient", "liftoff"])
 def test_kernel_agrees_with_xla_f32(reference, contact: str) -> None:
-    """fp32: every design agrees (:func:`_agrees`).
+    """fp32: every design agrees (:func:`_agrees`), at fp32's default ``penetration_tol``
+    (1e-5 m, :data:`strider_jax.core.config.PENETRATION_TOL`).
 
-    At fp32's default ``penetration_tol`` (1e-5 m, :data:`strider_jax.core.config.PENETRATION_TOL`).
     At fp64's 1e-6 m, design 4 of the set in lift-off grazes the back-contact threshold: the
     XLA engine (fp32 and fp64) and the fp64 kernel end it LANDED_BEHIND at 1.3881 s, the
     fp32 kernel IMMEDIATE_CONTACT at 1.1864 s. While the foot slides, fp32 holds its

@@ -88,9 +88,10 @@ def _reference_run(settings: dict[str, Any]) -> dict[str, Any]:
               **{k: v for k, v in config.items() if k in ("contact", "t_max")}}
     ref = simulate_reference(params)
     values = dict(ref.metrics)
-    from strider_jax.tables.masks import valid_from_margins
+    from strider_jax.tables.masks import MARGIN_NAMES, valid_from_margins
 
-    values.update(valid=bool(valid_from_margins({k: [v] for k, v in values.items()})[0]),
+    margins = {name: [values[name]] for name in MARGIN_NAMES}
+    values.update(valid=bool(valid_from_margins(margins)[0]),
                   failure=ref.failure, verdict=verdict(values), engine="reference",
                   precision="f64", contact=params["contact"])
     return values

@@ -114,7 +114,6 @@ def refinement_table(ref: Refinement, design_id: Any | None = None) -> Any:
     """
     import pandas as pd
 
-
     run = ref.run
     n = len(run.value)
     data = start_final_columns(ref.start, ref.final, run.result0, run.result, design_id)

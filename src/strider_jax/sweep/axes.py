@@ -215,12 +215,12 @@ def parse_axis(name: str, raw: Any, where: str, allow_inf: bool = False) -> Grid
             raise SpecError(f"{where}.values has {len(items)} entries; at most {MAX_AXIS_VALUES}")
         values = np.array([number(v, f"{where}.values[{i}]", allow_inf)
                            for i, v in enumerate(items)], dtype=np.float64)
-        _, first, counts = np.unique(values, return_index=True, return_counts=True)
-        if np.any(counts > 1):  # a repeated value simulates the same designs twice
-            i = int(first[np.argmax(counts > 1)])
-            again = [j for j in range(len(values)) if values[j] == values[i]][1]
-            raise SpecError(f"{where}.values[{again}] = {items[again]!r} repeats "
-                            f"{where}.values[{i}]; give each value once")
+        seen: dict[float, int] = {}
+        for j, value in enumerate(values.tolist()):  # a repeat simulates designs twice
+            if value in seen:
+                raise SpecError(f"{where}.values[{j}] = {items[j]!r} repeats "
+                                f"{where}.values[{seen[value]}]; give each value once")
+            seen[value] = j
         table: dict[str, Any] = {"values": values.tolist()}
     elif kind == "linspace":
         check_keys(raw, where, ("start", "stop", "num", "scale"), ("start", "stop", "num"))

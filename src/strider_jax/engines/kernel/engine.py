@@ -146,7 +146,8 @@ def simulate_kernel(designs: Design, config: Config, target: str | None = None,
         The :class:`StepResult` with the designs' batch shape (and the step counts).
 
     Raises:
-        ValueError: a trajectory or reverse-mode config, or an unknown target.
+        ValueError: a trajectory or reverse-mode config, an unknown target, or a bad
+            ``STRIDER_KERNEL_THREADS``.
         KernelUnavailable: the target cannot import or compile the kernel.
     """
     if config.save_trajectory or not config.early_exit:
@@ -156,10 +157,6 @@ def simulate_kernel(designs: Design, config: Config, target: str | None = None,
     if target not in ("cpu", "cuda"):
         raise ValueError(f"target = {target!r} is invalid; allowed: cpu|cuda")
     dtype = np.dtype(config.dtype)
-    if target == "cpu":  # bad input first, not as a failed kernel (no fall-back)
-        from strider_jax.engines.kernel.cpu import worker_count
-
-        worker_count()
     run = _compiled(target, dtype.name, _MODES[config.contact])
     if isinstance(run, str):
         raise KernelUnavailable(f"the {target} kernel does not compile here ({run})")
@@ -175,6 +172,8 @@ def simulate_kernel(designs: Design, config: Config, target: str | None = None,
     try:  # the first hand-off compiles the scalar loop (a compile that may fail here)
         rows[:n] = run(params, rows[:n], settings_row(config), modes.n_steps(config),
                        _MODES[config.contact], hold)
+    except ValueError:  # bad input (STRIDER_KERNEL_THREADS), as in _compiled
+        raise
     except Exception as error:  # noqa: BLE001 (a numba failure: fall back, never crash)
         message = str(error).splitlines()[0] if str(error) else ""
         raise KernelUnavailable(f"the {target} kernel failed ({type(error).__name__}: "
