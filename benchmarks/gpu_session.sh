@@ -12,9 +12,11 @@
 #           per design) beside xla, liftoff f32, paper box, t_max 1.2 s, KERNEL_SIZES
 #           (default 1e6): issue 27's gpu_f32_kernel_designs_per_s and
 #           gpu_f32_xla_designs_per_s (bench-kernel.json, rewritten after every batch size)
-#   variants: benchmarks/kernel_gpu_variants.py: the lift-off f32 CUDA kernel recompiled
-#           with max_registers, fastmath and other block sizes, side by side on the same
-#           KERNEL_SIZES designs (bench-variants.json, rewritten after every variant)
+#   variants: benchmarks/kernel_gpu_variants.py: the engine end to end (device against
+#           host hand-off), then the lift-off f32 CUDA kernel recompiled with callees out of
+#           line, max_registers, fastmath and other block sizes (KERNEL_VARIANTS), side by
+#           side on the same KERNEL_SIZES designs (bench-variants.json, rewritten after
+#           every variant)
 #   bench:  python -m benchmarks.run --cases mjx,jax: MJX at B = 4096 against both JAX
 #           engines, then xla, fused and kernel side by side, f32 and f64, lenient and liftoff,
 #           batch 1e3..1e6 (the JSON is rewritten after every row, so a time-out keeps
@@ -108,6 +110,7 @@ esac
 case ",$phases," in *,variants,*)
   phase variants
   timeout ${VARIANTS_S:-150} python3 -m benchmarks.kernel_gpu_variants --n ${KERNEL_SIZES:-1000000} \
+    --pipeline --variants ${KERNEL_VARIANTS:-default,ool_trig,ool_trig_dyn,ool_trig_dyn_finish,fastmath,fastmath_ool_trig_dyn,ool_trig_dyn_maxreg128,ool_trig_dyn_finish_block64} \
     --out "$out/bench-variants.json" > "$out/bench-variants.log" 2>&1
   echo "variants rc=$? (124 = timed out; bench-variants.json holds every variant measured)"
   tail -n 12 "$out/bench-variants.log" | cut -c1-400

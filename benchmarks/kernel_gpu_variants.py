@@ -26,16 +26,27 @@ from typing import Any
 
 import numpy as np
 
-VARIANTS: list[tuple[str, dict[str, Any], int]] = [
-    ("default", {}, 128),
-    ("block64", {}, 64),
-    ("block256", {}, 256),
-    ("maxreg128", {"max_registers": 128}, 128),
-    ("maxreg96", {"max_registers": 96}, 128),
-    ("maxreg64", {"max_registers": 64}, 128),
-    ("fastmath", {"fastmath": True}, 128),
-    ("fastmath_maxreg128", {"fastmath": True, "max_registers": 128}, 128),
+TRIG = ("trig", "trig_near")
+TRIG_DYN = (*TRIG, "liftoff_dynamics_cs")
+TRIG_DYN_FINISH = (*TRIG_DYN, "_switch_fraction", "interpolate10", "running_statistics")
+
+VARIANTS: list[tuple[str, dict[str, Any], int, tuple[str, ...]]] = [
+    ("default", {}, 128, ()),
+    ("ool_trig", {}, 128, TRIG),
+    ("ool_trig_dyn", {}, 128, TRIG_DYN),
+    ("ool_trig_dyn_finish", {}, 128, TRIG_DYN_FINISH),
+    ("ool_trig_dyn_finish_block64", {}, 64, TRIG_DYN_FINISH),
+    ("ool_trig_dyn_maxreg128", {"max_registers": 128}, 128, TRIG_DYN),
+    ("fastmath", {"fastmath": True}, 128, ()),
+    ("fastmath_ool_trig_dyn", {"fastmath": True}, 128, TRIG_DYN),
+    ("maxreg128", {"max_registers": 128}, 128, ()),
+    ("block64", {}, 64, ()),
+    ("block256", {}, 256, ()),
+    ("maxreg96", {"max_registers": 96}, 128, ()),
+    ("fastmath_maxreg128", {"fastmath": True, "max_registers": 128}, 128, ()),
 ]
+"""(name, ``numba.cuda.jit`` options, threads a block, functions kept out of line
+(:func:`strider_jax.engines.kernel.gpu.out_of_line`))."""
 
 
 def main() -> None:
@@ -44,6 +55,9 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--variants", default=",".join(v[0] for v in VARIANTS))
     ap.add_argument("--out", default="bench-variants.json")
+    ap.add_argument("--pipeline", action="store_true",
+                    help="first time the engine end to end (simulate_kernel, device hand-off) "
+                         "beside the same pipeline through host arrays")
     args = ap.parse_args()
 
     import jax
@@ -67,21 +81,26 @@ def main() -> None:
     out: dict[str, Any] = {"n": args.n, "device": str(jax.devices()[0]),
                            "device_kind": getattr(jax.devices()[0], "device_kind", ""),
                            "variants": {}}
+    if args.pipeline:
+        out["pipeline"] = _pipeline(design, config, args.repeat)
+        print("pipeline", json.dumps(out["pipeline"]), flush=True)
+        Path(args.out).write_text(json.dumps(out, indent=2))
     reference = None
-    for name, options, block in VARIANTS:
+    for name, options, block, names in VARIANTS:
         if name not in wanted:
             continue
-        row: dict[str, Any] = {"options": options, "block": block}
+        row: dict[str, Any] = {"options": options, "block": block, "out_of_line": names}
         try:
             t0 = time.perf_counter()
             kernel = cuda.jit(**options)(gpu._liftoff_f32.py_func)
             blocks = -(-args.n // block)
 
-            def launch(kernel: Any = kernel, blocks: int = blocks, block: int = block
-                       ) -> np.ndarray:
+            def launch(kernel: Any = kernel, blocks: int = blocks, block: int = block,
+                       names: tuple[str, ...] = names) -> np.ndarray:
                 d_s = cuda.to_device(S0)
-                kernel[blocks, block](d_P, d_s, d_set, n_steps, np.int64(MODE_LIFTOFF),
-                                      np.int64(0))
+                with gpu.out_of_line(names):
+                    kernel[blocks, block](d_P, d_s, d_set, n_steps, np.int64(MODE_LIFTOFF),
+                                          np.int64(0))
                 cuda.synchronize()
                 return d_s.copy_to_host()
 
@@ -111,6 +130,42 @@ def main() -> None:
         out["variants"][name] = row
         print(name, json.dumps(row), flush=True)
         Path(args.out).write_text(json.dumps(out, indent=2))
+
+
+def _pipeline(design: Any, config: Any, repeat: int) -> dict[str, Any]:
+    """The kernel engine end to end on the GPU, compiled (medians of ``repeat`` after a
+    warm-up): ``simulate_kernel`` (JAX's device arrays handed to the kernel in place, the
+    final states copied on the device) beside the same stages through host arrays (the
+    hand-off before 2026-12-25: device to host, the kernel's own copies, host to device)."""
+    import jax
+    import jax.numpy as jnp
+
+    from strider_jax.engines.kernel import engine, gpu
+    from strider_jax.engines.kernel.engine import simulate_kernel
+    from strider_jax.physics import modes
+
+    def device() -> Any:
+        return jax.block_until_ready(simulate_kernel(design, config))
+
+    def host() -> Any:
+        start, params, states = engine._prepare(design, config)
+        rows = gpu.run_cuda(np.array(params, np.float32), np.array(states, np.float32),
+                            engine.settings_row(config), modes.n_steps(config),
+                            engine._MODES[config.contact], 0)
+        result, _ = engine._finish(design, start, jnp.asarray(rows), config)
+        return jax.tree.map(np.asarray, result)
+
+    row: dict[str, Any] = {}
+    for name, run in (("device_handoff", device), ("host_handoff", host)):
+        run()
+        times = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            run()
+            times.append(time.perf_counter() - t0)
+        row[f"{name}_s"] = statistics.median(times)
+        row[f"{name}_designs_per_s"] = design.k.shape[0] / row[f"{name}_s"]
+    return row
 
 
 def _difference(final: np.ndarray, reference: np.ndarray) -> dict[str, float]:

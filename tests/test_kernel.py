@@ -173,6 +173,30 @@ def test_numpy_row_stack_shim(monkeypatch) -> None:
     assert not numpy_row_stack_shim() and getattr(np, "row_stack") is sentinel  # noqa: B009
 
 
+def test_mark_noinline_marks_only_the_named_definitions() -> None:
+    """The CUDA kernels' out-of-line callees: ``noinline`` goes on the definitions of the
+    named numba functions only (by their mangled ``<len><name>B``, so ``trig`` does not
+    match ``trig_near``), at the end of the definition's line (llvmlite opens the body on
+    the next), once."""
+    from strider_jax.engines.kernel.gpu import mark_noinline
+
+    ir = "\n".join([
+        'define linkonce_odr i32 @"_ZN3pkg9equations4trigB3v10E5Tuple"(float* %"r", '
+        'float %"y.0")', "{",
+        "  ret i32 0", "}",
+        'define linkonce_odr i32 @"_ZN3pkg9equations9trig_nearB3v16E"(float %"a") #0 {',
+        'declare i32 @"_ZN3pkg9equations4trigB3v10E"(float %"y.0")',
+        'call i32 @"_ZN3pkg9equations4trigB3v10E5Tuple"(float* %"r", float %"y.0")'])
+    out, marked = mark_noinline(ir, ("trig",))
+    lines = out.split("\n")
+    assert marked == 1 and lines[0].endswith('float %"y.0") noinline')
+    assert lines[1:] == ir.split("\n")[1:]
+    again, marked_again = mark_noinline(out, ("trig",))
+    assert (again, marked_again) == (out, 0)
+    both, n_both = mark_noinline(ir, ("trig", "trig_near"))
+    assert n_both == 2 and both.split("\n")[4].endswith(") #0 noinline {")
+
+
 def test_batch_sizes_share_compiled_programs(designs) -> None:
     """Batches of 5 and 9 designs pad to 16 rows for the engine's JAX programs: the second
     size compiles nothing, and each design's result is the one it gets in a bigger batch."""

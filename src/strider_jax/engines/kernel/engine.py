@@ -29,12 +29,13 @@ import traceback
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from strider_jax.core.batching import pad_rows, padded_size, take_rows
+from strider_jax.core.batching import pad_rows, padded_size
 from strider_jax.core.config import Config, Contact, ControlHold
 from strider_jax.core.design import Design
 from strider_jax.core.types import State, StepResult
@@ -56,7 +57,9 @@ __all__ = ["KernelUnavailable", "kernel_available", "kernel_target", "settings_r
 _MODES = {Contact.LENIENT: MODE_LENIENT, Contact.STRICT: MODE_STRICT,
           Contact.LIFTOFF: MODE_LIFTOFF}
 
-Runner = Callable[[np.ndarray, np.ndarray, np.ndarray, int, int, int], np.ndarray]
+Runner = Callable[[Any, Any, np.ndarray, int, int, int], Any]
+"""A target's loop: designs, release states (host arrays, or device arrays for CUDA), settings,
+``n_steps``, ``mode``, ``zoh`` -> the final states (host, or device for CUDA)."""
 
 
 class KernelUnavailable(RuntimeError):
@@ -71,8 +74,8 @@ def kernel_target(platform: str | None = None) -> str:
 
 def _load(target: str) -> Runner:
     if target == "cuda":
-        from strider_jax.engines.kernel.gpu import run_cuda
-        return run_cuda
+        from strider_jax.engines.kernel.gpu import run_cuda_device
+        return run_cuda_device
     from strider_jax.engines.kernel.cpu import run_cpu
     return run_cpu
 
@@ -166,19 +169,32 @@ def simulate_kernel(designs: Design, config: Config, target: str | None = None,
     flat = pad_rows(jax.tree.map(
         lambda x: np.reshape(np.asarray(x), (n, *x.shape[len(shape):])), designs), m)
     start, params, states = _prepare(flat, config)
-    rows = np.array(states, dtype=dtype, order="C")  # a writable host copy
     hold = int(config.control_hold is ControlHold.ZOH)
-    params = np.array(params[:n], dtype=dtype, order="C")  # writable: one compiled signature
+    if target == "cuda":  # the device's arrays, read in place (gpu.run_cuda_device)
+        params_in, states_in = params[:n].astype(dtype), states[:n].astype(dtype)
+    else:  # writable host copies, in the one compiled signature's layout
+        params_in = np.array(params[:n], dtype=dtype, order="C")
+        states_in = np.array(states[:n], dtype=dtype, order="C")
     try:  # the first hand-off compiles the scalar loop (a compile that may fail here)
-        rows[:n] = run(params, rows[:n], settings_row(config), modes.n_steps(config),
-                       _MODES[config.contact], hold)
+        final = run(params_in, states_in, settings_row(config), modes.n_steps(config),
+                    _MODES[config.contact], hold)
     except ValueError:  # bad input (STRIDER_KERNEL_THREADS), as in _compiled
         raise
     except Exception as error:  # noqa: BLE001 (a numba failure: fall back, never crash)
         message = str(error).splitlines()[0] if str(error) else ""
         raise KernelUnavailable(f"the {target} kernel failed ({type(error).__name__}: "
                                 f"{message})") from error
-    result, steps = _finish(flat, start, jnp.asarray(rows), config)
-    result, steps = jax.tree.map(lambda x: jnp.asarray(np.reshape(x, shape)),
-                                 take_rows((result, steps), n))
+    rows = jnp.concatenate([_as_jax(final).astype(states.dtype), states[n:]])
+    result, steps = _finish(flat, start, rows, config)
+    result, steps = jax.tree.map(lambda x: jnp.reshape(x[:n], shape), (result, steps))
     return (result, steps) if with_steps else result
+
+
+def _as_jax(rows: Any) -> jax.Array:
+    """The kernel's final states as a JAX array: a host array as is, a numba device array
+    copied on the device where JAX runs on the GPU, else through the host."""
+    if isinstance(rows, np.ndarray):
+        return jnp.asarray(rows)
+    if kernel_target() == "cuda":
+        return jnp.array(rows)  # __cuda_array_interface__: a device-to-device copy
+    return jnp.asarray(rows.copy_to_host())

@@ -3,8 +3,16 @@
 The same scalar equations as the CPU kernel (:mod:`~strider_jax.engines.kernel.equations`,
 compiled here as CUDA device code): thread ``i`` runs design ``i``'s whole step loop with
 its state in registers (DiffEqGPU's ``EnsembleGPUKernel``, MPGOS). One kernel per
-contact-mode family and precision; designs and states go to the device and the final states
-come back as host arrays.
+contact-mode family and precision. :func:`run_cuda_device` takes and returns device arrays
+(JAX's through ``__cuda_array_interface__``, no copy through the host); :func:`run_cuda`
+takes and returns host arrays.
+
+Out-of-line callees: NVVM inlines every device function, so each of the step's dozen calls
+of ``trig_near`` carries its own copy of libdevice's ``sinf``/``cosf`` range reduction (a
+slow path no angle of a step takes) and the lift-off kernel's machine code grows to about
+220 KiB, more than a multiprocessor's instruction cache. The functions named in
+:data:`OUT_OF_LINE` are compiled once and called (``noinline`` on their definitions in the
+LLVM IR handed to NVVM, :func:`out_of_line`); the arithmetic is unchanged.
 
 numpy shim: numba-cuda on the GPU image (numba 0.68.0 with numpy 2.5.2; also numba-cuda
 0.30.4) fails on its first kernel compile with "module 'numpy' has no attribute
@@ -16,11 +24,20 @@ makes of it); remove it once numba-cuda stops using the name.
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
+from typing import Any
+
 import numpy as np
 
-__all__ = ["THREADS_PER_BLOCK", "numpy_row_stack_shim", "run_cuda"]
+__all__ = ["OUT_OF_LINE", "THREADS_PER_BLOCK", "mark_noinline", "numpy_row_stack_shim",
+           "out_of_line", "run_cuda", "run_cuda_device"]
 
 THREADS_PER_BLOCK = 128
+
+OUT_OF_LINE: tuple[str, ...] = ()
+"""Functions of :mod:`~strider_jax.engines.kernel.equations` the CUDA kernels call
+instead of inlining (module docstring)."""
 
 
 def numpy_row_stack_shim() -> bool:
@@ -60,6 +77,54 @@ CACHE = _cuda_cache()
 """Whether the CUDA kernels may use numba's disk cache."""
 
 
+def mark_noinline(llvm_ir: str, names: tuple[str, ...]) -> tuple[str, int]:
+    """``llvm_ir`` with the attribute ``noinline`` on the definitions of the numba
+    functions ``names`` (matched by their mangled name, ``<len><name>B``), and how many
+    definitions it marked."""
+    keys = tuple(f"{len(name)}{name}B" for name in names)
+    lines, marked = llvm_ir.split("\n"), 0
+    for j, line in enumerate(lines):
+        if not (line.startswith("define ") and any(key in line for key in keys)):
+            continue
+        head = line.rstrip()
+        brace = head.endswith("{")  # llvmlite opens the body on the next line
+        head = head[:-1].rstrip() if brace else head
+        if " noinline" not in head[head.rindex(")"):]:
+            lines[j] = f"{head} noinline" + (" {" if brace else "")
+            marked += 1
+    return "\n".join(lines), marked
+
+
+@contextlib.contextmanager
+def out_of_line(names: tuple[str, ...]) -> Iterator[None]:
+    """While active, kernels that compile keep ``names`` out of line
+    (:func:`mark_noinline` on the IR numba-cuda hands to NVVM's ``compile_ir``). Where
+    numba-cuda has no ``compile_ir`` to wrap, nothing changes (the kernels inline as
+    before)."""
+    try:
+        from numba.cuda.cudadrv import nvvm
+    except ImportError:
+        nvvm = None
+    original = getattr(nvvm, "compile_ir", None)
+    if not names or original is None:
+        yield
+        return
+
+    def compile_ir(llvmir: Any, **options: Any) -> Any:
+        def mark(ir: Any) -> Any:
+            text = ir.decode() if isinstance(ir, bytes) else ir
+            return mark_noinline(text, names)[0] if isinstance(text, str) else ir
+        if isinstance(llvmir, list | tuple):
+            return original([mark(ir) for ir in llvmir], **options)
+        return original(mark(llvmir), **options)
+
+    nvvm.compile_ir = compile_ir
+    try:
+        yield
+    finally:
+        nvvm.compile_ir = original
+
+
 @cuda.jit(cache=CACHE)
 def _free_f64(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numba)
     i = cuda.grid(1)
@@ -96,18 +161,29 @@ def _liftoff_f32(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (n
         run_liftoff(read_design(P, i), S, i, cfg, np.float32)
 
 
-def run_cuda(P: np.ndarray, S: np.ndarray, settings: np.ndarray, n_steps: int, mode: int,
-             zoh: int) -> np.ndarray:
+def _on_device(x: Any) -> Any:
+    """``x`` as a numba device array: a view of a device array (``__cuda_array_interface__``,
+    a JAX array on the GPU among them), else a copy of a host array."""
+    if hasattr(x, "__cuda_array_interface__"):
+        if hasattr(x, "block_until_ready"):  # JAX computes asynchronously
+            x.block_until_ready()
+        return cuda.as_cuda_array(x)
+    return cuda.to_device(np.ascontiguousarray(x))
+
+
+def run_cuda_device(P: Any, S: Any, settings: np.ndarray, n_steps: int, mode: int,
+                    zoh: int) -> Any:
     """Run every design of ``P`` (B, N_PARAMS) from ``S`` (B, N_STATE) on the GPU, one
-    thread each; returns the final states (a host array). An empty batch compiles the
-    kernel on one inert row.
+    thread each; ``P`` and ``S`` host or device arrays (JAX's too, read in place and left
+    unchanged). Returns the final states, a numba device array (B, N_STATE), synchronised.
+    An empty batch compiles the kernel on one inert row.
 
     Raises:
         RuntimeError: no CUDA GPU is usable.
     """
     if not cuda.is_available():
         raise RuntimeError("numba.cuda finds no usable CUDA GPU")
-    f32 = P.dtype == np.float32
+    f32 = np.dtype(P.dtype) == np.float32
     if mode == MODE_LIFTOFF:
         kernel = _liftoff_f32 if f32 else _liftoff_f64
     else:
@@ -115,10 +191,18 @@ def run_cuda(P: np.ndarray, S: np.ndarray, settings: np.ndarray, n_steps: int, m
     n = P.shape[0]
     if n == 0:  # compile: one row that has already ended (failure 0) runs no step
         P, S = np.zeros((1, N_PARAMS), P.dtype), np.zeros((1, N_STATE), S.dtype)
-    d_states = cuda.to_device(S)
-    blocks = -(-S.shape[0] // THREADS_PER_BLOCK)
-    kernel[blocks, THREADS_PER_BLOCK](cuda.to_device(P), d_states,
-                                      cuda.to_device(settings), np.int64(n_steps),
-                                      np.int64(mode), np.int64(zoh))
-    out = d_states.copy_to_host()
-    return out[:n]
+    source = _on_device(S)
+    d_states = cuda.device_array(source.shape, source.dtype)
+    d_states.copy_to_device(source)
+    blocks = -(-d_states.shape[0] // THREADS_PER_BLOCK)
+    with out_of_line(OUT_OF_LINE):
+        kernel[blocks, THREADS_PER_BLOCK](_on_device(P), d_states, cuda.to_device(settings),
+                                          np.int64(n_steps), np.int64(mode), np.int64(zoh))
+    cuda.synchronize()
+    return d_states[:n]
+
+
+def run_cuda(P: np.ndarray, S: np.ndarray, settings: np.ndarray, n_steps: int, mode: int,
+             zoh: int) -> np.ndarray:
+    """:func:`run_cuda_device` from and to host arrays: the final states (B, N_STATE)."""
+    return run_cuda_device(P, S, settings, n_steps, mode, zoh).copy_to_host()
