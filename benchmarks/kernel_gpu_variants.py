@@ -96,11 +96,14 @@ def main() -> None:
             blocks = -(-args.n // block)
 
             def launch(kernel: Any = kernel, blocks: int = blocks, block: int = block,
-                       names: tuple[str, ...] = names) -> np.ndarray:
+                       names: tuple[str, ...] = names, row: dict[str, Any] = row
+                       ) -> np.ndarray:
                 d_s = cuda.to_device(S0)
-                with gpu.out_of_line(names):
+                with gpu.out_of_line(names) as marked:
                     kernel[blocks, block](d_P, d_s, d_set, n_steps, np.int64(MODE_LIFTOFF),
                                           np.int64(0))
+                if marked:  # the compile's count of definitions marked noinline
+                    row["marked_noinline"] = sum(marked)
                 cuda.synchronize()
                 return d_s.copy_to_host()
 

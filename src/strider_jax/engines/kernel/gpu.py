@@ -96,31 +96,36 @@ def mark_noinline(llvm_ir: str, names: tuple[str, ...]) -> tuple[str, int]:
 
 
 @contextlib.contextmanager
-def out_of_line(names: tuple[str, ...]) -> Iterator[None]:
+def out_of_line(names: tuple[str, ...]) -> Iterator[list[int]]:
     """While active, kernels that compile keep ``names`` out of line
-    (:func:`mark_noinline` on the IR numba-cuda hands to NVVM's ``compile_ir``). Where
-    numba-cuda has no ``compile_ir`` to wrap, nothing changes (the kernels inline as
-    before)."""
+    (:func:`mark_noinline` on the IR numba-cuda hands to NVVM's ``compile_ir``); yields a
+    list that gets the number of definitions marked in each IR module. Where numba-cuda
+    has no ``compile_ir`` to wrap, nothing changes (the kernels inline as before)."""
     try:
         from numba.cuda.cudadrv import nvvm
     except ImportError:
         nvvm = None
     original = getattr(nvvm, "compile_ir", None)
+    counts: list[int] = []
     if not names or original is None:
-        yield
+        yield counts
         return
 
     def compile_ir(llvmir: Any, **options: Any) -> Any:
         def mark(ir: Any) -> Any:
             text = ir.decode() if isinstance(ir, bytes) else ir
-            return mark_noinline(text, names)[0] if isinstance(text, str) else ir
+            if not isinstance(text, str):
+                return ir
+            text, marked = mark_noinline(text, names)
+            counts.append(marked)
+            return text
         if isinstance(llvmir, list | tuple):
             return original([mark(ir) for ir in llvmir], **options)
         return original(mark(llvmir), **options)
 
     nvvm.compile_ir = compile_ir
     try:
-        yield
+        yield counts
     finally:
         nvvm.compile_ir = original
 
