@@ -22,7 +22,7 @@ import json
 import statistics
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -30,30 +30,45 @@ TRIG = ("trig", "trig_near")
 TRIG_DYN = (*TRIG, "liftoff_dynamics_cs")
 TRIG_DYN_FINISH = (*TRIG_DYN, "_switch_fraction", "interpolate10", "running_statistics")
 
-VARIANTS: list[tuple[str, dict[str, Any], int, tuple[str, ...]]] = [
-    ("default", {}, 128, ()),
-    ("ool_trig", {}, 128, TRIG),
-    ("ool_trig_dyn", {}, 128, TRIG_DYN),
-    ("ool_trig_dyn_finish", {}, 128, TRIG_DYN_FINISH),
-    ("ool_trig_dyn_finish_block64", {}, 64, TRIG_DYN_FINISH),
-    ("ool_trig_dyn_maxreg128", {"max_registers": 128}, 128, TRIG_DYN),
-    ("fastmath", {"fastmath": True}, 128, ()),
-    ("fastmath_ool_trig_dyn", {"fastmath": True}, 128, TRIG_DYN),
-    ("maxreg128", {"max_registers": 128}, 128, ()),
-    ("block64", {}, 64, ()),
-    ("block256", {}, 256, ()),
-    ("maxreg96", {"max_registers": 96}, 128, ()),
-    ("fastmath_maxreg128", {"fastmath": True, "max_registers": 128}, 128, ()),
+
+
+class Variant(NamedTuple):
+    """A build and launch of the lift-off f32 kernel: ``numba.cuda.jit`` options, threads a
+    block, functions kept out of line (:func:`strider_jax.engines.kernel.gpu.out_of_line`)
+    and the schedule (:data:`strider_jax.engines.kernel.gpu.SCHEDULE`)."""
+
+    name: str
+    options: dict[str, Any]
+    block: int = 128
+    out_of_line: tuple[str, ...] = ()
+    schedule: str = "grid"
+
+
+VARIANTS: list[Variant] = [
+    Variant("default", {}),
+    Variant("ool_trig", {}, out_of_line=TRIG),
+    Variant("ool_trig_dyn", {}, out_of_line=TRIG_DYN),
+    Variant("ool_trig_dyn_finish", {}, out_of_line=TRIG_DYN_FINISH),
+    Variant("queue", {}, schedule="queue"),
+    Variant("queue_ool_trig_dyn", {}, out_of_line=TRIG_DYN, schedule="queue"),
+    Variant("queue_ool_trig_dyn_finish", {}, out_of_line=TRIG_DYN_FINISH, schedule="queue"),
+    Variant("ool_trig_dyn_finish_block64", {}, 64, TRIG_DYN_FINISH),
+    Variant("ool_trig_dyn_maxreg128", {"max_registers": 128}, out_of_line=TRIG_DYN),
+    Variant("fastmath", {"fastmath": True}),
+    Variant("fastmath_ool_trig_dyn", {"fastmath": True}, out_of_line=TRIG_DYN),
+    Variant("maxreg128", {"max_registers": 128}),
+    Variant("block64", {}, 64),
+    Variant("block256", {}, 256),
+    Variant("maxreg96", {"max_registers": 96}),
+    Variant("fastmath_maxreg128", {"fastmath": True, "max_registers": 128}),
 ]
-"""(name, ``numba.cuda.jit`` options, threads a block, functions kept out of line
-(:func:`strider_jax.engines.kernel.gpu.out_of_line`))."""
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=1_000_000)
     ap.add_argument("--repeat", type=int, default=2)
-    ap.add_argument("--variants", default=",".join(v[0] for v in VARIANTS))
+    ap.add_argument("--variants", default=",".join(v.name for v in VARIANTS))
     ap.add_argument("--out", default="bench-variants.json")
     ap.add_argument("--pipeline", action="store_true",
                     help="first time the engine end to end (simulate_kernel, device hand-off) "
@@ -86,22 +101,28 @@ def main() -> None:
         print("pipeline", json.dumps(out["pipeline"]), flush=True)
         Path(args.out).write_text(json.dumps(out, indent=2))
     reference = None
-    for name, options, block, names in VARIANTS:
+    resident = 16 * cuda.get_current_device().MULTIPROCESSOR_COUNT
+    for variant in VARIANTS:
+        name, options, block, names, schedule = variant
         if name not in wanted:
             continue
-        row: dict[str, Any] = {"options": options, "block": block, "out_of_line": names}
+        row: dict[str, Any] = variant._asdict()
         try:
             t0 = time.perf_counter()
-            kernel = cuda.jit(**options)(gpu._liftoff_f32.py_func)
+            queue = schedule == "queue"
+            source = gpu._liftoff_queue_f32 if queue else gpu._liftoff_f32
+            kernel = cuda.jit(**options)(source.py_func)
             blocks = -(-args.n // block)
+            blocks = min(blocks, resident) if queue else blocks
 
             def launch(kernel: Any = kernel, blocks: int = blocks, block: int = block,
-                       names: tuple[str, ...] = names, row: dict[str, Any] = row
-                       ) -> np.ndarray:
+                       names: tuple[str, ...] = names, row: dict[str, Any] = row,
+                       queue: bool = queue) -> np.ndarray:
                 d_s = cuda.to_device(S0)
+                extra = (cuda.to_device(np.zeros(1, np.int64)),) if queue else ()
                 with gpu.out_of_line(names) as marked:
                     kernel[blocks, block](d_P, d_s, d_set, n_steps, np.int64(MODE_LIFTOFF),
-                                          np.int64(0))
+                                          np.int64(0), *extra)
                 if marked:  # the compile's count of definitions marked noinline
                     row["marked_noinline"] = sum(marked)
                 cuda.synchronize()

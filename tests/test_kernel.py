@@ -161,6 +161,45 @@ def test_cuda_kernel_agrees_with_cpu_kernel(designs, precision: str) -> None:
                                        atol=1e-2 * scale + 1e-6, err_msg=name)
 
 
+@pytest.mark.gpu
+@pytest.mark.parametrize("contact", ["liftoff", "lenient"])
+def test_cuda_schedules_and_out_of_line_callees_change_nothing(designs, monkeypatch,
+                                                               contact: str) -> None:
+    """The queue schedule (threads taking designs from an atomic counter, in fewer blocks
+    than designs) gives the grid schedule's final states bit for bit (the same code a
+    design, only which thread runs it changes); callees kept out of line give them to
+    fp32 rounding (the same operations; only where NVVM fuses a multiply and an add can
+    change at a call)."""
+    from strider_jax.engines.kernel import engine, gpu
+
+    config = Config(contact=contact, t_max=T_MAX, precision="f32")
+    d = designs.astype(config.dtype)
+    _, params, states = engine._prepare(d, config)
+    n = d.k.shape[0]
+    args = (np.array(params, np.float32)[:n], np.array(states, np.float32)[:n],
+            engine.settings_row(config), engine.modes.n_steps(config),
+            engine._MODES[config.contact], 0)
+    grid = gpu.run_cuda(*args)
+    monkeypatch.setattr(gpu, "SCHEDULE", "queue")
+    np.testing.assert_array_equal(gpu.run_cuda(*args), grid)
+    names = ("trig", "trig_near", "liftoff_dynamics_cs", "free_dynamics_cs")
+    kernel, blocks, extra = gpu._launch(np.dtype(np.float32), args[4], n, "queue")
+    assert gpu._launch(np.dtype(np.float32), args[4], 10**7, "queue")[1] < 10**7 // 128
+    fresh = gpu.cuda.jit(kernel.py_func)  # compiled anew, its callees out of line
+    d_states = gpu.cuda.to_device(args[1])
+    with gpu.out_of_line(names) as marked:
+        fresh[blocks, gpu.THREADS_PER_BLOCK](
+            gpu.cuda.to_device(args[0]), d_states, gpu.cuda.to_device(args[2]),
+            np.int64(args[3]), np.int64(args[4]), np.int64(0), *extra)
+    apart = d_states.copy_to_host()
+    assert sum(marked) >= 1
+    # a call boundary can only change where NVVM fuses a multiply and an add (fp32 rounding)
+    same = apart[:, 25] == grid[:, 25]
+    assert same.mean() >= 0.99
+    scale = np.abs(grid[same, :10]).max()
+    assert np.abs(apart[same, :10] - grid[same, :10]).max() <= 1e-3 * scale
+
+
 def test_numpy_row_stack_shim(monkeypatch) -> None:
     """numba-cuda looks up ``numpy.row_stack`` (gone in numpy 2.5): the shim sets it to
     ``numpy.vstack`` only where it is missing."""

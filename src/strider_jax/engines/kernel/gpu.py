@@ -35,6 +35,11 @@ __all__ = ["OUT_OF_LINE", "THREADS_PER_BLOCK", "mark_noinline", "numpy_row_stack
 
 THREADS_PER_BLOCK = 128
 
+SCHEDULE = "grid"
+"""How threads take designs: ``"grid"``, thread ``i`` runs design ``i``; ``"queue"``,
+a thread that has ended its design takes the next from an atomic counter
+(:func:`_queue_liftoff`)."""
+
 OUT_OF_LINE: tuple[str, ...] = ()
 """Functions of :mod:`~strider_jax.engines.kernel.equations` the CUDA kernels call
 instead of inlining (module docstring)."""
@@ -51,13 +56,19 @@ def numpy_row_stack_shim() -> bool:
 numpy_row_stack_shim()
 
 from numba import cuda  # noqa: E402 (after the shim)
+from numba.extending import register_jitable  # noqa: E402
 
 from strider_jax.engines.kernel._cache import install  # noqa: E402
 from strider_jax.engines.kernel.constants import MODE_LIFTOFF, N_PARAMS, N_STATE  # noqa: E402
 from strider_jax.engines.kernel.equations import (  # noqa: E402
+    RUNNING,
+    free_step,
+    liftoff_step,
     read_design,
+    read_state,
     run_free,
     run_liftoff,
+    write_state,
 )
 
 
@@ -166,6 +177,76 @@ def _liftoff_f32(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (n
         run_liftoff(read_design(P, i), S, i, cfg, np.float32)
 
 
+@register_jitable
+def _queue_free(P, S, cfg, queue, T):  # noqa: ANN001, ANN202 (numba)
+    """The free modes' loop over designs taken from ``queue``: a thread that has ended its
+    design writes it back and takes the next (``queue[0]``, an atomic counter), so a
+    warp's lanes keep running steps until the batch is out of designs, instead of waiting
+    for the warp's longest step. Every iteration runs one step for each lane that has a
+    design: the lanes stay converged on the step."""
+    n = S.shape[0]
+    i = cuda.atomic.add(queue, 0, 1)
+    if i >= n:
+        return
+    p, state = read_design(P, i), read_state(S, i)
+    while True:
+        if state[6] != RUNNING or state[3] >= cfg[7]:
+            write_state(S, i, state, T)
+            i = cuda.atomic.add(queue, 0, 1)
+            if i >= n:
+                return
+            p, state = read_design(P, i), read_state(S, i)
+        else:
+            state = free_step(p, cfg, state, T)
+
+
+@register_jitable
+def _queue_liftoff(P, S, cfg, queue, T):  # noqa: ANN001, ANN202 (numba)
+    """:func:`_queue_free` for lift-off mode."""
+    n = S.shape[0]
+    i = cuda.atomic.add(queue, 0, 1)
+    if i >= n:
+        return
+    p, state = read_design(P, i), read_state(S, i)
+    while True:
+        if state[6] != RUNNING or state[3] >= cfg[7]:
+            write_state(S, i, state, T)
+            i = cuda.atomic.add(queue, 0, 1)
+            if i >= n:
+                return
+            p, state = read_design(P, i), read_state(S, i)
+        else:
+            state = liftoff_step(p, cfg, state, T)
+
+
+@cuda.jit(cache=CACHE)
+def _free_queue_f64(P, S, settings, n_steps, mode, zoh, queue):  # noqa: ANN001, ANN202
+    cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
+           settings[6], n_steps, mode, zoh)
+    _queue_free(P, S, cfg, queue, np.float64)
+
+
+@cuda.jit(cache=CACHE)
+def _free_queue_f32(P, S, settings, n_steps, mode, zoh, queue):  # noqa: ANN001, ANN202
+    cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
+           settings[6], n_steps, mode, zoh)
+    _queue_free(P, S, cfg, queue, np.float32)
+
+
+@cuda.jit(cache=CACHE)
+def _liftoff_queue_f64(P, S, settings, n_steps, mode, zoh, queue):  # noqa: ANN001, ANN202
+    cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
+           settings[6], n_steps, mode, zoh)
+    _queue_liftoff(P, S, cfg, queue, np.float64)
+
+
+@cuda.jit(cache=CACHE)
+def _liftoff_queue_f32(P, S, settings, n_steps, mode, zoh, queue):  # noqa: ANN001, ANN202
+    cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
+           settings[6], n_steps, mode, zoh)
+    _queue_liftoff(P, S, cfg, queue, np.float32)
+
+
 def _on_device(x: Any) -> Any:
     """``x`` as a numba device array: a view of a device array (``__cuda_array_interface__``,
     a JAX array on the GPU among them), else a copy of a host array."""
@@ -188,23 +269,39 @@ def run_cuda_device(P: Any, S: Any, settings: np.ndarray, n_steps: int, mode: in
     """
     if not cuda.is_available():
         raise RuntimeError("numba.cuda finds no usable CUDA GPU")
-    f32 = np.dtype(P.dtype) == np.float32
-    if mode == MODE_LIFTOFF:
-        kernel = _liftoff_f32 if f32 else _liftoff_f64
-    else:
-        kernel = _free_f32 if f32 else _free_f64
     n = P.shape[0]
     if n == 0:  # compile: one row that has already ended (failure 0) runs no step
         P, S = np.zeros((1, N_PARAMS), P.dtype), np.zeros((1, N_STATE), S.dtype)
     source = _on_device(S)
     d_states = cuda.device_array(source.shape, source.dtype)
     d_states.copy_to_device(source)
-    blocks = -(-d_states.shape[0] // THREADS_PER_BLOCK)
+    kernel, blocks, extra = _launch(np.dtype(P.dtype), mode, d_states.shape[0], SCHEDULE)
     with out_of_line(OUT_OF_LINE):
         kernel[blocks, THREADS_PER_BLOCK](_on_device(P), d_states, cuda.to_device(settings),
-                                          np.int64(n_steps), np.int64(mode), np.int64(zoh))
+                                          np.int64(n_steps), np.int64(mode), np.int64(zoh),
+                                          *extra)
     cuda.synchronize()
     return d_states[:n]
+
+
+def _launch(dtype: np.dtype, mode: int, rows: int, schedule: str) -> tuple[Any, int, tuple]:
+    """The kernel for ``dtype``, ``mode`` and ``schedule``, its number of blocks for
+    ``rows`` designs and its extra arguments (the queue's counter). ``"grid"``: a thread a
+    design; ``"queue"``: at most 16 blocks a multiprocessor, threads taking designs from an
+    atomic counter (:func:`_queue_liftoff`)."""
+    f32, liftoff = dtype == np.float32, mode == MODE_LIFTOFF
+    blocks = -(-rows // THREADS_PER_BLOCK)
+    if schedule == "grid":
+        kernel = (_liftoff_f32 if f32 else _liftoff_f64) if liftoff else \
+            (_free_f32 if f32 else _free_f64)
+        return kernel, blocks, ()
+    if schedule != "queue":
+        raise ValueError(f"schedule = {schedule!r} is invalid; allowed: grid|queue")
+    kernel = (_liftoff_queue_f32 if f32 else _liftoff_queue_f64) if liftoff else \
+        (_free_queue_f32 if f32 else _free_queue_f64)
+    device = getattr(cuda, "get_current_device", None)  # numba's simulator has none
+    resident = 16 * device().MULTIPROCESSOR_COUNT if device else blocks
+    return kernel, min(blocks, resident), (cuda.to_device(np.zeros(1, np.int64)),)
 
 
 def run_cuda(P: np.ndarray, S: np.ndarray, settings: np.ndarray, n_steps: int, mode: int,
