@@ -110,7 +110,7 @@ esac
 case ",$phases," in *,variants,*)
   phase variants
   timeout ${VARIANTS_S:-150} python3 -m benchmarks.kernel_gpu_variants --n ${KERNEL_SIZES:-1000000} \
-    --pipeline --variants ${KERNEL_VARIANTS:-default,ool_trig,ool_trig_dyn,ool_trig_dyn_finish,fastmath,fastmath_ool_trig_dyn,ool_trig_dyn_maxreg128,ool_trig_dyn_finish_block64} \
+    --pipeline --repeat ${VARIANTS_REPEAT:-3} --variants ${KERNEL_VARIANTS:-default,queue,queue_block64,maxreg168,queue_maxreg168,ool_trig,queue_ool_trig} \
     --out "$out/bench-variants.json" > "$out/bench-variants.log" 2>&1
   echo "variants rc=$? (124 = timed out; bench-variants.json holds every variant measured)"
   tail -n 12 "$out/bench-variants.log" | cut -c1-400

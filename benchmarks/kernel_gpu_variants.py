@@ -50,8 +50,11 @@ VARIANTS: list[Variant] = [
     Variant("ool_trig_dyn", {}, out_of_line=TRIG_DYN),
     Variant("ool_trig_dyn_finish", {}, out_of_line=TRIG_DYN_FINISH),
     Variant("queue", {}, schedule="queue"),
+    Variant("queue_block64", {}, 64, schedule="queue"),
+    Variant("maxreg168", {"max_registers": 168}),
+    Variant("queue_maxreg168", {"max_registers": 168}, schedule="queue"),
+    Variant("queue_ool_trig", {}, out_of_line=TRIG, schedule="queue"),
     Variant("queue_ool_trig_dyn", {}, out_of_line=TRIG_DYN, schedule="queue"),
-    Variant("queue_ool_trig_dyn_finish", {}, out_of_line=TRIG_DYN_FINISH, schedule="queue"),
     Variant("ool_trig_dyn_finish_block64", {}, 64, TRIG_DYN_FINISH),
     Variant("ool_trig_dyn_maxreg128", {"max_registers": 128}, out_of_line=TRIG_DYN),
     Variant("fastmath", {"fastmath": True}),
@@ -159,14 +162,17 @@ def main() -> None:
 def _pipeline(design: Any, config: Any, repeat: int) -> dict[str, Any]:
     """The kernel engine end to end on the GPU, compiled (medians of ``repeat`` after a
     warm-up): ``simulate_kernel`` (JAX's device arrays handed to the kernel in place, the
-    final states copied on the device) beside the same stages through host arrays (the
-    hand-off before 2026-12-25: device to host, the kernel's own copies, host to device)."""
+    final states copied on the device) under each schedule, beside the same stages through
+    host arrays (the hand-off before 2026-12-25: device to host, the kernel's own copies,
+    host to device) on the grid schedule."""
     import jax
     import jax.numpy as jnp
 
     from strider_jax.engines.kernel import engine, gpu
     from strider_jax.engines.kernel.engine import simulate_kernel
     from strider_jax.physics import modes
+
+    default = gpu.SCHEDULE
 
     def device() -> Any:
         return jax.block_until_ready(simulate_kernel(design, config))
@@ -180,7 +186,9 @@ def _pipeline(design: Any, config: Any, repeat: int) -> dict[str, Any]:
         return jax.tree.map(np.asarray, result)
 
     row: dict[str, Any] = {}
-    for name, run in (("device_handoff", device), ("host_handoff", host)):
+    runs = [(f"device_handoff_{schedule}", device, schedule) for schedule in ("grid", "queue")]
+    for name, run, schedule in [*runs, ("host_handoff_grid", host, "grid")]:
+        gpu.SCHEDULE = schedule
         run()
         times = []
         for _ in range(repeat):
@@ -189,6 +197,7 @@ def _pipeline(design: Any, config: Any, repeat: int) -> dict[str, Any]:
             times.append(time.perf_counter() - t0)
         row[f"{name}_s"] = statistics.median(times)
         row[f"{name}_designs_per_s"] = design.k.shape[0] / row[f"{name}_s"]
+    gpu.SCHEDULE = default
     return row
 
 

@@ -272,8 +272,9 @@ def test_a_failing_run_falls_back_and_bad_threads_are_refused(designs, monkeypat
     engine._compiled.cache_clear()
     monkeypatch.setattr(engine, "_load", lambda target: runner)
     try:
-        with pytest.warns(RuntimeWarning, match=r"the cpu kernel failed \(RuntimeError: "
-                                                r"lowering failed\); falling back"):
+        with pytest.warns(RuntimeWarning, match=rf"the {engine.kernel_target()} kernel failed "
+                                                r"\(RuntimeError: lowering failed\); "
+                                                r"falling back"):
             got = _as_numpy(simulate(few, config.replace(engine="kernel")).result)
     finally:
         engine._compiled.cache_clear()

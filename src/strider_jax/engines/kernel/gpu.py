@@ -25,6 +25,7 @@ makes of it); remove it once numba-cuda stops using the name.
 from __future__ import annotations
 
 import contextlib
+import warnings
 from collections.abc import Iterator
 from typing import Any
 
@@ -35,7 +36,7 @@ __all__ = ["OUT_OF_LINE", "THREADS_PER_BLOCK", "mark_noinline", "numpy_row_stack
 
 THREADS_PER_BLOCK = 128
 
-SCHEDULE = "grid"
+SCHEDULE = "queue"
 """How threads take designs: ``"grid"``, thread ``i`` runs design ``i``; ``"queue"``,
 a thread that has ended its design takes the next from an atomic counter
 (:func:`_queue_liftoff`)."""
@@ -276,7 +277,9 @@ def run_cuda_device(P: Any, S: Any, settings: np.ndarray, n_steps: int, mode: in
     d_states = cuda.device_array(source.shape, source.dtype)
     d_states.copy_to_device(source)
     kernel, blocks, extra = _launch(np.dtype(P.dtype), mode, d_states.shape[0], SCHEDULE)
-    with out_of_line(OUT_OF_LINE):
+    with out_of_line(OUT_OF_LINE), warnings.catch_warnings():
+        # numba-cuda warns of a small grid's occupancy, here the compile's one inert row
+        warnings.filterwarnings("ignore", message=".*Grid size .* under-utilization")
         kernel[blocks, THREADS_PER_BLOCK](_on_device(P), d_states, cuda.to_device(settings),
                                           np.int64(n_steps), np.int64(mode), np.int64(zoh),
                                           *extra)
