@@ -90,13 +90,14 @@ case ",$phases," in *,kernel,*)
   timeout 120 python3 -c "from strider_jax.engines.kernel.engine import kernel_available as k; from strider_jax import Config; print('cuda kernel compiles:', k(Config(precision='f32'), 'cuda'))" \
     || echo "kernel import failed"
   timeout 120 python3 - <<'PY' || echo "kernel resource query failed"
+import numpy as np
 from strider_jax import Config
 from strider_jax.engines.kernel import engine, gpu
-for name in ("_liftoff_f32", "_free_f32"):
-    contact = "liftoff" if "liftoff" in name else "lenient"
-    engine.kernel_available(Config(precision="f32", contact=contact), "cuda")
-    k = getattr(gpu, name)
-    print(name, "registers/thread", k.get_regs_per_thread(),
+for contact in ("liftoff", "lenient"):
+    config = Config(precision="f32", contact=contact)
+    engine.kernel_available(config, "cuda")
+    k = gpu._launch(np.dtype(np.float32), engine._MODES[config.contact], 1, gpu.SCHEDULE)[0]
+    print(contact, gpu.SCHEDULE, "registers/thread", k.get_regs_per_thread(),
           "local memory/thread (spills) B", k.get_local_mem_per_thread())
 PY
   timeout ${KERNEL_S:-150} python3 -m benchmarks.run --cases jax --contact liftoff --precision f32 \
@@ -110,7 +111,7 @@ esac
 case ",$phases," in *,variants,*)
   phase variants
   timeout ${VARIANTS_S:-150} python3 -m benchmarks.kernel_gpu_variants --n ${KERNEL_SIZES:-1000000} \
-    --pipeline --repeat ${VARIANTS_REPEAT:-3} --variants ${KERNEL_VARIANTS:-default,queue,queue_block64,maxreg168,queue_maxreg168,ool_trig,queue_ool_trig} \
+    --pipeline --repeat ${VARIANTS_REPEAT:-3} --variants ${KERNEL_VARIANTS:-default,queue,queue_maxreg168,queue_maxreg152,queue_maxreg128,maxreg168} \
     --out "$out/bench-variants.json" > "$out/bench-variants.log" 2>&1
   echo "variants rc=$? (124 = timed out; bench-variants.json holds every variant measured)"
   tail -n 12 "$out/bench-variants.log" | cut -c1-400

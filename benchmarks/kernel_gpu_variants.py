@@ -53,6 +53,8 @@ VARIANTS: list[Variant] = [
     Variant("queue_block64", {}, 64, schedule="queue"),
     Variant("maxreg168", {"max_registers": 168}),
     Variant("queue_maxreg168", {"max_registers": 168}, schedule="queue"),
+    Variant("queue_maxreg152", {"max_registers": 152}, schedule="queue"),
+    Variant("queue_maxreg128", {"max_registers": 128}, schedule="queue"),
     Variant("queue_ool_trig", {}, out_of_line=TRIG, schedule="queue"),
     Variant("queue_ool_trig_dyn", {}, out_of_line=TRIG_DYN, schedule="queue"),
     Variant("ool_trig_dyn_finish_block64", {}, 64, TRIG_DYN_FINISH),

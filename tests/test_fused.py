@@ -156,14 +156,36 @@ def _f32_bounds(exact: dict, ref: dict, same: np.ndarray) -> dict[str, float]:
     return bounds
 
 
+def _within(got: dict, exact: dict, bounds: dict[str, float]) -> dict[str, np.ndarray]:
+    """Per metric and design: within ``bounds`` of the fp64 result. The clearance peak's
+    time may also be up to one RK4 step off where the peak's height agrees: a flat peak
+    that two steps straddle ties in fp32, and the rounding picks the step (NVIDIA H200,
+    2026-12-20, and H100, 2026-12-25: design 27, 0.9942 s against 0.9932 s)."""
+    close = {name: np.abs(got[name] - exact[name]) <= bounds[name] for name in METRIC_NAMES}
+    step = Config().dt + bounds["clearance_peak_time"]
+    tie = (np.abs(got["clearance_peak_time"] - exact["clearance_peak_time"]) <= step) \
+        & close["max_clearance"]
+    close["clearance_peak_time"] = close["clearance_peak_time"] | tie
+    return close
+
+
 def _agrees(got: dict, ref: dict, exact: dict, same: np.ndarray,
             bounds: dict[str, float]) -> np.ndarray:
     """Per design: the fp32 XLA engine's failure code and, where the fp32 and fp64 codes
-    agree (``same``), every metric within ``bounds`` of the fp64 result."""
+    agree (``same``), every metric :func:`_within` its bound of the fp64 result."""
     ok = got["failure"] == ref["failure"]
-    for name in METRIC_NAMES:
-        ok &= ~same | (np.abs(got[name] - exact[name]) <= bounds[name])
+    for close in _within(got, exact, bounds).values():
+        ok &= ~same | close
     return ok
+
+
+def _disagreements(got: dict, ref: dict, exact: dict, same: np.ndarray,
+                   bounds: dict[str, float], apart: np.ndarray) -> dict[int, list[str]]:
+    """For each design ``apart``: what disagrees (``failure`` or the metrics' names)."""
+    close = _within(got, exact, bounds)
+    return {int(i): (["failure"] if got["failure"][i] != ref["failure"][i] else [])
+            + [name for name in METRIC_NAMES if same[i] and not close[name][i]]
+            for i in np.flatnonzero(apart)}
 
 
 @pytest.mark.parametrize("contact", ["lenient", "liftoff"])
@@ -182,8 +204,9 @@ def test_kernel_agrees_with_xla_f32(reference, contact: str) -> None:
     got = _run(contact, "f32", "kernel")
     same = ref["failure"] == exact["failure"]  # elsewhere fp32 flips the outcome itself
     assert same.sum() >= 0.8 * len(same)
-    apart = ~_agrees(got, ref, exact, same, _f32_bounds(exact, ref, same))
-    assert not apart.any(), np.flatnonzero(apart)
+    bounds = _f32_bounds(exact, ref, same)
+    apart = ~_agrees(got, ref, exact, same, bounds)
+    assert not apart.any(), _disagreements(got, ref, exact, same, bounds, apart)
 
 
 def test_kernel_that_cannot_compile_falls_back_to_xla(reference, monkeypatch) -> None:

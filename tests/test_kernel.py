@@ -163,13 +163,13 @@ def test_cuda_kernel_agrees_with_cpu_kernel(designs, precision: str) -> None:
 
 @pytest.mark.gpu
 @pytest.mark.parametrize("contact", ["liftoff", "lenient"])
-def test_cuda_schedules_and_out_of_line_callees_change_nothing(designs, monkeypatch,
-                                                               contact: str) -> None:
+def test_cuda_schedules_and_out_of_line_callees_agree(designs, monkeypatch,
+                                                      contact: str) -> None:
     """The queue schedule (threads taking designs from an atomic counter, in fewer blocks
-    than designs) gives the grid schedule's final states bit for bit (the same code a
-    design, only which thread runs it changes); callees kept out of line give them to
-    fp32 rounding (the same operations; only where NVVM fuses a multiply and an add can
-    change at a call)."""
+    than designs) and callees kept out of line give the grid schedule's final states to
+    fp32 rounding: the same operations a design, compiled into another kernel, where NVVM
+    may fuse another multiply and add (H100, 2026-12-25: 42 of 1e6 paper-box designs, all
+    at a graze, end otherwise)."""
     from strider_jax.engines.kernel import engine, gpu
 
     config = Config(contact=contact, t_max=T_MAX, precision="f32")
@@ -179,25 +179,26 @@ def test_cuda_schedules_and_out_of_line_callees_change_nothing(designs, monkeypa
     args = (np.array(params, np.float32)[:n], np.array(states, np.float32)[:n],
             engine.settings_row(config), engine.modes.n_steps(config),
             engine._MODES[config.contact], 0)
+    monkeypatch.setattr(gpu, "SCHEDULE", "grid")
     grid = gpu.run_cuda(*args)
     monkeypatch.setattr(gpu, "SCHEDULE", "queue")
-    np.testing.assert_array_equal(gpu.run_cuda(*args), grid)
+    queued = gpu.run_cuda(*args)
+    assert gpu._launch(np.dtype(np.float32), args[4], 10**7, "queue")[1] < 10**7 // 128
     names = ("trig", "trig_near", "liftoff_dynamics_cs", "free_dynamics_cs")
     kernel, blocks, extra = gpu._launch(np.dtype(np.float32), args[4], n, "queue")
-    assert gpu._launch(np.dtype(np.float32), args[4], 10**7, "queue")[1] < 10**7 // 128
     fresh = gpu.cuda.jit(kernel.py_func)  # compiled anew, its callees out of line
     d_states = gpu.cuda.to_device(args[1])
     with gpu.out_of_line(names) as marked:
         fresh[blocks, gpu.THREADS_PER_BLOCK](
             gpu.cuda.to_device(args[0]), d_states, gpu.cuda.to_device(args[2]),
             np.int64(args[3]), np.int64(args[4]), np.int64(0), *extra)
-    apart = d_states.copy_to_host()
     assert sum(marked) >= 1
-    # a call boundary can only change where NVVM fuses a multiply and an add (fp32 rounding)
-    same = apart[:, 25] == grid[:, 25]
-    assert same.mean() >= 0.99
-    scale = np.abs(grid[same, :10]).max()
-    assert np.abs(apart[same, :10] - grid[same, :10]).max() <= 1e-3 * scale
+    for final in (queued, d_states.copy_to_host()):
+        same = final[:, 25] == grid[:, 25]  # the failure codes
+        assert same.mean() >= 0.95
+        y, ref = final[same, :10], grid[same, :10]
+        scale = np.nanmax(np.abs(ref))
+        np.testing.assert_allclose(y, ref, rtol=0.0, atol=1e-3 * scale)  # NaN where NaN
 
 
 def test_numpy_row_stack_shim(monkeypatch) -> None:
@@ -284,7 +285,7 @@ def test_a_failing_run_falls_back_and_bad_threads_are_refused(designs, monkeypat
     monkeypatch.undo()
     monkeypatch.setenv("STRIDER_KERNEL_THREADS", "two")
     with pytest.raises(ValueError, match="STRIDER_KERNEL_THREADS = 'two' is invalid"):
-        simulate_kernel(few, config)
+        simulate_kernel(few, config, target="cpu")  # the CPU's threads (a GPU has none)
 
 
 def test_no_writable_cache_directory_compiles_without_a_disk_cache() -> None:

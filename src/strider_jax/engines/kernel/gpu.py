@@ -39,7 +39,13 @@ THREADS_PER_BLOCK = 128
 SCHEDULE = "queue"
 """How threads take designs: ``"grid"``, thread ``i`` runs design ``i``; ``"queue"``,
 a thread that has ended its design takes the next from an atomic counter
-(:func:`_queue_liftoff`)."""
+(:func:`_queue_loop`)."""
+
+MAX_REGISTERS_F32 = 168
+"""The fp32 kernels' register cap a thread (``numba.cuda.jit(max_registers=...)``): NVVM
+gives the lift-off kernel 183-190; at 168 (72 bytes of spills) a multiprocessor holds a
+third more threads, and the queue-scheduled kernel ran 1.37x faster (H100, 2026-12-25,
+``benchmarks/kernel_gpu_variants.py``). The fp64 kernels are not capped (not measured)."""
 
 OUT_OF_LINE: tuple[str, ...] = ()
 """Functions of :mod:`~strider_jax.engines.kernel.equations` the CUDA kernels call
@@ -142,21 +148,27 @@ def out_of_line(names: tuple[str, ...]) -> Iterator[list[int]]:
         nvvm.compile_ir = original
 
 
+@register_jitable
+def _settings(settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numba)
+    """The settings tuple ``cfg`` of :mod:`~strider_jax.engines.kernel.equations` from the
+    float settings row and the integer settings."""
+    return (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
+            settings[6], n_steps, mode, zoh)
+
+
 @cuda.jit(cache=CACHE)
 def _free_f64(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numba)
     i = cuda.grid(1)
     if i < S.shape[0]:
-        cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
-               settings[6], n_steps, mode, zoh)
+        cfg = _settings(settings, n_steps, mode, zoh)
         run_free(read_design(P, i), S, i, cfg, np.float64)
 
 
-@cuda.jit(cache=CACHE)
+@cuda.jit(cache=CACHE, max_registers=MAX_REGISTERS_F32)
 def _free_f32(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numba)
     i = cuda.grid(1)
     if i < S.shape[0]:
-        cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
-               settings[6], n_steps, mode, zoh)
+        cfg = _settings(settings, n_steps, mode, zoh)
         run_free(read_design(P, i), S, i, cfg, np.float32)
 
 
@@ -164,87 +176,71 @@ def _free_f32(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numb
 def _liftoff_f64(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numba)
     i = cuda.grid(1)
     if i < S.shape[0]:
-        cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
-               settings[6], n_steps, mode, zoh)
+        cfg = _settings(settings, n_steps, mode, zoh)
         run_liftoff(read_design(P, i), S, i, cfg, np.float64)
 
 
-@cuda.jit(cache=CACHE)
+@cuda.jit(cache=CACHE, max_registers=MAX_REGISTERS_F32)
 def _liftoff_f32(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numba)
     i = cuda.grid(1)
     if i < S.shape[0]:
-        cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
-               settings[6], n_steps, mode, zoh)
+        cfg = _settings(settings, n_steps, mode, zoh)
         run_liftoff(read_design(P, i), S, i, cfg, np.float32)
 
 
-@register_jitable
-def _queue_free(P, S, cfg, queue, T):  # noqa: ANN001, ANN202 (numba)
-    """The free modes' loop over designs taken from ``queue``: a thread that has ended its
-    design writes it back and takes the next (``queue[0]``, an atomic counter), so a
-    warp's lanes keep running steps until the batch is out of designs, instead of waiting
-    for the warp's longest step. Every iteration runs one step for each lane that has a
-    design: the lanes stay converged on the step."""
-    n = S.shape[0]
-    i = cuda.atomic.add(queue, 0, 1)
-    if i >= n:
-        return
-    p, state = read_design(P, i), read_state(S, i)
-    while True:
-        if state[6] != RUNNING or state[3] >= cfg[7]:
-            write_state(S, i, state, T)
-            i = cuda.atomic.add(queue, 0, 1)
-            if i >= n:
-                return
-            p, state = read_design(P, i), read_state(S, i)
-        else:
-            state = free_step(p, cfg, state, T)
+def _queue_loop(step: Any) -> Any:
+    """The loop over designs taken from ``queue`` for one mode family's ``step``
+    (:func:`~strider_jax.engines.kernel.equations.free_step` or ``liftoff_step``): a thread
+    that has ended its design writes it back and takes the next (``queue[0]``, an atomic
+    counter), so a warp's lanes keep running steps until the batch is out of designs
+    instead of waiting for the warp's longest design. Every iteration runs one step for
+    each lane that has a design, so the lanes stay converged on the step."""
+
+    @register_jitable
+    def loop(P, S, cfg, queue, T):  # noqa: ANN001, ANN202 (numba)
+        n = S.shape[0]
+        i = cuda.atomic.add(queue, 0, 1)
+        if i >= n:
+            return
+        p, state = read_design(P, i), read_state(S, i)
+        while True:
+            if state[6] != RUNNING or state[3] >= cfg[7]:
+                write_state(S, i, state, T)
+                i = cuda.atomic.add(queue, 0, 1)
+                if i >= n:
+                    return
+                p, state = read_design(P, i), read_state(S, i)
+            else:
+                state = step(p, cfg, state, T)
+
+    return loop
 
 
-@register_jitable
-def _queue_liftoff(P, S, cfg, queue, T):  # noqa: ANN001, ANN202 (numba)
-    """:func:`_queue_free` for lift-off mode."""
-    n = S.shape[0]
-    i = cuda.atomic.add(queue, 0, 1)
-    if i >= n:
-        return
-    p, state = read_design(P, i), read_state(S, i)
-    while True:
-        if state[6] != RUNNING or state[3] >= cfg[7]:
-            write_state(S, i, state, T)
-            i = cuda.atomic.add(queue, 0, 1)
-            if i >= n:
-                return
-            p, state = read_design(P, i), read_state(S, i)
-        else:
-            state = liftoff_step(p, cfg, state, T)
+_queue_free = _queue_loop(free_step)
+_queue_liftoff = _queue_loop(liftoff_step)
 
 
 @cuda.jit(cache=CACHE)
 def _free_queue_f64(P, S, settings, n_steps, mode, zoh, queue):  # noqa: ANN001, ANN202
-    cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
-           settings[6], n_steps, mode, zoh)
+    cfg = _settings(settings, n_steps, mode, zoh)
     _queue_free(P, S, cfg, queue, np.float64)
 
 
-@cuda.jit(cache=CACHE)
+@cuda.jit(cache=CACHE, max_registers=MAX_REGISTERS_F32)
 def _free_queue_f32(P, S, settings, n_steps, mode, zoh, queue):  # noqa: ANN001, ANN202
-    cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
-           settings[6], n_steps, mode, zoh)
+    cfg = _settings(settings, n_steps, mode, zoh)
     _queue_free(P, S, cfg, queue, np.float32)
 
 
 @cuda.jit(cache=CACHE)
 def _liftoff_queue_f64(P, S, settings, n_steps, mode, zoh, queue):  # noqa: ANN001, ANN202
-    cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
-           settings[6], n_steps, mode, zoh)
+    cfg = _settings(settings, n_steps, mode, zoh)
     _queue_liftoff(P, S, cfg, queue, np.float64)
 
 
-@cuda.jit(cache=CACHE)
+@cuda.jit(cache=CACHE, max_registers=MAX_REGISTERS_F32)
 def _liftoff_queue_f32(P, S, settings, n_steps, mode, zoh, queue):  # noqa: ANN001, ANN202
-    cfg = (settings[0], settings[1], settings[2], settings[3], settings[4], settings[5],
-           settings[6], n_steps, mode, zoh)
+    cfg = _settings(settings, n_steps, mode, zoh)
     _queue_liftoff(P, S, cfg, queue, np.float32)
 
 
@@ -291,7 +287,7 @@ def _launch(dtype: np.dtype, mode: int, rows: int, schedule: str) -> tuple[Any, 
     """The kernel for ``dtype``, ``mode`` and ``schedule``, its number of blocks for
     ``rows`` designs and its extra arguments (the queue's counter). ``"grid"``: a thread a
     design; ``"queue"``: at most 16 blocks a multiprocessor, threads taking designs from an
-    atomic counter (:func:`_queue_liftoff`)."""
+    atomic counter (:func:`_queue_loop`)."""
     f32, liftoff = dtype == np.float32, mode == MODE_LIFTOFF
     blocks = -(-rows // THREADS_PER_BLOCK)
     if schedule == "grid":
