@@ -146,31 +146,41 @@ def test_kernel_agrees_with_xla_f64(reference, contact: str) -> None:
     _assert_same(_run(contact, engine="kernel"), _xla(reference, contact))
 
 
-def _f32_bounds(exact: dict, ref: dict, same: np.ndarray) -> dict[str, float]:
-    """Per metric: 1e-5 of its scale, twice the XLA engine's own fp32 error, 1e-6."""
+def _f32_bounds(exact: dict, ref: dict, same: np.ndarray) -> dict[str, np.ndarray]:
+    """Per metric: 1e-5 of its scale, twice the XLA engine's own fp32 error, 1e-6; and for
+    the foot-spacing ratios ``d / h`` (and the cost's ratio term) what an error of 1e-5 of
+    the hip heights' scale in ``h`` makes of them, ``|d / h| eps_h / |h|``: a design that
+    fell ends with its hip near the ground, where the ratio is ill-conditioned (design 27
+    of the set: ``h = -1.3e-4 m``, ``end_ratio = -2238``, which the fp32 XLA engine gets
+    to 16.5)."""
     bounds = {}
     for name in METRIC_NAMES:
         scale = np.abs(ref[name][same]).max()
         own = np.abs(ref[name] - exact[name])[same].max()
-        bounds[name] = F32_SCALE * scale + 2.0 * own + F32_ATOL
+        bounds[name] = np.full(len(same), F32_SCALE * scale + 2.0 * own + F32_ATOL)
+    ratio_error = {}
+    for when in ("start", "end"):
+        ratio, spacing = exact[f"{when}_ratio"], exact[f"{when}_spacing"]
+        hip = np.abs(spacing / np.where(ratio == 0, np.inf, ratio))
+        eps_hip = F32_SCALE * np.nanmax(hip[same])
+        ratio_error[when] = np.abs(ratio) * eps_hip / np.maximum(hip, 1e-30)
+        bounds[f"{when}_ratio"] = bounds[f"{when}_ratio"] + ratio_error[when]
+    # cost_ratio = w (end_ratio - start_ratio)^2: its error 2 |cost_ratio / difference| times
+    # the difference's error
+    difference = np.abs(exact["end_ratio"] - exact["start_ratio"])
+    slope = 2.0 * np.abs(exact["cost_ratio"]) / np.maximum(difference, 1e-30)
+    bounds["cost_ratio"] = bounds["cost_ratio"] + slope * (ratio_error["start"]
+                                                           + ratio_error["end"])
     return bounds
 
 
-def _within(got: dict, exact: dict, bounds: dict[str, float]) -> dict[str, np.ndarray]:
-    """Per metric and design: within ``bounds`` of the fp64 result. The clearance peak's
-    time may also be up to one RK4 step off where the peak's height agrees: a flat peak
-    that two steps straddle ties in fp32, and the rounding picks the step (NVIDIA H200,
-    2026-12-20, and H100, 2026-12-25: design 27, 0.9942 s against 0.9932 s)."""
-    close = {name: np.abs(got[name] - exact[name]) <= bounds[name] for name in METRIC_NAMES}
-    step = Config().dt + bounds["clearance_peak_time"]
-    tie = (np.abs(got["clearance_peak_time"] - exact["clearance_peak_time"]) <= step) \
-        & close["max_clearance"]
-    close["clearance_peak_time"] = close["clearance_peak_time"] | tie
-    return close
+def _within(got: dict, exact: dict, bounds: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Per metric and design: within ``bounds`` of the fp64 result."""
+    return {name: np.abs(got[name] - exact[name]) <= bounds[name] for name in METRIC_NAMES}
 
 
 def _agrees(got: dict, ref: dict, exact: dict, same: np.ndarray,
-            bounds: dict[str, float]) -> np.ndarray:
+            bounds: dict[str, np.ndarray]) -> np.ndarray:
     """Per design: the fp32 XLA engine's failure code and, where the fp32 and fp64 codes
     agree (``same``), every metric :func:`_within` its bound of the fp64 result."""
     ok = got["failure"] == ref["failure"]
@@ -180,11 +190,14 @@ def _agrees(got: dict, ref: dict, exact: dict, same: np.ndarray,
 
 
 def _disagreements(got: dict, ref: dict, exact: dict, same: np.ndarray,
-                   bounds: dict[str, float], apart: np.ndarray) -> dict[int, list[str]]:
-    """For each design ``apart``: what disagrees (``failure`` or the metrics' names)."""
+                   bounds: dict[str, np.ndarray], apart: np.ndarray) -> dict[int, list[str]]:
+    """For each design ``apart``: what disagrees, ``failure`` (the two codes) or
+    ``metric: got, fp64, bound``."""
     close = _within(got, exact, bounds)
-    return {int(i): (["failure"] if got["failure"][i] != ref["failure"][i] else [])
-            + [name for name in METRIC_NAMES if same[i] and not close[name][i]]
+    return {int(i): ([f"failure {got['failure'][i]} against {ref['failure'][i]}"]
+                     if got["failure"][i] != ref["failure"][i] else [])
+            + [f"{name}: {got[name][i]:.7g}, {exact[name][i]:.7g}, {bounds[name][i]:.3g}"
+               for name in METRIC_NAMES if same[i] and not close[name][i]]
             for i in np.flatnonzero(apart)}
 
 
