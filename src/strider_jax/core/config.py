@@ -71,7 +71,7 @@ class Engine(enum.Enum):
         batch costs about the sum of its designs' steps. No trajectories, no gradients.
     KERNEL: forward only (:mod:`strider_jax.engines.kernel`): each design's whole step loop
         in one native function, its state in registers (numba: a thread per CPU
-        core, one GPU thread per design with numba-cuda). No trajectories, no gradients;
+        core; with numba-cuda a design's loop in one GPU thread). No trajectories, no gradients;
         where it cannot compile, :func:`~strider_jax.simulate` falls back to XLA with one
         warning.
     AUTO: the fastest measured engine for the backend (KERNEL for a batch; XLA for one

@@ -1,6 +1,6 @@
 """The kernel engine (``Config.engine = "kernel"``): one native function runs each design's
 whole step loop, on the CPU (numba, a thread per core, 16 designs a thread in SIMD lanes)
-and on NVIDIA GPUs (numba-cuda, one thread per design, its state in registers).
+and on NVIDIA GPUs (numba-cuda, a design at a time a thread, its state in registers).
 
 The release state comes from the contact mode's JAX ``initial_state`` and the metrics from
 the same :func:`~strider_jax.physics.metrics.step_result` as the XLA engine (one jitted, vmapped

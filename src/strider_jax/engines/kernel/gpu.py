@@ -1,18 +1,20 @@
-"""The kernel engine on NVIDIA GPUs: numba-cuda, one thread per design.
+"""The kernel engine on NVIDIA GPUs: numba-cuda, each design's loop in one thread.
 
 The same scalar equations as the CPU kernel (:mod:`~strider_jax.engines.kernel.equations`,
-compiled here as CUDA device code): thread ``i`` runs design ``i``'s whole step loop with
-its state in registers (DiffEqGPU's ``EnsembleGPUKernel``, MPGOS). One kernel per
-contact-mode family and precision. :func:`run_cuda_device` takes and returns device arrays
-(JAX's through ``__cuda_array_interface__``, no copy through the host); :func:`run_cuda`
-takes and returns host arrays.
+compiled here as CUDA device code): a thread runs a design's whole step loop with its state
+in registers (DiffEqGPU's ``EnsembleGPUKernel``, MPGOS), and on :data:`SCHEDULE` ``"queue"``
+takes the next design from an atomic counter when it has ended one (:func:`_queue_loop`).
+One kernel per contact-mode family, precision and schedule; the fp32 kernels are capped at
+:data:`MAX_REGISTERS_F32`. :func:`run_cuda_device` takes and returns device arrays (JAX's
+through ``__cuda_array_interface__``, no copy through the host); :func:`run_cuda` takes and
+returns host arrays. Measured choices: ``benchmarks/README.md`` (H100, 2026-12-25).
 
-Out-of-line callees: NVVM inlines every device function, so each of the step's dozen calls
-of ``trig_near`` carries its own copy of libdevice's ``sinf``/``cosf`` range reduction (a
-slow path no angle of a step takes) and the lift-off kernel's machine code grows to about
-220 KiB, more than a multiprocessor's instruction cache. The functions named in
-:data:`OUT_OF_LINE` are compiled once and called (``noinline`` on their definitions in the
-LLVM IR handed to NVVM, :func:`out_of_line`); the arithmetic is unchanged.
+Out-of-line callees (:func:`out_of_line`, for experiments: ``benchmarks/kernel_gpu_variants.py``,
+``benchmarks/cuda_ptx_report.py``): NVVM inlines every device function, so each of the
+step's ``trig_near`` calls carries its own copy of libdevice's ``sinf``/``cosf`` range
+reduction and the lift-off kernel's machine code is about 220 KiB. Kept out of line
+(``noinline`` on their definitions in the IR handed to NVVM) the code shrinks to 97-163
+KiB, but the kernel runs no faster (0.82-1.04x): the instruction cache does not bound it.
 
 numpy shim: numba-cuda on the GPU image (numba 0.68.0 with numpy 2.5.2; also numba-cuda
 0.30.4) fails on its first kernel compile with "module 'numpy' has no attribute
@@ -31,25 +33,21 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["OUT_OF_LINE", "THREADS_PER_BLOCK", "mark_noinline", "numpy_row_stack_shim",
-           "out_of_line", "run_cuda", "run_cuda_device"]
+__all__ = ["MAX_REGISTERS_F32", "SCHEDULE", "THREADS_PER_BLOCK", "mark_noinline",
+           "numpy_row_stack_shim", "out_of_line", "run_cuda", "run_cuda_device"]
 
 THREADS_PER_BLOCK = 128
 
 SCHEDULE = "queue"
 """How threads take designs: ``"grid"``, thread ``i`` runs design ``i``; ``"queue"``,
 a thread that has ended its design takes the next from an atomic counter
-(:func:`_queue_loop`)."""
+(:func:`_queue_loop`): 1.20x the grid (H100, 2026-12-25)."""
 
 MAX_REGISTERS_F32 = 168
 """The fp32 kernels' register cap a thread (``numba.cuda.jit(max_registers=...)``): NVVM
 gives the lift-off kernel 183-190; at 168 (72 bytes of spills) a multiprocessor holds a
 third more threads, and the queue-scheduled kernel ran 1.37x faster (H100, 2026-12-25,
 ``benchmarks/kernel_gpu_variants.py``). The fp64 kernels are not capped (not measured)."""
-
-OUT_OF_LINE: tuple[str, ...] = ()
-"""Functions of :mod:`~strider_jax.engines.kernel.equations` the CUDA kernels call
-instead of inlining (module docstring)."""
 
 
 def numpy_row_stack_shim() -> bool:
@@ -273,7 +271,7 @@ def run_cuda_device(P: Any, S: Any, settings: np.ndarray, n_steps: int, mode: in
     d_states = cuda.device_array(source.shape, source.dtype)
     d_states.copy_to_device(source)
     kernel, blocks, extra = _launch(np.dtype(P.dtype), mode, d_states.shape[0], SCHEDULE)
-    with out_of_line(OUT_OF_LINE), warnings.catch_warnings():
+    with warnings.catch_warnings():
         # numba-cuda warns of a small grid's occupancy, here the compile's one inert row
         warnings.filterwarnings("ignore", message=".*Grid size .* under-utilization")
         kernel[blocks, THREADS_PER_BLOCK](_on_device(P), d_states, cuda.to_device(settings),
