@@ -1,14 +1,18 @@
 """The CUDA kernel's compile options, measured side by side on one GPU (issue 27).
 
-The lift-off f32 kernel (:mod:`strider_jax.engines.kernel.gpu`) is latency-bound: 192
-registers a thread leave about 10 warps a multiprocessor. This recompiles the same kernel
-(its Python function, ``numba.cuda.jit``) under each variant, runs each on the same paper-box
-designs from the same release states (``t_max`` 1.2 s), and reports designs/s (median of
-``--repeat`` after a warm-up; compile apart), registers and local memory a thread, and how
-far its final states are from the default build's (failure codes that differ; the largest
-difference of ``t``, ``y``, relative to their scale). Variants: ``max_registers`` (forcing
-spills for occupancy), ``fastmath`` (approximate division, square root and transcendentals,
-flush-to-zero) and the block size.
+The lift-off kernel (:mod:`strider_jax.engines.kernel.gpu`, fp32, or ``--precision
+f64``) is latency-bound: 183-190 registers a thread leave about 8 warps a multiprocessor.
+This recompiles the same kernel (its Python function, ``numba.cuda.jit``) under each
+variant, runs each on the same paper-box designs from the same release states (``t_max``
+1.2 s), and reports designs/s (median of ``--repeat`` after a warm-up; compile apart),
+registers and local memory a thread, and how far its final states are from the default
+build's (failure codes that differ; the largest difference of ``t``, ``y``, relative to
+their scale). Variants: ``max_registers`` (a cap, spilling, for occupancy), ``fastmath``
+(approximate division, square root and transcendentals, flush-to-zero, for the kernel's
+own body), the block size, callees kept out of line (``ool_*``: one copy of each instead
+of one a call site, for the instruction cache) and the queue schedule (``queue*``: a
+thread that has ended its design takes the next from an atomic counter). ``--pipeline``
+first times the engine end to end under each schedule and through host arrays.
 
     python -m benchmarks.kernel_gpu_variants --n 1000000 --out bench-variants.json
 
@@ -33,7 +37,7 @@ TRIG_DYN_FINISH = (*TRIG_DYN, "_switch_fraction", "interpolate10", "running_stat
 
 
 class Variant(NamedTuple):
-    """A build and launch of the lift-off f32 kernel: ``numba.cuda.jit`` options, threads a
+    """A build and launch of the lift-off kernel: ``numba.cuda.jit`` options, threads a
     block, functions kept out of line (:func:`strider_jax.engines.kernel.gpu.out_of_line`)
     and the schedule (:data:`strider_jax.engines.kernel.gpu.SCHEDULE`)."""
 
@@ -55,6 +59,8 @@ VARIANTS: list[Variant] = [
     Variant("queue_maxreg168", {"max_registers": 168}, schedule="queue"),
     Variant("queue_maxreg152", {"max_registers": 152}, schedule="queue"),
     Variant("queue_maxreg128", {"max_registers": 128}, schedule="queue"),
+    Variant("queue_maxreg200", {"max_registers": 200}, schedule="queue"),
+    Variant("queue_maxreg232", {"max_registers": 232}, schedule="queue"),
     Variant("queue_ool_trig", {}, out_of_line=TRIG, schedule="queue"),
     Variant("queue_ool_trig_dyn", {}, out_of_line=TRIG_DYN, schedule="queue"),
     Variant("ool_trig_dyn_finish_block64", {}, 64, TRIG_DYN_FINISH),
@@ -73,6 +79,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=1_000_000)
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--precision", choices=("f32", "f64"), default="f32",
+                    help="the kernel's precision (the module's fp64 kernels are not capped)")
     ap.add_argument("--variants", default=",".join(v.name for v in VARIANTS))
     ap.add_argument("--out", default="bench-variants.json")
     ap.add_argument("--pipeline", action="store_true",
@@ -89,16 +97,20 @@ def main() -> None:
     from strider_jax.physics import modes
 
     cuda = gpu.cuda
-    config = Config(precision="f32", contact="liftoff", engine="kernel", t_max=1.2)
+    if args.precision == "f64":
+        jax.config.update("jax_enable_x64", True)
+    config = Config(precision=args.precision, contact="liftoff", engine="kernel", t_max=1.2)
+    dtype = np.dtype(config.dtype)
     design = design_from_columns(paper_box(args.n), args.n, dtype=config.dtype)
     _, params, states = engine._prepare(design, config)
-    P = np.array(params, np.float32, order="C")
-    S0 = np.array(states, np.float32, order="C")
+    P = np.array(params, dtype, order="C")
+    S0 = np.array(states, dtype, order="C")
     d_P = cuda.to_device(P)
     d_set = cuda.to_device(engine.settings_row(config))
     n_steps = np.int64(modes.n_steps(config))
     wanted = args.variants.split(",")
-    out: dict[str, Any] = {"n": args.n, "device": str(jax.devices()[0]),
+    out: dict[str, Any] = {"n": args.n, "precision": args.precision,
+                           "device": str(jax.devices()[0]),
                            "device_kind": getattr(jax.devices()[0], "device_kind", ""),
                            "variants": {}}
     if args.pipeline:
@@ -115,7 +127,7 @@ def main() -> None:
         try:
             t0 = time.perf_counter()
             queue = schedule == "queue"
-            source = gpu._liftoff_queue_f32 if queue else gpu._liftoff_f32
+            source = getattr(gpu, f"_liftoff{'_queue' if queue else ''}_{args.precision}")
             kernel = cuda.jit(**options)(source.py_func)
             blocks = -(-args.n // block)
             blocks = min(blocks, resident) if queue else blocks
@@ -181,7 +193,8 @@ def _pipeline(design: Any, config: Any, repeat: int) -> dict[str, Any]:
 
     def host() -> Any:
         start, params, states = engine._prepare(design, config)
-        rows = gpu.run_cuda(np.array(params, np.float32), np.array(states, np.float32),
+        dtype = np.dtype(config.dtype)
+        rows = gpu.run_cuda(np.array(params, dtype), np.array(states, dtype),
                             engine.settings_row(config), modes.n_steps(config),
                             engine._MODES[config.contact], 0)
         result, _ = engine._finish(design, start, jnp.asarray(rows), config)
