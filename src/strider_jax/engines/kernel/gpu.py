@@ -47,7 +47,8 @@ MAX_REGISTERS_F32 = 168
 """The fp32 kernels' register cap a thread (``numba.cuda.jit(max_registers=...)``): NVVM
 gives the lift-off kernel 183-190; at 168 (72 bytes of spills) a multiprocessor holds a
 third more threads, and the queue-scheduled kernel ran 1.37x faster (H100, 2026-12-25,
-``benchmarks/kernel_gpu_variants.py``). The fp64 kernels are not capped (not measured)."""
+``benchmarks/kernel_gpu_variants.py``). The fp64 kernels are not capped: at 255 registers,
+caps of 232 and 200 ran at the same rate and 168 at 0.83x (same card and day)."""
 
 
 def numpy_row_stack_shim() -> bool:
