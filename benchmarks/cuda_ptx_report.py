@@ -45,9 +45,10 @@ def _nvcc_home() -> Path:
 
 
 def _signature(name: str) -> str:
+    """The signature the engine launches ``name`` with (C-contiguous arrays)."""
     t = "float32" if name.endswith("f32") else "float64"
-    queue = ", int64[:]" if "queue" in name else ""
-    return f"({t}[:,:], {t}[:,:], {t}[:], int64, int64, int64{queue})"
+    queue = ", int64[::1]" if "queue" in name else ""
+    return f"({t}[:, ::1], {t}[:, ::1], {t}[::1], int64, int64, int64{queue})"
 
 
 def _text_bytes(cubin: Path) -> int | None:

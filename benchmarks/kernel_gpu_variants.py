@@ -1,18 +1,19 @@
 """The CUDA kernel's compile options, measured side by side on one GPU (issue 27).
 
-The lift-off kernel (:mod:`strider_jax.engines.kernel.gpu`, fp32, or ``--precision
-f64``) is latency-bound: 183-190 registers a thread leave about 8 warps a multiprocessor.
-This recompiles the same kernel (its Python function, ``numba.cuda.jit``) under each
-variant, runs each on the same paper-box designs from the same release states (``t_max``
-1.2 s), and reports designs/s (median of ``--repeat`` after a warm-up; compile apart),
-registers and local memory a thread, and how far its final states are from the default
-build's (failure codes that differ; the largest difference of ``t``, ``y``, relative to
-their scale). Variants: ``max_registers`` (a cap, spilling, for occupancy), ``fastmath``
-(approximate division, square root and transcendentals, flush-to-zero, for the kernel's
-own body), the block size, callees kept out of line (``ool_*``: one copy of each instead
-of one a call site, for the instruction cache) and the queue schedule (``queue*``: a
-thread that has ended its design takes the next from an atomic counter). ``--pipeline``
-first times the engine end to end under each schedule and through host arrays.
+The lift-off kernel (:mod:`strider_jax.engines.kernel.gpu`, fp32, or ``--precision f64``)
+is latency-bound: 183-190 registers a thread leave about 8 warps a multiprocessor. This
+recompiles the same kernel (its Python function, ``numba.cuda.jit``) under each variant,
+runs each on the same paper-box designs from the same release states (``t_max`` 1.2 s), and
+reports designs/s (median of ``--repeat`` after a warm-up; compile apart), registers and
+local memory a thread, and how far its final states are from the first variant's
+(``default`` where it runs; failure codes that differ; the largest difference of ``t``,
+``y``, relative to their scale). Variants: ``max_registers`` (a cap, spilling, for
+occupancy), ``fastmath`` (approximate division, square root and transcendentals, flush-to-
+zero, for the kernel's own body), the block size, callees kept out of line (``ool_*``: one
+copy of each instead of one a call site, for the instruction cache) and the queue schedule
+(``queue*``: a thread that has ended its design takes the next from an atomic counter).
+``--pipeline`` first times the engine end to end under each schedule and through host
+arrays.
 
     python -m benchmarks.kernel_gpu_variants --n 1000000 --out bench-variants.json
 

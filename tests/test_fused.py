@@ -20,7 +20,10 @@ against XLA's own sin and cos), and fp32's own rounding error on this set reache
 1e-1 of a metric's scale (a ratio over a hip height near zero; the time of a flat clearance
 peak), so it is held to be as accurate as the XLA engine in fp32: identical codes and, on
 the designs whose fp32 and fp64 codes agree, a distance from the fp64 result of at most
-twice the XLA engine's own fp32 error plus 1e-5 of scale.
+twice the XLA engine's own fp32 error plus 1e-5 of scale; for the foot-spacing ratios
+``d / h`` (and the cost's ratio term) also what 1e-5 of the hip heights' scale in ``h``
+makes of them, ``|d / h| eps_h / |h|``, which matters only where ``h`` is near zero (a
+design that fell).
 """
 
 from __future__ import annotations

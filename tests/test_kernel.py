@@ -166,10 +166,11 @@ def test_cuda_kernel_agrees_with_cpu_kernel(designs, precision: str) -> None:
 def test_cuda_schedules_and_out_of_line_callees_agree(designs, monkeypatch,
                                                       contact: str) -> None:
     """The queue schedule (threads taking designs from an atomic counter, in fewer blocks
-    than designs) and callees kept out of line give the grid schedule's final states to
-    fp32 rounding: the same operations a design, compiled into another kernel, where NVVM
-    may fuse another multiply and add (H100, 2026-12-25: 42 of 1e6 paper-box designs, all
-    at a graze, end otherwise)."""
+    than designs) and callees kept out of line run the same operations a design compiled
+    into another kernel, where NVVM may fuse another multiply and add: against the grid
+    schedule at most 0.5 % of the failure codes differ (H100, 2026-12-25: 42 of 1e6
+    paper-box designs, all at a graze; none of these 1000) and elsewhere each joint state
+    column agrees to 1e-3 of its scale."""
     from strider_jax.engines.kernel import engine, gpu
 
     config = Config(contact=contact, t_max=T_MAX, precision="f32")
@@ -195,9 +196,9 @@ def test_cuda_schedules_and_out_of_line_callees_agree(designs, monkeypatch,
     assert sum(marked) >= 1
     for final in (queued, d_states.copy_to_host()):
         same = final[:, 25] == grid[:, 25]  # the failure codes
-        assert same.mean() >= 0.95
+        assert same.mean() >= 0.995
         y, ref = final[same, :10], grid[same, :10]
-        scale = np.nanmax(np.abs(ref))
+        scale = np.nanmax(np.abs(ref), axis=0)  # per column: angles and rates
         np.testing.assert_allclose(y, ref, rtol=0.0, atol=1e-3 * scale)  # NaN where NaN
 
 
@@ -239,18 +240,29 @@ def test_mark_noinline_marks_only_the_named_definitions() -> None:
 
 def test_batch_sizes_share_compiled_programs(designs) -> None:
     """Batches of 5 and 9 designs pad to 16 rows for the engine's JAX programs: the second
-    size compiles nothing, and each design's result is the one it gets in a bigger batch."""
+    size compiles nothing (no XLA compile at all, counted by ``jax.monitoring``), and each
+    design's result is the one it gets in a bigger batch."""
     from strider_jax.core.batching import padded_size
-    from strider_jax.engines.kernel import engine
 
     assert [padded_size(n) for n in (0, 1, 16, 17, 65536, 65537)] == [
         16, 16, 16, 32, 65536, 2 * 65536]
     config = Config(contact="liftoff", t_max=0.3)
     d = designs.astype(config.dtype)
-    few = _as_numpy(simulate_kernel(jax.tree.map(lambda x: x[:5], d), config))
-    compiled = (engine._prepare._cache_size(), engine._finish._cache_size())
-    more = _as_numpy(simulate_kernel(jax.tree.map(lambda x: x[:9], d), config))
-    assert (engine._prepare._cache_size(), engine._finish._cache_size()) == compiled
+    first, second = (jax.tree.map(np.asarray, jax.tree.map(lambda x, k=k: x[:k], d))
+                     for k in (5, 9))
+    few = _as_numpy(simulate_kernel(first, config))
+    compiles = []
+
+    def count(event: str, duration: float, **kwargs) -> None:  # noqa: ANN003
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles.append(duration)
+
+    jax.monitoring.register_event_duration_secs_listener(count)
+    try:
+        more = _as_numpy(simulate_kernel(second, config))
+    finally:
+        jax.monitoring.unregister_event_duration_listener(count)
+    assert not compiles
     for name, value in few.items():
         np.testing.assert_array_equal(value, more[name][:5], err_msg=name)
         assert value.shape == (5,), name

@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from strider_jax.core.batching import pad_rows, padded_size
+from strider_jax.core.batching import pad_rows, padded_size, take_rows
 from strider_jax.core.config import Config, Contact, ControlHold
 from strider_jax.core.design import Design
 from strider_jax.core.types import State, StepResult
@@ -90,14 +90,20 @@ def _compiled(target: str, dtype_name: str, mode: int) -> Runner | str:
         dtype = np.dtype(dtype_name)
         run(np.zeros((0, N_PARAMS), dtype), np.zeros((0, N_STATE), dtype),
             np.zeros(7, dtype), 1, mode, 0)
-    except ValueError:  # bad input (STRIDER_KERNEL_THREADS): the user's to fix, not cached
-        raise
     except Exception as error:  # noqa: BLE001 (any import or compile failure: fall back)
+        if _users_error(error, target):  # not cached: the user's to fix
+            raise
         where = traceback.extract_tb(error.__traceback__)[-1]
         message = str(error).splitlines()[0] if str(error) else ""
         return (f"{type(error).__name__}: {message} (raised at "
                 f"{Path(where.filename).name}:{where.lineno})")
     return run
+
+
+def _users_error(error: Exception, target: str) -> bool:
+    """Whether a kernel's ``error`` is bad input for the user to fix, raised, not a fallback:
+    the CPU kernel's ``ValueError`` (``STRIDER_KERNEL_THREADS``)."""
+    return isinstance(error, ValueError) and target == "cpu"
 
 
 def kernel_available(config: Config, target: str | None = None) -> bool:
@@ -170,31 +176,32 @@ def simulate_kernel(designs: Design, config: Config, target: str | None = None,
         lambda x: np.reshape(np.asarray(x), (n, *x.shape[len(shape):])), designs), m)
     start, params, states = _prepare(flat, config)
     hold = int(config.control_hold is ControlHold.ZOH)
-    if target == "cuda":  # the device's arrays, read in place (gpu.run_cuda_device)
-        params_in, states_in = params[:n].astype(dtype), states[:n].astype(dtype)
-    else:  # writable host copies, in the one compiled signature's layout
-        params_in = np.array(params[:n], dtype=dtype, order="C")
-        states_in = np.array(states[:n], dtype=dtype, order="C")
+    tail = (settings_row(config), modes.n_steps(config), _MODES[config.contact], hold)
     try:  # the first hand-off compiles the scalar loop (a compile that may fail here)
-        final = run(params_in, states_in, settings_row(config), modes.n_steps(config),
-                    _MODES[config.contact], hold)
-    except ValueError:  # bad input (STRIDER_KERNEL_THREADS), as in _compiled
-        raise
+        if target == "cuda":  # JAX's device arrays, read in place; the first n rows run
+            rows = _as_jax(run(params, states, *tail, rows=n))
+        else:  # writable host copies (no JAX operation: nothing compiles for a new n)
+            rows = np.array(states, dtype=dtype, order="C")
+            rows[:n] = run(np.array(np.asarray(params)[:n], dtype=dtype, order="C"),
+                           rows[:n], *tail)
     except Exception as error:  # noqa: BLE001 (a numba failure: fall back, never crash)
+        if _users_error(error, target):
+            raise
         message = str(error).splitlines()[0] if str(error) else ""
         raise KernelUnavailable(f"the {target} kernel failed ({type(error).__name__}: "
                                 f"{message})") from error
-    rows = jnp.concatenate([_as_jax(final).astype(states.dtype), states[n:]])
-    result, steps = _finish(flat, start, rows, config)
-    result, steps = jax.tree.map(lambda x: jnp.reshape(x[:n], shape), (result, steps))
+    result, steps = _finish(flat, start, jnp.asarray(rows), config)
+    result, steps = jax.tree.map(lambda x: jax.device_put(np.reshape(x, shape)),
+                                 take_rows((result, steps), n))
     return (result, steps) if with_steps else result
 
 
 def _as_jax(rows: Any) -> jax.Array:
-    """The kernel's final states as a JAX array: a host array as is, a numba device array
-    copied on the device where JAX runs on the GPU, else through the host."""
-    if isinstance(rows, np.ndarray):
-        return jnp.asarray(rows)
-    if kernel_target() == "cuda":
-        return jnp.array(rows)  # __cuda_array_interface__: a device-to-device copy
-    return jnp.asarray(rows.copy_to_host())
+    """The kernel's final states (a numba device array) as a JAX array: copied on the
+    device where JAX runs on the GPU (and waited for: JAX's buffer does not keep numba's
+    alive), else through the host."""
+    if kernel_target() != "cuda":
+        return jnp.asarray(rows.copy_to_host())
+    copy = jnp.array(rows)  # __cuda_array_interface__: a device-to-device copy
+    copy.block_until_ready()
+    return copy

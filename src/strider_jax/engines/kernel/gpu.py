@@ -12,8 +12,8 @@ returns host arrays. Measured choices: ``benchmarks/README.md`` (H100, 2026-12-2
 Out-of-line callees (:func:`out_of_line`, for experiments: ``benchmarks/kernel_gpu_variants.py``,
 ``benchmarks/cuda_ptx_report.py``): NVVM inlines every device function, so each of the
 step's ``trig_near`` calls carries its own copy of libdevice's ``sinf``/``cosf`` range
-reduction and the lift-off kernel's machine code is about 220 KiB. Kept out of line
-(``noinline`` on their definitions in the IR handed to NVVM) the code shrinks to 97-163
+reduction and the lift-off kernel's machine code is 218 KiB. Kept out of line
+(``noinline`` on their definitions in the IR handed to NVVM) the code shrinks to 89-157
 KiB, but the kernel runs no faster (0.82-1.04x): the instruction cache does not bound it.
 
 numpy shim: numba-cuda on the GPU image (numba 0.68.0 with numpy 2.5.2; also numba-cuda
@@ -45,10 +45,11 @@ a thread that has ended its design takes the next from an atomic counter
 
 MAX_REGISTERS_F32 = 168
 """The fp32 kernels' register cap a thread (``numba.cuda.jit(max_registers=...)``): NVVM
-gives the lift-off kernel 183-190; at 168 (72 bytes of spills) a multiprocessor holds a
-third more threads, and the queue-scheduled kernel ran 1.37x faster (H100, 2026-12-25,
-``benchmarks/kernel_gpu_variants.py``). The fp64 kernels are not capped: at 255 registers,
-caps of 232 and 200 ran at the same rate and 168 at 0.83x (same card and day)."""
+gives the lift-off kernel 183-190; at 168 (72 bytes of local memory against 32) a
+multiprocessor holds 12 warps instead of 8, and the queue-scheduled kernel ran 1.32x and
+1.37x faster in two runs (H100, 2026-12-25, ``benchmarks/kernel_gpu_variants.py``). The
+fp64 kernels are not capped: at 255 registers, caps of 232 and 200 ran at the same rate and
+168 at 0.83x (same card and day)."""
 
 
 def numpy_row_stack_shim() -> bool:
@@ -61,6 +62,7 @@ def numpy_row_stack_shim() -> bool:
 
 numpy_row_stack_shim()
 
+from numba import config as numba_config  # noqa: E402
 from numba import cuda  # noqa: E402 (after the shim)
 from numba.extending import register_jitable  # noqa: E402
 
@@ -92,6 +94,9 @@ def _cuda_cache() -> bool:
 
 CACHE = _cuda_cache()
 """Whether the CUDA kernels may use numba's disk cache."""
+
+_F32_OPTIONS = {} if numba_config.ENABLE_CUDASIM else {"max_registers": MAX_REGISTERS_F32}
+"""The fp32 kernels' ``cuda.jit`` options (numba's CUDA simulator takes no register cap)."""
 
 
 def mark_noinline(llvm_ir: str, names: tuple[str, ...]) -> tuple[str, int]:
@@ -163,7 +168,7 @@ def _free_f64(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numb
         run_free(read_design(P, i), S, i, cfg, np.float64)
 
 
-@cuda.jit(cache=CACHE, max_registers=MAX_REGISTERS_F32)
+@cuda.jit(cache=CACHE, **_F32_OPTIONS)
 def _free_f32(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numba)
     i = cuda.grid(1)
     if i < S.shape[0]:
@@ -179,7 +184,7 @@ def _liftoff_f64(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (n
         run_liftoff(read_design(P, i), S, i, cfg, np.float64)
 
 
-@cuda.jit(cache=CACHE, max_registers=MAX_REGISTERS_F32)
+@cuda.jit(cache=CACHE, **_F32_OPTIONS)
 def _liftoff_f32(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (numba)
     i = cuda.grid(1)
     if i < S.shape[0]:
@@ -225,7 +230,7 @@ def _free_queue_f64(P, S, settings, n_steps, mode, zoh, queue):  # noqa: ANN001,
     _queue_free(P, S, cfg, queue, np.float64)
 
 
-@cuda.jit(cache=CACHE, max_registers=MAX_REGISTERS_F32)
+@cuda.jit(cache=CACHE, **_F32_OPTIONS)
 def _free_queue_f32(P, S, settings, n_steps, mode, zoh, queue):  # noqa: ANN001, ANN202
     cfg = _settings(settings, n_steps, mode, zoh)
     _queue_free(P, S, cfg, queue, np.float32)
@@ -237,7 +242,7 @@ def _liftoff_queue_f64(P, S, settings, n_steps, mode, zoh, queue):  # noqa: ANN0
     _queue_liftoff(P, S, cfg, queue, np.float64)
 
 
-@cuda.jit(cache=CACHE, max_registers=MAX_REGISTERS_F32)
+@cuda.jit(cache=CACHE, **_F32_OPTIONS)
 def _liftoff_queue_f32(P, S, settings, n_steps, mode, zoh, queue):  # noqa: ANN001, ANN202
     cfg = _settings(settings, n_steps, mode, zoh)
     _queue_liftoff(P, S, cfg, queue, np.float32)
@@ -254,10 +259,11 @@ def _on_device(x: Any) -> Any:
 
 
 def run_cuda_device(P: Any, S: Any, settings: np.ndarray, n_steps: int, mode: int,
-                    zoh: int) -> Any:
-    """Run every design of ``P`` (B, N_PARAMS) from ``S`` (B, N_STATE) on the GPU, one
-    thread each; ``P`` and ``S`` host or device arrays (JAX's too, read in place and left
-    unchanged). Returns the final states, a numba device array (B, N_STATE), synchronised.
+                    zoh: int, rows: int | None = None) -> Any:
+    """Run the first ``rows`` designs (default all) of ``P`` (B, N_PARAMS) from ``S``
+    (B, N_STATE) on the GPU, a design's loop in one thread; ``P`` and ``S`` host or device
+    arrays (JAX's too, read in place and left unchanged). Returns the states, a numba
+    device array (B, N_STATE), synchronised: the first ``rows`` final, the rest ``S``'s.
     An empty batch compiles the kernel on one inert row.
 
     Raises:
@@ -265,28 +271,38 @@ def run_cuda_device(P: Any, S: Any, settings: np.ndarray, n_steps: int, mode: in
     """
     if not cuda.is_available():
         raise RuntimeError("numba.cuda finds no usable CUDA GPU")
-    n = P.shape[0]
-    if n == 0:  # compile: one row that has already ended (failure 0) runs no step
+    compile_only = P.shape[0] == 0
+    if compile_only:  # one row that has already ended (failure 0) runs no step
         P, S = np.zeros((1, N_PARAMS), P.dtype), np.zeros((1, N_STATE), S.dtype)
-    source = _on_device(S)
-    d_states = cuda.device_array(source.shape, source.dtype)
-    d_states.copy_to_device(source)
-    kernel, blocks, extra = _launch(np.dtype(P.dtype), mode, d_states.shape[0], SCHEDULE)
+    if hasattr(S, "__cuda_array_interface__"):
+        d_states = cuda.device_array(S.shape, S.dtype)
+        d_states.copy_to_device(_on_device(S))
+    else:
+        d_states = cuda.to_device(np.array(S, order="C"))
+    run = d_states[: d_states.shape[0] if rows is None else rows]
+    kernel, blocks, extra = _launch(np.dtype(P.dtype), mode, run.shape[0], SCHEDULE)
     with warnings.catch_warnings():
-        # numba-cuda warns of a small grid's occupancy, here the compile's one inert row
-        warnings.filterwarnings("ignore", message=".*Grid size .* under-utilization")
-        kernel[blocks, THREADS_PER_BLOCK](_on_device(P), d_states, cuda.to_device(settings),
+        if compile_only:  # numba-cuda warns of the one-row grid's occupancy
+            warnings.filterwarnings("ignore", message=".*Grid size .* under-utilization")
+        kernel[blocks, THREADS_PER_BLOCK](_on_device(P), run, cuda.to_device(settings),
                                           np.int64(n_steps), np.int64(mode), np.int64(zoh),
                                           *extra)
     cuda.synchronize()
-    return d_states[:n]
+    return d_states[:0] if compile_only else d_states
+
+
+def run_cuda(P: np.ndarray, S: np.ndarray, settings: np.ndarray, n_steps: int, mode: int,
+             zoh: int) -> np.ndarray:
+    """:func:`run_cuda_device` from and to host arrays: the final states (B, N_STATE)."""
+    return run_cuda_device(P, S, settings, n_steps, mode, zoh).copy_to_host()
 
 
 def _launch(dtype: np.dtype, mode: int, rows: int, schedule: str) -> tuple[Any, int, tuple]:
     """The kernel for ``dtype``, ``mode`` and ``schedule``, its number of blocks for
     ``rows`` designs and its extra arguments (the queue's counter). ``"grid"``: a thread a
-    design; ``"queue"``: at most 16 blocks a multiprocessor, threads taking designs from an
-    atomic counter (:func:`_queue_loop`)."""
+    design; ``"queue"``: threads taking designs from an atomic counter (:func:`_queue_loop`)
+    in at most 16 blocks a multiprocessor (more than fit: 2-3 are resident at these
+    kernels' registers; the rest start as those end and find the queue drained)."""
     f32, liftoff = dtype == np.float32, mode == MODE_LIFTOFF
     blocks = -(-rows // THREADS_PER_BLOCK)
     if schedule == "grid":
@@ -300,9 +316,3 @@ def _launch(dtype: np.dtype, mode: int, rows: int, schedule: str) -> tuple[Any, 
     device = getattr(cuda, "get_current_device", None)  # numba's simulator has none
     resident = 16 * device().MULTIPROCESSOR_COUNT if device else blocks
     return kernel, min(blocks, resident), (cuda.to_device(np.zeros(1, np.int64)),)
-
-
-def run_cuda(P: np.ndarray, S: np.ndarray, settings: np.ndarray, n_steps: int, mode: int,
-             zoh: int) -> np.ndarray:
-    """:func:`run_cuda_device` from and to host arrays: the final states (B, N_STATE)."""
-    return run_cuda_device(P, S, settings, n_steps, mode, zoh).copy_to_host()
