@@ -8,12 +8,12 @@ reports designs/s (median of ``--repeat`` after a warm-up; compile apart), regis
 local memory a thread, and how far its final states are from the first variant's
 (``default`` where it runs; failure codes that differ; the largest difference of ``t``,
 ``y``, relative to their scale). Variants: ``max_registers`` (a cap, spilling, for
-occupancy), ``fastmath`` (approximate division, square root and transcendentals, flush-to-
-zero, for the kernel's own body), the block size, callees kept out of line (``ool_*``: one
-copy of each instead of one a call site, for the instruction cache) and the queue schedule
-(``queue*``: a thread that has ended its design takes the next from an atomic counter).
-``--pipeline`` first times the engine end to end under each schedule and through host
-arrays.
+occupancy), ``fastmath`` (approximate division, square root and transcendentals,
+flush-to-zero, for the kernel's own body), the block size, callees kept out of line
+(``ool_*``: one copy of each instead of one a call site, for the instruction cache) and the
+queue schedule (``queue*``: a thread that has ended its design takes the next from an
+atomic counter). ``--pipeline`` first times the engine end to end under each schedule and
+through host arrays.
 
     python -m benchmarks.kernel_gpu_variants --n 1000000 --out bench-variants.json
 
