@@ -280,6 +280,8 @@ def run_cuda_device(P: Any, S: Any, settings: np.ndarray, n_steps: int, mode: in
     else:
         d_states = cuda.to_device(np.array(S, order="C"))
     run = d_states[: d_states.shape[0] if rows is None else rows]
+    if run.shape[0] == 0:  # nothing to run (no grid of zero blocks)
+        return d_states
     kernel, blocks, extra = _launch(np.dtype(P.dtype), mode, run.shape[0], SCHEDULE)
     with warnings.catch_warnings():
         if compile_only:  # numba-cuda warns of the one-row grid's occupancy
