@@ -103,6 +103,21 @@ def test_restated_constants_match() -> None:
     assert equations.JAM_FRACTION == JAM_FRACTION
 
 
+def _kernel_rows(designs, config: Config) -> tuple[np.ndarray, np.ndarray, tuple]:
+    """The kernel's inputs for ``designs`` under ``config``: the design rows ``P`` and the
+    release-state rows ``S`` (host arrays, one row a design) and the rest of a runner's
+    arguments (settings row, ``n_steps``, mode, ``zoh = 0``)."""
+    from strider_jax.engines.kernel import engine
+    from strider_jax.physics import modes
+
+    _, params, states = engine._prepare(designs.astype(config.dtype), config)
+    dtype = np.dtype(config.dtype)
+    n = designs.batch_shape[0]
+    tail = (engine.settings_row(config), np.int64(modes.n_steps(config)),
+            np.int64(engine._MODES[config.contact]), np.int64(0))
+    return np.array(params, dtype)[:n], np.array(states, dtype)[:n], tail
+
+
 @pytest.mark.parametrize("precision", ["f64", "f32"])
 @pytest.mark.parametrize("contact", ["lenient", "strict", "liftoff"])
 def test_simd_lanes_equal_the_scalar_kernel(designs, contact: str, precision: str) -> None:
@@ -110,16 +125,11 @@ def test_simd_lanes_equal_the_scalar_kernel(designs, contact: str, precision: st
     kernel's final states bit for bit on the random set (the same operations, vectorised),
     with the designs they hand off (an angle beyond ``NEAR_ANGLE`` in a step) finished by
     the scalar kernel; at least one design here is handed off."""
-    from strider_jax.engines.kernel import cpu, engine
-    from strider_jax.physics import modes
+    from strider_jax.engines.kernel import cpu
 
     config = Config(contact=contact, t_max=T_MAX, precision=precision)
-    _, params, states = engine._prepare(designs.astype(config.dtype), config)
-    dtype = np.dtype(config.dtype)
-    n = designs.batch_shape[0]
-    P, S = np.array(params, dtype)[:n], np.array(states, dtype)[:n]
-    tail = (engine.settings_row(config), np.int64(modes.n_steps(config)),
-            np.int64(engine._MODES[config.contact]), np.int64(0))
+    P, S, tail = _kernel_rows(designs, config)
+    dtype, n = np.dtype(config.dtype), len(P)
     f32, liftoff = precision == "f32", contact == "liftoff"
     scalar = S.copy()
     run_scalar = {(True, True): cpu._liftoff_f32, (False, True): cpu._liftoff_f64,
@@ -171,28 +181,24 @@ def test_cuda_schedules_and_out_of_line_callees_agree(designs, monkeypatch,
     schedule at most 0.5 % of the failure codes differ (H100, 2026-12-25: 42 of 1e6
     paper-box designs, all at a graze; none of these 1000) and elsewhere each joint state
     column agrees to 1e-3 of its scale."""
-    from strider_jax.engines.kernel import engine, gpu
+    from strider_jax.engines.kernel import gpu
 
     config = Config(contact=contact, t_max=T_MAX, precision="f32")
-    d = designs.astype(config.dtype)
-    _, params, states = engine._prepare(d, config)
-    n = d.k.shape[0]
-    args = (np.array(params, np.float32)[:n], np.array(states, np.float32)[:n],
-            engine.settings_row(config), engine.modes.n_steps(config),
-            engine._MODES[config.contact], 0)
+    P, S, tail = _kernel_rows(designs, config)
+    settings, n_steps, mode, zoh = tail
     monkeypatch.setattr(gpu, "SCHEDULE", "grid")
-    grid = gpu.run_cuda(*args)
+    grid = gpu.run_cuda(P, S, *tail)
     monkeypatch.setattr(gpu, "SCHEDULE", "queue")
-    queued = gpu.run_cuda(*args)
-    assert gpu._launch(np.dtype(np.float32), args[4], 10**7, "queue")[1] < 10**7 // 128
+    queued = gpu.run_cuda(P, S, *tail)
+    assert gpu._launch(np.dtype(np.float32), mode, 10**7, "queue")[1] < 10**7 // 128
     names = ("trig", "trig_near", "liftoff_dynamics_cs", "free_dynamics_cs")
-    kernel, blocks, extra = gpu._launch(np.dtype(np.float32), args[4], n, "queue")
+    kernel, blocks, extra = gpu._launch(np.dtype(np.float32), mode, len(P), "queue")
     fresh = gpu.cuda.jit(kernel.py_func)  # compiled anew, its callees out of line
-    d_states = gpu.cuda.to_device(args[1])
+    d_states = gpu.cuda.to_device(S)
     with gpu.out_of_line(names) as marked:
-        fresh[blocks, gpu.THREADS_PER_BLOCK](
-            gpu.cuda.to_device(args[0]), d_states, gpu.cuda.to_device(args[2]),
-            np.int64(args[3]), np.int64(args[4]), np.int64(0), *extra)
+        fresh[blocks, gpu.THREADS_PER_BLOCK](gpu.cuda.to_device(P), d_states,
+                                             gpu.cuda.to_device(settings), n_steps, mode,
+                                             zoh, *extra)
     assert sum(marked) >= 1
     for final in (queued, d_states.copy_to_host()):
         same = final[:, 25] == grid[:, 25]  # the failure codes
