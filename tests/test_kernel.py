@@ -306,6 +306,57 @@ def test_a_failing_run_falls_back_and_bad_threads_are_refused(designs, monkeypat
         simulate_kernel(few, config, target="cpu")  # the CPU's threads (a GPU has none)
 
 
+_LANES_SCRIPT = """
+import sys
+import numpy as np
+from strider_jax.engines.kernel import lanes
+
+rows = np.load(sys.argv[1])
+for family in sys.argv[2].split(","):
+    run = lanes.run_free_lanes_rows if family == "free" else lanes.run_liftoff_lanes_rows
+    P, S, settings = rows[f"{family}_P"], rows[f"{family}_S"].copy(), rows[f"{family}_set"]
+    n_steps, mode = (int(v) for v in rows[f"{family}_int"])
+    run(P, S, np.zeros(len(P), np.int8), settings, n_steps, mode, 0, 0, len(P), np.float32)
+    np.save(f"{sys.argv[3]}-{family}.npy", S)
+"""
+
+
+def test_cached_programs_of_two_mode_families_stay_apart(designs, tmp_path) -> None:
+    """Two processes compile the lanes' loops of the free modes and of lift-off into one
+    empty numba cache; a third loads both and runs them: each gives what its own compile
+    gave, bit for bit. (The factory-made loops once shared numba's symbol name across
+    processes, and the third process ran the free body for lift-off designs:
+    ``_cache.jitable_variant``.)"""
+    import os
+    import subprocess
+    import sys
+
+    rows, few = {}, jax.tree.map(lambda x: x[:32], designs)
+    for family, contact in (("free", "lenient"), ("liftoff", "liftoff")):
+        P, S, (settings, n_steps, mode, _) = _kernel_rows(
+            few, Config(contact=contact, t_max=T_MAX, precision="f32"))
+        rows.update({f"{family}_P": P, f"{family}_S": S, f"{family}_set": settings,
+                     f"{family}_int": np.array([n_steps, mode])})
+    np.savez(tmp_path / "rows.npz", **rows)
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+
+    def run(families: str) -> subprocess.Popen:
+        return subprocess.Popen([sys.executable, "-c", _LANES_SCRIPT, str(tmp_path / "rows.npz"),
+                                 families, str(tmp_path / families.replace(",", "+"))],
+                                env=env, stderr=subprocess.PIPE, text=True)
+
+    for job in [run("free"), run("liftoff")]:  # one compile each, side by side
+        assert job.wait(timeout=600) == 0, job.stderr.read()
+    both = run("free,liftoff")
+    assert both.wait(timeout=600) == 0, both.stderr.read()
+    for family in ("free", "liftoff"):
+        np.testing.assert_array_equal(np.load(tmp_path / f"free+liftoff-{family}.npy"),
+                                      np.load(tmp_path / f"{family}-{family}.npy"),
+                                      err_msg=family)
+    free, liftoff = (np.load(tmp_path / f"{f}-{f}.npy") for f in ("free", "liftoff"))
+    assert not np.array_equal(free[:, 25], liftoff[:, 25])  # the families differ here
+
+
 def test_no_writable_cache_directory_compiles_without_a_disk_cache() -> None:
     """Where no numba cache locator finds a writable directory, the kernels are defined
     without ``cache=True`` (which would raise "no locator available")."""

@@ -14,15 +14,20 @@ Where the cache lives (numba's own rule): ``$NUMBA_CACHE_DIR`` where that is set
 ``__pycache__`` beside ``cpu.py``, else (a read-only install) numba's user-wide cache
 directory (``~/.cache/numba``). ``STRIDER_JAX_CACHE`` (the CLI's JAX compilation cache) does
 not move or disable it.
+
+Functions a factory makes, one body per mode family, are registered with the family in
+their name (:func:`jitable_variant`): numba links cached programs by name, and its names
+repeat across processes.
 """
 
 from __future__ import annotations
 
 import hashlib
 from pathlib import Path
+from types import FunctionType
 from typing import Any
 
-__all__ = ["CACHE", "install", "writable"]
+__all__ = ["CACHE", "install", "jitable_variant", "writable"]
 
 _HERE = Path(__file__).resolve().parent
 
@@ -33,6 +38,23 @@ def _stamp() -> str:
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()
+
+
+def jitable_variant(fn: FunctionType, variant: str) -> FunctionType:
+    """``fn``, one of a factory's bodies, registered (``register_jitable``) with ``variant``
+    appended to its qualified name.
+
+    numba names a compiled function by its module, qualified name, argument types and a
+    counter that starts anew in every process (``FunctionIdentity._unique_ids``), and links
+    the programs it loads from the disk cache by those names. Two bodies of one factory
+    compiled in two processes at the same counter value got the same symbol, and a third
+    process that loaded both ran the first one loaded for both: the CPU lanes' lift-off
+    loop ran the free modes' body after a lenient batch (found 2026-12-25; numba issue
+    #10486). With the variant in the name the symbols differ."""
+    from numba.extending import register_jitable
+
+    fn.__qualname__ = f"{fn.__qualname__}_{variant}"
+    return register_jitable(fn)
 
 
 def _locator(base: Any, stamp: str) -> Any:

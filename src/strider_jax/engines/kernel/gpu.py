@@ -66,7 +66,7 @@ from numba import config as numba_config  # noqa: E402
 from numba import cuda  # noqa: E402 (after the shim)
 from numba.extending import register_jitable  # noqa: E402
 
-from strider_jax.engines.kernel._cache import install  # noqa: E402
+from strider_jax.engines.kernel._cache import install, jitable_variant  # noqa: E402
 from strider_jax.engines.kernel.constants import MODE_LIFTOFF, N_PARAMS, N_STATE  # noqa: E402
 from strider_jax.engines.kernel.equations import (  # noqa: E402
     RUNNING,
@@ -192,15 +192,15 @@ def _liftoff_f32(P, S, settings, n_steps, mode, zoh):  # noqa: ANN001, ANN202 (n
         run_liftoff(read_design(P, i), S, i, cfg, np.float32)
 
 
-def _queue_loop(step: Any) -> Any:
+def _queue_loop(step: Any, family: str) -> Any:
     """The loop over designs taken from ``queue`` for one mode family's ``step``
     (:func:`~strider_jax.engines.kernel.equations.free_step` or ``liftoff_step``): a thread
     that has ended its design writes it back and takes the next (``queue[0]``, an atomic
     counter), so a warp's lanes keep running steps until the batch is out of designs
     instead of waiting for the warp's longest design. Every iteration runs one step for
-    each lane that has a design, so the lanes stay converged on the step."""
+    each lane that has a design, so the lanes stay converged on the step. ``family``
+    names the body (:func:`~strider_jax.engines.kernel._cache.jitable_variant`)."""
 
-    @register_jitable
     def loop(P, S, cfg, queue, T):  # noqa: ANN001, ANN202 (numba)
         n = S.shape[0]
         i = cuda.atomic.add(queue, 0, 1)
@@ -217,11 +217,11 @@ def _queue_loop(step: Any) -> Any:
             else:
                 state = step(p, cfg, state, T)
 
-    return loop
+    return jitable_variant(loop, family)
 
 
-_queue_free = _queue_loop(free_step)
-_queue_liftoff = _queue_loop(liftoff_step)
+_queue_free = _queue_loop(free_step, "free")
+_queue_liftoff = _queue_loop(liftoff_step, "liftoff")
 
 
 @cuda.jit(cache=CACHE)

@@ -51,7 +51,7 @@ from numba.core import event
 from numba.extending import register_jitable
 
 from strider_jax.engines.kernel import equations as eq
-from strider_jax.engines.kernel._cache import CACHE
+from strider_jax.engines.kernel._cache import CACHE, jitable_variant
 from strider_jax.engines.kernel.constants import N_PARAMS
 
 __all__ = ["LANES", "run_free_lanes_rows", "run_liftoff_lanes_rows"]
@@ -251,14 +251,15 @@ def _any_in_contact(X, T):
     return contact
 
 
-def _rk4_lanes(dynamics_lanes, midpoint):  # noqa: ANN001, ANN202
+def _rk4_lanes(dynamics_lanes, midpoint, family):  # noqa: ANN001, ANN202
     """The RK4 stages of every lane at once, from the start rows of ``X`` to the blocks of
     ``E`` (vectorised loops), with the mode's ``dynamics_lanes``; ``midpoint``: also the
     dynamics at the step's Hermite midpoint (block ``_EM``, lift-off's contact signals),
     where a lane is in contact (the finish reads them nowhere else, as
-    :func:`~strider_jax.engines.kernel.equations.liftoff_stages` computes them)."""
+    :func:`~strider_jax.engines.kernel.equations.liftoff_stages` computes them);
+    ``family`` names the body
+    (:func:`~strider_jax.engines.kernel._cache.jitable_variant`)."""
 
-    @register_jitable
     def stages(X, E, cfg, T):
         zoh = cfg[9] != 0
         for i in range(LANES):
@@ -275,12 +276,12 @@ def _rk4_lanes(dynamics_lanes, midpoint):  # noqa: ANN001, ANN202
             _midpoint(X, E, T)
             dynamics_lanes(X, E[_EM], zoh, cfg, T)
 
-    return stages
+    return jitable_variant(stages, family)
 
 
-_stages = _rk4_lanes(_dynamics_lanes, True)
+_stages = _rk4_lanes(_dynamics_lanes, True, "liftoff")
 """:func:`~strider_jax.engines.kernel.equations.liftoff_stages` for every lane at once."""
-_free_stages = _rk4_lanes(_free_dynamics_lanes, False)
+_free_stages = _rk4_lanes(_free_dynamics_lanes, False, "free")
 """:func:`~strider_jax.engines.kernel.equations.free_stages` for every lane at once."""
 
 
@@ -361,11 +362,11 @@ def _take(P, S, X, L, lane, j, nxt, hi, cfg, T):
     return nxt
 
 
-def _lanes_loop(start, stages, finish):  # noqa: ANN001, ANN202
-    """The lanes' loop over a thread's designs for one mode family, from its per-lane
-    ``start``, all-lane ``stages`` and per-lane ``finish``."""
+def _lanes_loop(start, stages, finish, family):  # noqa: ANN001, ANN202
+    """The lanes' loop over a thread's designs for one mode ``family``, from its per-lane
+    ``start``, all-lane ``stages`` and per-lane ``finish``; ``family`` names the body
+    (:func:`~strider_jax.engines.kernel._cache.jitable_variant`)."""
 
-    @register_jitable
     def run_lanes(P, S, handoff, lo, hi, cfg, T):
         """Run designs ``lo..hi-1`` from their release states ``S[i]`` to their ends,
         :data:`LANES` at a time, writing the final states to ``S`` (as the scalar kernel's
@@ -404,12 +405,12 @@ def _lanes_loop(start, stages, finish):  # noqa: ANN001, ANN202
                 eq.write_state(S, d, state, T)
                 nxt = _take(P, S, X, L, lane, j, nxt, hi, cfg, T)
 
-    return run_lanes
+    return jitable_variant(run_lanes, family)
 
 
-run_liftoff_lanes = _lanes_loop(_start, _stages, _finish)
+run_liftoff_lanes = _lanes_loop(_start, _stages, _finish, "liftoff")
 """Lift-off: :func:`_lanes_loop` of :func:`_start`, :func:`_stages`, :func:`_finish`."""
-run_free_lanes = _lanes_loop(_free_start, _free_stages, _free_finish)
+run_free_lanes = _lanes_loop(_free_start, _free_stages, _free_finish, "free")
 """The free modes (lenient, strict): :func:`_lanes_loop` of their start, stages, finish."""
 
 
