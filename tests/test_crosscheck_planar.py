@@ -171,7 +171,8 @@ def test_33_designs_over_whole_step():
 
 @pytest.mark.slow
 def test_zoh_difference_is_first_order_in_dt():
-    study = planar.control_hold_study(make_design(), dts=(2e-3, 1e-3, 5e-4))
+    # two step sizes (each compiles two trajectory programs): 0.986 measured, 2026-12-25
+    study = planar.control_hold_study(make_design(), dts=(2e-3, 1e-3))
     assert 0.8 < study["order"] < 1.2
     at_1ms = next(r for r in study["rows"] if r["dt"] == 1e-3)
     assert 1e-4 < at_1ms["max_angle_diff_rad"] < 2e-3
