@@ -31,7 +31,7 @@ def _run(device: jax.Device, precision: str, contact: str) -> dict[str, np.ndarr
         design = design_from_columns(cols, N, dtype=config.dtype)
         result = simulate(design, config).result
         assert {d.platform for d in result.failure.devices()} == {device.platform}
-    return {k: np.asarray(v) for k, v in result.to_dict().items()}
+    return {k: np.array(v) for k, v in result.to_dict().items()}  # writable copies
 
 
 @pytest.mark.parametrize("contact", ["lenient", "liftoff"])

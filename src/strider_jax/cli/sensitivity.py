@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from strider_jax.cli._common import (
     add_design_arguments,
@@ -28,6 +28,9 @@ from strider_jax.cli._common import (
     print_json,
     settings_from_args,
 )
+
+if TYPE_CHECKING:
+    from strider_jax.core.failure import Failure
 
 __all__ = ["add_parser", "run"]
 
@@ -95,19 +98,27 @@ def _fmt(v: float) -> str:
     return "       -" if not math.isfinite(v) else f"{v:+8.3f}"
 
 
+def _refuse_failed(failure: Failure) -> NoReturn:
+    raise ValueError(f"the design fails ({failure.label}: {failure.message}); "
+                     "the sensitivity of a failed step is not defined")
+
+
 def _local(args: argparse.Namespace) -> int:
     from strider_jax.analysis.sensitivity import local_sensitivity
+    from strider_jax.core.failure import Failure
     from strider_jax.core.names import METRIC_NAMES
     from strider_jax.core.params import parse_names
     from strider_jax.core.settings import design_and_config
+    from strider_jax.physics.start import start_pose
 
     design, config = design_and_config(settings_from_args(args))
     params = None if args.params is None else parse_names(args.params)
     metrics = _names(args.metrics, METRIC_NAMES, "metric")
+    if not bool(start_pose(design.astype(config.dtype)).feasible):  # before the compile
+        _refuse_failed(Failure.INFEASIBLE_START)
     sens = local_sensitivity(design, config, params, args.mode)
-    if sens.failure.label != "ok":
-        raise ValueError(f"the design fails ({sens.failure.label}: {sens.failure.message}); "
-                         "the sensitivity of a failed step is not defined")
+    if sens.failure is not Failure.OK:
+        _refuse_failed(sens.failure)
     if args.out:
         from pathlib import Path
 
