@@ -4,10 +4,9 @@
 #   bash benchmarks/gpu_session.sh [PHASES]
 # PHASES: comma list of tests,kernel,bench,pallas (default) and the optional variants,
 # crosscheck, sweep, refine, robust.
-#   tests:  tests/test_kernel.py (the CUDA kernel against the CPU kernel, the kernel against
-#           xla), tests/test_gpu.py (GPU against CPU) and tests/test_fused.py (fused and kernel
-#           against xla, slow ones included) on the GPU, one pytest each (its failures'
-#           messages in tests.log even where a later file runs out of time)
+#   tests:  every test marked gpu, slow ones included (tests/test_kernel.py: the CUDA kernel
+#           against the CPU kernel, its schedules; tests/test_gpu.py: the XLA engine on the
+#           GPU against the CPU), in one pytest
 #   kernel: python -m benchmarks.run --cases jax: the kernel engine (numba-cuda, one thread
 #           per design) beside xla, liftoff f32, paper box, t_max 1.2 s, KERNEL_SIZES
 #           (default 1e6): issue 27's gpu_f32_kernel_designs_per_s and
@@ -55,16 +54,12 @@ python3 -c "import jax; print('jax', jax.__version__, jax.devices())" || echo "J
 
 case ",$phases," in *,tests,*)
   phase tests
-  # one pytest per file, each in its share of TESTS_S (kernel 45 %, gpu 25 %, fused 30 %):
-  # pytest prints its failures' messages only when it ends, so a file cut short by the time
-  # box loses them, and the files after it would not run
-  : > "$out/tests.log"
-  for share in test_kernel:45 test_gpu:25 test_fused:30; do
-    file=tests/${share%%:*}.py
-    timeout $(( ${TESTS_S:-160} * ${share##*:} / 100 )) python3 -m pytest -q -p no:cacheprovider \
-      --runslow -rfE --tb=short "$file" >> "$out/tests.log" 2>&1
-    echo "$file rc=$? (124 = timed out)"
-  done
+  # the tests marked gpu (CUDA kernel against the CPU kernel, its schedules, the fallback;
+  # tests/test_gpu.py): whole files also run their CPU references, which took more than
+  # 150 s a file on the H100 machine (2026-12-25) and were cut short by the time box
+  timeout ${TESTS_S:-160} python3 -m pytest -q -p no:cacheprovider --runslow -m gpu -rfE \
+    --tb=short tests/ > "$out/tests.log" 2>&1
+  echo "gpu tests rc=$? (124 = timed out)"
   grep -E "passed|failed|error|^FAILED|^ERROR" "$out/tests.log" | tail -n 20;;
 esac
 
