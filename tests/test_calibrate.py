@@ -1,17 +1,18 @@
 """Calibration: recovery of known parameters from synthetic targets, uncertainty, CLI JSON,
 under the paper-compatible contact (``lenient``) and the default lift-off contact.
 
-The lenient tests use ``CONFIG`` and ``CHUNK`` (one compiled reverse-mode program); the
-lift-off ones ``LIFTOFF`` and ``LIFTOFF_CHUNK`` (another one, shared by the fit, its
-Jacobian and the CLI call; slow: its reverse-mode program takes minutes to compile).
+The lenient tests use ``CONFIG`` and ``CHUNK``, the lift-off ones ``LIFTOFF`` and
+``LIFTOFF_CHUNK``: the fits' forward-mode programs (the starts' gradients, and the rows of
+one design's F, targets and margins with their Jacobian) are shared by the fit, its
+Jacobian and the CLI call of each contact mode. The derivatives are held to central
+differences (the Jacobian of each mode, the KKT point of the constrained fit).
 """
 
 from __future__ import annotations
 
 import json
+import re
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -26,7 +27,7 @@ from strider_jax.analysis.calibrate import (
 from strider_jax.cli import main
 from strider_jax.core.design import stack_designs
 from strider_jax.core.names import MARGIN_NAMES
-from strider_jax.refine import Objective, RefineSettings, value_and_gradient
+from strider_jax.refine import RefineSettings
 
 CONFIG = Config(contact="lenient", t_max=1.0)
 CHUNK = 4
@@ -119,6 +120,10 @@ def test_rounding_sigma_and_target_parsing():
         calibrate({}, FREE)
     with pytest.raises(ValueError, match="sigma of target stride"):
         calibrate({"stride": 0.5}, FREE, sigma={"stride": -1.0})
+    with pytest.raises(ValueError, match=re.escape("allowed: auto|forward|reverse")):
+        RefineSettings(derivatives="sideways")
+    with pytest.raises(ValueError, match="derivatives = 'reverse' is invalid for a calib"):
+        calibrate({"stride": 0.5}, FREE, settings=RefineSettings(derivatives="reverse"))
 
 
 def test_inertia_ratios_against_the_end_mass_bound():
@@ -211,7 +216,8 @@ def test_liftoff_json_reports_validity(capsys, liftoff_fit):
 def test_liftoff_constrained_fit_is_valid_and_stationary():
     """Targets of an ok but invalid step (it ends leaning past max_end_lean_deg): with
     require_valid the fit is a valid step on the boundary of the valid region, where the
-    gradient of F is a non-negative combination of the active margins' gradients (KKT)."""
+    gradient of F is a non-negative combination of the active margins' gradients (KKT, by
+    central differences)."""
     truth = {"inertia_scale": 1.0, "shank_angle0_deg": -12.0}
     result = simulate(make_design(**truth), LIFTOFF).result
     assert int(result.failure) == 0 and not bool(result.valid)
@@ -227,14 +233,17 @@ def test_liftoff_constrained_fit_is_valid_and_stationary():
     active = info["active_margins"]
     assert active and all(fit.margins[n] <= 1e-5 for n in active)
     assert fit.chi2 > 1.0  # the truth is outside the valid region
-    # KKT at the fit, from an independent reverse-mode evaluation
-    names = ("least_squares", *active)
-    objs = [Objective.least_squares(targets, sigma)] + [Objective.metric(n) for n in active]
-    design = make_design(**fit.fitted)
-    ev = value_and_gradient(stack_designs([design] * len(objs)),
-                            jax.tree.map(lambda *xs: jnp.stack(xs), *objs), LIFTOFF,
-                            LIFTOFF_CHUNK)
-    grads = np.stack([[ev.grad(p)[i] for p in FREE] for i in range(len(names))])
+    # KKT at the fit, from central differences of F and the active margins (independent
+    # of the fit's forward-mode derivatives)
+    steps = {"inertia_scale": 1e-5, "shank_angle0_deg": 1e-4}
+    rows = [make_design(**{**fit.fitted, name: fit.fitted[name] + sign * h})
+            for name, h in steps.items() for sign in (1.0, -1.0)]
+    result = simulate(stack_designs(rows), LIFTOFF.replace(engine="xla")).result
+    assert np.all(np.asarray(result.failure) == 0)
+    m = {n: np.asarray(getattr(result, n)) for n in (*targets, *active)}
+    f = 0.5 * sum(((m[n] - targets[n]) / sigma[n]) ** 2 for n in targets)
+    grads = np.stack([[(v[2 * j] - v[2 * j + 1]) / (2 * h) for j, h in enumerate(steps.values())]
+                      for v in (f, *(m[n] for n in active))])
     g_f, g_active = grads[0], grads[1:]
     lam, *_ = np.linalg.lstsq(g_active.T, g_f, rcond=None)
     assert np.all(lam > 0.0), lam

@@ -8,7 +8,8 @@ with ``m_k`` a step metric (:data:`~strider_jax.physics.metrics.METRIC_NAMES`), 
 and ``sigma_k`` its uncertainty, minimised by the refinement machinery
 (:func:`strider_jax.refine.minimize`: several starts in one vmapped optax loop, box by
 projection, only ``ok`` steps accepted). The uncertainty of the fit comes from the
-Jacobian ``J_kj = dm_k / dtheta_j`` at the fit (reverse mode, one row per target):
+Jacobian ``J_kj = dm_k / dtheta_j`` at the fit (forward mode: one forward pass carrying
+the free parameters' tangents gives every row, as it gives the fit's gradients):
 
 $$\\mathrm{Cov}(\\theta) = (J^T W J)^{-1},\\quad W = \\mathrm{diag}(\\sigma_k^{-2}),\\qquad
 \\mathrm{stderr}_j = \\sqrt{\\mathrm{Cov}_{jj}},$$
@@ -67,11 +68,10 @@ from strider_jax.refine import (
     RefineSettings,
     Run,
     default_chunk,
-    gradient_config,
     make_box,
     minimize,
-    value_and_gradient,
 )
+from strider_jax.refine.objective import forward_config, values_and_jacobian
 
 __all__ = [
     "LIFTOFF_BOUNDS",
@@ -294,21 +294,25 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
         bounds: ``{name: (lo, hi)}``; defaults from :func:`strider_jax.refine.default_bounds`.
         sigma: ``{metric: uncertainty}``; default :func:`rounding_sigma` of each target.
         config: simulation settings.
-        settings: optimiser settings (default L-BFGS, 100 steps, ``gtol`` 1e-9).
+        settings: optimiser settings (default L-BFGS, 100 steps, ``gtol`` 1e-9); the
+            derivatives are forward mode (``"auto"`` or ``"forward"``): the free
+            parameters' tangents through one forward pass give ``F``, the targets and the
+            margins with their Jacobian at once, where reverse mode pays a pass a row.
         starts: number of starts: the base design, then a Latin hypercube over the box.
         seed: seed of the Latin hypercube.
         log: progress callback.
         require_valid: if the best fit is not a valid step, go on with a constrained fit
             from it (and, if needed, from the best valid start or end point): SLSQP
             (:func:`scipy.optimize.minimize`) on ``F`` subject to every margin
-            ``>= VALID_MARGIN``, with the values and reverse-mode gradients of ``F`` and the
-            margins from the same compiled program, at most ``settings.steps`` iterations.
+            ``>= VALID_MARGIN``, with the values and gradients of ``F`` and the margins
+            from the same compiled program, at most ``settings.steps`` iterations.
 
     Returns:
         A :class:`Calibration`.
 
     Raises:
-        ValueError: no targets, an unknown metric or parameter, bad bounds or sigma.
+        ValueError: no targets, an unknown metric or parameter, bad bounds or sigma,
+            ``settings.derivatives = "reverse"``.
     """
     if not targets:
         raise ValueError("no targets: give at least one METRIC=VALUE")
@@ -320,7 +324,7 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
     extra = sorted(set(sigma) - set(targets))
     if extra:
         raise ValueError(f"sigma given for {', '.join(extra)}, which are not targets")
-    config = gradient_config(config)
+    config = config or Config()
     dtype = config.dtype
     base = default_design(dtype) if base is None else base.astype(dtype)
     if base.batch_shape:
@@ -336,6 +340,12 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
     settings = settings or RefineSettings(optimizer="lbfgs", steps=100, gtol=1e-9, ftol=1e-12)
     if settings.chunk is None:
         settings = settings.replace(chunk=default_chunk(max(starts, len(targets))))
+    if settings.derivatives == "reverse":
+        raise ValueError("derivatives = 'reverse' is invalid for a calibration; allowed: "
+                         "auto|forward (its rows F, targets and margins share one design: "
+                         "one forward pass with the free parameters' tangents gives them all)")
+    settings = settings.replace(derivatives="forward")
+    config = forward_config(config)
     u0 = _start_points(box, base, starts, seed)
     bases = stack_designs([base] * starts)
     run = minimize(bases, objective, box, u0, config, settings, log)
@@ -346,11 +356,11 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
     pick = best if best is not None else 0
     u = run.u[pick]
     names = list(targets)
-    evaluate = _Evaluator(base, box, objective, names, config, settings.chunk)
+    evaluate = _Evaluator(base, box, objective, names, config)
     constrained: dict[str, Any] | None = None
     if require_valid and not (best is not None and valid[best]):
         # F and the margins only (the target rows are needed at the end point alone)
-        margins_only = _Evaluator(base, box, objective, [], config, settings.chunk)
+        margins_only = _Evaluator(base, box, objective, [], config)
         u, constrained = _constrained_fit(margins_only, run, settings.steps, log)
     ev = evaluate(u)
     theta = np.asarray(box.from_unit(u))
@@ -400,18 +410,14 @@ class _Values:
 
 
 class _Evaluator:
-    """``F``, the target metrics and the margins with their gradients at one point ``u``
-    (one :func:`value_and_gradient` call over ``1 + M + 7`` rows of the same design;
-    the last point is cached)."""
+    """``F``, the target metrics and the margins with their derivatives at one point ``u``
+    (forward mode: one :func:`~strider_jax.refine.objective.values_and_jacobian` call, the
+    free parameters' tangents through one forward pass; the last point is cached)."""
 
     def __init__(self, base: Design, box: Box, objective: Objective, names: list[str],
-                 config: Config, chunk: int | None) -> None:
-        dtype = config.dtype
-        objs = [objective.astype(dtype)] + [Objective.metric(n, dtype)
-                                            for n in (*names, *MARGIN_NAMES)]
-        self.objectives = jax.tree.map(lambda *xs: jnp.stack(xs), *objs)
-        self.rows = len(objs)
-        self.base, self.box, self.config, self.chunk = base, box, config, chunk
+                 config: Config) -> None:
+        self.base, self.box, self.config = stack_designs([base]), box, config
+        self.objective = objective
         self.names = names
         self.calls = 0
         self._key: bytes | None = None
@@ -420,12 +426,11 @@ class _Evaluator:
     def __call__(self, u: Any) -> _Values:
         u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
         if self._key != u.tobytes():
-            design = self.box.apply(self.base, jnp.asarray(u, self.config.dtype))
-            ev = value_and_gradient(stack_designs([design] * self.rows), self.objectives,
-                                    self.config, self.chunk)
-            grad_theta = np.stack([ev.grad(p) for p in self.box.names], axis=-1)
-            self._values = _Values(np.asarray(ev.value), grad_theta * self.box.width(),
-                                   grad_theta, ev.result)
+            values, jacobian, result = values_and_jacobian(
+                self.base, u[None], self.objective, self.box, (*self.names, *MARGIN_NAMES),
+                self.config, 1)
+            self._values = _Values(values[0], jacobian[0], jacobian[0] / self.box.width(),
+                                   result)
             self._key = u.tobytes()
             self.calls += 1
         assert self._values is not None

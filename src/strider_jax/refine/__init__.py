@@ -11,7 +11,10 @@ step metrics in :data:`~strider_jax.physics.metrics.METRIC_NAMES` order and ``(a
 compiled reverse-mode program (:func:`value_and_gradient`: ``jax.value_and_grad`` of
 :func:`~strider_jax.physics.simulate.simulate_step` under ``vmap``, ``Config(early_exit=False)``,
 each block of RK4 steps ``jax.checkpoint``-ed) serves all of them; it compiles once per
-``(Config, chunk)``.
+``(Config, chunk)``. Forward mode (:func:`values_and_jacobian`, ``jax.jacfwd`` along the
+box's free parameters, the early exit on) gives ``F`` and any metrics with their Jacobian
+in one pass: calibration uses it, and :func:`minimize` with
+``RefineSettings(derivatives="forward")``.
 
 **Box.** The free parameters ``theta_j in [lo_j, hi_j]`` (:class:`Box`, a
 :class:`strider_jax.core.params.Box`) are optimised in
@@ -66,8 +69,10 @@ _EXPORTS: dict[str, str] = {
     "Evaluation": "strider_jax.refine.objective",
     "Objective": "strider_jax.refine.objective",
     "default_chunk": "strider_jax.refine.objective",
+    "forward_config": "strider_jax.refine.objective",
     "gradient_config": "strider_jax.refine.objective",
     "value_and_gradient": "strider_jax.refine.objective",
+    "values_and_jacobian": "strider_jax.refine.objective",
     "Refinement": "strider_jax.refine.refinement",
     "refine": "strider_jax.refine.refinement",
     "convergence_frame": "strider_jax.refine.tables",

@@ -24,15 +24,19 @@ from strider_jax.physics.metrics import StepResult
 from strider_jax.refine.box import Box
 from strider_jax.refine.objective import (
     _PARAM_INDEX,
-    Evaluation,
     Objective,
     default_chunk,
+    forward_config,
     gradient_config,
     value_and_gradient,
+    values_and_jacobian,
 )
 from strider_jax.refine.stop import Stop
 
-__all__ = ["RefineSettings", "Run", "minimize"]
+__all__ = ["DERIVATIVES", "RefineSettings", "Run", "minimize"]
+
+DERIVATIVES = ("auto", "forward", "reverse")
+""":attr:`RefineSettings.derivatives`."""
 
 
 @dataclass(frozen=True)
@@ -52,6 +56,12 @@ class RefineSettings:
             direction longer than this is shortened to it).
         armijo: L-BFGS sufficient-decrease constant ``c1``.
         chunk: rows per compiled call (:func:`value_and_gradient`); default from the start count.
+        derivatives: ``"reverse"`` (:func:`value_and_gradient`: one reverse pass a start,
+            whatever the box's size ``P``), ``"forward"``
+            (:func:`~strider_jax.refine.objective.values_and_jacobian`: ``P`` tangents through
+            one forward pass, cheaper for a few parameters) or ``"auto"``: reverse in
+            :func:`minimize`, forward in a calibration
+            (:func:`~strider_jax.analysis.calibrate.calibrate`, whose rows share a design).
     """
 
     optimizer: str = "lbfgs"
@@ -65,10 +75,14 @@ class RefineSettings:
     max_step: float = 0.1
     armijo: float = 1e-4
     chunk: int | None = None
+    derivatives: str = "auto"
 
     def __post_init__(self) -> None:
         if self.optimizer not in ("adam", "lbfgs"):
             raise ValueError(f"optimizer = {self.optimizer!r} is invalid; allowed: adam|lbfgs")
+        if self.derivatives not in DERIVATIVES:
+            raise ValueError(f"derivatives = {self.derivatives!r} is invalid; allowed: "
+                             + "|".join(DERIVATIVES))
         for name, low in (("steps", 1), ("memory", 1), ("patience", 1)):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= low):
@@ -254,20 +268,29 @@ class Run:
     wall_s: float
 
 
-def _feasible(ev: Evaluation, design: Design, box: Box,
+def _feasible(value: np.ndarray, grad_u: np.ndarray, result: StepResult, design: Design,
               keep_valid: np.ndarray | None = None) -> np.ndarray:
     """An ok step with a finite value and gradient and every CG on its link; where
     ``keep_valid``, also a valid step (a start that makes one never trades it for a lower
     cost: the cost has no term for the margins without a failure code of their own)."""
-    grad_u = ev.gradient[:, [_PARAM_INDEX[n] for n in box.names]]
     cg_inside = ~np.any(cg_outside(design.cg, design.length), axis=-1)
-    ok = ((np.asarray(ev.result.failure) == int(Failure.OK)) & np.isfinite(ev.value)
+    ok = ((np.asarray(result.failure) == int(Failure.OK)) & np.isfinite(value)
           & np.all(np.isfinite(grad_u), axis=-1) & cg_inside)
-    return ok if keep_valid is None else ok & (~keep_valid | np.asarray(ev.result.valid, bool))
+    return ok if keep_valid is None else ok & (~keep_valid | np.asarray(result.valid, bool))
 
 
-def _grad_u(ev: Evaluation, box: Box) -> np.ndarray:
-    return ev.gradient[:, [_PARAM_INDEX[n] for n in box.names]] * box.width()
+def _evaluate(base: Design, points: jax.Array, design: Design, objective: Objective,
+              box: Box, config: Config, chunk: int, forward: bool,
+              ) -> tuple[np.ndarray, np.ndarray, StepResult]:
+    """``F``, ``dF/du`` (N, P) and the step results at ``points`` (``design``: ``base``
+    with the box's parameters set from them)."""
+    if forward:
+        values, jacobian, result = values_and_jacobian(base, points, objective, box,
+                                                       config=config, chunk=chunk)
+        return values[:, 0], jacobian[:, 0], result
+    ev = value_and_gradient(design, objective, config, chunk)
+    grad_u = ev.gradient[:, [_PARAM_INDEX[n] for n in box.names]] * box.width()
+    return ev.value, grad_u, ev.result
 
 
 def minimize(base: Design, objective: Objective, box: Box, u0: Any,
@@ -292,8 +315,9 @@ def minimize(base: Design, objective: Objective, box: Box, u0: Any,
         A :class:`Run`. A start that is not an ok design stops at once (``failed_start``).
     """
     t0 = time.perf_counter()
-    config = gradient_config(config)
     settings = settings or RefineSettings()
+    forward = settings.derivatives == "forward"
+    config = forward_config(config) if forward else gradient_config(config)
     validate_design(base)
     if len(base.batch_shape) != 1:
         raise ValueError(f"base must have one batch axis (N,), got {base.batch_shape}")
@@ -307,36 +331,37 @@ def minimize(base: Design, objective: Objective, box: Box, u0: Any,
     apply = jax.jit(box.apply)
 
     def run_eval(points: jax.Array, keep_valid: np.ndarray | None = None,
-                 ) -> tuple[Evaluation, np.ndarray, jax.Array]:
+                 ) -> tuple[np.ndarray, StepResult, np.ndarray, jax.Array]:
         design = apply(base, points)
-        ev = value_and_gradient(design, objective, config, chunk)
-        feasible = _feasible(ev, design, box, keep_valid)
-        return ev, feasible, jnp.asarray(_grad_u(ev, box), dtype)
+        value, grad_u, result = _evaluate(base, points, design, objective, box, config,
+                                          chunk, forward)
+        feasible = _feasible(value, grad_u, result, design, keep_valid)
+        return value, result, feasible, jnp.asarray(grad_u, dtype)
 
-    ev0, feasible0, grad0 = run_eval(u)
-    valid0 = np.asarray(ev0.result.valid, bool) if keep_valid else None
-    loop = _init(u, jnp.asarray(ev0.value, dtype), grad0, jnp.asarray(feasible0), settings)
+    value0, result0, feasible0, grad0 = run_eval(u)
+    valid0 = np.asarray(result0.valid, bool) if keep_valid else None
+    loop = _init(u, jnp.asarray(value0, dtype), grad0, jnp.asarray(feasible0), settings)
     keys = ("value", "best_value", "pg_norm", "alpha", "accepted", "trial_value", "failure")
     history: dict[str, list[np.ndarray]] = {k: [] for k in keys}
 
-    def record(lp: _Loop, accepted: Any, ev: Evaluation) -> None:
+    def record(lp: _Loop, accepted: Any, value: np.ndarray, result: StepResult) -> None:
         h = jax.device_get({"value": lp.value, "best_value": lp.best_value,
                             "pg_norm": lp.pg_norm, "alpha": lp.alpha})
         for key, val in h.items():
             history[key].append(np.asarray(val))
         history["accepted"].append(np.asarray(accepted))
-        history["trial_value"].append(np.asarray(ev.value))
-        history["failure"].append(np.asarray(ev.result.failure))
+        history["trial_value"].append(np.asarray(value))
+        history["failure"].append(np.asarray(result.failure))
 
-    record(loop, feasible0, ev0)
+    record(loop, feasible0, value0, result0)
     for it in range(1, settings.steps + 1):
         if not np.any(np.asarray(loop.stop) == int(Stop.RUNNING)):
             break
         loop, trial = _propose(loop, settings)
-        ev, feasible, grad = run_eval(trial, valid0)
-        loop, accepted = _accept(loop, trial, jnp.asarray(ev.value, dtype), grad,
+        value, result, feasible, grad = run_eval(trial, valid0)
+        loop, accepted = _accept(loop, trial, jnp.asarray(value, dtype), grad,
                                  jnp.asarray(feasible), settings)
-        record(loop, accepted, ev)
+        record(loop, accepted, value, result)
         if log is not None and (it % log_every == 0 or it == 1):
             best = np.asarray(loop.best_value)
             running = int(np.sum(np.asarray(loop.stop) == int(Stop.RUNNING)))
@@ -348,10 +373,10 @@ def minimize(base: Design, objective: Objective, box: Box, u0: Any,
     stop = np.asarray(loop.stop).copy()
     stop[stop == int(Stop.RUNNING)] = int(Stop.MAX_STEPS)
     best_u = np.asarray(loop.best_u)
-    ev_final = value_and_gradient(apply(base, jnp.asarray(best_u, dtype)), objective, config, chunk)
+    value, result, _, _ = run_eval(jnp.asarray(best_u, dtype))
     return Run(
-        box=box, u0=np.asarray(u), u=best_u, value0=ev0.value, value=ev_final.value,
-        result0=ev0.result, result=ev_final.result,
+        box=box, u0=np.asarray(u), u=best_u, value0=value0, value=value,
+        result0=result0, result=result,
         iterations=np.asarray(loop.iterations), pg_norm=np.asarray(loop.pg_norm), stop=stop,
         history={k: np.stack(v) for k, v in history.items()},
         wall_s=time.perf_counter() - t0,

@@ -1,15 +1,25 @@
 """The refinement objective ``F = a J + sum_k b_k m_k + sum_k c_k (m_k - t_k)^2`` and its
-gradient: one compiled reverse-mode program (``jax.value_and_grad`` of
-:func:`~strider_jax.physics.simulate.simulate_step` under ``vmap``) for every choice of weights.
+derivatives, in two modes:
+
+- reverse (:func:`value_and_gradient`): one compiled reverse-mode program
+  (``jax.value_and_grad`` of :func:`~strider_jax.physics.simulate.simulate_step` under
+  ``vmap``, through the fixed-length scan) for every choice of weights; ``dF/dp`` for every
+  design parameter, one reverse pass a row;
+- forward (:func:`values_and_jacobian`): ``F`` and any metrics with their derivatives along
+  the ``P`` free parameters of a :class:`~strider_jax.refine.box.Box` (``jax.jacfwd``: ``P``
+  tangents through one forward pass, the early-exit loop included). For few parameters and
+  several rows of one design (a calibration's ``F``, targets and margins) it is the cheaper
+  one: 0.17 s against 4.7 s for the 10 rows of a two-parameter lift-off calibration, and
+  42 s of compile against 119 s (2-core CPU, 2026-12-25).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import partial
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
@@ -21,13 +31,18 @@ from strider_jax.core.names import METRIC_NAMES
 from strider_jax.physics.metrics import StepResult
 from strider_jax.physics.simulate import simulate_step
 
+if TYPE_CHECKING:
+    from strider_jax.refine.box import Box
+
 __all__ = [
     "COST_TERMS",
     "Evaluation",
     "Objective",
     "default_chunk",
+    "forward_config",
     "gradient_config",
     "value_and_gradient",
+    "values_and_jacobian",
 ]
 
 COST_TERMS: tuple[str, ...] = ("cost", "cost_ratio", "cost_velocity", "cost_cg", "cost_stride")
@@ -182,23 +197,82 @@ def value_and_gradient(design: Design, objective: Objective, config: Config | No
     if len(design.batch_shape) != 1:
         raise ValueError(f"design must have one batch axis (N,), got {design.batch_shape}")
     n = design.batch_shape[0]
-    chunk = default_chunk(n) if chunk is None else chunk
-    if not (isinstance(chunk, int) and chunk >= 1):
-        raise ValueError(f"chunk = {chunk!r} is invalid; allowed: int >= 1")
     design = design.astype(config.dtype)
     objective = objective.astype(config.dtype)
     if objective.linear.ndim == 1:
         objective = _broadcast(objective, n)
+    value, grad, result = _in_chunks(partial(_value_and_grad, config=config), n, chunk,
+                                     design, objective)
+    return Evaluation(value, grad, result)
+
+
+def forward_config(config: Config | None = None) -> Config:
+    """``config`` for forward-mode derivatives: no trajectory; the early exit stays (a JVP
+    goes through the while loop)."""
+    return (config or Config()).replace(save_trajectory=False)
+
+
+def values_and_jacobian(base: Design, u: Any, objective: Objective, box: Box,
+                        names: Sequence[str] = (), config: Config | None = None,
+                        chunk: int | None = None,
+                        ) -> tuple[np.ndarray, np.ndarray, StepResult]:
+    """``F`` and the metrics ``names`` of N designs with their derivatives along the box's
+    normalised coordinates, by forward mode (module docstring).
+
+    Args:
+        base: the designs (N,); the box's parameters are set from ``u``.
+        u: points in the box's normalised coordinates, (N, P).
+        objective: one :class:`Objective` (broadcast) or one per design (N,).
+        box: the free parameters and bounds.
+        names: metrics to return beside ``F`` (their own derivatives too).
+        config: settings; made forward-differentiable by :func:`forward_config`.
+        chunk: rows per compiled call (the last padded); default :func:`default_chunk`.
+
+    Returns:
+        ``values`` (N, 1 + M): ``F`` then the metrics; ``jacobian`` (N, 1 + M, P),
+        ``d values / d u``; the step results, fields (N,).
+    """
+    config = forward_config(config)
+    config.check_runtime()
+    if len(base.batch_shape) != 1:
+        raise ValueError(f"base must have one batch axis (N,), got {base.batch_shape}")
+    for name in names:
+        _metric_index(name)
+    n = base.batch_shape[0]
+    u = jnp.asarray(u, config.dtype)
+    if u.shape != (n, box.size):
+        raise ValueError(f"u must have shape {(n, box.size)}, got {u.shape}")
+    objective = objective.astype(config.dtype)
+    if objective.linear.ndim == 1:
+        objective = _broadcast(objective, n)
+    fn = partial(_values_and_jacobian, box=box, names=tuple(names), config=config)
+    return _in_chunks(fn, n, chunk, base.astype(config.dtype), u, objective)
+
+
+@partial(jax.jit, static_argnames=("box", "names", "config"))
+def _values_and_jacobian(base: Design, u: jax.Array, objective: Objective, box: Box,
+                         names: tuple[str, ...], config: Config,
+                         ) -> tuple[jax.Array, jax.Array, StepResult]:
+    def rows(x: jax.Array, b: Design, o: Objective) -> tuple[jax.Array, Any]:
+        value, result = _objective_value(box.apply(b, x), o, config)
+        out = jnp.stack([value, *(getattr(result, name) for name in names)])
+        return out, (out, result)
+
+    def per_design(b: Design, x: jax.Array, o: Objective) -> Any:
+        jac, (out, result) = jax.jacfwd(rows, has_aux=True)(x, b, o)
+        return out, jac, result
+
+    return jax.vmap(per_design)(base, u, objective)
+
+
+def _in_chunks(fn: Callable[..., Any], n: int, chunk: int | None, *trees: Any) -> Any:
+    """``fn`` over the N rows of ``trees`` in calls of ``chunk`` rows (the last padded by
+    repeating its last row: equal chunks share one program), as host arrays of N rows."""
+    chunk = default_chunk(n) if chunk is None else chunk
+    if not (isinstance(chunk, int) and chunk >= 1):
+        raise ValueError(f"chunk = {chunk!r} is invalid; allowed: int >= 1")
     n_pad = -(-n // chunk) * chunk
     idx = np.minimum(np.arange(n_pad), n - 1)
-    values, grads, results = [], [], []
-    for start in range(0, n_pad, chunk):
-        rows = idx[start:start + chunk]
-        value, grad, result = _value_and_grad(_rows(design, rows), _rows(objective, rows),
-                                              config)
-        values.append(value)
-        grads.append(grad)
-        results.append(result)
-    value, grad, result = jax.device_get((values, grads, results))
-    result = jax.tree.map(lambda *xs: np.concatenate(xs)[:n], *result)
-    return Evaluation(np.concatenate(value)[:n], np.concatenate(grad)[:n], result)
+    parts = [fn(*(_rows(tree, idx[start:start + chunk]) for tree in trees))
+             for start in range(0, n_pad, chunk)]
+    return jax.tree.map(lambda *xs: np.concatenate(xs)[:n], *jax.device_get(parts))
