@@ -135,18 +135,18 @@ def test_a_valid_start_accepts_only_valid_trials(nominal):
 
     import jax
 
-    from strider_jax.core.design import PARAM_NAMES
     from strider_jax.refine.loop import _feasible
-    from strider_jax.refine.objective import Evaluation
 
     result = jax.tree.map(lambda x: np.concatenate([np.asarray(x)] * 2), nominal[0].run.result)
     result = dataclasses.replace(result, failure=np.zeros(2, np.int32),
                                  valid=np.array([True, False]))
-    ev = Evaluation(value=np.ones(2), gradient=np.zeros((2, len(PARAM_NAMES))), result=result)
-    design, box = stack_designs([make_design()] * 2), make_box(NAMES)
-    assert _feasible(ev, design, box).tolist() == [True, True]
-    assert _feasible(ev, design, box, np.array([True, True])).tolist() == [True, False]
-    assert _feasible(ev, design, box, np.array([False, False])).tolist() == [True, True]
+    value, grad_u = np.ones(2), np.zeros((2, len(NAMES)))
+    design = stack_designs([make_design()] * 2)
+    assert _feasible(value, grad_u, result, design).tolist() == [True, True]
+    assert _feasible(value, grad_u, result, design, np.array([True, True])).tolist() == [
+        True, False]
+    assert _feasible(value, grad_u, result, design, np.array([False, False])).tolist() == [
+        True, True]
 
 
 def _sweep_dir(tmp_path):

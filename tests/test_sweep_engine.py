@@ -241,6 +241,7 @@ def test_cli_top_and_info(grid: tuple[Path, object], capsys: pytest.CaptureFixtu
     assert info["counts"]["valid"] == int(df["valid"].sum())
     assert info["provenance"]["strider_jax"] == info["runs"][0]["strider_jax"]
     assert info["manifest"]["versions"]["strider_jax_commit"] == info["runs"][0]["commit"]
+    assert info["manifest"]["versions"]["strider_jax_source"] == info["runs"][0]["source"]
 
 
 def test_bad_cli_arguments(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

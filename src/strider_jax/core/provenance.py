@@ -1,4 +1,5 @@
-"""Which code wrote a result: the package version and, in a git checkout, the commit.
+"""Which code wrote a result: the package version, in a git checkout the commit, and
+everywhere the id of the package's source tree.
 
 Host-only and light (no JAX): ``strider --version``, the sweep's manifest and run records,
 and every ``--json`` output and JSON file the CLI writes record :func:`provenance`.
@@ -7,11 +8,13 @@ and every ``--json`` output and JSON file the CLI writes record :func:`provenanc
 from __future__ import annotations
 
 import functools
+import hashlib
 import subprocess
 from pathlib import Path
 from typing import Any
 
-__all__ = ["GIT_TIMEOUT_S", "git_commit", "git_dirty", "provenance", "version_line"]
+__all__ = ["GIT_TIMEOUT_S", "git_commit", "git_dirty", "provenance", "source_tree",
+           "version_line"]
 
 GIT_TIMEOUT_S = 2.0
 """Longest wait for ``git rev-parse HEAD`` [s]; past it the commit is unknown (None)."""
@@ -58,11 +61,48 @@ def git_dirty() -> bool | None:
     return None if status is None else bool(status)
 
 
+@functools.cache
+def source_tree() -> str:
+    """The git tree id of the package's sources as they are on disk: every ``*.py`` file
+    under the package folder (``__pycache__`` left out), hashed as git hashes a tree
+    (``sha1("tree <size>\\0" + entries)``, each entry ``<mode> <name>\\0<20-byte id>``,
+    sorted by name with a folder's name read as ``name/``; a file's id
+    ``sha1("blob <size>\\0" + bytes)``, mode 100644).
+
+    For a checkout of commit ``C`` without changes it is ``git rev-parse C:src/strider_jax``,
+    so it names the code where the commit cannot: a copy whose git metadata is stale or
+    missing (a GPU machine's copy of a working tree, an installed package); ``git log`` and
+    ``git rev-parse`` of each commit find the one it came from."""
+    import strider_jax
+
+    return _tree_id(Path(strider_jax.__file__).resolve().parent) or ""
+
+
+def _tree_id(folder: Path) -> str | None:
+    entries = []
+    for child in folder.iterdir():
+        if child.is_dir() and child.name != "__pycache__":
+            sub = _tree_id(child)
+            if sub is not None:
+                entries.append((child.name + "/", b"40000 %s\0" % child.name.encode()
+                                + bytes.fromhex(sub)))
+        elif child.is_file() and child.suffix == ".py":
+            data = child.read_bytes()
+            blob = hashlib.sha1(b"blob %d\0" % len(data) + data).digest()
+            entries.append((child.name, b"100644 %s\0" % child.name.encode() + blob))
+    if not entries:
+        return None
+    body = b"".join(entry for _, entry in sorted(entries))
+    return hashlib.sha1(b"tree %d\0" % len(body) + body).hexdigest()
+
+
 def provenance() -> dict[str, Any]:
-    """``{"strider_jax": version, "commit": commit or None, "dirty": bool or None}``."""
+    """``{"strider_jax": version, "commit": commit or None, "dirty": bool or None,
+    "source": source_tree()}``."""
     from strider_jax import __version__
 
-    return {"strider_jax": __version__, "commit": git_commit(), "dirty": git_dirty()}
+    return {"strider_jax": __version__, "commit": git_commit(), "dirty": git_dirty(),
+            "source": source_tree()}
 
 
 def version_line() -> str:

@@ -41,8 +41,9 @@ def versions() -> dict[str, str]:
 
     import strider_jax
 
-    return {"strider_jax": strider_jax.__version__, "strider_jax_commit": provenance()["commit"],
-            "jax": jax.__version__,
+    code = provenance()
+    return {"strider_jax": strider_jax.__version__, "strider_jax_commit": code["commit"],
+            "strider_jax_source": code["source"], "jax": jax.__version__,
             "jaxlib": getattr(jax.lib, "__version__", jax.__version__),
             "numpy": np.__version__, "pyarrow": pyarrow.__version__,
             "python": platform.python_version()}
