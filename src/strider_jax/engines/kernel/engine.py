@@ -172,8 +172,8 @@ def simulate_kernel(designs: Design, config: Config, target: str | None = None,
     shape = designs.batch_shape
     n = math.prod(shape)
     m = padded_size(n)  # the JAX programs compile for a few sizes; the loop runs n rows
-    flat = pad_rows(jax.tree.map(
-        lambda x: np.reshape(np.asarray(x), (n, *x.shape[len(shape):])), designs), m)
+    flat = jax.device_put(pad_rows(jax.tree.map(  # on the device once, for both programs
+        lambda x: np.reshape(np.asarray(x), (n, *x.shape[len(shape):])), designs), m))
     start, params, states = _prepare(flat, config)
     hold = int(config.control_hold is ControlHold.ZOH)
     tail = (settings_row(config), modes.n_steps(config), _MODES[config.contact], hold)
