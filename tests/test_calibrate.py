@@ -74,14 +74,16 @@ def test_uncertainty_from_the_jacobian(synthetic):
     np.testing.assert_allclose(fit.covariance, cov, rtol=1e-8)
     for k, name in enumerate(FREE):
         assert fit.stderr[name] == pytest.approx(np.sqrt(cov[k, k]), rel=1e-8)
-    # the Jacobian column of inertia_scale against a central difference of the simulation
-    h = 1e-5
-    up = simulate(make_design(**{**TRUE, "inertia_scale": fit.fitted["inertia_scale"] + h,
-                                 "shank_angle0_deg": fit.fitted["shank_angle0_deg"]}), CONFIG)
-    dn = simulate(make_design(**{**TRUE, "inertia_scale": fit.fitted["inertia_scale"] - h,
-                                 "shank_angle0_deg": fit.fitted["shank_angle0_deg"]}), CONFIG)
-    fd = (float(up.result.step_time) - float(dn.result.step_time)) / (2 * h)
-    assert fit.jacobian[0, 0] == pytest.approx(fd, rel=1e-5)
+    # the whole Jacobian (forward mode) against central differences of the simulation
+    steps = {"inertia_scale": 1e-5, "shank_angle0_deg": 1e-4}
+    rows = [make_design(**{**fit.fitted, name: fit.fitted[name] + sign * h})
+            for name, h in steps.items() for sign in (1.0, -1.0)]
+    result = simulate(stack_designs(rows), CONFIG.replace(engine="xla")).result
+    for j, (name, h) in enumerate(steps.items()):
+        for k, metric in enumerate(("step_time", "stride")):
+            values = np.asarray(getattr(result, metric))
+            fd = (values[2 * j] - values[2 * j + 1]) / (2 * h)
+            assert fit.jacobian[k, j] == pytest.approx(fd, rel=1e-5), (metric, name)
 
 
 def test_json_keys_from_the_cli(capsys):
@@ -174,7 +176,7 @@ def test_liftoff_recovers_known_parameters(liftoff_fit):
 
 @pytest.mark.slow
 def test_liftoff_jacobian_matches_central_differences(liftoff_fit):
-    """dm_k/dtheta_j by reverse mode through the lift-off step against central differences."""
+    """dm_k/dtheta_j by forward mode through the lift-off step against central differences."""
     _, fit = liftoff_fit
     assert fit.jacobian.shape == (2, 2) and np.all(np.isfinite(fit.jacobian))
     steps = {"inertia_scale": 1e-5, "shank_angle0_deg": 1e-4}

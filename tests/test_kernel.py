@@ -324,6 +324,9 @@ for family in sys.argv[2].split(","):
     n_steps, mode = (int(v) for v in rows[f"{family}_int"])
     run(P, S, np.zeros(len(P), np.int8), settings, n_steps, mode, 0, 0, len(P), np.float32)
     np.save(f"{sys.argv[3]}-{family}.npy", S)
+    stats = run.stats  # numba's disk cache: loaded (hits) or compiled (misses)
+    np.save(f"{sys.argv[3]}-{family}-cache.npy",
+            [sum(stats.cache_hits.values()), sum(stats.cache_misses.values())])
 """
 
 
@@ -349,13 +352,24 @@ def test_cached_programs_of_two_mode_families_stay_apart(designs, tmp_path) -> N
     def run(families: str) -> subprocess.Popen:
         return subprocess.Popen([sys.executable, "-c", _LANES_SCRIPT, str(tmp_path / "rows.npz"),
                                  families, str(tmp_path / families.replace(",", "+"))],
-                                env=env, stderr=subprocess.PIPE, text=True)
+                                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                text=True)
+
+    def finish(job: subprocess.Popen) -> None:
+        try:
+            _, err = job.communicate(timeout=600)
+        except subprocess.TimeoutExpired:
+            job.kill()
+            _, err = job.communicate()
+        assert job.returncode == 0, err
 
     for job in [run("free"), run("liftoff")]:  # one compile each, side by side
-        assert job.wait(timeout=600) == 0, job.stderr.read()
-    both = run("free,liftoff")
-    assert both.wait(timeout=600) == 0, both.stderr.read()
+        finish(job)
+    finish(run("free,liftoff"))
     for family in ("free", "liftoff"):
+        hits, misses = np.load(tmp_path / f"free+liftoff-{family}-cache.npy")
+        assert hits >= 1 and misses == 0, (family, hits, misses)  # loaded, not compiled
+        assert np.load(tmp_path / f"{family}-{family}-cache.npy")[1] >= 1  # compiled there
         np.testing.assert_array_equal(np.load(tmp_path / f"free+liftoff-{family}.npy"),
                                       np.load(tmp_path / f"{family}-{family}.npy"),
                                       err_msg=family)

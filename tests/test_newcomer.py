@@ -69,29 +69,34 @@ def test_provenance_is_none_outside_a_checkout(tmp_path):
     assert res["commit"] is None and res["dirty"] is None and res["strider_jax"] == "0.1.0"
     assert not res["jax_loaded"]
     # the copy still names its code: the same source tree as this checkout's
-    from strider_jax.core.provenance import source_tree
+    assert res["source"] == _source_tree(SRC) and len(res["source"]) == 40
 
-    assert res["source"] == source_tree() and len(res["source"]) == 40
+
+def _source_tree(pythonpath: Path) -> str:
+    return _probe("from strider_jax.core.provenance import source_tree\n"
+                  "out['source'] = source_tree()", pythonpath=pythonpath)["source"]
 
 
 def test_source_tree_is_gits_tree_of_the_package(tmp_path):
     """``source_tree()`` is the tree id git gives the package folder as it is on disk (a
-    scratch index: HEAD, then every file under the folder added), so a clean checkout's is
-    ``git rev-parse HEAD:src/strider_jax``."""
-    from strider_jax.core.provenance import source_tree
-
+    scratch index and object folder: HEAD, then every file under the folder added), so a
+    clean checkout's is ``git rev-parse HEAD:src/strider_jax``."""
     git = shutil.which("git")
     if git is None or not (ROOT / ".git").exists():
         pytest.skip("not a git checkout")
-    env = {**os.environ, "GIT_INDEX_FILE": str(tmp_path / "index")}
 
-    def run(*args: str) -> str:
+    def run(*args: str, env: dict | None = None) -> str:
         return subprocess.run([git, "-C", str(ROOT), *args], capture_output=True, text=True,
                               env=env, check=True, timeout=60).stdout.strip()
 
-    run("read-tree", "HEAD")
-    run("add", "-A", "--", "src/strider_jax")
-    assert source_tree() == run("write-tree", "--prefix=src/strider_jax/")
+    objects = Path(run("rev-parse", "--absolute-git-dir")) / "objects"
+    (tmp_path / "objects").mkdir()
+    env = {**os.environ, "GIT_INDEX_FILE": str(tmp_path / "index"),
+           "GIT_OBJECT_DIRECTORY": str(tmp_path / "objects"),  # the repository is not written
+           "GIT_ALTERNATE_OBJECT_DIRECTORIES": str(objects)}
+    run("read-tree", "HEAD", env=env)
+    run("add", "-A", "--", "src/strider_jax", env=env)
+    assert _source_tree(SRC) == run("write-tree", "--prefix=src/strider_jax/", env=env)
 
 
 BAD_INPUT = [

@@ -359,9 +359,7 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
     evaluate = _Evaluator(base, box, objective, names, config)
     constrained: dict[str, Any] | None = None
     if require_valid and not (best is not None and valid[best]):
-        # F and the margins only (the target rows are needed at the end point alone)
-        margins_only = _Evaluator(base, box, objective, [], config)
-        u, constrained = _constrained_fit(margins_only, run, settings.steps, log)
+        u, constrained = _constrained_fit(evaluate, run, settings.steps, log)
     ev = evaluate(u)
     theta = np.asarray(box.from_unit(u))
     fitted_design = box.apply(base, jnp.asarray(u, dtype))

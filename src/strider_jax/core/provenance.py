@@ -62,12 +62,13 @@ def git_dirty() -> bool | None:
 
 
 @functools.cache
-def source_tree() -> str:
-    """The git tree id of the package's sources as they are on disk: every ``*.py`` file
-    under the package folder (``__pycache__`` left out), hashed as git hashes a tree
-    (``sha1("tree <size>\\0" + entries)``, each entry ``<mode> <name>\\0<20-byte id>``,
-    sorted by name with a folder's name read as ``name/``; a file's id
-    ``sha1("blob <size>\\0" + bytes)``, mode 100644).
+def source_tree() -> str | None:
+    """The git tree id of the package's sources as they are on disk: every file under the
+    package folder but ``__pycache__`` and compiled ``*.py[cod]`` files, hashed as git hashes
+    a tree (``sha1("tree <size>\\0" + entries)``, each entry ``<mode> <name>\\0<20-byte
+    id>`` sorted by name with a folder's name read as ``name/``; a file's id
+    ``sha1("blob <size>\\0" + bytes)``, mode 100644, 100755 if executable, 120000 for a
+    symbolic link, whose blob is its target). None where a file cannot be read.
 
     For a checkout of commit ``C`` without changes it is ``git rev-parse C:src/strider_jax``,
     so it names the code where the commit cannot: a copy whose git metadata is stale or
@@ -75,21 +76,31 @@ def source_tree() -> str:
     ``git rev-parse`` of each commit find the one it came from."""
     import strider_jax
 
-    return _tree_id(Path(strider_jax.__file__).resolve().parent) or ""
+    try:
+        return _tree_id(Path(strider_jax.__file__).resolve().parent)
+    except OSError:
+        return None
+
+
+def _blob(data: bytes) -> bytes:
+    return hashlib.sha1(b"blob %d\0" % len(data) + data).digest()
 
 
 def _tree_id(folder: Path) -> str | None:
+    """git's id of the tree of ``folder`` (None for a folder with nothing to track)."""
     entries = []
     for child in folder.iterdir():
-        if child.is_dir() and child.name != "__pycache__":
-            sub = _tree_id(child)
+        name = child.name.encode()
+        if child.is_symlink():
+            target = str(child.readlink()).encode()
+            entries.append((child.name, b"120000 %s\0" % name + _blob(target)))
+        elif child.is_dir():
+            sub = None if child.name == "__pycache__" else _tree_id(child)
             if sub is not None:
-                entries.append((child.name + "/", b"40000 %s\0" % child.name.encode()
-                                + bytes.fromhex(sub)))
-        elif child.is_file() and child.suffix == ".py":
-            data = child.read_bytes()
-            blob = hashlib.sha1(b"blob %d\0" % len(data) + data).digest()
-            entries.append((child.name, b"100644 %s\0" % child.name.encode() + blob))
+                entries.append((child.name + "/", b"40000 %s\0" % name + bytes.fromhex(sub)))
+        elif child.is_file() and child.suffix not in (".pyc", ".pyo", ".pyd"):
+            mode = b"100755" if child.stat().st_mode & 0o100 else b"100644"
+            entries.append((child.name, mode + b" %s\0" % name + _blob(child.read_bytes())))
     if not entries:
         return None
     body = b"".join(entry for _, entry in sorted(entries))

@@ -304,7 +304,9 @@ def minimize(base: Design, objective: Objective, box: Box, u0: Any,
         objective: what to minimise, one :class:`Objective` for every start.
         box: the free parameters and bounds.
         u0: start points in normalised coordinates, (N, P); clipped to [0, 1].
-        config: simulation settings (made differentiable by :func:`gradient_config`).
+        config: simulation settings (made differentiable by :func:`gradient_config`, or
+            by :func:`~strider_jax.refine.objective.forward_config` for
+            ``settings.derivatives = "forward"``).
         settings: optimiser settings.
         log: called with a one-line progress report every ``log_every`` steps.
         log_every: steps between reports.

@@ -207,9 +207,9 @@ def value_and_gradient(design: Design, objective: Objective, config: Config | No
 
 
 def forward_config(config: Config | None = None) -> Config:
-    """``config`` for forward-mode derivatives: no trajectory; the early exit stays (a JVP
-    goes through the while loop)."""
-    return (config or Config()).replace(save_trajectory=False)
+    """``config`` for forward-mode derivatives: no trajectory, the early exit on (a JVP goes
+    through the while loop, which stops where the step ends)."""
+    return (config or Config()).replace(early_exit=True, save_trajectory=False)
 
 
 def values_and_jacobian(base: Design, u: Any, objective: Objective, box: Box,
