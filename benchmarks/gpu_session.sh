@@ -54,7 +54,7 @@ python3 -c "import jax; print('jax', jax.__version__, jax.devices())" || echo "J
 
 case ",$phases," in *,tests,*)
   phase tests
-  # the tests marked gpu (CUDA kernel against the CPU kernel, its schedules, the fallback;
+  # the tests marked gpu (the CUDA kernel against the CPU kernel, its schedules;
   # tests/test_gpu.py): whole files also run their CPU references, which took more than
   # 150 s a file on the H100 machine (2026-12-25) and were cut short by the time box
   timeout ${TESTS_S:-160} python3 -m pytest -q -p no:cacheprovider --runslow -m gpu -rfE \

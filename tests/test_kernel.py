@@ -208,7 +208,8 @@ def test_cuda_schedules_and_out_of_line_callees_agree(designs, monkeypatch,
         assert same.mean() >= 0.995
         y, ref = final[same, :10], grid[same, :10]  # angles and rates
         scale = np.max(np.where(np.isfinite(ref), np.abs(ref), 0.0), axis=0)
-        error = np.where(np.isfinite(y) | np.isfinite(ref), np.abs(y - ref), 0.0)
+        agree = (y == ref) | (np.isnan(y) & np.isnan(ref))  # an inf only against itself
+        error = np.where(agree, 0.0, np.abs(y - ref))
         worst = np.nan_to_num(error / (scale + 1e-6), nan=np.inf).max(axis=1)
         assert np.mean(worst <= 1e-4) >= 0.99, (np.sort(worst)[-10:], len(worst))
         assert worst.max() <= 1e-2, (np.flatnonzero(worst > 1e-2)[:10], np.sort(worst)[-10:])
