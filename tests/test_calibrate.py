@@ -34,11 +34,30 @@ CHUNK = 4
 TRUE = {"inertia_scale": 1.25, "shank_angle0_deg": 3.0}
 FREE = tuple(TRUE)
 
+FD_STEPS = {"inertia_scale": 1e-5, "shank_angle0_deg": 1e-4}
+"""Central-difference steps of the free parameters (FREE's order)."""
+
 LIFTOFF = Config(contact="liftoff", t_max=1.0)
 LIFTOFF_CHUNK = 2
 # a valid lift-off step (trailing shank); the fit starts from another one (1.0, -14 deg)
 LIFTOFF_TRUE = {"inertia_scale": 1.5, "shank_angle0_deg": -16.0}
 LIFTOFF_START = {"shank_angle0_deg": -14.0}
+
+
+def _at_neighbours(fitted: dict, config: Config, metrics) -> dict[str, np.ndarray]:
+    """The ``metrics`` at ``fitted`` +- FD_STEPS along each free parameter, (P, 2) each
+    (+h, -h), from one batch on the XLA engine; every neighbour an ok step."""
+    assert tuple(FD_STEPS) == FREE  # the Jacobian's column order
+    rows = [make_design(**{**fitted, name: fitted[name] + sign * h})
+            for name, h in FD_STEPS.items() for sign in (1.0, -1.0)]
+    result = simulate(stack_designs(rows), config.replace(engine="xla")).result
+    assert np.all(np.asarray(result.failure) == 0)
+    return {n: np.asarray(getattr(result, n)).reshape(len(FD_STEPS), 2) for n in metrics}
+
+
+def _central_difference(values: np.ndarray) -> np.ndarray:
+    """d/dtheta_j, (P,), from values at the neighbours of :func:`_at_neighbours`."""
+    return (values[:, 0] - values[:, 1]) / (2 * np.array(list(FD_STEPS.values())))
 
 
 @pytest.fixture(scope="module")
@@ -75,15 +94,9 @@ def test_uncertainty_from_the_jacobian(synthetic):
     for k, name in enumerate(FREE):
         assert fit.stderr[name] == pytest.approx(np.sqrt(cov[k, k]), rel=1e-8)
     # the whole Jacobian (forward mode) against central differences of the simulation
-    steps = {"inertia_scale": 1e-5, "shank_angle0_deg": 1e-4}
-    rows = [make_design(**{**fit.fitted, name: fit.fitted[name] + sign * h})
-            for name, h in steps.items() for sign in (1.0, -1.0)]
-    result = simulate(stack_designs(rows), CONFIG.replace(engine="xla")).result
-    for j, (name, h) in enumerate(steps.items()):
-        for k, metric in enumerate(("step_time", "stride")):
-            values = np.asarray(getattr(result, metric))
-            fd = (values[2 * j] - values[2 * j + 1]) / (2 * h)
-            assert fit.jacobian[k, j] == pytest.approx(fd, rel=1e-5), (metric, name)
+    at = _at_neighbours(fit.fitted, CONFIG, ("step_time", "stride"))
+    for k, metric in enumerate(("step_time", "stride")):
+        assert fit.jacobian[k] == pytest.approx(_central_difference(at[metric]), rel=1e-5), metric
 
 
 def test_json_keys_from_the_cli(capsys):
@@ -179,18 +192,9 @@ def test_liftoff_jacobian_matches_central_differences(liftoff_fit):
     """dm_k/dtheta_j by forward mode through the lift-off step against central differences."""
     _, fit = liftoff_fit
     assert fit.jacobian.shape == (2, 2) and np.all(np.isfinite(fit.jacobian))
-    steps = {"inertia_scale": 1e-5, "shank_angle0_deg": 1e-4}
-    rows = []
-    for name, h in steps.items():
-        for sign in (1.0, -1.0):
-            rows.append(make_design(**{**fit.fitted, name: fit.fitted[name] + sign * h}))
-    result = simulate(stack_designs(rows), LIFTOFF.replace(engine="xla")).result
-    assert np.all(np.asarray(result.failure) == 0)
-    for j, (name, h) in enumerate(steps.items()):
-        for k, metric in enumerate(("step_time", "stride")):
-            values = np.asarray(getattr(result, metric))
-            fd = (values[2 * j] - values[2 * j + 1]) / (2 * h)
-            assert fit.jacobian[k, j] == pytest.approx(fd, rel=1e-4), (metric, name)
+    at = _at_neighbours(fit.fitted, LIFTOFF, ("step_time", "stride"))
+    for k, metric in enumerate(("step_time", "stride")):
+        assert fit.jacobian[k] == pytest.approx(_central_difference(at[metric]), rel=1e-4), metric
 
 
 @pytest.mark.slow
@@ -237,15 +241,9 @@ def test_liftoff_constrained_fit_is_valid_and_stationary():
     assert fit.chi2 > 1.0  # the truth is outside the valid region
     # KKT at the fit, from central differences of F and the active margins (independent
     # of the fit's forward-mode derivatives)
-    steps = {"inertia_scale": 1e-5, "shank_angle0_deg": 1e-4}
-    rows = [make_design(**{**fit.fitted, name: fit.fitted[name] + sign * h})
-            for name, h in steps.items() for sign in (1.0, -1.0)]
-    result = simulate(stack_designs(rows), LIFTOFF.replace(engine="xla")).result
-    assert np.all(np.asarray(result.failure) == 0)
-    m = {n: np.asarray(getattr(result, n)) for n in (*targets, *active)}
+    m = _at_neighbours(fit.fitted, LIFTOFF, (*targets, *active))
     f = 0.5 * sum(((m[n] - targets[n]) / sigma[n]) ** 2 for n in targets)
-    grads = np.stack([[(v[2 * j] - v[2 * j + 1]) / (2 * h) for j, h in enumerate(steps.values())]
-                      for v in (f, *(m[n] for n in active))])
+    grads = np.stack([_central_difference(v) for v in (f, *(m[n] for n in active))])
     g_f, g_active = grads[0], grads[1:]
     lam, *_ = np.linalg.lstsq(g_active.T, g_f, rcond=None)
     assert np.all(lam > 0.0), lam
