@@ -3,7 +3,7 @@
 # about 11 minutes: setup 20 s, tests 160 s, kernel 150 s, bench 310 s, pallas 40 s).
 #   bash benchmarks/gpu_session.sh [PHASES]
 # PHASES: comma list of tests,kernel,bench,pallas (default) and the optional variants,
-# crosscheck, sweep, refine, robust.
+# profile, small, crosscheck, sweep, refine, robust.
 #   tests:  every test marked gpu, slow ones included (tests/test_kernel.py: the CUDA kernel
 #           against the CPU kernel, its schedules; tests/test_gpu.py: the XLA engine on the
 #           GPU against the CPU), in one pytest
@@ -16,6 +16,12 @@
 #           line, max_registers, fastmath and other block sizes (KERNEL_VARIANTS), side by
 #           side on the same KERNEL_SIZES designs (bench-variants.json, rewritten after
 #           every variant)
+#   profile: Nsight Compute (ncu --set full) on one launch of the lift-off f32 kernel
+#           (queue, 168 registers) over PROFILE_N (1e5) paper-box designs: profile.ncu-rep,
+#           profile.txt (details page), profile-metrics.csv (whole-kernel counters)
+#   small:  the kernel engine at small batches (SMALL_SIZES, default 1088 and 7616: a
+#           robust refinement's forward and difference calls), f64 lift-off, on the CUDA
+#           kernel and on this machine's CPU cores (JAX_PLATFORMS=cpu), small-{gpu,cpu}.json
 #   bench:  python -m benchmarks.run --cases mjx,jax: MJX at B = 4096 against both JAX
 #           engines, then xla, fused and kernel side by side, f32 and f64, lenient and liftoff,
 #           batch 1e3..1e6 (the JSON is rewritten after every row, so a time-out keeps
@@ -27,7 +33,7 @@
 #           `strider crosscheck --model 3d --from`). Needs cma in .whl. ROBUST_METHODS
 #           picks the methods (default: the script's, all four).
 # Wheels: bash benchmarks/fetch_wheels.sh here first, and carry .whl (mujoco, mujoco-mjx).
-# Time boxes: TESTS_S, KERNEL_S, VARIANTS_S, BENCH_S, PALLAS_S, CROSS_S, SWEEP_S, REFINE_S, ROBUST_S; also SIZES, PRECISIONS,
+# Time boxes: TESTS_S, KERNEL_S, VARIANTS_S, PROFILE_S, SMALL_S, BENCH_S, PALLAS_S, CROSS_S, SWEEP_S, REFINE_S, ROBUST_S; also SIZES, PRECISIONS,
 # CONTACTS, LANES (fused lane counts, each a row), MJX_DISTINCT, KERNEL_SIZES, ENGINES.
 # Everything goes to $OUT: session.log (this script's output), tests.log, bench-kernel.json,
 # bench-kernel.log, bench.json, bench.log, and the optional phases' files (at most 8 files
@@ -111,6 +117,42 @@ case ",$phases," in *,variants,*)
   echo "variants rc=$? (124 = timed out; bench-variants.json holds every variant measured)"
   tail -n 12 "$out/bench-variants.log" | cut -c1-400
   ;;
+esac
+
+case ",$phases," in *,profile,*)
+  phase profile
+  # Nsight Compute on one launch of the production lift-off fp32 kernel (queue schedule,
+  # MAX_REGISTERS_F32), the second launch (the first compiles), PROFILE_N designs; the
+  # details page as text, a few whole-kernel counters as CSV and the report itself
+  command -v ncu > /dev/null || echo "no ncu on PATH: $(ls /opt/nvidia/nsight-compute 2>&1)"
+  timeout ${PROFILE_S:-200} ncu --clock-control none --target-processes all \
+    --kernel-name regex:liftoff --launch-skip 1 --launch-count 1 --set full \
+    --import-source no -f -o "$out/profile" \
+    python3 -m benchmarks.kernel_gpu_variants --n ${PROFILE_N:-100000} --repeat 1 \
+    --variants queue_maxreg168 --out "$out/profile-variant.json" > "$out/profile.log" 2>&1
+  echo "profile rc=$? (124 = timed out)"; tail -n 5 "$out/profile.log"
+  if [ -f "$out/profile.ncu-rep" ]; then
+    ncu --import "$out/profile.ncu-rep" --page details > "$out/profile.txt" 2>&1
+    ncu --import "$out/profile.ncu-rep" --page raw --csv --metrics \
+      smsp__thread_inst_executed_per_inst_executed.ratio,smsp__inst_executed.sum,smsp__thread_inst_executed.sum,sm__warps_active.avg.pct_of_peak_sustained_active,smsp__issue_active.avg.pct_of_peak_sustained_active,sm__pipe_fma_cycles_active.avg.pct_of_peak_sustained_active,smsp__sass_thread_inst_executed_op_ffma_pred_on.sum,smsp__sass_thread_inst_executed_op_fmul_pred_on.sum,smsp__sass_thread_inst_executed_op_fadd_pred_on.sum,smsp__sass_thread_inst_executed_op_dfma_pred_on.sum,gpu__time_duration.sum,launch__registers_per_thread,launch__occupancy_limit_registers \
+      > "$out/profile-metrics.csv" 2>&1
+    grep -E "Duration|Registers Per|Achieved Occupancy|Theoretical Occupancy|Executed Ipc|Issue Slots Busy|No Eligible|Warp Cycles Per Issued|Avg. Active Threads|Branch Efficiency|Avg. Divergent|Compute \(SM\) Throughput|Memory Throughput|Local" "$out/profile.txt" | head -40
+    cat "$out/profile-metrics.csv"
+  fi;;
+esac
+
+case ",$phases," in *,small,*)
+  phase small
+  # small batches (a robust refinement's calls: 64 starts x 17 copies, x 7 with the
+  # differences): the CUDA kernel against the kernel engine on this machine's CPU cores
+  timeout ${SMALL_S:-100} python3 -m benchmarks.run --cases jax --contact liftoff \
+    --precision f64 --sizes ${SMALL_SIZES:-1088,7616} --engines kernel --t-max 1.2 --repeat 3 \
+    --out "$out/small-gpu.json" > "$out/small-gpu.log" 2>&1; echo "small gpu rc=$?"
+  summarise "$out/small-gpu.json" || tail -n 5 "$out/small-gpu.log"
+  JAX_PLATFORMS=cpu timeout ${SMALL_S:-100} python3 -m benchmarks.run --cases jax \
+    --contact liftoff --precision f64 --sizes ${SMALL_SIZES:-1088,7616} --engines kernel \
+    --t-max 1.2 --repeat 3 --out "$out/small-cpu.json" > "$out/small-cpu.log" 2>&1
+  echo "small cpu rc=$?"; summarise "$out/small-cpu.json" || tail -n 5 "$out/small-cpu.log";;
 esac
 
 case ",$phases," in *,bench,*)

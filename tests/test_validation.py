@@ -140,3 +140,26 @@ def test_a_closed_pipe_ends_quietly(monkeypatch):
             os.close(saved)
             monkeypatch.undo()
         assert code == 141, argv
+
+
+def test_a_per_design_objective_needs_one_row_a_design():
+    """A per-design objective with too few rows is refused before anything compiles: JAX
+    would read the missing rows as copies of the last one (out-of-range indices clamp)."""
+    from strider_jax.refine import Objective, value_and_gradient
+
+    design = design_from_columns({"l3": np.array([0.5, 0.6, 0.7])}, 3)
+    one = Objective.cost()
+    assert one.rows(3).linear.shape == (3, one.linear.shape[0])
+    two = _repeated(one, 2)
+    with pytest.raises(ValueError, match=r"one for each of the 3 designs"):
+        value_and_gradient(design, two)
+    with pytest.raises(ValueError, match=r"one for each of the 3 designs"):
+        two.rows(3)
+    assert _repeated(one, 3).rows(3).cost_weight.shape == (3,)
+
+
+def _repeated(objective, n):
+    """``objective`` repeated as ``n`` rows."""
+    import jax
+
+    return jax.tree.map(lambda x: np.broadcast_to(np.asarray(x), (n, *np.shape(x))), objective)

@@ -105,6 +105,27 @@ class Objective:
         """Cast every field to ``dtype``."""
         return jax.tree.map(lambda x: jnp.asarray(x, dtype), self)
 
+    def rows(self, n: int) -> Objective:
+        """One objective a design for ``n`` designs: this one broadcast, or, where it is
+        already one a design, this one after a check of its row count (a row beyond the
+        last would be read as the last: JAX clamps out-of-range indices).
+
+        Raises:
+            ValueError: the fields are neither one objective's shapes, ``()`` and ``(K,)``,
+                nor ``n`` rows of them, ``(n,)`` and ``(n, K)``.
+        """
+        if self.linear.ndim == 1:
+            return _broadcast(self, n)
+        shapes = {name: jnp.shape(getattr(self, name)) for name in
+                  ("cost_weight", "linear", "quadratic", "target")}
+        wanted = {"cost_weight": (n,), "linear": (n, _N_METRICS),
+                  "quadratic": (n, _N_METRICS), "target": (n, _N_METRICS)}
+        if shapes != wanted:
+            raise ValueError(f"objective's fields have shapes {shapes}; allowed: one "
+                             f"objective ((), ({_N_METRICS},)) or one for each of the {n} "
+                             f"designs ({wanted})")
+        return self
+
 
 def _metric_index(name: str) -> int:
     try:
@@ -198,9 +219,7 @@ def value_and_gradient(design: Design, objective: Objective, config: Config | No
         raise ValueError(f"design must have one batch axis (N,), got {design.batch_shape}")
     n = design.batch_shape[0]
     design = design.astype(config.dtype)
-    objective = objective.astype(config.dtype)
-    if objective.linear.ndim == 1:
-        objective = _broadcast(objective, n)
+    objective = objective.astype(config.dtype).rows(n)
     value, grad, result = _in_chunks(partial(_value_and_grad, config=config), n, chunk,
                                      design, objective)
     return Evaluation(value, grad, result)
@@ -242,9 +261,7 @@ def values_and_jacobian(base: Design, u: Any, objective: Objective, box: Box,
     u = jnp.asarray(u, config.dtype)
     if u.shape != (n, box.size):
         raise ValueError(f"u must have shape {(n, box.size)}, got {u.shape}")
-    objective = objective.astype(config.dtype)
-    if objective.linear.ndim == 1:
-        objective = _broadcast(objective, n)
+    objective = objective.astype(config.dtype).rows(n)
     fn = partial(_values_and_jacobian, box=box, names=tuple(names), config=config)
     return _in_chunks(fn, n, chunk, base.astype(config.dtype), u, objective)
 
