@@ -163,3 +163,93 @@ def _repeated(objective, n):
     import jax
 
     return jax.tree.map(lambda x: np.broadcast_to(np.asarray(x), (n, *np.shape(x))), objective)
+
+
+def test_report_refuses_a_robustness_table_of_another_sweep(tmp_path, capsys):
+    """``strider report B --robust RA``, RA made from sweep A: refused before anything is
+    written (the page showed A's best design as B's)."""
+    import json
+
+    import pandas as pd
+
+    sweep_b, robust_a = tmp_path / "B", tmp_path / "RA"
+    sweep_b.mkdir()
+    robust_a.mkdir()
+    pd.DataFrame({"design_id": [0], "p_valid": [1.0]}).to_parquet(robust_a / "robust.parquet")
+    (robust_a / "robust.json").write_text(json.dumps({"source": str(tmp_path / "A")}))
+    out = tmp_path / "report.html"
+    assert main(["report", str(sweep_b), "--robust", str(robust_a), "--out", str(out)]) == 2
+    assert "is a robustness table of another sweep" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_arrays_of_the_wrong_shape_are_refused_not_broadcast():
+    """Each of these was read as something else with no error (review of 2026-12-25): a
+    design field with fewer rows, a one-column point for a two-parameter box, a value
+    table with a column too few, transposed release angles, a copy index past the last,
+    a one-value column, a single id for many designs, and counts below one."""
+    import jax.numpy as jnp
+
+    from strider_jax.analysis.front_refinement import assign_starts
+    from strider_jax.core.design import design_from_rows
+    from strider_jax.core.names import design_ids
+    from strider_jax.crosscheck.planar import rollout_mjx
+    from strider_jax.refine import Objective, make_box, value_and_gradient
+    from strider_jax.robust.perturb import unit_draws
+    from strider_jax.sweep import Kernel
+    from strider_jax.sweep.kernel import select_devices
+    from strider_jax.tables.frames import best_rows
+
+    three = design_from_columns({"l3": np.array([0.5, 0.6, 0.7])}, 3)
+    short_k = three.replace(k=jnp.array([3.0, 9.0]))
+    for call in (lambda: value_and_gradient(short_k, Objective.cost()),
+                 lambda: _simulate(short_k)):
+        with pytest.raises(ValueError, match=r"design field k has shape \(2,\); expected \(3,\)"):
+            call()
+    box = make_box(("l3", "l4"), {"l3": (0.5, 1.0), "l4": (0.8, 1.4)})
+    with pytest.raises(ValueError, match=r"u has shape \(3, 1\); expected \(\.\.\., 2\)"):
+        box.apply(three, jnp.asarray([[0.5], [0.0], [1.0]]))
+    with pytest.raises(ValueError, match=r"u has shape \(2, 2\); expected \(2,\) or \(3, 2\)"):
+        box.apply(three, jnp.zeros((2, 2)))
+    kernel = Kernel(Config(t_max=0.3), ("l3", "k"), select_devices(1), 4)
+    with pytest.raises(ValueError, match=r"values of shape \(4, 1\); expected \(4, 2\)"):
+        kernel.put_values(np.ones((4, 1)))
+    with pytest.raises(ValueError, match=r"values of shape \(4, 1\); expected \(4, 2\)"):
+        kernel.apply(kernel.put_base(make_design()), jnp.ones((4, 1)))
+    two = design_from_columns({"l3": np.array([0.5, 0.6])}, 2)
+    with pytest.raises(ValueError, match=r"q0 has shape \(4, 2\); expected \(2, 4\)"):
+        rollout_mjx(two, Config(), q0=np.zeros((4, 2)), n_steps=3)
+    with pytest.raises(ValueError, match=r"copy index 10 is out of range; allowed: -4 \.\. 3"):
+        unit_draws(4, 0).take(10)
+    with pytest.raises(ValueError, match=r"column l3 has shape \(1,\); expected \(3,\)"):
+        design_from_columns({"l3": [0.55], "l4": [1.0, 1.1, 1.2]}, 3)
+    assert np.allclose(design_from_columns({"l3": 0.55}, 3).get("l3"), 0.55)  # a scalar: all
+    with pytest.raises(ValueError, match=r"columns of unequal shapes"):
+        design_from_rows({"l3": [0.5, 0.6, 0.7], "l4": [1.05]})
+    with pytest.raises(ValueError, match=r"design_id has shape \(1,\); expected \(3,\)"):
+        design_ids([7], 3)
+    with pytest.raises(ValueError, match=r"design_id must hold integers"):
+        design_ids([0.5, 1.0, 2.0], 3)
+    assert design_ids(None, 3).tolist() == [0, 1, 2]
+    frame = _frame()
+    with pytest.raises(ValueError, match=r"n = -1 is invalid"):
+        best_rows(frame, -1)
+    assert len(best_rows(frame, 5)) == len(frame)
+    values, weights = np.ones((3, 2)), np.ones((1, 2))
+    with pytest.raises(ValueError, match=r"m = -1 is invalid"):
+        assign_starts(values, np.zeros(3), weights, np.zeros(2), np.ones(2), -1)
+    with pytest.raises(ValueError, match=r"violation has shape \(1,\); expected \(3,\)"):
+        assign_starts(values, np.zeros(1), weights, np.zeros(2), np.ones(2), 2)
+
+
+def _simulate(design):
+    from strider_jax import simulate
+
+    return simulate(design, Config(t_max=0.3))
+
+
+def _frame():
+    import pandas as pd
+
+    return pd.DataFrame({"design_id": [0, 1, 2], "cost": [3.0, 1.0, 2.0],
+                         "valid": [True, True, False], "failure": ["ok", "ok", "ok"]})

@@ -47,7 +47,8 @@ __all__ = ["Objective", "Front", "FrontError", "DEFAULT_OBJECTIVES", "DERIVED",
            "REFERENCE_POINT", "ROBUST_OBJECTIVES", "parse_objective", "parse_objectives",
            "objective_values", "minimisation_form", "precheck", "check_objectives",
            "nondominated", "hypervolume",
-           "reference_point", "pareto_front", "front_of_sweep", "load_robust_table",
+           "reference_point", "pareto_front", "front_of_sweep", "check_robust_source",
+           "load_robust_table",
            "FRONT_TABLE", "FRONT_META", "write_front", "tradeoff", "tradeoff_words",
            "spread_rows", "TRADEOFF_ROLES"]
 
@@ -466,6 +467,30 @@ def spread_rows(front: Front, n: int | None) -> pd.DataFrame:
     return rows.iloc[pick]
 
 
+def check_robust_source(robust_dir: str | Path, sweep_dir: str | Path) -> Path:
+    """The robustness table of ``strider robust --out robust_dir``, checked on its files
+    alone (no JAX) to hold a table whose recorded source is the sweep ``sweep_dir``.
+
+    Returns:
+        The table's path.
+
+    Raises:
+        FrontError: no robustness table in ``robust_dir``, or it names another sweep.
+    """
+    robust_dir = Path(robust_dir)
+    path = robust_dir / _ROBUST_TABLE
+    if not path.is_file():
+        raise FrontError(f"--robust {str(robust_dir)!r} holds no {_ROBUST_TABLE} (the output "
+                         "of strider robust --out)")
+    meta_path = robust_dir / _ROBUST_META
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    source = meta.get("source")
+    if source is not None and not _same_sweep(Path(source), Path(sweep_dir)):
+        raise FrontError(f"--robust {str(robust_dir)!r} is a robustness table of another "
+                         f"sweep ({source!r}, not {str(sweep_dir)!r})")
+    return path
+
+
 def load_robust_table(robust_dir: str | Path, sweep_dir: str | Path,
                       sweep: pd.DataFrame) -> pd.DataFrame:
     """``p_valid`` and ``robust_cost`` per ``design_id`` from ``strider robust --out DIR2``,
@@ -476,17 +501,7 @@ def load_robust_table(robust_dir: str | Path, sweep_dir: str | Path,
             source; or one of its designs is not in the sweep with the same parameters.
     """
     robust_dir = Path(robust_dir)
-    path = robust_dir / _ROBUST_TABLE
-    if not path.is_file():
-        raise FrontError(f"--robust {str(robust_dir)!r} holds no {_ROBUST_TABLE} (the output "
-                         "of strider robust --out)")
-    table = pd.read_parquet(path)
-    meta_path = robust_dir / _ROBUST_META
-    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
-    source = meta.get("source")
-    if source is not None and not _same_sweep(Path(source), Path(sweep_dir)):
-        raise FrontError(f"--robust {str(robust_dir)!r} is a robustness table of another "
-                         f"sweep ({source!r}, not {str(sweep_dir)!r})")
+    table = pd.read_parquet(check_robust_source(robust_dir, sweep_dir))
     by_id = sweep.set_index("design_id")
     missing = ~table["design_id"].isin(by_id.index)
     if missing.any():
@@ -541,16 +556,7 @@ def precheck(sweep_dir: str | Path, objectives: Sequence[Objective],
             n_valid += int(sum(bool(v) for v in valid.to_pylist()))
             n_rows += len(valid)
     if robust_dir is not None:
-        robust_path = Path(robust_dir) / _ROBUST_TABLE
-        if not robust_path.is_file():
-            raise FrontError(f"--robust {str(robust_dir)!r} holds no {_ROBUST_TABLE} (the "
-                             "output of strider robust --out)")
-        meta_path = Path(robust_dir) / _ROBUST_META
-        meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
-        source = meta.get("source")
-        if source is not None and not _same_sweep(Path(source), sweep_dir):
-            raise FrontError(f"--robust {str(robust_dir)!r} is a robustness table of another "
-                             f"sweep ({source!r}, not {str(sweep_dir)!r})")
+        robust_path = check_robust_source(robust_dir, sweep_dir)
         columns.update(dict.fromkeys(pq.read_schema(robust_path).names, True))
     numeric = pd.DataFrame({c: pd.Series(dtype=float if num else bool)
                             for c, num in columns.items()})

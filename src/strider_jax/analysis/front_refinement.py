@@ -326,7 +326,16 @@ def assign_starts(values: np.ndarray, violation: np.ndarray, weights: np.ndarray
                   ) -> np.ndarray:
     """For each weight vector the ``m`` starts with the lowest
     ``max_i w_i f_i + penalty * violation``, ``(K, m)`` start indices (``m`` at most N;
-    non-finite starts last)."""
+    non-finite starts last).
+
+    Raises:
+        ValueError: ``m < 1``, or ``violation`` not one value for each of the N starts.
+    """
+    if m < 1:
+        raise ValueError(f"m = {m!r} is invalid; allowed: an integer >= 1")
+    if np.shape(violation) != np.shape(values)[:1]:
+        raise ValueError(f"violation has shape {np.shape(violation)}; expected "
+                         f"{np.shape(values)[:1]}, one value a start")
     f = (np.asarray(values, float) - z) / s
     score = np.max(weights[:, None, :] * f[None], axis=-1) + penalty * np.asarray(violation)
     score = np.where(np.isfinite(score), score, np.inf)

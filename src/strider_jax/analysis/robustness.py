@@ -15,7 +15,7 @@ import pandas as pd
 
 from strider_jax.core.config import Config
 from strider_jax.core.design import PARAM_NAMES, Design, design_from_columns
-from strider_jax.core.names import MARGIN_NAMES
+from strider_jax.core.names import MARGIN_NAMES, design_ids
 from strider_jax.robust.objective import DEFAULT_SAMPLES, RobustResult, evaluate_robust
 from strider_jax.robust.perturb import check_samples
 from strider_jax.robust.settings import check_cvar, check_weight
@@ -51,8 +51,7 @@ def robust_frame(design: Design, result: RobustResult,
 
     params = {k: np.atleast_1d(v) for k, v in design_to_columns(design).items()}
     n = len(result.p_valid)
-    ids = np.arange(n) if design_id is None else np.asarray(design_id)
-    data: dict[str, Any] = {"design_id": ids.astype(np.int64)}
+    data: dict[str, Any] = {"design_id": design_ids(design_id, n)}
     data.update({name: params[name] for name in PARAM_NAMES})
     data.update({"p_valid": result.p_valid, "robust_cost": result.robust_cost,
                  "mean_cost": result.mean_cost, "penalty": result.penalty,

@@ -66,14 +66,21 @@ def run(args: argparse.Namespace) -> int:
     for directory in (args.dir, *args.compare, *([args.robust] if args.robust else [])):
         if not Path(directory).is_dir():
             raise ValueError(f"directory {directory!r} does not exist")
+    if args.robust:
+        from strider_jax.analysis.front import check_robust_source
+
+        check_robust_source(args.robust, args.dir)
     claim_output(args.out, force=args.force)
     enable_x64()  # the input is checked: now load JAX and the results
+    from strider_jax.analysis.front import load_robust_table
     from strider_jax.analysis.robustness import load_robust
     from strider_jax.cli.plot import load_sweep
     from strider_jax.report.page import build_report, model_name
     from strider_jax.sweep.results import partial_note
 
     frame, manifest = load_sweep(args.dir)
+    if args.robust:  # its designs are the sweep's, with the same parameters
+        load_robust_table(args.robust, args.dir, frame)
     robust = load_robust(args.robust) if args.robust else None
     others = {}
     for directory in args.compare:

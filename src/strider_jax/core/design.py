@@ -32,6 +32,7 @@ __all__ = [
     "design_from_columns",
     "design_from_rows",
     "design_to_columns",
+    "check_design_shapes",
     "validate_design",
 ]
 
@@ -200,13 +201,18 @@ def design_from_columns(columns: Mapping[str, Any], n: int, base: Design | None 
     """A batch of ``n`` designs from flat-name columns over a base design.
 
     Args:
-        columns: ``{name: array (n,)}``; parameters not named keep ``base`` values.
+        columns: ``{name: array (n,) or a scalar}``; parameters not named keep ``base``
+            values.
         n: batch size B.
         base: single design to broadcast (default :func:`default_design`).
         dtype: floating dtype of the result.
 
     Returns:
         A Design whose fields have a leading axis of size ``n``.
+
+    Raises:
+        ValueError: an unknown name, or a column of another shape than ``(n,)`` or ``()``
+            (a one-value column would be copied to every design).
     """
     base = base if base is not None else default_design(dtype)
     if dtype is not None:
@@ -218,6 +224,9 @@ def design_from_columns(columns: Mapping[str, Any], n: int, base: Design | None 
         spec = param(name)
         arr = batched[spec.field]
         col = np.asarray(col)
+        if col.shape not in ((n,), ()):
+            raise ValueError(f"column {name} has shape {col.shape}; expected ({n},), one "
+                             "value for every design (or a scalar for all)")
         if spec.index is None:
             arr[...] = col
         else:
@@ -242,7 +251,11 @@ def design_from_rows(columns: Mapping[str, Any], base: Design | None = None,
         dtype: floating dtype of the result.
     """
     named = [n for n in PARAM_NAMES if n in columns]
+    lengths = {name: np.shape(columns[name]) for name in named}
     n = len(np.asarray(columns[named[0]])) if named else 0
+    if any(shape != (n,) for shape in lengths.values()):
+        raise ValueError(f"columns of unequal shapes {lengths}; a table needs one value a "
+                         "row in every column")
     cols = {name: np.asarray(columns[name], float) for name in named
             if PARAMS[name].field != "inertia"}
     design = design_from_columns(cols, n, base=base, dtype=dtype)
@@ -277,6 +290,25 @@ def _is_concrete(design: Design) -> bool:
     return not any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(design))
 
 
+def check_design_shapes(design: Design) -> None:
+    """Check that every field has the design's batch shape in front of its own
+    (``length`` ``(*batch_shape, 4)``, ``k`` ``batch_shape``, ...). Shapes are static, so
+    this also holds for traced designs.
+
+    Raises:
+        ValueError: a field of another shape, named with its shape and the one expected
+            (a field with fewer rows than ``length`` would otherwise be broadcast, or its
+            missing rows read as its last one where rows are gathered).
+    """
+    batch = design.batch_shape
+    for name, default in _DEFAULTS.items():
+        shape, wanted = np.shape(getattr(design, name)), (*batch, *np.shape(default))
+        if shape != wanted:
+            raise ValueError(f"design field {name} has shape {shape}; expected {wanted} "
+                             f"(the batch shape {batch} of length, then "
+                             f"{np.shape(default)}): one value for every design")
+
+
 def validate_design(design: Design) -> None:
     """Check every parameter against its allowed range, on the host, before compiling.
 
@@ -286,9 +318,11 @@ def validate_design(design: Design) -> None:
     :func:`strider_jax.core.params.check_values`'s.
 
     Raises:
-        ValueError: a non-finite value (NaN, or inf where not allowed), a value out of its
-            range, or a CG outside its link (``c_i`` not in ``[0, l_i]``).
+        ValueError: a field whose shape is not the batch's (:func:`check_design_shapes`),
+            a non-finite value (NaN, or inf where not allowed), a value out of its range, or
+            a CG outside its link (``c_i`` not in ``[0, l_i]``).
     """
+    check_design_shapes(design)
     if not _is_concrete(design):
         return
     cols = {name: np.asarray(design.get(name), dtype=float) for name in PARAMS

@@ -1,6 +1,6 @@
 """The names of a step's outputs, with no JAX on import: the table columns and readers
 (:mod:`strider_jax.tables`, :mod:`strider_jax.sweep.results`) and the plots use them
-without loading the model.
+without loading the model; and the rule for the ``design_id`` column (:func:`design_ids`).
 
 :class:`strider_jax.core.types.StepResult` holds exactly these fields between ``failure``
 and ``valid``, in this order (checked when that module is imported).
@@ -8,7 +8,11 @@ and ``valid``, in this order (checked when that module is imported).
 
 from __future__ import annotations
 
-__all__ = ["METRIC_NAMES", "MARGIN_NAMES"]
+from typing import Any
+
+import numpy as np
+
+__all__ = ["METRIC_NAMES", "MARGIN_NAMES", "design_ids"]
 
 METRIC_NAMES: tuple[str, ...] = (
     "step_time",
@@ -53,3 +57,22 @@ METRIC_NAMES: tuple[str, ...] = (
 
 MARGIN_NAMES: tuple[str, ...] = tuple(n for n in METRIC_NAMES if n.startswith("margin_"))
 """The signed step-quality margins; ``valid == all(margin > 0)`` (docs/model.md, Valid step)."""
+
+
+def design_ids(design_id: Any, n: int) -> np.ndarray:
+    """The ids of a batch's ``n`` designs as int64 (n,): ``design_id``, or ``0..n-1`` where
+    it is None.
+
+    Raises:
+        ValueError: ``design_id`` of another shape than (n,) (a single id would label
+            every design, a longer list be cut short), or not integers.
+    """
+    if design_id is None:
+        return np.arange(n, dtype=np.int64)
+    ids = np.asarray(design_id)
+    if ids.shape != (n,):
+        raise ValueError(f"design_id has shape {ids.shape}; expected ({n},), one id a design")
+    if ids.size and not (np.issubdtype(ids.dtype, np.integer) or (
+            np.issubdtype(ids.dtype, np.floating) and np.all(ids == np.round(ids)))):
+        raise ValueError(f"design_id must hold integers; got {ids[:3]!r}...")
+    return ids.astype(np.int64)

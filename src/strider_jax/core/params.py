@@ -353,12 +353,22 @@ class Box:
         """``high - low``, (P,)."""
         return np.asarray(self.high) - np.asarray(self.low)
 
+    def _check_points(self, x: Any, name: str) -> None:
+        """``x`` has the box's P coordinates on its last axis (a point of fewer would be
+        broadcast over every parameter)."""
+        shape = np.shape(x)
+        if not shape or shape[-1] != self.size:
+            raise ValueError(f"{name} has shape {shape}; expected (..., {self.size}), one "
+                             f"coordinate for each of {', '.join(self.names)}")
+
     def to_unit(self, theta: Any) -> np.ndarray:
         """``u = (theta - low) / (high - low)``, (..., P), not clipped."""
+        self._check_points(theta, "theta")
         return (np.asarray(theta, float) - np.asarray(self.low)) / self.width()
 
     def from_unit(self, u: Any) -> Any:
         """``theta = low + u (high - low)``, (..., P), in the dtype of ``u`` (JAX or NumPy)."""
+        self._check_points(u, "u")
         dtype = getattr(u, "dtype", np.float64)
         return np.asarray(self.low, dtype) + u * np.asarray(self.width(), dtype)
 
@@ -367,7 +377,12 @@ class Box:
         return np.stack([np.asarray(design.get(n), float) for n in self.names], axis=-1)
 
     def apply(self, design: Any, u: Any) -> Any:
-        """``design`` with the box parameters set from normalised ``u`` (..., P)."""
+        """``design`` with the box parameters set from normalised ``u``: (P,) for every
+        design, or ``(*design.batch_shape, P)``, one point a design."""
+        batch, points = tuple(np.shape(design.length)[:-1]), np.shape(u)[:-1]
+        if points and points != batch:
+            raise ValueError(f"u has shape {np.shape(u)}; expected ({self.size},) or "
+                             f"{(*batch, self.size)} for designs of batch shape {batch}")
         theta = self.from_unit(u)
         for j, name in enumerate(self.names):
             design = design.set(name, theta[..., j])

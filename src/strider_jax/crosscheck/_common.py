@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 __all__ = [
     "DesignValues",
     "design_values",
+    "release_angles",
     "num",
     "vec",
     "tube_inertia",
@@ -96,6 +97,20 @@ def split_designs(design: Design) -> list[Design]:
         raise ValueError(f"expected one design or a batch (B,), got batch shape {shape}")
     host = jax.tree.map(np.asarray, design)
     return [jax.tree.map(lambda x, i=i: x[i], host) for i in range(shape[0])]
+
+
+def release_angles(q0: Any, n: int) -> np.ndarray:
+    """Release angles ``q0`` of ``n`` designs as (n, 4) float64: (n, 4), or (4,) for one.
+
+    Raises:
+        ValueError: another shape (a transposed (4, n) would scramble the angles, fewer
+            rows be read as the last one).
+    """
+    q0 = np.asarray(q0, dtype=np.float64)
+    if q0.shape != (n, 4) and not (n == 1 and q0.shape == (4,)):
+        raise ValueError(f"q0 has shape {q0.shape}; expected ({n}, 4), the release angles "
+                         "of each design")
+    return q0.reshape(n, 4)
 
 
 def num(x: float) -> str:

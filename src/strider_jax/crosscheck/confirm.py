@@ -159,15 +159,17 @@ def confirm_3d(report: Any, design_id: Any = None, rel_tol: float = 0.05,
         (count per 3D failure code) and ``reasons`` (count per ``reason_3d``).
 
     Raises:
-        ValueError: ``rel_tol`` or ``target_fraction`` outside (0, 1].
+        ValueError: ``rel_tol`` or ``target_fraction`` outside (0, 1], or ``design_id`` not
+            one id for each of the report's designs.
     """
     from strider_jax.core.failure import Failure
+    from strider_jax.core.names import design_ids
 
     _check_fractions(rel_tol=rel_tol, target_fraction=target_fraction)
 
     planar = report.planar
     n = len(report.steps)
-    ids = np.arange(n) if design_id is None else np.asarray(design_id)
+    ids = design_ids(design_id, n)
     limits_lean = np.broadcast_to(np.asarray(report.design.max_end_lean_deg, float), (n,))
     limits_clear = np.broadcast_to(np.asarray(report.design.min_clearance, float), (n,))
     pf = np.asarray(planar.failure, int)

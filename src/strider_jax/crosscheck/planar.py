@@ -52,6 +52,7 @@ from strider_jax.crosscheck._common import (
     import_mjx,
     mjx_precision,
     model_axes,
+    release_angles,
     split_designs,
 )
 from strider_jax.crosscheck.mjcf_planar import planar_model
@@ -440,7 +441,7 @@ def prepare_mjx_planar(design: Design, config: Config, dtype: Any,
     mjx = import_mjx()
 
     singles = split_designs(design)
-    q0 = np.asarray(q0, dtype=np.float64).reshape(len(singles), 4)
+    q0 = release_angles(q0, len(singles))
     models = [planar_model(d, config.dt) for d in singles]
     batched = batch_models(models, dtype)
     data = jax.tree.map(
@@ -478,7 +479,7 @@ def rollout_mjx(design: Design, config: Config, precision: Precision | str = "f6
         design_values(d)
     if q0 is None:
         q0 = start_angles(design)[0]
-    q0 = np.asarray(q0, dtype=np.float64).reshape(len(singles), 4)
+    q0 = release_angles(q0, len(singles))
     n_steps = modes.n_steps(config) if n_steps is None else n_steps
     with mjx_precision(precision) as dtype:
         qpos, qvel = prepare_mjx_planar(design, config, dtype, q0).run(n_steps)

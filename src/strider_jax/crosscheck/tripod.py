@@ -55,6 +55,7 @@ import numpy as np
 from strider_jax.core.config import Config, Contact, Precision
 from strider_jax.core.design import Design, stack_designs, validate_design
 from strider_jax.core.failure import Failure
+from strider_jax.core.names import design_ids
 from strider_jax.crosscheck._common import (
     DesignValues,
     batch_models,
@@ -63,6 +64,7 @@ from strider_jax.crosscheck._common import (
     import_mjx,
     mjx_precision,
     model_axes,
+    release_angles,
     split_designs,
 )
 from strider_jax.crosscheck.mjcf_tripod import (
@@ -272,7 +274,7 @@ def rollout_tripod_mjx(design: Design, options: TripodOptions | None = None,
     if q0 is None:
         q0, feasible = start_angles(design)
     else:
-        feasible = np.ones(len(singles), dtype=bool)
+        q0, feasible = release_angles(q0, len(singles)), np.ones(len(singles), dtype=bool)
     ok = [b for b in range(len(singles)) if feasible[b]]
     out: list[TripodRollout | None] = [None] * len(singles)
     if not ok:
@@ -511,10 +513,7 @@ class TripodCrosscheck:
                 ``largest_rank_gaps``) is one of these.
         """
         pf = np.asarray(self.planar.failure, dtype=int)
-        ids = (np.arange(len(self.steps)) if design_id is None
-               else np.asarray(design_id, dtype=np.int64))
-        if ids.shape != (len(self.steps),):
-            raise ValueError(f"design_id has shape {ids.shape}; expected ({len(self.steps)},)")
+        ids = design_ids(design_id, len(self.steps))
         designs = []
         for b, st in enumerate(self.steps):
             row = {"design_id": int(ids[b]), **st.to_json()}

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from strider_jax.core.config import Config
-from strider_jax.core.design import PARAM_NAMES, Design
+from strider_jax.core.design import PARAM_NAMES, Design, check_design_shapes
 from strider_jax.core.names import METRIC_NAMES
 from strider_jax.physics.metrics import StepResult
 from strider_jax.physics.simulate import simulate_step
@@ -217,6 +217,7 @@ def value_and_gradient(design: Design, objective: Objective, config: Config | No
     config.check_runtime()
     if len(design.batch_shape) != 1:
         raise ValueError(f"design must have one batch axis (N,), got {design.batch_shape}")
+    check_design_shapes(design)
     n = design.batch_shape[0]
     design = design.astype(config.dtype)
     objective = objective.astype(config.dtype).rows(n)
@@ -255,6 +256,7 @@ def values_and_jacobian(base: Design, u: Any, objective: Objective, box: Box,
     config.check_runtime()
     if len(base.batch_shape) != 1:
         raise ValueError(f"base must have one batch axis (N,), got {base.batch_shape}")
+    check_design_shapes(base)
     for name in names:
         _metric_index(name)
     n = base.batch_shape[0]

@@ -434,11 +434,17 @@ def starts_by_robust_cost(candidates: Design, n: int, tolerances: Tolerances | N
                           config: Config | None = None,
                           settings: RobustSettings | None = None
                           ) -> tuple[Design, np.ndarray]:
-    """The ``n`` candidates with the lowest ``robust_cost`` (valid nominal steps first).
+    """The ``n`` candidates with the lowest ``robust_cost`` (valid nominal steps first);
+    all of them, so ordered, where there are fewer.
 
     Returns:
-        ``(designs (n,), their indices in candidates)``.
+        ``(designs (min(n, N),), their indices in candidates)``.
+
+    Raises:
+        ValueError: ``n`` not an integer >= 1.
     """
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+        raise ValueError(f"n = {n!r} is invalid; allowed: an integer >= 1")
     settings = settings or RobustSettings()
     candidates = _batch(candidates)
     res = evaluate_robust(candidates, tolerances, settings.samples, settings.seed, config,

@@ -79,7 +79,18 @@ class UnitDraws:
         return int(np.shape(self.k)[-1])
 
     def take(self, index: Any) -> UnitDraws:
-        """The draws of the copies ``index`` (an int, slice or index array)."""
+        """The draws of the copies ``index`` (an int, slice or index array).
+
+        Raises:
+            ValueError: an index outside ``[-S, S)`` (JAX would read the last copy).
+        """
+        if not isinstance(index, jax.core.Tracer):
+            try:
+                np.arange(self.samples)[np.asarray(index) if not isinstance(index, slice)
+                                        else index]
+            except IndexError:
+                raise ValueError(f"copy index {index!r} is out of range; allowed: -{self.samples}"
+                                 f" .. {self.samples - 1} ({self.samples} copies)") from None
         return jax.tree.map(lambda x: x[index], self)
 
 

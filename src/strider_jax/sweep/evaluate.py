@@ -12,6 +12,7 @@ import pandas as pd
 
 from strider_jax.core.config import Config
 from strider_jax.core.design import Design, make_design
+from strider_jax.core.names import design_ids
 from strider_jax.core.params import param
 from strider_jax.core.settings import split_settings
 from strider_jax.sweep import results
@@ -54,9 +55,7 @@ def evaluate_iter(columns: Mapping[str, Any], base_settings: Mapping[str, Any] |
     cols, n, base, config = _evaluate_inputs(columns, base_settings, config)
     if invalid not in ("error", "skip"):
         raise ValueError(f"invalid = {invalid!r} is invalid; allowed: error | skip")
-    ids = np.arange(n, dtype=np.int64) if design_id is None else np.asarray(design_id, np.int64)
-    if ids.shape != (n,):
-        raise ValueError(f"design_id has shape {ids.shape}; expected ({n},)")
+    ids = design_ids(design_id, n)
     devs = select_devices(devices)
     if invalid == "error":
         bad, _ = invalid_mask(cols, base)

@@ -218,19 +218,24 @@ class Kernel:
             (batch, 4) and, with trajectories, ``t``, ``q``, ``qd``, ``valid``, ``foot``
             (and in liftoff mode ``force``, ``phase``).
         """
-        if values.shape != (self.batch, len(self.names)):
-            raise ValueError(f"values of shape {values.shape}; expected "
-                             f"({self.batch}, {len(self.names)})")
         return self.apply(base, self.put_values(values))
+
+    def _check_values(self, values: Any) -> None:
+        if np.shape(values) != (self.batch, len(self.names)):
+            raise ValueError(f"values of shape {np.shape(values)}; expected "
+                             f"({self.batch}, {len(self.names)}), one column for each of "
+                             f"{', '.join(self.names)}")
 
     def put_values(self, values: np.ndarray) -> jax.Array:
         """Swept values (batch, K), sharded over the devices along the batch."""
+        self._check_values(values)
         return jax.device_put(values, self._rows)
 
     def apply(self, base: Design, values: jax.Array) -> dict[str, Any]:
         """The compiled step on device-resident ``base`` and ``values`` (asynchronous; the
         kernel engine runs synchronously, and falls back to this step with one warning
         where it cannot compile)."""
+        self._check_values(values)
         if self._host:
             from strider_jax.engines.kernel import KernelUnavailable, simulate_kernel
             from strider_jax.physics.simulate import _warn_fallback

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
-from strider_jax.core.names import METRIC_NAMES
+from strider_jax.core.names import METRIC_NAMES, design_ids
 from strider_jax.core.params import PARAM_NAMES
 from strider_jax.tables.masks import FAILURE_DTYPE, ok_mask, valid_from_margins, valid_mask
 
@@ -48,7 +48,14 @@ def rank_order(frame: pd.DataFrame, by: str = "cost", ascending: bool = True,
 
 def best_rows(frame: pd.DataFrame, n: int, by: str = "cost", ascending: bool = True,
               ok_only: bool = True) -> pd.DataFrame:
-    """The ``n`` best rows of ``frame`` in :func:`rank_order` (valid first, then ``by``)."""
+    """The ``n`` best rows of ``frame`` in :func:`rank_order` (valid first, then ``by``);
+    all of them where it has fewer.
+
+    Raises:
+        ValueError: ``n`` not an integer >= 1.
+    """
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+        raise ValueError(f"n = {n!r} is invalid; allowed: an integer >= 1")
     return frame.iloc[rank_order(frame, by, ascending, ok_only)[:n]]
 
 
@@ -66,8 +73,7 @@ def results_frame(design: Design, result: StepResult,
 
     params = {name: np.atleast_1d(v) for name, v in design_to_columns(design).items()}
     n = len(next(iter(params.values())))
-    ids = np.arange(n) if design_id is None else np.asarray(design_id)
-    data: dict[str, Any] = {"design_id": ids.astype(np.int64)}
+    data: dict[str, Any] = {"design_id": design_ids(design_id, n)}
     data.update({name: params[name] for name in PARAM_NAMES})
     data.update({name: np.atleast_1d(np.asarray(getattr(result, name), dtype=np.float64))
                  for name in METRIC_NAMES})

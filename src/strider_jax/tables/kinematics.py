@@ -24,6 +24,7 @@ import pandas as pd
 
 from strider_jax.core.config import Config
 from strider_jax.core.failure import Failure
+from strider_jax.core.names import design_ids
 from strider_jax.core.params import PARAM_NAMES
 
 if TYPE_CHECKING:
@@ -179,7 +180,7 @@ def trajectory_frame(design: Design, solution: Solution,
     t, q, qd = np.asarray(traj.t), np.asarray(traj.q), np.asarray(traj.qd)
     valid = np.asarray(traj.valid)
     n = q.shape[0]
-    ids = np.arange(n) if design_id is None else np.asarray(design_id)
+    ids = design_ids(design_id, n)
     design = design.astype(q.dtype)
     per_sample = jax.vmap(joint_positions, in_axes=(None, 0))
     foot = np.asarray(jax.vmap(per_sample)(design, q))[..., 4, :]
