@@ -129,7 +129,7 @@ case ",$phases," in *,profile,*)
     --kernel-name regex:liftoff --launch-skip 1 --launch-count 1 --set full \
     --import-source no -f -o "$out/profile" \
     python3 -m benchmarks.kernel_gpu_variants --n ${PROFILE_N:-100000} --repeat 1 \
-    --variants queue_maxreg168 --out "$out/profile-variant.json" > "$out/profile.log" 2>&1
+    --variants queue_maxreg168 --out /tmp/profile-variant.json > "$out/profile.log" 2>&1
   echo "profile rc=$? (124 = timed out)"; tail -n 5 "$out/profile.log"
   if [ -f "$out/profile.ncu-rep" ]; then
     ncu --import "$out/profile.ncu-rep" --page details > "$out/profile.txt" 2>&1
@@ -147,12 +147,12 @@ case ",$phases," in *,small,*)
   # differences): the CUDA kernel against the kernel engine on this machine's CPU cores
   timeout ${SMALL_S:-100} python3 -m benchmarks.run --cases jax --contact liftoff \
     --precision f64 --sizes ${SMALL_SIZES:-1088,7616} --engines kernel --t-max 1.2 --repeat 3 \
-    --out "$out/small-gpu.json" > "$out/small-gpu.log" 2>&1; echo "small gpu rc=$?"
-  summarise "$out/small-gpu.json" || tail -n 5 "$out/small-gpu.log"
+    --out "$out/small-gpu.json" > /tmp/small-gpu.log 2>&1; echo "small gpu rc=$?"
+  summarise "$out/small-gpu.json" || tail -n 5 /tmp/small-gpu.log
   JAX_PLATFORMS=cpu timeout ${SMALL_S:-100} python3 -m benchmarks.run --cases jax \
     --contact liftoff --precision f64 --sizes ${SMALL_SIZES:-1088,7616} --engines kernel \
-    --t-max 1.2 --repeat 3 --out "$out/small-cpu.json" > "$out/small-cpu.log" 2>&1
-  echo "small cpu rc=$?"; summarise "$out/small-cpu.json" || tail -n 5 "$out/small-cpu.log";;
+    --t-max 1.2 --repeat 3 --out "$out/small-cpu.json" > /tmp/small-cpu.log 2>&1
+  echo "small cpu rc=$?"; summarise "$out/small-cpu.json" || tail -n 5 /tmp/small-cpu.log;;
 esac
 
 case ",$phases," in *,bench,*)
