@@ -319,3 +319,45 @@ def test_info_and_top_load_no_jax(grid: tuple[Path, object]) -> None:
     rc, jax_loaded, text = json.loads(done.stdout.strip().splitlines()[-1])
     assert rc == [0, 0] and not jax_loaded
     assert "valid of" in text and "best" in text
+
+
+def test_resume_by_other_code_is_said_and_recorded(grid: tuple[Path, object], tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """The spec hash does not cover the code: a resume by another source tree than wrote
+    the chunks says so and records it in the manifest (``resumed_by``)."""
+    import shutil
+
+    out = tmp_path / "grid"
+    shutil.copytree(grid[0], out)
+    manifest = load_manifest(out)
+    manifest["versions"]["strider_jax_source"] = "0" * 40
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    again = run_sweep(parse_spec(GRID), out, quiet=False)
+    assert again.computed_chunks == 0 and again.complete
+    assert "with other code" in capsys.readouterr().err
+    resumed = load_manifest(out)["resumed_by"]
+    assert len(resumed) == 1 and resumed[0]["strider_jax_source"] != "0" * 40
+    run_sweep(parse_spec(GRID), out, quiet=False)  # the same code again: nothing new
+    assert "with other code" not in capsys.readouterr().err
+    assert len(load_manifest(out)["resumed_by"]) == 1
+
+
+def test_a_chunk_changed_under_its_old_mtime_or_manifest_is_caught(
+        grid: tuple[Path, object], tmp_path: Path) -> None:
+    """The per-process memos of checksums and places: a byte changed in place with the file's
+    mtime set back, and another sweep's manifest, are found in the same process."""
+    import os
+    import shutil
+
+    out = tmp_path / "grid"
+    shutil.copytree(grid[0], out)
+    assert results_mod.verify_chunks(out) == {}
+    other = {**load_manifest(out), "spec_hash": "f" * 64}
+    assert "another sweep" in results_mod.verify_chunks(out, other)[0]
+    path = out / "chunks" / "chunk-00000001.parquet"
+    st = os.stat(path)
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert "SHA-256" in results_mod.verify_chunks(out)[1]

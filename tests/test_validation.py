@@ -253,3 +253,18 @@ def _frame():
 
     return pd.DataFrame({"design_id": [0, 1, 2], "cost": [3.0, 1.0, 2.0],
                          "valid": [True, True, False], "failure": ["ok", "ok", "ok"]})
+
+
+def test_settings_hold_plain_floats():
+    """A NumPy float equals the float of its value, so settings holding one would share
+    every cache and jit keyed on settings with the plain float's, though they trace
+    otherwise: they are stored as Python floats."""
+    from strider_jax.refine.constrained import ALSettings
+    from strider_jax.refine.robust import RobustSettings
+
+    config = Config(t_max=np.float64(0.3), penetration_tol=np.float64(1e-5))
+    assert type(config.t_max) is float and type(config.penetration_tol) is float
+    assert config == Config(t_max=0.3, penetration_tol=1e-5)
+    robust = RobustSettings(weight=np.float64(2.0), margin_offset=np.float64(0.1))
+    assert type(robust.weight) is float and type(robust.margin_offset) is float
+    assert type(ALSettings(tau=np.float64(0.4)).tau) is float

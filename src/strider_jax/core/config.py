@@ -12,12 +12,13 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+import numbers
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 __all__ = ["Config", "Contact", "ControlHold", "Engine", "PENETRATION_TOL", "Precision",
-           "SETTING_KEYS", "MODEL_KEYS", "model_settings"]
+           "SETTING_KEYS", "MODEL_KEYS", "model_settings", "plain_floats"]
 
 SETTING_KEYS: tuple[str, ...] = ("contact", "control_hold", "dt", "t_max", "precision", "engine")
 """The :class:`Config` fields a ``NAME=VALUE`` setting (``--set``, spec and design files)
@@ -182,6 +183,7 @@ class Config:
             )
         _check_range("max_speed", self.max_speed, 0.0, math.inf, "rad/s", low_open=True)
         _check_range("failure_penalty", self.failure_penalty, 0.0, 1e12, "-")
+        plain_floats(self)
 
     @property
     def window_steps(self) -> int:
@@ -268,6 +270,22 @@ def model_settings(data: Mapping[str, Any]) -> dict[str, Any]:
     """The :data:`MODEL_KEYS` that ``data`` (a :meth:`Config.to_dict` or flat settings)
     holds, as ``--set`` would give them."""
     return {k: data[k] for k in MODEL_KEYS if k in data}
+
+
+def plain_floats(settings: Any) -> None:
+    """Set every field of the frozen dataclass ``settings`` annotated ``float`` (or
+    ``float | None``) that holds a real number to a Python float, in place.
+
+    A NumPy scalar compares and hashes equal to the float of the same value, so a settings
+    object holding one is the same key of every cache and jit keyed on settings, though it
+    traces otherwise (a ``numpy.float64`` promotes fp32 arithmetic to fp64 under x64): the
+    first one traced would serve both. Call it at the end of ``__post_init__``.
+    """
+    for field in dataclasses.fields(settings):
+        if field.type in (float, "float", "float | None"):
+            value = getattr(settings, field.name)
+            if isinstance(value, numbers.Real) and not isinstance(value, bool):
+                object.__setattr__(settings, field.name, float(value))
 
 
 def _check_range(name: str, value: Any, low: float, high: float, unit: str,

@@ -218,6 +218,29 @@ def _check_same_sweep(out: Path, manifest: dict[str, Any], spec_hash: str) -> No
             f"!= {spec_hash[:12]}); pass --force-new to discard them, or choose another --out")
 
 
+def _note_other_code(out: Path, manifest: dict[str, Any], say: Callable[[str], None]) -> None:
+    """A resume by other code than wrote the folder's chunks so far (``provenance()
+    ["source"]``, the package's source tree): said, and recorded in the manifest's
+    ``resumed_by`` (the source, commit and time of each such resume), since where the model
+    changed the chunks of the two differ (the spec hash does not cover the code)."""
+    now = provenance()
+    writers = [(manifest.get("versions") or {}).get("strider_jax_source"),
+               *(r.get("strider_jax_source") for r in manifest.get("resumed_by", []))]
+    last = writers[-1]
+    if now["source"] is None or last is None or now["source"] == last:
+        return
+    say(f"resuming {str(out)!r} with other code (strider_jax source {now['source'][:12]}; "
+        f"its chunks so far: {last[:12]}): where the model changed, chunks of the two "
+        "differ; --force-new recomputes them all")
+    manifest.setdefault("resumed_by", []).append(
+        {"strider_jax_source": now["source"], "strider_jax_commit": now["commit"],
+         "at": store.now()})
+    try:
+        store.write_json(manifest, out / store.MANIFEST)
+    except OSError as err:
+        raise store.write_error(out / store.MANIFEST, err) from err
+
+
 def _check_not_foreign(out: Path) -> None:
     if out.exists() and any(not _remnant(p) for p in out.iterdir()):
         raise ValueError(f"{str(out)!r} exists and is not a sweep results directory (no "
@@ -270,6 +293,7 @@ def _prepare(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: 
             manifest = _rebuild_manifest(out, spec, config, spec_hash, chunk, devices, info,
                                          err, say)
         _check_same_sweep(out, manifest, spec_hash)
+        _note_other_code(out, manifest, say)
         left = spec.n_designs - sum(int(r.get("rows", 0)) for r in
                                      store.chunk_records(out).values())
         check_plan(out, spec, config, int(manifest["chunk"]), max(left, 0), say)

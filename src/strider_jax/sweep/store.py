@@ -237,13 +237,15 @@ def record_path(path: Path) -> Path:
     return path.parent.parent / RECORDS / name
 
 
-_DIGESTS: dict[tuple[str, int, int, int], str] = {}
-"""SHA-256 of each chunk file by identity (path, size, mtime, inode), per process."""
+_DIGESTS: dict[tuple[str, int, int, int, int], str] = {}
+"""SHA-256 of each chunk file by identity (path, inode, size, mtime, ctime), per process."""
 
 
-def _identity(path: Path) -> tuple[str, int, int, int]:
+def _identity(path: Path) -> tuple[str, int, int, int, int]:
+    """A file's identity for the per-process memos: a change of its bytes changes its
+    ctime even where the mtime is set back (``cp -p``, ``rsync -t``, ``touch -d``)."""
     st = os.stat(path)
-    return (str(Path(path).resolve()), st.st_ino, st.st_size, st.st_mtime_ns)
+    return (str(Path(path).resolve()), st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
 
 
 def _sha256(path: Path) -> str:
@@ -372,8 +374,9 @@ def planned_ids(manifest: Mapping[str, Any], index: int) -> tuple[int, int]:
     return index * size, min((index + 1) * size, n)
 
 
-_PLACES: dict[tuple[tuple[str, int, int, int], int, int, int], str | None] = {}
-"""The outcome of :func:`check_place` by file identity and planned place, per process."""
+_PLACES: dict[tuple[Any, ...], str | None] = {}
+"""The outcome of :func:`check_place` by file identity, planned place, spec hash and record,
+per process."""
 
 
 def check_place(path: Path, index: int, record: Mapping[str, Any] | None,
@@ -390,7 +393,8 @@ def check_place(path: Path, index: int, record: Mapping[str, Any] | None,
     if not {"chunk", "n_designs"} <= set(manifest):
         return None
     start, stop = planned_ids(manifest, index)
-    key = (_identity(path), index, start, stop)
+    key = (_identity(path), index, start, stop, spec_hash,
+           json.dumps(record, sort_keys=True, default=str) if record is not None else None)
     if key in _PLACES:
         return _PLACES[key]
     reason = _place_problem(path, index, record, spec_hash, start, stop)
