@@ -195,3 +195,19 @@ def test_tradeoff_names_the_fronts_own_objectives():
     robust = frame.assign(p_valid=np.linspace(0.0, 1.0, len(frame)))
     words = tradeoff_words(pareto_front(robust), also=("p_valid",))
     assert words[-1].startswith("most robust of the front: design ")
+
+
+def test_non_finite_objectives_and_a_front_without_hypervolume_are_explained():
+    """Valid designs whose objective is inf (a limit that is off) are not "no valid design";
+    a front whose designs all fall short of the reference point says why its hypervolume is
+    0 (review of 2026-12-25)."""
+    from strider_jax.analysis.front import hypervolume_words
+
+    frame = _frame(8).assign(valid=True, tau_max_flexure=np.inf)
+    with pytest.raises(FrontError, match="none of its 8 valid designs .* has a finite value"):
+        pareto_front(frame, (Objective("tau_max_flexure", "max"), Objective("stride", "max")))
+    short = _frame(8).assign(valid=True, stability_margin=-0.25)  # all below the reference 0
+    front = pareto_front(short)
+    assert front.hypervolume == 0.0 and len(front.designs)
+    assert "no front design is better than the reference point" in hypervolume_words(front)
+    assert "better than" not in hypervolume_words(pareto_front(_frame(40)))

@@ -430,3 +430,25 @@ def test_plots_import_neither_jax_nor_the_simulation():
             for name in names:
                 assert not any(name == b or name.startswith(b + ".") for b in banned), (
                     f"plots/{info.name}.py imports {name}")
+
+
+def test_axes_of_one_value_and_inf_values_and_categories():
+    """A manifest axis left with one value is not a swept axis; a design at an axis value of
+    inf (a limit that is off) is in no cell, and counted; ``failure`` and ``valid`` are not
+    plottable metrics (review of 2026-12-25)."""
+    frame = pd.DataFrame({
+        "design_id": np.arange(6), "l3": [0.5] * 6,
+        "tau_max_flexure": [5.0, 5.0, 8.0, 8.0, np.inf, np.inf],
+        "shank_angle0_deg": [-14.0, -12.0] * 3, "cost": [3.0, 4.0, 5.0, 6.0, 1.0, 2.0],
+        "valid": [True] * 6, "failure": ["ok"] * 6})
+    assert swept_axes(frame, {"axes": ["l3", "tau_max_flexure", "shank_angle0_deg"]}) == [
+        "tau_max_flexure", "shank_angle0_deg"]
+    grid = reduce_grid(frame, "tau_max_flexure", "shank_angle0_deg")
+    assert grid.off_axis == 2 and grid.x.centers.tolist() == [5.0, 8.0]
+    np.testing.assert_array_equal(grid.value, [[3.0, 5.0], [4.0, 6.0]])  # not the inf rows'
+    with pytest.raises(ValueError, match="non-finite tau_max_flexure"):
+        reduce_grid(frame.assign(tau_max_flexure=[np.inf, -np.inf] * 3), "tau_max_flexure",
+                    "shank_angle0_deg")
+    for metric in ("failure", "valid"):
+        with pytest.raises(ValueError, match=f"metric '{metric}' is not a numeric column"):
+            reduce_grid(frame, "tau_max_flexure", "shank_angle0_deg", metric=metric)

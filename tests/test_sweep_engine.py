@@ -361,3 +361,10 @@ def test_a_chunk_changed_under_its_old_mtime_or_manifest_is_caught(
     path.write_bytes(bytes(data))
     os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
     assert "SHA-256" in results_mod.verify_chunks(out)[1]
+
+
+def test_evaluate_of_no_designs_is_an_empty_table(grid: tuple[Path, object]) -> None:
+    """No designs: the table of none, with the sweep's columns (it raised on a chunk of 0)."""
+    got = evaluate({"k": np.zeros(0), "l3": np.zeros(0)}, {},
+                   Config(contact="lenient", t_max=0.8), chunk=8)
+    assert len(got) == 0 and list(got.columns) == list(load(grid[0]).columns)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from strider_jax import Config, design_from_columns, make_design
@@ -268,3 +269,33 @@ def test_settings_hold_plain_floats():
     robust = RobustSettings(weight=np.float64(2.0), margin_offset=np.float64(0.1))
     assert type(robust.weight) is float and type(robust.margin_offset) is float
     assert type(ALSettings(tau=np.float64(0.4)).tau) is float
+
+
+def test_empty_batches_answer_or_are_refused_clearly():
+    """An empty batch through the fused engine gives empty results (it raised in a JAX
+    gather); no starts, or no designs to stack, is refused by name (review of 2026-12-25)."""
+    from strider_jax import simulate
+    from strider_jax.core.design import stack_designs
+    from strider_jax.refine import refine
+    from strider_jax.refine.robust import refine_robust
+
+    empty = design_from_columns({"l3": np.zeros(0)}, 0)
+    result = simulate(empty, Config(engine="fused", contact="lenient", t_max=0.3,
+                                    precision="f32")).result
+    assert result.failure.shape == (0,) and result.cost.shape == (0,)
+    with pytest.raises(ValueError, match="stack_designs needs at least one design"):
+        stack_designs([])
+    for call in (lambda: refine(empty, ("l3", "c4")), lambda: refine_robust(empty)):
+        with pytest.raises(ValueError, match=r"batch shape \(0,\); expected \(N,\) with N >= 1"):
+            call()
+
+
+def test_an_inf_ranks_a_nan_does_not():
+    """Ranking by a parameter that may be inf (a torque limit that is off): the inf rows
+    rank (they were dropped); NaN rows never do."""
+    from strider_jax.tables.frames import rank_order
+
+    frame = pd.DataFrame({"design_id": [0, 1, 2, 3], "tau_max_flexure": [5.0, np.inf, 8.0, np.nan],
+                          "valid": [True, True, False, True], "failure": ["ok"] * 4})
+    assert rank_order(frame, "tau_max_flexure", ascending=False).tolist() == [1, 0, 2]
+    assert rank_order(frame, "tau_max_flexure").tolist() == [0, 1, 2]

@@ -50,6 +50,7 @@ __all__ = ["Objective", "Front", "FrontError", "DEFAULT_OBJECTIVES", "DERIVED",
            "reference_point", "pareto_front", "front_of_sweep", "check_robust_source",
            "load_robust_table",
            "FRONT_TABLE", "FRONT_META", "write_front", "tradeoff", "tradeoff_words",
+           "hypervolume_words",
            "spread_rows", "TRADEOFF_ROLES"]
 
 FRONT_TABLE = "front.parquet"
@@ -385,7 +386,13 @@ def pareto_front(frame: pd.DataFrame, objectives: Sequence[Objective] = DEFAULT_
     check_objectives(frame, objectives, where)
     frame = _with_derived(frame.reset_index(drop=True), objectives)
     values = objective_values(frame, objectives)
-    good = valid_mask(frame) & np.all(np.isfinite(values), axis=1)
+    valid = valid_mask(frame)
+    good = valid & np.all(np.isfinite(values), axis=1)
+    if valid.any() and not good.any():
+        raise FrontError(f"{where}: none of its {int(valid.sum())} valid designs (of "
+                         f"{len(frame)} rows) has a finite value of every objective "
+                         f"({', '.join(o.name for o in objectives)}; inf: a limit that is "
+                         "off): choose objectives with finite values")
     if not good.any():
         raise FrontError(f"{where} has no valid design (of {len(frame)} rows) with a finite "
                          f"value of every objective ({', '.join(o.name for o in objectives)}); "
@@ -411,6 +418,15 @@ TRADEOFF_ROLES: tuple[tuple[str, str, str], ...] = (
     ("most robust", "p_valid", "max"),
 )
 """``(role, column, sense)``: the front design named for each role (:func:`tradeoff`)."""
+
+
+def hypervolume_words(front: Front) -> str:
+    """``hypervolume H (reference point r_1, ..., r_M)``, and why where a front of designs
+    has none (no design is better than the reference point in every objective)."""
+    ref = ", ".join(f"{r:g}" for r in front.reference)
+    why = (": no front design is better than the reference point in every objective"
+           if front.hypervolume == 0.0 and len(front.designs) else "")
+    return f"hypervolume {front.hypervolume:.4g} (reference point {ref}{why})"
 
 
 def tradeoff(front: Front, also: Sequence[str] = ()) -> list[tuple[str, str, pd.Series]]:

@@ -71,6 +71,7 @@ from strider_jax.core.design import Design, validate_design
 from strider_jax.core.names import METRIC_NAMES
 from strider_jax.physics.simulate import simulate_step
 from strider_jax.refine import constrained
+from strider_jax.refine.box import start_batch
 from strider_jax.refine.robust import (
     ROBUST_NAMES,
     RobustSettings,
@@ -461,12 +462,6 @@ class FrontRefinement:
                             "every copy", axes=self.box.names)
 
 
-def _batch(design: Design) -> Design:
-    if not design.batch_shape:
-        return jax.tree.map(lambda x: jnp.asarray(x)[None], design)
-    return design
-
-
 def _take(design: Design, index: np.ndarray) -> Design:
     return jax.tree.map(lambda x: jnp.asarray(x)[index], design)
 
@@ -498,7 +493,7 @@ def refine_front(starts: Design, names: Sequence[str] = ROBUST_NAMES,
     if not isinstance(tolerances, Tolerances):
         raise ValueError(f"tolerances = {tolerances!r} is invalid; expected a Tolerances")
     rs = settings.robust
-    starts = _batch(starts)
+    starts = start_batch(starts)
     validate_design(starts)
     box = robust_box(names, bounds, starts)
     grad_config = derivative_config(config, rs.solver.derivatives)

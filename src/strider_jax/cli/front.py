@@ -100,11 +100,12 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if note:
         print(note)
+    from strider_jax.analysis.front import hypervolume_words
+
     senses = ", ".join(o.text() for o in front.objectives)
-    ref = ", ".join(f"{r:g}" for r in front.reference)
     print(f"{args.dir}: Pareto front of {len(front.designs)} designs over {senses} "
-          f"(of {front.n_valid} valid designs, {front.n_rows} rows); hypervolume "
-          f"{front.hypervolume:.4g} (reference point {ref})")
+          f"(of {front.n_valid} valid designs, {front.n_rows} rows); "
+          f"{hypervolume_words(front)}")
     print(format_front(front, args.n))
     if args.n is not None and len(front.designs) > args.n:
         print(f"({min(args.n, len(front.designs))} of {len(front.designs)} front designs shown, "

@@ -192,7 +192,13 @@ def make_design(overrides: Mapping[str, Any] | None = None, dtype: Any = None,
 
 
 def stack_designs(designs: list[Design]) -> Design:
-    """Stack single designs along a new leading batch axis."""
+    """Stack single designs along a new leading batch axis.
+
+    Raises:
+        ValueError: no designs (a batch of none has no field shapes to stack).
+    """
+    if not designs:
+        raise ValueError("stack_designs needs at least one design")
     return jax.tree.map(lambda *xs: jnp.stack(xs), *designs)
 
 

@@ -91,7 +91,7 @@ def simulate(design: Design, config: Config | None = None, validate: bool = True
         except KernelUnavailable as error:
             _warn_fallback(error)
             config = config.replace(engine=Engine.XLA)
-    if engine is Engine.FUSED:
+    if engine is Engine.FUSED and math.prod(design.batch_shape) > 0:  # XLA: an empty batch
         return Solution(simulate_fused(design.astype(config.dtype), config), trajectory=None)
     return _simulate_jit(design.astype(config.dtype), config)
 

@@ -116,11 +116,19 @@ def label_of(name: str) -> str:
     return f"{name} [{unit_of(name)}]"
 
 
+def _plottable(column: pd.Series) -> bool:
+    """A numeric column a figure can put on an axis or in colour (not True/False)."""
+    return (pd.api.types.is_numeric_dtype(column)
+            and not pd.api.types.is_bool_dtype(column))
+
+
 def check_column(frame: pd.DataFrame, name: str, what: str) -> None:
-    """Raise a clear ValueError if ``name`` is not a column of the results table."""
-    if name not in frame.columns:
-        known = [c for c in frame.columns if c not in ("design_id", "failure")]
-        raise ValueError(f"{what} {name!r} is not a column of the results; "
+    """Raise a clear ValueError if ``name`` is not a numeric column of the results table
+    (``failure`` and ``valid`` are categories: the figures show them as hatching and the
+    valid region's outline)."""
+    if name not in frame.columns or name == "design_id" or not _plottable(frame[name]):
+        known = [c for c in frame.columns if c != "design_id" and _plottable(frame[c])]
+        raise ValueError(f"{what} {name!r} is not a numeric column of the results; "
                          f"known: {', '.join(known)}")
 
 
@@ -158,7 +166,9 @@ def failure_legend(codes: Sequence[int]) -> list[Patch]:
 
 
 def swept_axes(frame: pd.DataFrame, manifest: Mapping[str, Any] | None = None) -> list[str]:
-    """The swept parameter names: the manifest's ``axes``, else every varying parameter.
+    """The swept parameter names that vary in ``frame``: the manifest's ``axes`` (less those
+    with one value here: a one-value axis, or one whose other values were all skipped as
+    invalid), else every varying parameter.
 
     Raises:
         ValueError: a manifest axis that is not a column of the table.
@@ -167,7 +177,7 @@ def swept_axes(frame: pd.DataFrame, manifest: Mapping[str, Any] | None = None) -
         axes = list(manifest["axes"])
         for name in axes:
             check_column(frame, name, "swept axis")
-        return axes
+        return [name for name in axes if frame[name].nunique(dropna=True) > 1]
     varying = [name for name in PARAM_NAMES
                if name in frame.columns and frame[name].nunique(dropna=True) > 1]
     return [name for name in varying if not _rod_inertia(frame, name)]

@@ -203,6 +203,8 @@ class Grid:
             one), or None if none succeeded.
         n_valid: valid designs per cell, same shape, int, or None where the table does
             not say which steps are valid.
+        off_axis: selected designs left out because a plotted axis' value is not finite
+            (a torque limit that is off, ``inf``): no cell holds them.
     """
 
     metric: str
@@ -215,6 +217,7 @@ class Grid:
     n_total: np.ndarray
     best: Best | None
     n_valid: np.ndarray | None = None
+    off_axis: int = 0
 
     @property
     def failed(self) -> np.ndarray:
@@ -258,6 +261,12 @@ def reduce_grid(frame: pd.DataFrame, x: str, y: str | None, metric: str = "cost"
     rows, how = select(frame, reduce, plotted)
     if len(rows) == 0:
         raise ValueError(f"reduce {reduce!r} selects no designs")
+    placed = np.all([np.isfinite(rows[name].to_numpy(dtype=float)) for name in plotted], axis=0)
+    off_axis = int(np.sum(~placed))
+    if off_axis == len(rows):
+        raise ValueError(f"every selected design has a non-finite {' or '.join(plotted)} "
+                         "(inf: a limit that is off), which no cell can hold")
+    rows = rows[placed]
     xb = axis_bins(frame[x].to_numpy(), x, max_levels, bins)
     yb = axis_bins(frame[y].to_numpy(), y, max_levels, bins) if y else None
     shape = (len(xb.centers),) if yb is None else (len(yb.centers), len(xb.centers))
@@ -305,7 +314,8 @@ def reduce_grid(frame: pd.DataFrame, x: str, y: str | None, metric: str = "cost"
                     valid=None if valid is None else bool(valid[i]))
     return Grid(metric=metric, reduce=reduce, x=xb, y=yb, value=value.reshape(shape),
                 failure=failure.reshape(shape), n_ok=n_ok.reshape(shape),
-                n_total=n_total.reshape(shape), best=best, n_valid=n_valid)
+                n_total=n_total.reshape(shape), best=best, n_valid=n_valid,
+                off_axis=off_axis)
 
 
 def valid_outline(grid: Grid) -> np.ndarray:
@@ -464,6 +474,9 @@ def heatmap_figure(frame: pd.DataFrame, x: str, y: str, metric: str = "cost",
         kind = {True: "best valid", False: "best (not valid)", None: "best"}[b.valid]
         handles.append(Line2D([], [], marker="*", ms=12, color="red", ls="none",
                               label=f"{kind}: {x}={b.x:.4g}, {y}={b.y:.4g}, cost={b.cost:.4g}"))
+    if grid.off_axis:
+        handles.append(Line2D([], [], color="none", label=f"{grid.off_axis} designs at inf "
+                              "(a limit off): not shown"))
     if handles:
         ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.12),
                   ncol=2, fontsize=8, frameon=False)

@@ -117,8 +117,9 @@ def pairs_figure(frame: pd.DataFrame, axes: Sequence[str] | None = None,
     handles = failure_legend(codes)
     if empty:
         handles.append(empty_patch())
-    handles.append(Line2D([], [], marker="*", ms=10, color="red", ls="none",
-                          label="lowest-cost design"))
+    if any(g.best is not None for (_, y), g in grids.items() if y is not None):  # a star
+        handles.append(Line2D([], [], marker="*", ms=10, color="red", ls="none",
+                              label="lowest-cost design"))
     fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize=8, frameon=False)
     return fig
 

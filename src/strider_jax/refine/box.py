@@ -6,6 +6,7 @@ import math
 from collections.abc import Mapping, Sequence
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from strider_jax.core.design import Design
@@ -21,7 +22,22 @@ __all__ = [
     "parse_bounds",
     "parse_names",
     "random_starts",
+    "start_batch",
 ]
+
+
+def start_batch(starts: Design, what: str = "starts") -> Design:
+    """``starts`` as a batch (N,): a single design becomes one start.
+
+    Raises:
+        ValueError: an empty batch (no start to refine from; the box is read from it).
+    """
+    if not starts.batch_shape:
+        return jax.tree.map(lambda x: jnp.asarray(x)[None], starts)
+    if len(starts.batch_shape) != 1 or starts.batch_shape[0] == 0:
+        raise ValueError(f"{what} has batch shape {starts.batch_shape}; expected (N,) with "
+                         "N >= 1 designs")
+    return starts
 
 
 PAPER_BOUNDS: dict[str, tuple[float, float]] = PAPER_BOX

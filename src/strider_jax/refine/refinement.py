@@ -5,14 +5,13 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from strider_jax.core.config import Config
 from strider_jax.core.design import Design, validate_design
 from strider_jax.core.failure import Failure
-from strider_jax.refine.box import make_box
+from strider_jax.refine.box import make_box, start_batch
 from strider_jax.refine.loop import RefineSettings, Run, minimize
 from strider_jax.refine.objective import Objective, gradient_config
 
@@ -73,8 +72,7 @@ def refine(starts: Design, names: Sequence[str],
         >>> ref = refine(make_design(), ("l3", "l4", "c4", "k"))  # doctest: +SKIP
         >>> ref.run.value0, ref.run.value  # doctest: +SKIP
     """
-    if not starts.batch_shape:
-        starts = jax.tree.map(lambda x: jnp.asarray(x)[None], starts)
+    starts = start_batch(starts)
     validate_design(starts)
     box = make_box(names, bounds, starts)
     u_raw = box.to_unit(box.values(starts))

@@ -62,6 +62,7 @@ from strider_jax.core.names import MARGIN_NAMES
 from strider_jax.core.types import StepResult
 from strider_jax.physics.simulate import simulate, simulate_step
 from strider_jax.refine import _ROBUST_NAMES, constrained
+from strider_jax.refine.box import start_batch
 from strider_jax.robust.objective import (
     MARGIN_SCALES,
     RobustResult,
@@ -340,12 +341,6 @@ class RobustRefinement:
         return int(order[0])
 
 
-def _batch(design: Design) -> Design:
-    if not design.batch_shape:
-        return jax.tree.map(lambda x: jnp.asarray(x)[None], design)
-    return design
-
-
 
 def robust_problems(box: Any, tolerances: Tolerances, config: Config | None, key: Any,
                     derivatives: str) -> tuple[Callable, Callable, bool]:
@@ -390,7 +385,7 @@ def refine_robust(starts: Design, names: Sequence[str] = ROBUST_NAMES,
     tolerances = tolerances or Tolerances()
     if not isinstance(tolerances, Tolerances):
         raise ValueError(f"tolerances = {tolerances!r} is invalid; expected a Tolerances")
-    starts = _batch(starts)
+    starts = start_batch(starts)
     validate_design(starts)
     box = robust_box(names, bounds, starts)
     grad_config = derivative_config(config, settings.solver.derivatives)
@@ -446,7 +441,7 @@ def starts_by_robust_cost(candidates: Design, n: int, tolerances: Tolerances | N
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
         raise ValueError(f"n = {n!r} is invalid; allowed: an integer >= 1")
     settings = settings or RobustSettings()
-    candidates = _batch(candidates)
+    candidates = start_batch(candidates, "candidates")
     res = evaluate_robust(candidates, tolerances, settings.samples, settings.seed, config,
                           settings.cvar_alpha, settings.weight)
     order = np.lexsort((res.robust_cost, ~np.asarray(res.nominal.valid, bool)))[:n]

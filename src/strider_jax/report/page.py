@@ -405,7 +405,13 @@ def _weights_note(frame: pd.DataFrame) -> str:
 def _front_html(frame: pd.DataFrame, axes: Sequence[str], robust: pd.DataFrame | None) -> str:
     """The Pareto front of the valid designs (strider_jax.analysis.front), the trade-off in words
     and the front figure; p_valid joined from ``robust`` where given."""
-    from strider_jax.analysis.front import FrontError, pareto_front, spread_rows, tradeoff_words
+    from strider_jax.analysis.front import (
+        FrontError,
+        hypervolume_words,
+        pareto_front,
+        spread_rows,
+        tradeoff_words,
+    )
     from strider_jax.plots.front import front_figure
 
     table = frame
@@ -427,12 +433,11 @@ def _front_html(frame: pd.DataFrame, axes: Sequence[str], robust: pd.DataFrame |
     cols = ["design_id", *[o.name for o in front.objectives],
             *[c for c in ("p_valid", "cost") if c in front.designs], *axes]
     shown = spread_rows(front, 12)
-    ref = ", ".join(f"{r:g}" for r in front.reference)
     return (f"<h3>Pareto front</h3><p><b>{len(front.designs)} of {front.n_valid} valid designs "
-            f"are Pareto-optimal</b> over {senses} (docs/model.md, Pareto front); hypervolume "
-            f"{front.hypervolume:.4g} (reference point {ref}). The trade-off:</p><ul>{words}</ul>"
+            f"are Pareto-optimal</b> over {senses} (docs/model.md, Pareto front); "
+            f"{html.escape(hypervolume_words(front))}. The trade-off:</p><ul>{words}</ul>"
             + (f"<p class=note>{unstable} front designs end with the CG outside the final "
-               "support (stability_margin <= 0): valid steps after which the tripod must "
+               "support (stability_margin &lt;= 0): valid steps after which the tripod must "
                "still catch itself.</p>" if unstable else "")
             + f"<p class=note>{len(shown)} of the {len(front.designs)} front designs, spread "
             "along the first objective:</p>"

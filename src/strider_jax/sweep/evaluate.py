@@ -63,7 +63,8 @@ def evaluate_iter(columns: Mapping[str, Any], base_settings: Mapping[str, Any] |
             raise_invalid(cols, bad, ids, base)
     chunk = chunk or auto_chunk(devs, config, trajectories, n)
     names = tuple(cols)
-    kernel = Kernel(config, names, devs, min(chunk, n), trajectories=trajectories)
+    # no designs: one empty chunk, so that the table has its columns (as when all are skipped)
+    kernel = Kernel(config, names, devs, max(1, min(chunk, n)), trajectories=trajectories)
     pipe = Pipeline(kernel, base, invalid)
     step = kernel.batch
     pending: deque[Batch] = deque()
@@ -77,7 +78,7 @@ def evaluate_iter(columns: Mapping[str, Any], base_settings: Mapping[str, Any] |
             traj = pipe.trajectory_table(batch, data).to_pandas()
         return frame, traj
 
-    for k, start in enumerate(range(0, n, step)):
+    for k, start in enumerate(range(0, max(n, 1), step)):
         stop = min(start + step, n)
         part = {name: c[start:stop] for name, c in cols.items()}
         pending.append(pipe.dispatch(k, start, ids[start:stop], part))

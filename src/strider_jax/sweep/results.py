@@ -267,7 +267,7 @@ def top_designs(out: str | Path, n: int = 10, by: str = "cost", ascending: bool 
         value = sign * t.column(by).to_numpy().astype(np.float64)
         invalid = (~t.column("valid").to_numpy(zero_copy_only=False).astype(bool)
                    if "valid" in wanted else np.ones(len(value), dtype=bool))
-        keep = np.isfinite(value)
+        keep = ~np.isnan(value)  # an inf (a limit that is off) ranks; NaN never
         if ok_only:
             keep &= _codes(t.column("failure")) == int(Failure.OK)
         idx = np.flatnonzero(keep)

@@ -32,11 +32,12 @@ def rank_order(frame: pd.DataFrame, by: str = "cost", ascending: bool = True,
                ok_only: bool = True) -> np.ndarray:
     """Row positions best first: valid steps first, then by ``by``, ties by ``design_id``.
 
-    Rows whose ``by`` is not finite never rank; with ``ok_only`` only ``failure == ok`` rows
-    rank (a valid row is always ok). Returns an int array of positions into ``frame``.
+    Rows whose ``by`` is NaN never rank (an inf, such as a torque limit that is off, ranks
+    last or first); with ``ok_only`` only ``failure == ok`` rows rank (a valid row is always
+    ok). Returns an int array of positions into ``frame``.
     """
     value = (1.0 if ascending else -1.0) * frame[by].to_numpy(dtype=np.float64)
-    keep = np.isfinite(value)
+    keep = ~np.isnan(value)
     if ok_only:
         keep &= ok_mask(frame)
     idx = np.flatnonzero(keep)
