@@ -50,4 +50,3 @@ def pad_rows(tree: Any, m: int) -> Any:
 def take_rows(tree: Any, n: int) -> Any:
     """The first ``n`` rows of every leaf of ``tree``, as host arrays."""
     return jax.tree.map(lambda x: np.asarray(x)[:n], tree)
-
