@@ -28,7 +28,7 @@ A design is **confirmed** when it steps validly in 3D and both relative differen
 ``<= rel_tol`` (default 0.05); the issue-15 target is ``fraction_confirmed >= 0.9`` over
 the top 20 (``target_met``). ``reason_3d`` says why a design is not confirmed: the 3D
 failure code (``fell``, ``landed_behind``, ...), else the first 3D margin that is
-``<= 0`` (``margin_upright``, ``margin_clearance``), else ``planar_invalid`` or the
+``< 0`` (``margin_upright``, ``margin_clearance``), else ``planar_invalid`` or the
 quantity off by more than ``rel_tol`` (``step_time``, ``stride``); ``None`` when confirmed.
 """
 
