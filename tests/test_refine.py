@@ -1,7 +1,8 @@
 """Gradient refinement: lower cost, bounds, batch = one at a time, failures, tables, CLI.
 
-Every refinement uses the ``CONFIG`` and ``CHUNK`` of test_gradients.py, so the reverse-mode
-program compiled there (or here, whichever runs first) is reused.
+Every refinement uses one ``CONFIG`` and ``CHUNK``, so each compiled program serves every
+test; with four free parameters ``derivatives="auto"`` takes forward mode
+(:data:`strider_jax.refine.loop.FORWARD_MAX_PARAMS`).
 """
 
 from __future__ import annotations
@@ -264,3 +265,17 @@ def test_default_bounds():
     assert box.high[3] == pytest.approx(m4 * c4 * (l4 - c4))
     assert (box.low[4], box.high[4]) == (-30.0, 30.0)
     assert hash(box) == hash(make_box(("l3", "c4", "k", "I4", "shank_angle0_deg")))
+
+
+def test_auto_derivatives_are_forward_for_a_few_parameters():
+    """``auto`` takes forward mode up to FORWARD_MAX_PARAMS free parameters (measured faster
+    there), reverse above; an explicit choice stands."""
+    from strider_jax.refine.loop import FORWARD_MAX_PARAMS, minimize_derivatives
+
+    few = make_box(NAMES, BOUNDS, make_design())
+    many = make_box(("l1", "l2", "l3", "l4", "c1", "c2", "c3", "c4", "k"), None, make_design())
+    assert few.size <= FORWARD_MAX_PARAMS < many.size
+    assert minimize_derivatives(RefineSettings(), few) == "forward"
+    assert minimize_derivatives(RefineSettings(), many) == "reverse"
+    assert minimize_derivatives(RefineSettings(derivatives="reverse"), few) == "reverse"
+    assert minimize_derivatives(RefineSettings(derivatives="forward"), many) == "forward"

@@ -13,8 +13,9 @@ compiled reverse-mode program (:func:`value_and_gradient`: ``jax.value_and_grad`
 each block of RK4 steps ``jax.checkpoint``-ed) serves all of them; it compiles once per
 ``(Config, chunk)``. Forward mode (:func:`values_and_jacobian`, ``jax.jacfwd`` along the
 box's free parameters, the early exit on) gives ``F`` and any metrics with their Jacobian
-in one pass: calibration uses it, and :func:`minimize` with
-``RefineSettings(derivatives="forward")``.
+in one pass: calibration uses it, and :func:`minimize` for boxes of up to
+:data:`~strider_jax.refine.loop.FORWARD_MAX_PARAMS` free parameters (``derivatives="auto"``;
+``"reverse"`` or ``"forward"`` choose).
 
 **Box.** The free parameters ``theta_j in [lo_j, hi_j]`` (:class:`Box`, a
 :class:`strider_jax.core.params.Box`) are optimised in

@@ -33,10 +33,18 @@ from strider_jax.refine.objective import (
 )
 from strider_jax.refine.stop import Stop
 
-__all__ = ["DERIVATIVES", "RefineSettings", "Run", "minimize"]
+__all__ = ["DERIVATIVES", "FORWARD_MAX_PARAMS", "RefineSettings", "Run", "minimize",
+           "minimize_derivatives"]
 
 DERIVATIVES = ("auto", "forward", "reverse")
 """:attr:`RefineSettings.derivatives`."""
+
+FORWARD_MAX_PARAMS = 8
+"""``derivatives="auto"`` in :func:`minimize` takes forward mode for boxes of up to this many
+free parameters, reverse mode above (its cost does not grow with ``P``). Measured on the
+2-core CPU (2026-12-25, 4 starts, compile and run, the same designs to 1e-3 either way):
+``P = 4`` lenient 18 s against 35 s (10 steps), lift-off 36 s against 83 s (30 steps);
+``P = 8`` lenient 25 s against 39 s (40 steps)."""
 
 
 @dataclass(frozen=True)
@@ -59,8 +67,9 @@ class RefineSettings:
         derivatives: ``"reverse"`` (:func:`value_and_gradient`: one reverse pass a start,
             whatever the box's size ``P``), ``"forward"``
             (:func:`~strider_jax.refine.objective.values_and_jacobian`: ``P`` tangents through
-            one forward pass, cheaper for a few parameters) or ``"auto"``: reverse in
-            :func:`minimize`, forward in a calibration
+            one forward pass, cheaper for a few parameters) or ``"auto"``: in
+            :func:`minimize` forward up to :data:`FORWARD_MAX_PARAMS` free parameters,
+            reverse above (:func:`minimize_derivatives`); forward in a calibration
             (:func:`~strider_jax.analysis.calibrate.calibrate`, whose rows share a design).
     """
 
@@ -294,6 +303,14 @@ def _evaluate(base: Design, points: jax.Array, design: Design, objective: Object
     return ev.value, grad_u, ev.result
 
 
+def minimize_derivatives(settings: RefineSettings, box: Box) -> str:
+    """The derivatives :func:`minimize` takes, ``"forward"`` or ``"reverse"``: the settings',
+    or for ``"auto"`` forward up to :data:`FORWARD_MAX_PARAMS` free parameters."""
+    if settings.derivatives != "auto":
+        return settings.derivatives
+    return "forward" if box.size <= FORWARD_MAX_PARAMS else "reverse"
+
+
 def minimize(base: Design, objective: Objective, box: Box, u0: Any,
              config: Config | None = None, settings: RefineSettings | None = None,
              log: Callable[[str], None] | None = None, log_every: int = 10,
@@ -305,9 +322,9 @@ def minimize(base: Design, objective: Objective, box: Box, u0: Any,
         objective: what to minimise, one :class:`Objective` for every start.
         box: the free parameters and bounds.
         u0: start points in normalised coordinates, (N, P); clipped to [0, 1].
-        config: simulation settings (made differentiable by :func:`gradient_config`, or
-            by :func:`~strider_jax.refine.objective.forward_config` for
-            ``settings.derivatives = "forward"``).
+        config: simulation settings (made differentiable by :func:`gradient_config` for
+            reverse mode, or by :func:`~strider_jax.refine.objective.forward_config` for
+            forward mode: :func:`minimize_derivatives`).
         settings: optimiser settings.
         log: called with a one-line progress report every ``log_every`` steps.
         log_every: steps between reports.
@@ -319,7 +336,7 @@ def minimize(base: Design, objective: Objective, box: Box, u0: Any,
     """
     t0 = time.perf_counter()
     settings = settings or RefineSettings()
-    forward = settings.derivatives == "forward"
+    forward = minimize_derivatives(settings, box) == "forward"
     config = forward_config(config) if forward else gradient_config(config)
     validate_design(base)
     if len(base.batch_shape) != 1:
