@@ -512,7 +512,8 @@ def refine_front(starts: Design, names: Sequence[str] = ROBUST_NAMES,
 
     def robust_of(design: Design) -> RobustResult:
         return evaluate_robust(design, tolerances, config=forward_config,
-                               cvar_alpha=rs.cvar_alpha, weight=rs.weight, draws=draws)
+                               cvar_alpha=rs.cvar_alpha, weight=rs.weight, draws=draws,
+                               seed=rs.seed)
 
     u0 = np.clip(box.to_unit(box.values(starts)), 0.0, 1.0)
     start_robust = robust_of(starts)

@@ -404,7 +404,7 @@ def refine_robust(starts: Design, names: Sequence[str] = ROBUST_NAMES,
 
     def robust_of(design: Design) -> RobustResult:
         return evaluate_robust(design, tolerances, config=forward, cvar_alpha=settings.cvar_alpha,
-                               weight=settings.weight, draws=draws)
+                               weight=settings.weight, draws=draws, seed=settings.seed)
 
     start_robust = robust_of(start)
     chosen = np.where(res.feasible_found[:, None], res.best_u, res.u)

@@ -177,7 +177,8 @@ def evaluate_robust(design: Design, tolerances: Tolerances | None = None,
         design: one design (treated as N = 1) or a batch (N,).
         tolerances: the bands (default :class:`Tolerances`).
         samples: copies per design ``S`` >= 1 (ignored when ``draws`` is given).
-        seed: seed of the unit draws.
+        seed: seed of the unit draws (with ``draws`` given: the seed they were drawn with,
+            for the record).
         config: static settings (default ``Config()``).
         cvar_alpha: CVaR level in (0, 1]; 1 = the mean over the copies.
         weight: penalty weight ``w`` >= 0.
