@@ -475,7 +475,8 @@ def tradeoff_words(front: Front, also: Sequence[str] = ()) -> list[str]:
 
 def spread_rows(front: Front, n: int | None) -> pd.DataFrame:
     """At most ``n`` of the front's designs, evenly spread along its first objective
-    (both ends included); all of them for ``n`` None."""
+    (both ends included for ``n >= 2``; the first for ``n = 1``); all of them for ``n``
+    None."""
     rows = front.designs
     if n is None or len(rows) <= n:
         return rows
