@@ -256,16 +256,22 @@ def _frame():
                          "valid": [True, True, False], "failure": ["ok", "ok", "ok"]})
 
 
-def test_settings_hold_plain_floats():
-    """A NumPy float equals the float of its value, so settings holding one would share
-    every cache and jit keyed on settings with the plain float's, though they trace
-    otherwise: they are stored as Python floats."""
+def test_settings_hold_plain_numbers():
+    """A NumPy number equals the Python number of its value, so settings holding one would
+    share every cache and jit keyed on settings with the plain number's, though they trace
+    otherwise: they are stored as Python floats and ints (NumPy ones are accepted: an
+    np.float32 or np.int64 in range was refused as out of range)."""
     from strider_jax.refine.constrained import ALSettings
     from strider_jax.refine.robust import RobustSettings
 
     config = Config(t_max=np.float64(0.3), penetration_tol=np.float64(1e-5))
     assert type(config.t_max) is float and type(config.penetration_tol) is float
     assert config == Config(t_max=0.3, penetration_tol=1e-5)
+    other = Config(t_max=np.float32(0.5), block_size=np.int64(25), switch_steps=np.int32(7))
+    assert type(other.t_max) is float and other.t_max == float(np.float32(0.5))
+    assert type(other.block_size) is int and type(other.switch_steps) is int
+    with pytest.raises(ValueError, match="block_size = True is invalid"):
+        Config(block_size=True)
     robust = RobustSettings(weight=np.float64(2.0), margin_offset=np.float64(0.1))
     assert type(robust.weight) is float and type(robust.margin_offset) is float
     assert type(ALSettings(tau=np.float64(0.4)).tau) is float
@@ -299,3 +305,28 @@ def test_an_inf_ranks_a_nan_does_not():
                           "valid": [True, True, False, True], "failure": ["ok"] * 4})
     assert rank_order(frame, "tau_max_flexure", ascending=False).tolist() == [1, 0, 2]
     assert rank_order(frame, "tau_max_flexure").tolist() == [0, 1, 2]
+
+
+def test_simulate_under_user_transforms_and_in_the_other_precision():
+    """Under the user's jit a batch runs on XLA (``auto`` picked the kernel engine, which
+    crashed on a tracer); ``engine="kernel"`` says it cannot; ``simulate_step`` casts a
+    design of the other precision (it failed in the scan's carry types) (review of
+    2026-12-25)."""
+    import jax
+    import jax.numpy as jnp
+
+    from strider_jax import simulate
+    from strider_jax.physics.simulate import simulate_step
+
+    cfg = Config(contact="lenient", t_max=0.05, precision="f32")
+    batch = design_from_columns({"l3": np.array([0.5, 0.6])}, 2, dtype=jnp.float32)
+    traced = jax.jit(lambda d: simulate(d, cfg).result.stride)(batch)
+    np.testing.assert_allclose(traced, simulate(batch, cfg.replace(engine="xla")).result.stride,
+                               rtol=1e-6)
+    with pytest.raises(ValueError, match="engine = 'kernel' runs host arrays"):
+        jax.jit(lambda d: simulate(d, cfg.replace(engine="kernel")).result.stride)(batch)
+    one64 = make_design(l3=0.6)  # float64 (x64 is on in the tests)
+    step = jax.jit(lambda d: simulate_step(d, cfg).result.stride)(one64)
+    assert step.dtype == jnp.float32
+    assert float(step) == pytest.approx(float(traced[1]), rel=1e-4)  # the same design in f32
+    assert make_design(l3=np.float64(0.6), dtype=jnp.float32).length.dtype == jnp.float32

@@ -66,7 +66,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from strider_jax.analysis.front import DEFAULT_OBJECTIVES, FrontError, Objective
-from strider_jax.core.config import Config, plain_floats
+from strider_jax.core.config import Config, plain_numbers
 from strider_jax.core.design import Design, validate_design
 from strider_jax.core.names import METRIC_NAMES
 from strider_jax.physics.simulate import simulate_step
@@ -181,7 +181,7 @@ class FrontSettings:
             raise ValueError(f"augmentation = {a!r} is invalid; allowed: finite > 0")
         if not isinstance(self.robust, RobustSettings):
             raise ValueError(f"robust = {self.robust!r} is invalid; expected RobustSettings")
-        plain_floats(self)
+        plain_numbers(self)
 
     def replace(self, **changes: Any) -> FrontSettings:
         """A copy with fields replaced (validated again)."""

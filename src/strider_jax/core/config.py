@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 
 __all__ = ["Config", "Contact", "ControlHold", "Engine", "PENETRATION_TOL", "Precision",
-           "SETTING_KEYS", "MODEL_KEYS", "model_settings", "plain_floats"]
+           "SETTING_KEYS", "MODEL_KEYS", "model_settings", "plain_numbers"]
 
 SETTING_KEYS: tuple[str, ...] = ("contact", "control_hold", "dt", "t_max", "precision", "engine")
 """The :class:`Config` fields a ``NAME=VALUE`` setting (``--set``, spec and design files)
@@ -170,20 +170,20 @@ class Config:
         _check_range("t_max", self.t_max, 0.0, 60.0, "s", low_open=True)
         if self.t_max < self.dt:
             raise ValueError(f"t_max = {self.t_max!r} s is shorter than dt = {self.dt!r} s")
-        if not (isinstance(self.block_size, int) and 1 <= self.block_size <= 10_000):
+        if not (_is_int(self.block_size) and 1 <= self.block_size <= 10_000):
             raise ValueError(
                 f"block_size = {self.block_size!r} is invalid; allowed: int in [1, 10000]"
             )
         if self.penetration_tol is not None:
             _check_range("penetration_tol", self.penetration_tol, 0.0, 1.0, "m")
         _check_range("baumgarte", self.baumgarte, 0.0, 0.2 / self.dt, "1/s")
-        if not (isinstance(self.switch_steps, int) and 0 <= self.switch_steps <= 10_000):
+        if not (_is_int(self.switch_steps) and 0 <= self.switch_steps <= 10_000):
             raise ValueError(
                 f"switch_steps = {self.switch_steps!r} is invalid; allowed: int in [0, 10000]"
             )
         _check_range("max_speed", self.max_speed, 0.0, math.inf, "rad/s", low_open=True)
         _check_range("failure_penalty", self.failure_penalty, 0.0, 1e12, "-")
-        plain_floats(self)
+        plain_numbers(self)
 
     @property
     def window_steps(self) -> int:
@@ -272,25 +272,35 @@ def model_settings(data: Mapping[str, Any]) -> dict[str, Any]:
     return {k: data[k] for k in MODEL_KEYS if k in data}
 
 
-def plain_floats(settings: Any) -> None:
+def plain_numbers(settings: Any) -> None:
     """Set every field of the frozen dataclass ``settings`` annotated ``float`` (or
-    ``float | None``) that holds a real number to a Python float, in place.
+    ``float | None``) that holds a real number to a Python float, and every one annotated
+    ``int`` (or ``int | None``) that holds an integer to a Python int, in place.
 
-    A NumPy scalar compares and hashes equal to the float of the same value, so a settings
-    object holding one is the same key of every cache and jit keyed on settings, though it
-    traces otherwise (a ``numpy.float64`` promotes fp32 arithmetic to fp64 under x64): the
-    first one traced would serve both. Call it at the end of ``__post_init__``.
+    A NumPy scalar compares and hashes equal to the Python number of the same value, so a
+    settings object holding one is the same key of every cache and jit keyed on settings,
+    though it traces otherwise (a ``numpy.float64`` promotes fp32 arithmetic to fp64 under
+    x64): the first one traced would serve both. Call it at the end of ``__post_init__``.
     """
     for field in dataclasses.fields(settings):
+        value = getattr(settings, field.name)
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            continue
         if field.type in (float, "float", "float | None"):
-            value = getattr(settings, field.name)
-            if isinstance(value, numbers.Real) and not isinstance(value, bool):
-                object.__setattr__(settings, field.name, float(value))
+            object.__setattr__(settings, field.name, float(value))
+        elif field.type in (int, "int", "int | None") and isinstance(value, numbers.Integral):
+            object.__setattr__(settings, field.name, int(value))
+
+
+def _is_int(value: Any) -> bool:
+    """An integer (a Python or NumPy one), not a bool."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
 def _check_range(name: str, value: Any, low: float, high: float, unit: str,
                  low_open: bool = False) -> None:
-    ok = isinstance(value, int | float) and math.isfinite(value)
+    ok = (isinstance(value, numbers.Real) and not isinstance(value, bool)
+          and math.isfinite(value))
     ok = ok and (value > low if low_open else value >= low) and value <= high
     if not ok:
         lo = "(" if low_open else "["

@@ -33,6 +33,7 @@ __all__ = [
     "design_from_rows",
     "design_to_columns",
     "check_design_shapes",
+    "is_traced",
     "validate_design",
 ]
 
@@ -121,7 +122,8 @@ class Design:
         if spec.index is None:
             new = jnp.broadcast_to(jnp.asarray(value, dtype=jnp.result_type(old)), np.shape(old))
         else:
-            new = jnp.asarray(old).at[..., spec.index].set(value)
+            new = jnp.asarray(old).at[..., spec.index].set(
+                jnp.asarray(value, dtype=jnp.result_type(old)))
         changes = {spec.field: new}
         if spec.field == "inertia":
             changes["inertia_given"] = jnp.asarray(self.inertia_given).at[..., spec.index].set(True)
@@ -292,8 +294,14 @@ def design_to_columns(design: Design) -> dict[str, np.ndarray]:
     return cols
 
 
+def is_traced(design: Design) -> bool:
+    """Whether any field is a JAX tracer (the design is inside a ``jit``, ``vmap`` or
+    ``grad``), so host-side code cannot read its values."""
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(design))
+
+
 def _is_concrete(design: Design) -> bool:
-    return not any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(design))
+    return not is_traced(design)
 
 
 def check_design_shapes(design: Design) -> None:

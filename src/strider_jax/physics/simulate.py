@@ -19,7 +19,7 @@ from functools import partial
 import jax
 
 from strider_jax.core.config import Config, Engine
-from strider_jax.core.design import Design, validate_design
+from strider_jax.core.design import Design, is_traced, validate_design
 from strider_jax.core.types import Solution
 from strider_jax.engines.fused import simulate_fused
 from strider_jax.engines.kernel import KernelUnavailable, simulate_kernel
@@ -38,12 +38,18 @@ def simulate_step(design: Design, config: Config) -> Solution:
     on the host before compiling.
 
     Args:
-        design: a single :class:`Design` in ``config.dtype``.
+        design: a single :class:`Design`, cast to ``config.dtype`` (a design of the other
+            precision would mix the two).
         config: static settings.
 
     Returns:
         A :class:`Solution` for that design.
+
+    Raises:
+        ValueError: ``f64`` without ``jax_enable_x64`` (JAX would run it in fp32).
     """
+    config.check_runtime()
+    design = design.astype(config.dtype)
     start, final, trajectory = integrate(design, config)
     return Solution(result=step_result(design, start, final, config), trajectory=trajectory)
 
@@ -84,6 +90,12 @@ def simulate(design: Design, config: Config | None = None, validate: bool = True
     if validate:
         validate_design(design)
     engine = config.resolved_engine(batch=math.prod(design.batch_shape))
+    if is_traced(design):  # under the user's jit, vmap or grad: no host loop
+        if config.engine is Engine.KERNEL:
+            raise ValueError("engine = 'kernel' runs host arrays: it cannot run under jit, "
+                             "vmap or grad; use engine = 'xla' (or 'auto', which picks it "
+                             "there)")
+        engine = Engine.XLA if engine is Engine.KERNEL else engine
     if engine is Engine.KERNEL:
         try:
             return Solution(simulate_kernel(design.astype(config.dtype), config),

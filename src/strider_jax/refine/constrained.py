@@ -92,7 +92,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from strider_jax.core.config import plain_floats
+from strider_jax.core.config import plain_numbers
 from strider_jax.refine.stop import Stop
 
 __all__ = [
@@ -209,7 +209,7 @@ class ALSettings:
                 raise ValueError(f"{name} = {getattr(self, name)!r} is invalid; allowed (0, 1)")
         if self.rho_growth <= 1.0:
             raise ValueError(f"rho_growth = {self.rho_growth!r} is invalid; allowed: > 1")
-        plain_floats(self)
+        plain_numbers(self)
 
     def replace(self, **changes: Any) -> ALSettings:
         """A copy with fields replaced (validated again)."""

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from strider_jax.core.config import Config, plain_floats
+from strider_jax.core.config import Config, plain_numbers
 from strider_jax.core.design import Design, validate_design
 from strider_jax.core.failure import Failure
 from strider_jax.core.params import cg_outside
@@ -105,7 +105,7 @@ class RefineSettings:
                 raise ValueError(f"{name} = {getattr(self, name)!r} is invalid; allowed: > 0")
         if self.chunk is not None and not (isinstance(self.chunk, int) and self.chunk >= 1):
             raise ValueError(f"chunk = {self.chunk!r} is invalid; allowed: int >= 1")
-        plain_floats(self)
+        plain_numbers(self)
 
     def replace(self, **changes: Any) -> RefineSettings:
         """A copy with fields replaced (validated again)."""

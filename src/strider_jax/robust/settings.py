@@ -7,7 +7,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from strider_jax.core.config import plain_floats
+from strider_jax.core.config import plain_numbers
 
 __all__ = ["RobustSettings", "check_cvar", "check_weight"]
 
@@ -60,7 +60,7 @@ class RobustSettings:
         value = self.weight
         if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0.0):
             raise ValueError(f"weight = {value!r} is invalid; allowed: finite >= 0")
-        plain_floats(self)  # a subclass's float fields too
+        plain_numbers(self)  # a subclass's float fields too
 
     @property
     def cvar(self) -> float:
