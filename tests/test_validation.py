@@ -171,8 +171,6 @@ def test_report_refuses_a_robustness_table_of_another_sweep(tmp_path, capsys):
     written (the page showed A's best design as B's)."""
     import json
 
-    import pandas as pd
-
     sweep_b, robust_a = tmp_path / "B", tmp_path / "RA"
     sweep_b.mkdir()
     robust_a.mkdir()
@@ -250,8 +248,6 @@ def _simulate(design):
 
 
 def _frame():
-    import pandas as pd
-
     return pd.DataFrame({"design_id": [0, 1, 2], "cost": [3.0, 1.0, 2.0],
                          "valid": [True, True, False], "failure": ["ok", "ok", "ok"]})
 

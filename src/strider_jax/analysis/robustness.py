@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from strider_jax.core.config import Config
+from strider_jax.core.config import Config, check_count
 from strider_jax.core.design import PARAM_NAMES, Design, design_from_columns
 from strider_jax.core.names import MARGIN_NAMES, design_ids
 from strider_jax.robust.objective import DEFAULT_SAMPLES, RobustResult, evaluate_robust
@@ -77,9 +77,7 @@ def best_designs(frame: pd.DataFrame, n: int) -> pd.DataFrame:
     """
     from strider_jax.tables.frames import best_rows
 
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
-        raise ValueError(f"top = {n!r} is invalid; allowed: an integer >= 1")
-    return best_rows(frame, int(n)).reset_index(drop=True)
+    return best_rows(frame, check_count(n, "top")).reset_index(drop=True)
 
 
 def robust_designs(frame: pd.DataFrame, config: Config, top: int = 10,

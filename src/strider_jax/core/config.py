@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 
 __all__ = ["Config", "Contact", "ControlHold", "Engine", "PENETRATION_TOL", "Precision",
-           "SETTING_KEYS", "MODEL_KEYS", "model_settings", "plain_numbers"]
+           "SETTING_KEYS", "MODEL_KEYS", "model_settings", "plain_numbers", "check_count"]
 
 SETTING_KEYS: tuple[str, ...] = ("contact", "control_hold", "dt", "t_max", "precision", "engine")
 """The :class:`Config` fields a ``NAME=VALUE`` setting (``--set``, spec and design files)
@@ -295,6 +295,17 @@ def plain_numbers(settings: Any) -> None:
 def _is_int(value: Any) -> bool:
     """An integer (a Python or NumPy one), not a bool."""
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def check_count(value: Any, name: str) -> int:
+    """``value`` as an int >= 1 (a count: designs, copies, rows).
+
+    Raises:
+        ValueError: not an integer (a bool is not), or < 1, naming ``name``.
+    """
+    if not (_is_int(value) and value >= 1):
+        raise ValueError(f"{name} = {value!r} is invalid; allowed: an integer >= 1")
+    return int(value)
 
 
 def _check_range(name: str, value: Any, low: float, high: float, unit: str,

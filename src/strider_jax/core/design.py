@@ -300,10 +300,6 @@ def is_traced(design: Design) -> bool:
     return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(design))
 
 
-def _is_concrete(design: Design) -> bool:
-    return not is_traced(design)
-
-
 def check_design_shapes(design: Design) -> None:
     """Check that every field has the design's batch shape in front of its own
     (``length`` ``(*batch_shape, 4)``, ``k`` ``batch_shape``, ...). Shapes are static, so
@@ -337,7 +333,7 @@ def validate_design(design: Design) -> None:
             a CG outside its link (``c_i`` not in ``[0, l_i]``).
     """
     check_design_shapes(design)
-    if not _is_concrete(design):
+    if is_traced(design):
         return
     cols = {name: np.asarray(design.get(name), dtype=float) for name in PARAMS
             if PARAMS[name].field != "inertia"}

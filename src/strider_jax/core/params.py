@@ -379,7 +379,7 @@ class Box:
     def apply(self, design: Any, u: Any) -> Any:
         """``design`` with the box parameters set from normalised ``u``: (P,) for every
         design, or ``(*design.batch_shape, P)``, one point a design."""
-        batch, points = tuple(np.shape(design.length)[:-1]), np.shape(u)[:-1]
+        batch, points = design.batch_shape, np.shape(u)[:-1]
         if points and points != batch:
             raise ValueError(f"u has shape {np.shape(u)}; expected ({self.size},) or "
                              f"{(*batch, self.size)} for designs of batch shape {batch}")

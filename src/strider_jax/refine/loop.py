@@ -34,7 +34,7 @@ from strider_jax.refine.objective import (
 from strider_jax.refine.stop import Stop
 
 __all__ = ["DERIVATIVES", "FORWARD_MAX_PARAMS", "RefineSettings", "Run", "minimize",
-           "minimize_derivatives"]
+           "minimize_config", "minimize_derivatives"]
 
 DERIVATIVES = ("auto", "forward", "reverse")
 """:attr:`RefineSettings.derivatives`."""
@@ -311,6 +311,15 @@ def minimize_derivatives(settings: RefineSettings, box: Box) -> str:
     return "forward" if box.size <= FORWARD_MAX_PARAMS else "reverse"
 
 
+def minimize_config(config: Config | None, settings: RefineSettings, box: Box) -> Config:
+    """The settings :func:`minimize` simulates with: ``config`` made forward-differentiable
+    (:func:`~strider_jax.refine.objective.forward_config`) or reverse-differentiable
+    (:func:`gradient_config`), as :func:`minimize_derivatives` says."""
+    if minimize_derivatives(settings, box) == "forward":
+        return forward_config(config)
+    return gradient_config(config)
+
+
 def minimize(base: Design, objective: Objective, box: Box, u0: Any,
              config: Config | None = None, settings: RefineSettings | None = None,
              log: Callable[[str], None] | None = None, log_every: int = 10,
@@ -337,7 +346,7 @@ def minimize(base: Design, objective: Objective, box: Box, u0: Any,
     t0 = time.perf_counter()
     settings = settings or RefineSettings()
     forward = minimize_derivatives(settings, box) == "forward"
-    config = forward_config(config) if forward else gradient_config(config)
+    config = minimize_config(config, settings, box)
     validate_design(base)
     if len(base.batch_shape) != 1:
         raise ValueError(f"base must have one batch axis (N,), got {base.batch_shape}")

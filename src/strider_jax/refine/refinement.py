@@ -12,8 +12,8 @@ from strider_jax.core.config import Config
 from strider_jax.core.design import Design, validate_design
 from strider_jax.core.failure import Failure
 from strider_jax.refine.box import make_box, start_batch
-from strider_jax.refine.loop import RefineSettings, Run, minimize, minimize_derivatives
-from strider_jax.refine.objective import Objective, forward_config, gradient_config
+from strider_jax.refine.loop import RefineSettings, Run, minimize, minimize_config
+from strider_jax.refine.objective import Objective
 
 __all__ = ["Refinement", "refine"]
 
@@ -80,8 +80,7 @@ def refine(starts: Design, names: Sequence[str],
     run = minimize(starts, Objective.cost(), box, np.clip(u_raw, 0.0, 1.0), config, settings,
                    log, keep_valid=True)
     settings = settings or RefineSettings()
-    forward = minimize_derivatives(settings, box) == "forward"
-    used = forward_config(config) if forward else gradient_config(config)
+    used = minimize_config(config, settings, box)
     dtype = used.dtype
     start = box.apply(starts.astype(dtype), jnp.asarray(run.u0, dtype))
     final = box.apply(starts.astype(dtype), jnp.asarray(run.u, dtype))

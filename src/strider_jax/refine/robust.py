@@ -56,7 +56,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from strider_jax.core.batching import pad_rows, padded_size, take_rows
-from strider_jax.core.config import Config
+from strider_jax.core.config import Config, check_count
 from strider_jax.core.design import PARAM_NAMES, Design, validate_design
 from strider_jax.core.names import MARGIN_NAMES
 from strider_jax.core.types import StepResult
@@ -341,7 +341,6 @@ class RobustRefinement:
         return int(order[0])
 
 
-
 def robust_problems(box: Any, tolerances: Tolerances, config: Config | None, key: Any,
                     derivatives: str) -> tuple[Callable, Callable, bool]:
     """The robust problem's value-only program and the one its derivatives come from.
@@ -438,8 +437,7 @@ def starts_by_robust_cost(candidates: Design, n: int, tolerances: Tolerances | N
     Raises:
         ValueError: ``n`` not an integer >= 1.
     """
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
-        raise ValueError(f"n = {n!r} is invalid; allowed: an integer >= 1")
+    n = check_count(n, "n")
     settings = settings or RobustSettings()
     candidates = start_batch(candidates, "candidates")
     res = evaluate_robust(candidates, tolerances, settings.samples, settings.seed, config,

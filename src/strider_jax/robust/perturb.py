@@ -37,6 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from strider_jax.core.config import check_count
 from strider_jax.core.design import Design
 from strider_jax.core.params import rod_inertia
 from strider_jax.robust.tolerances import Tolerances
@@ -84,10 +85,9 @@ class UnitDraws:
         Raises:
             ValueError: an index outside ``[-S, S)`` (JAX would read the last copy).
         """
-        if not isinstance(index, jax.core.Tracer):
+        if not isinstance(index, jax.core.Tracer | slice):  # a slice never goes past the end
             try:
-                np.arange(self.samples)[np.asarray(index) if not isinstance(index, slice)
-                                        else index]
+                np.arange(self.samples)[np.asarray(index)]
             except IndexError:
                 raise ValueError(f"copy index {index!r} is out of range; allowed: -{self.samples}"
                                  f" .. {self.samples - 1} ({self.samples} copies)") from None
@@ -100,9 +100,7 @@ def check_samples(samples: Any) -> int:
     Raises:
         ValueError: not an integer, or < 1 (names ``samples``).
     """
-    if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
-        raise ValueError(f"samples = {samples!r} is invalid; allowed: an integer >= 1")
-    return int(samples)
+    return check_count(samples, "samples")
 
 
 def unit_draws(samples: int, seed: int = 0, dtype: Any = None) -> UnitDraws:

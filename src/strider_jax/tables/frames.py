@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
+from strider_jax.core.config import check_count
 from strider_jax.core.names import METRIC_NAMES, design_ids
 from strider_jax.core.params import PARAM_NAMES
 from strider_jax.tables.masks import FAILURE_DTYPE, ok_mask, valid_from_margins, valid_mask
@@ -55,8 +56,7 @@ def best_rows(frame: pd.DataFrame, n: int, by: str = "cost", ascending: bool = T
     Raises:
         ValueError: ``n`` not an integer >= 1.
     """
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
-        raise ValueError(f"n = {n!r} is invalid; allowed: an integer >= 1")
+    n = check_count(n, "n")
     return frame.iloc[rank_order(frame, by, ascending, ok_only)[:n]]
 
 
