@@ -211,3 +211,37 @@ def test_non_finite_objectives_and_a_front_without_hypervolume_are_explained():
     assert front.hypervolume == 0.0 and len(front.designs)
     assert "no front design is better than the reference point" in hypervolume_words(front)
     assert "better than" not in hypervolume_words(pareto_front(_frame(40)))
+
+
+def test_reversed_senses_counts_and_a_margins_only_table():
+    """An objective in the other sense than its fixed reference (``stride:min``) takes a
+    reference from the data (0 m is the best stride, not the worst: the hypervolume was
+    always 0); ``p_valid:min`` names the lowest p_valid; the counts say which valid rows
+    were left out; a table with margins but no ``valid`` column writes its JSON (review of
+    2026-12-25)."""
+    from strider_jax.analysis.front import tradeoff
+
+    frame = _frame(40)
+    objectives = (parse_objective("stride:min"), parse_objective("impact_speed:min"))
+    front = pareto_front(frame, objectives)
+    assert front.reference_source == ["data", "fixed"] and front.hypervolume > 0.0
+    assert front.reference[0] > frame.loc[frame["valid"], "stride"].max()
+    p_valid = np.linspace(0.0, 1.0, len(frame))
+    robust = frame.assign(p_valid=p_valid, robust_cost=1.0)
+    low = pareto_front(robust, (parse_objective("p_valid:min"),
+                                parse_objective("stride:max")))
+    role, column, row = tradeoff(low)[0]
+    assert (role, column) == ("lowest p_valid", "p_valid")
+    assert row["p_valid"] == low.designs["p_valid"].min()
+    inf = frame.assign(stride=np.where(np.arange(40) % 4 == 0, np.inf, frame["stride"]))
+    left = int((inf["valid"] & ~np.isfinite(inf["stride"])).sum())
+    counted = pareto_front(inf)
+    assert left and counted.n_left_out == left
+    assert counted.n_valid + left == int(frame["valid"].sum())
+    assert f"{left} more valid with a non-finite objective" in counted.counts_words()
+    from strider_jax.tables.masks import MARGIN_NAMES
+
+    margins = frame.drop(columns="valid").assign(
+        **{name: np.where(frame["valid"], 1.0, -1.0) for name in MARGIN_NAMES})
+    js = pareto_front(margins).to_json()
+    assert js["designs"] and all(d["valid"] for d in js["designs"])

@@ -114,3 +114,16 @@ def test_cli_front_json_of_a_sampled_sweep(sampled, capsys, tmp_path):
     assert js["reference_point"] == [0.0, 6.0] and js["hypervolume"] > 0.0
     assert main(["front", str(out), "--out", str(tmp_path / "f")]) == 2  # no --force
     assert "already holds output" in capsys.readouterr().err
+    import pandas as pd
+
+    from strider_jax.analysis.front import front_of_sweep, parse_objectives
+
+    ids = sorted(valid_ids)[:3]  # a robustness table of three valid designs: the front is
+    robust = tmp_path / "robust"  # taken over them, the counts say so
+    robust.mkdir()
+    pd.DataFrame({"design_id": ids, "p_valid": [1.0, 0.5, 0.25],
+                  "robust_cost": [1.0, 2.0, 3.0]}).to_parquet(robust / "robust.parquet")
+    (robust / "robust.json").write_text(json.dumps({"source": str(out)}))
+    held = front_of_sweep(out, parse_objectives(["p_valid:max", "stride:max"]), robust)
+    assert held.n_rows == len(frame) and held.n_valid == 3
+    assert "among the 3 designs of the robustness table" in held.counts_words()

@@ -21,10 +21,10 @@ as are the derived columns :data:`DERIVED` and, with a robustness table, ``p_val
 
 Non-dominance and the hypervolume come from ``moocore`` (``is_nondominated``,
 ``hypervolume``), on the objectives in minimisation form (``max`` objectives negated).
-The hypervolume's reference point is fixed per objective (:data:`REFERENCE_POINT`, in the
-objective's own unit and sense: the worst value that still counts), so two fronts over the
-same objectives are comparable; an objective without a fixed entry takes the worst value
-over the valid designs plus 10 % of their range (``reference_source = "data"``). Points
+The hypervolume's reference point is fixed per objective and sense (:data:`REFERENCE_POINT`,
+in the objective's own unit: the worst value that still counts), so two fronts over the
+same objectives are comparable; an objective without a fixed entry in its sense takes the
+worst value over the valid designs plus 10 % of their range (``reference_source = "data"``). Points
 that do not dominate the reference point add nothing to the hypervolume.
 
 Host-only (NumPy, pandas, moocore); no JAX, so every bad input is refused before anything
@@ -116,17 +116,20 @@ DERIVED: dict[str, tuple[str, Callable[[pd.DataFrame], np.ndarray]]] = {
 }
 """Objectives computed from table columns: ``{name: (meaning, frame -> (N,))}``."""
 
-REFERENCE_POINT: dict[str, float] = {
-    "stride": 0.0,                # no progress
-    "impact_speed": 6.0,          # ~ a foot dropped from the robot's height, sqrt(2 g 1.8)
-    "cg_height_change_abs": 0.25,  # 25 cm: far beyond any upright (10 deg) landing
-    "stability_margin": 0.0,      # the CG over the edge of the final support
-    "p_valid": 0.0,
-    "robust_cost": 100.0,         # Config.failure_penalty
-    "cost": 100.0,
+REFERENCE_POINT: dict[str, tuple[str, float]] = {
+    "stride": ("max", 0.0),                # no progress
+    "impact_speed": ("min", 6.0),          # ~ a foot dropped from the robot's height
+    "cg_height_change_abs": ("min", 0.25),  # 25 cm: far beyond any upright (10 deg) landing
+    "stability_margin": ("max", 0.0),      # the CG over the edge of the final support
+    "p_valid": ("max", 0.0),
+    "robust_cost": ("min", 100.0),         # Config.failure_penalty
+    "cost": ("min", 100.0),
 }
-"""The hypervolume's reference point per objective, in its unit and sense (the worst value
-that still counts). Fixed, so fronts of different samplers or optimisers compare."""
+"""The hypervolume's reference point per objective, ``{name: (sense, value)}``: the worst
+value that still counts, in the objective's unit, for the objective taken in that sense
+(an objective taken in the other sense, e.g. ``stride:min``, has no fixed reference: the
+worst of one sense is the best of the other). Fixed, so fronts of different samplers or
+optimisers compare."""
 
 
 def parse_objective(text: str) -> Objective:
@@ -235,15 +238,17 @@ def reference_point(objectives: Sequence[Objective], values: np.ndarray | None =
     Args:
         objectives: the M objectives.
         values: (N, M) the valid designs' objectives, for objectives without a
-            :data:`REFERENCE_POINT` entry (worst value plus 10 % of the range).
+            :data:`REFERENCE_POINT` entry in their sense (worst value plus 10 % of the
+            range).
 
     Returns:
         ``(reference (M,), source per objective: "fixed" | "data")``.
     """
     ref, source = [], []
     for j, obj in enumerate(objectives):
-        if obj.name in REFERENCE_POINT:
-            ref.append(REFERENCE_POINT[obj.name])
+        sense, fixed = REFERENCE_POINT.get(obj.name, (None, 0.0))
+        if sense == obj.sense:
+            ref.append(fixed)
             source.append("fixed")
             continue
         col = np.asarray(values, float)[:, j] if values is not None and len(values) else None
@@ -272,6 +277,10 @@ class Front:
         n_rows: rows of the table; ``n_valid``: valid ones the front was taken over.
         axes: the swept parameters of the sweep (for printing).
         valid: every valid row the front was taken over (derived objectives included).
+        n_left_out: valid rows left out for a non-finite objective value (inf: a limit
+            that is off).
+        subset: the rows the front was taken over where not all of the table's (e.g.
+            ``"the 60 designs of the robustness table"``), else ``""``.
     """
 
     objectives: tuple[Objective, ...]
@@ -283,6 +292,16 @@ class Front:
     n_valid: int
     axes: tuple[str, ...] = field(default=())
     valid: pd.DataFrame | None = field(default=None, repr=False)
+    n_left_out: int = 0
+    subset: str = ""
+
+    def counts_words(self) -> str:
+        """``of 332 valid designs, 1024 rows``, with the valid rows left out for a
+        non-finite objective and the subset the front was taken over, where any."""
+        left = (f"; {self.n_left_out} more valid with a non-finite objective, left out"
+                if self.n_left_out else "")
+        among = f", among {self.subset}" if self.subset else ""
+        return f"of {self.n_valid} valid designs{left}{among}, {self.n_rows} rows"
 
     @property
     def n_unstable(self) -> int:
@@ -300,7 +319,7 @@ class Front:
             rec: dict[str, Any] = {"design_id": int(row["design_id"])}
             for obj in self.objectives:
                 rec[obj.name] = float(row[obj.name])
-            rec["valid"] = bool(row["valid"])
+            rec["valid"] = True  # the front is taken over valid rows only
             for extra in ("p_valid", "robust_cost", "cost"):
                 if extra in row and extra not in rec and pd.notna(row[extra]):
                     rec[extra] = float(row[extra])
@@ -313,7 +332,8 @@ class Front:
                 "designs": designs, "hypervolume": self.hypervolume,
                 "reference_point": [float(r) for r in self.reference],
                 "reference_source": list(self.reference_source),
-                "n_rows": self.n_rows, "n_valid": self.n_valid, "n_unstable": self.n_unstable}
+                "n_rows": self.n_rows, "n_valid": self.n_valid, "n_left_out": self.n_left_out,
+                "n_unstable": self.n_unstable}
 
 
 WALK_KEYS: tuple[str, ...] = ("steps_taken", "walk_failure", "walks", "map_max_abs_eigenvalue",
@@ -407,7 +427,8 @@ def pareto_front(frame: pd.DataFrame, objectives: Sequence[Objective] = DEFAULT_
     return Front(objectives=objectives, designs=rows.reset_index(drop=True), hypervolume=hv,
                  reference=ref, reference_source=source, n_rows=len(frame),
                  n_valid=int(good.sum()), axes=tuple(axes),
-                 valid=frame.loc[good].reset_index(drop=True))
+                 valid=frame.loc[good].reset_index(drop=True),
+                 n_left_out=int(valid.sum() - good.sum()))
 
 
 TRADEOFF_ROLES: tuple[tuple[str, str, str], ...] = (
@@ -454,7 +475,7 @@ def tradeoff(front: Front, also: Sequence[str] = ()) -> list[tuple[str, str, pd.
             role = f"{role} of the front"
         keys, ascending = [column], [sense == "min"]
         if column == "p_valid" and "robust_cost" in rows:
-            keys, ascending = [column, "robust_cost"], [False, True]
+            keys, ascending = [column, "robust_cost"], [sense == "min", True]
         best = rows[rows[column].notna()].sort_values(keys, ascending=ascending,
                                                       kind="stable").iloc[0]
         out.append((role, column, best))
@@ -622,9 +643,13 @@ def front_of_sweep(sweep_dir: str | Path, objectives: Sequence[Objective] | None
         frame = frame.drop(columns=[c for c in ROBUST_OBJECTIVES if c in frame
                                     and c in robust]).merge(robust, on="design_id", how="left")
         where = f"sweep {str(sweep_dir)!r} with --robust {str(robust_dir)!r}"
-        if any(o.name in ROBUST_OBJECTIVES for o in objectives):
+        if any(o.name in ROBUST_OBJECTIVES for o in objectives) and "p_valid" in frame:
             check_objectives(frame, objectives, where)
-            frame = frame[frame["p_valid"].notna()] if "p_valid" in frame else frame
+            held = frame["p_valid"].notna()
+            front = pareto_front(frame[held], objectives, where=where,
+                                 axes=manifest.get("axes", ()))
+            return replace(front, n_rows=len(frame),
+                           subset=f"the {int(held.sum())} designs of the robustness table")
     return pareto_front(frame, objectives, where=where, axes=manifest.get("axes", ()))
 
 

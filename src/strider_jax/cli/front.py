@@ -104,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
 
     senses = ", ".join(o.text() for o in front.objectives)
     print(f"{args.dir}: Pareto front of {len(front.designs)} designs over {senses} "
-          f"(of {front.n_valid} valid designs, {front.n_rows} rows); "
+          f"({front.counts_words()}); "
           f"{hypervolume_words(front)}")
     print(format_front(front, args.n))
     if args.n is not None and len(front.designs) > args.n:

@@ -433,8 +433,8 @@ def _front_html(frame: pd.DataFrame, axes: Sequence[str], robust: pd.DataFrame |
     cols = ["design_id", *[o.name for o in front.objectives],
             *[c for c in ("p_valid", "cost") if c in front.designs], *axes]
     shown = spread_rows(front, 12)
-    return (f"<h3>Pareto front</h3><p><b>{len(front.designs)} of {front.n_valid} valid designs "
-            f"are Pareto-optimal</b> over {senses} (docs/model.md, Pareto front); "
+    return (f"<h3>Pareto front</h3><p><b>{len(front.designs)} designs are Pareto-optimal</b> "
+            f"over {senses} ({html.escape(front.counts_words())}; docs/model.md, Pareto front); "
             f"{html.escape(hypervolume_words(front))}. The trade-off:</p><ul>{words}</ul>"
             + (f"<p class=note>{unstable} front designs end with the CG outside the final "
                "support (stability_margin &lt;= 0): valid steps after which the tripod must "
