@@ -131,6 +131,11 @@ def test_rounding_sigma_and_target_parsing():
         parse_targets(["step_time"])
     with pytest.raises(ValueError, match="not a number"):
         parse_targets(["step_time=fast"])
+    with pytest.raises(ValueError, match=r"step_time = -1 is impossible; allowed: > 0"):
+        parse_targets(["step_time=-1"])  # refused before the fit compiles (review 2026-12-25)
+    with pytest.raises(ValueError, match=r"max_rpm_knee = -0.5 is impossible; allowed: >= 0"):
+        parse_targets(["max_rpm_knee=-0.5"])
+    assert parse_targets(["stride=-0.2"])[0] == {"stride": -0.2}  # a step backwards is one
     with pytest.raises(ValueError, match="no targets"):
         calibrate({}, FREE)
     with pytest.raises(ValueError, match="sigma of target stride"):

@@ -60,7 +60,7 @@ import numpy as np
 from strider_jax.core.config import Config, Contact
 from strider_jax.core.design import Design, default_design, stack_designs, validate_design
 from strider_jax.core.failure import Failure
-from strider_jax.core.names import MARGIN_NAMES, METRIC_NAMES
+from strider_jax.core.names import MARGIN_NAMES, METRIC_NAMES, metric_range_error
 from strider_jax.core.settings import parse_number, split_assignment
 from strider_jax.refine import (
     Box,
@@ -125,6 +125,8 @@ def parse_targets(items: Sequence[str]) -> tuple[dict[str, float], dict[str, flo
         value = parse_number(text, f"--target {item!r}: {name}")
         if not math.isfinite(value):
             raise ValueError(f"--target {item!r}: the value must be finite")
+        if (why := metric_range_error(name, value)) is not None:
+            raise ValueError(f"--target {item!r}: {why}")
         targets[name], sigma[name] = value, rounding_sigma(text)
     return targets, sigma
 

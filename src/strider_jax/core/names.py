@@ -12,7 +12,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["METRIC_NAMES", "MARGIN_NAMES", "design_ids"]
+__all__ = ["METRIC_NAMES", "MARGIN_NAMES", "NONNEGATIVE_METRICS", "metric_range_error",
+           "design_ids"]
 
 METRIC_NAMES: tuple[str, ...] = (
     "step_time",
@@ -57,6 +58,24 @@ METRIC_NAMES: tuple[str, ...] = (
 
 MARGIN_NAMES: tuple[str, ...] = tuple(n for n in METRIC_NAMES if n.startswith("margin_"))
 """The signed step-quality margins; ``valid == all(margin > 0)`` (docs/model.md, Valid step)."""
+
+NONNEGATIVE_METRICS: tuple[str, ...] = (
+    "step_time", "clearance_peak_time", "liftoff_time", "slide_distance",
+    "max_rpm_stance", "max_rpm_rotator", "max_rpm_flexure", "max_rpm_knee",
+    "max_torque_rotator", "max_torque_flexure", "initial_penetration",
+    "cost", "cost_ratio", "cost_velocity", "cost_cg", "cost_stride",
+)
+"""Metrics that are >= 0 by their definition (times, peaks of absolute values, a path
+length, a depth, sums of squares); ``step_time``, the touchdown time, is > 0."""
+
+
+def metric_range_error(name: str, value: float) -> str | None:
+    """Why ``value`` cannot be the metric ``name`` (:data:`NONNEGATIVE_METRICS`), or None."""
+    if name == "step_time" and not value > 0:
+        return f"{name} = {value:g} is impossible; allowed: > 0 (the touchdown time, s)"
+    if name in NONNEGATIVE_METRICS and not value >= 0:
+        return f"{name} = {value:g} is impossible; allowed: >= 0 (by its definition)"
+    return None
 
 
 def design_ids(design_id: Any, n: int) -> np.ndarray:
