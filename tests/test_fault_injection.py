@@ -158,11 +158,17 @@ DAMAGE: dict[str, Callable[[Path], None]] = {
 
 @pytest.mark.parametrize("damage", list(DAMAGE))
 def test_damage_after_a_finished_sweep(copy: Path, ref: pd.DataFrame, damage: str) -> None:
+    before = {p: p.read_bytes() for p in (copy / "chunks").glob("*.parquet")}
     DAMAGE[damage](copy)
+    damaged = {p.name: p.read_bytes() for p in before if p.exists()
+               and p.read_bytes() != before[p]}
     if "run record" not in damage:
         with pytest.raises(ValueError, match="chunk-0000000|manifest.json"):
             load(copy)
     assert settle(copy, ref) == "equal"
+    # the resume recomputed a damaged chunk and kept the file it found under damaged/
+    kept = {p.name: p.read_bytes() for p in (copy / "damaged").glob("*/chunks/*.parquet")}
+    assert kept == damaged
 
 
 def _partial(out: Path) -> str:

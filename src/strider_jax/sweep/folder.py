@@ -4,7 +4,6 @@ processes, and finish (best trajectories, the final manifest)."""
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import shutil
@@ -170,31 +169,34 @@ def _rebuild_manifest(out: Path, spec: SweepSpec, config: Config, spec_hash: str
 
 
 def _repair(out: Path, manifest: dict[str, Any], say: Callable[[str], None]) -> None:
-    """Delete every damaged chunk of ``out`` (with its record and trajectory file), so
-    the run recomputes exactly those; a complete manifest goes back to incomplete."""
+    """Move every damaged chunk of ``out`` (with its record and trajectory file) into
+    ``damaged/`` (:func:`~strider_jax.sweep.store.set_aside`), so the run recomputes
+    exactly those and nothing written is lost; a complete manifest goes back to
+    incomplete."""
     problems = store.verify_chunks(out, manifest)
     n_chunks = int(manifest["n_chunks"])
     bad_trajectories = store.verify_trajectories(out, manifest)
+
+    def kept(folder: Path | None) -> str:
+        return f" (kept in {folder.relative_to(out)}/)" if folder is not None else ""
+
     for name, why in bad_trajectories.items():
         path = out / store.TRAJECTORIES / name
-        for f in (path, store.record_path(path)):
-            with contextlib.suppress(FileNotFoundError):
-                f.unlink()
+        folder = store.set_aside(out, (path, store.record_path(path)))
         index = store.chunk_index(path)
         if index is None:
-            say(f"{store.TRAJECTORIES}/{name} {why}: recomputing it")
+            say(f"{store.TRAJECTORIES}/{name} {why}: recomputing it{kept(folder)}")
         elif index not in problems:
             problems[index] = f"has a trajectory file that {why}"
     for index, why in problems.items():
         path = store.chunk_path(out, index)
-        for f in (path, store.record_path(path),
-                  store.chunk_path(out, index, store.TRAJECTORIES)):
-            with contextlib.suppress(FileNotFoundError):
-                f.unlink()
+        folder = store.set_aside(out, (path, store.record_path(path),
+                                       store.chunk_path(out, index, store.TRAJECTORIES)))
         if index < n_chunks:
-            say(f"{store.CHUNKS}/{path.name} {why}: recomputing it")
+            say(f"{store.CHUNKS}/{path.name} {why}: recomputing it{kept(folder)}")
         else:
-            say(f"{store.CHUNKS}/{path.name} {why} and lies beyond the sweep: removed it")
+            say(f"{store.CHUNKS}/{path.name} {why} and lies beyond the sweep: moved it"
+                f"{kept(folder)}")
     if (problems or bad_trajectories) and manifest.get("status") == "complete":
         manifest.update(status="incomplete", finished=None, counts=None)
         manifest.pop("chunks", None)

@@ -11,6 +11,7 @@ Layout of ``DIR``::
     trajectories/*.parquet        kept trajectories (long format), if the spec keeps any
     records/trajectories/*.json   their records (as the chunks'; chunk index or "best")
     runs/*.json                   one record per process and run (devices, timing)
+    damaged/<time>-<pid>/...      files a resume found damaged and recomputed, kept as found
 
 Every file is written to a temporary name in its final folder and renamed into place
 (``os.replace``, atomic on POSIX file systems), so a process killed at any moment leaves
@@ -31,7 +32,8 @@ another sweep or from another chunk is damaged like a corrupted one (named by ev
 reader; recomputed on resume). Trajectory files are checked the same way
 (:func:`verify_trajectories`: ``load_trajectories``, ``strider info``, resume). A damaged
 or missing chunk raises a ``ValueError`` naming the file (pyarrow's errors never escape);
-``strider sweep`` on the folder recomputes exactly those chunks. A damaged manifest raises
+``strider sweep`` on the folder recomputes exactly those chunks, moving the damaged files
+into ``damaged/`` (:func:`set_aside`). A damaged manifest raises
 a ``ValueError`` naming it; ``strider sweep`` with the sweep's spec rebuilds it from the
 chunks, which carry their own metadata.
 
@@ -96,6 +98,8 @@ __all__ = [
     "verify_trajectories",
     "write_table",
     "now",
+    "set_aside",
+    "DAMAGED",
 ]
 
 FORMAT = 3
@@ -119,6 +123,11 @@ RECORDS = "records"
 
 
 RUNS = "runs"
+
+
+DAMAGED = "damaged"
+"""Where a resume moves the damaged files it recomputes (:func:`set_aside`); no reader
+looks there."""
 
 
 META_KEY = b"strider"
@@ -495,6 +504,27 @@ def _verified_files(out: Path) -> list[Path]:
     if problems:
         raise _damage_error(out, problems)
     return _chunk_files(out)
+
+
+def set_aside(out: Path, paths: Iterable[Path]) -> Path | None:
+    """Move those of ``paths`` (files inside ``out``) that exist into
+    ``out/damaged/<UTC time>-<pid>/``, each at its path relative to ``out``, so that a
+    resume that recomputes a damaged chunk loses nothing that was written (a chunk of
+    another sweep copied in, a file cut short); returns that folder, or None where no file
+    existed."""
+    out = Path(out)
+    stamp = now().replace(":", "").replace("-", "").replace("+", "_")
+    folder = out / DAMAGED / f"{stamp}-{os.getpid()}"
+    moved = False
+    for path in paths:
+        target = folder / Path(path).relative_to(out)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            os.replace(path, target)
+            moved = True
+        except FileNotFoundError:
+            continue
+    return folder if moved else None
 
 
 def remove_stale_temporaries(out: Path) -> int:
