@@ -254,7 +254,9 @@ def test_mark_noinline_marks_only_the_named_definitions() -> None:
 def test_batch_sizes_share_compiled_programs(designs) -> None:
     """Batches of 5 and 9 designs pad to 16 rows for the engine's JAX programs: the second
     size compiles nothing (no XLA compile at all, counted by ``jax.monitoring``), and each
-    design's result is the one it gets in a bigger batch."""
+    design's result is the one it gets in a bigger batch, bit for bit, also in the batch of
+    all 1008 (padded to 1024: its release states and metrics came from other XLA code,
+    which rounded some rows differently, before the programs ran in 16-row blocks)."""
     from strider_jax.core.batching import padded_size
 
     assert [padded_size(n) for n in (0, 1, 16, 17, 65536, 65537)] == [
@@ -276,8 +278,10 @@ def test_batch_sizes_share_compiled_programs(designs) -> None:
     finally:
         jax.monitoring.unregister_event_duration_listener(count)
     assert not compiles
+    every = _as_numpy(simulate_kernel(d, config))
     for name, value in few.items():
         np.testing.assert_array_equal(value, more[name][:5], err_msg=name)
+        np.testing.assert_array_equal(more[name], every[name][:9], err_msg=name)
         assert value.shape == (5,), name
 
 

@@ -12,6 +12,10 @@
 3. one jitted, vmapped call of :func:`~strider_jax.physics.metrics.step_result` on the release
    and final states, so every column the XLA engine writes, this engine writes.
 
+On the CPU the two JAX programs run in blocks of :data:`ROW_BLOCK` rows (:func:`_rowwise`),
+so a design's result does not depend on the batch it is simulated in (the loop's does not:
+one design per lane or thread).
+
 The constants of a run (``dt``, ``t_max``, ``penetration_tol``, ``baumgarte``,
 ``max_speed``, ``n_steps``, the contact mode and the control hold) are kernel arguments:
 one compiled program per precision and target serves every :class:`Config`.
@@ -60,6 +64,26 @@ _MODES = {Contact.LENIENT: MODE_LENIENT, Contact.STRICT: MODE_STRICT,
 Runner = Callable[[Any, Any, np.ndarray, int, int, int], Any]
 """A target's loop: designs, release states (host arrays, or device arrays for CUDA), settings,
 ``n_steps``, ``mode``, ``zoh`` -> the final states (host, or device for CUDA)."""
+
+
+ROW_BLOCK = 16
+"""Rows of each block of the release-state and metrics programs on the CPU
+(:func:`_rowwise`; :func:`~strider_jax.core.batching.padded_size` rounds every batch to a
+multiple of it). XLA's CPU code for a longer array rounds some rows differently (vector
+loops and their remainders): 50 of 143 designs' packed release states differed in their
+last bits alone and in a batch of 1000 (2026-12-25), which an ill-conditioned step grows
+to a different outcome; in blocks, every row runs the same 16-row program."""
+
+
+def _rowwise(fn: Callable[..., Any], *trees: Any, block: int | None) -> Any:
+    """``fn(*trees)`` (every leaf with the same leading axis ``m``) in ``lax.map`` blocks of
+    ``block`` rows where ``block`` is given (``m`` a multiple of it), else in one call."""
+    if block is None:
+        return fn(*trees)
+    m = jax.tree.leaves(trees)[0].shape[0]
+    blocks = jax.tree.map(lambda x: x.reshape(m // block, block, *x.shape[1:]), trees)
+    out = jax.lax.map(lambda t: fn(*t), blocks)
+    return jax.tree.map(lambda x: x.reshape(m, *x.shape[2:]), out)
 
 
 class KernelUnavailable(RuntimeError):
@@ -125,19 +149,27 @@ def settings_row(config: Config) -> np.ndarray:
     return np.array(values, dtype=np.dtype(config.dtype))
 
 
-@partial(jax.jit, static_argnames="config")
-def _prepare(designs: Design, config: Config) -> tuple[State, jax.Array, jax.Array]:
-    consts = jax.vmap(chain_constants)(designs)
-    init = modes.contact_mode(config).initial_state
-    start = jax.vmap(partial(init, config=config))(designs, consts)
-    return start, pack_designs(designs, consts), pack_states(start, config.dtype)
+@partial(jax.jit, static_argnames=("config", "block"))
+def _prepare(designs: Design, config: Config,
+             block: int | None = None) -> tuple[State, jax.Array, jax.Array]:
+    def prepare(designs: Design) -> tuple[State, jax.Array, jax.Array]:
+        consts = jax.vmap(chain_constants)(designs)
+        init = modes.contact_mode(config).initial_state
+        start = jax.vmap(partial(init, config=config))(designs, consts)
+        return start, pack_designs(designs, consts), pack_states(start, config.dtype)
+
+    return _rowwise(prepare, designs, block=block)
 
 
-@partial(jax.jit, static_argnames="config")
-def _finish(designs: Design, start: State, rows: jax.Array,
-            config: Config) -> tuple[StepResult, jax.Array]:
-    final = unpack_states(rows, start)
-    return jax.vmap(partial(step_result, config=config))(designs, start, final), final.step
+@partial(jax.jit, static_argnames=("config", "block"))
+def _finish(designs: Design, start: State, rows: jax.Array, config: Config,
+            block: int | None = None) -> tuple[StepResult, jax.Array]:
+    def finish(designs: Design, start: State, rows: jax.Array) -> tuple[StepResult, jax.Array]:
+        final = unpack_states(rows, start)
+        return (jax.vmap(partial(step_result, config=config))(designs, start, final),
+                final.step)
+
+    return _rowwise(finish, designs, start, rows, block=block)
 
 
 def simulate_kernel(designs: Design, config: Config, target: str | None = None,
@@ -174,7 +206,8 @@ def simulate_kernel(designs: Design, config: Config, target: str | None = None,
     m = padded_size(n)  # the JAX programs compile for a few sizes; the loop runs n rows
     flat = jax.device_put(pad_rows(jax.tree.map(  # on the device once, for both programs
         lambda x: np.reshape(np.asarray(x), (n, *x.shape[len(shape):])), designs), m))
-    start, params, states = _prepare(flat, config)
+    block = ROW_BLOCK if target == "cpu" else None  # a GPU thread rounds alike for any m
+    start, params, states = _prepare(flat, config, block)
     hold = int(config.control_hold is ControlHold.ZOH)
     tail = (settings_row(config), modes.n_steps(config), _MODES[config.contact], hold)
     try:  # the first hand-off compiles the scalar loop (a compile that may fail here)
@@ -190,7 +223,7 @@ def simulate_kernel(designs: Design, config: Config, target: str | None = None,
         message = str(error).splitlines()[0] if str(error) else ""
         raise KernelUnavailable(f"the {target} kernel failed ({type(error).__name__}: "
                                 f"{message})") from error
-    result, steps = _finish(flat, start, jnp.asarray(rows), config)
+    result, steps = _finish(flat, start, jnp.asarray(rows), config, block)
     result, steps = jax.tree.map(lambda x: jax.device_put(np.reshape(x, shape)),
                                  take_rows((result, steps), n))
     return (result, steps) if with_steps else result
