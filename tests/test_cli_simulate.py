@@ -59,3 +59,19 @@ def test_simulate_liftoff_json_and_contact_figure(tmp_path, capsys):
         assert ours[key] == pytest.approx(ref[key], rel=1e-4, abs=1e-6), key
     assert png.stat().st_size > 10_000
     assert (tmp_path / "step_contact.png").stat().st_size > 10_000
+
+
+def test_a_setting_given_as_a_flag_is_named_by_the_flag(tmp_path, capsys):
+    """A library refusal ``cvar_alpha = 0.0 is invalid`` of a value the user typed as
+    ``--cvar 0`` names ``--cvar`` (the newcomer review of 2026-12-25); the rest as it was."""
+    from strider_jax.cli import build_parser, main, named_by_flag
+
+    parser = build_parser()
+    assert named_by_flag("cvar_alpha = 0.0 is invalid; allowed range (0, 1]", parser,
+                         "robust") == "--cvar = 0.0 is invalid; allowed range (0, 1]"
+    assert named_by_flag("steps = 0 is invalid", parser, "walk") == "--steps = 0 is invalid"
+    assert named_by_flag("sweep 'x' has no column", parser, "top") == "sweep 'x' has no column"
+    assert named_by_flag("nope = 1 is invalid", parser, "walk") == "nope = 1 is invalid"
+    assert main(["robust", str(tmp_path), "--top", "2", "--samples", "0",
+                 "--out", str(tmp_path / "r")]) == 2
+    assert "error: --samples = 0 is invalid" in capsys.readouterr().err

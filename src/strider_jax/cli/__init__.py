@@ -72,6 +72,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+SETTING_FLAGS = {"cvar_alpha": "cvar"}
+"""Settings whose flag's ``dest`` has another name (``RobustSettings.cvar_alpha``: ``--cvar``)."""
+
+
+def named_by_flag(message: str, parser: argparse.ArgumentParser, command: str) -> str:
+    """A library error ``NAME = value is invalid ...`` about a setting the command takes as
+    a flag, with the flag in place of ``NAME`` (``--rel-tol = -1.0 is invalid ...``): the
+    user reads the name they typed. Other messages are returned as they are."""
+    name, sep, rest = message.partition(" = ")
+    if not sep or not name.isidentifier():
+        return message
+    dest = SETTING_FLAGS.get(name, name)
+    for group in parser._subparsers._group_actions if parser._subparsers else ():
+        sub = group.choices.get(command)
+        for action in sub._actions if sub is not None else ():
+            if action.dest == dest and action.option_strings:
+                return f"{max(action.option_strings, key=len)} = {rest}"
+    return message
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``strider`` console script."""
     try:
@@ -101,7 +121,8 @@ def _run(argv: Sequence[str] | None) -> int:
         sys.stdout.flush()  # here, so that a closed pipe is caught in main
         return code
     except ValueError as err:
-        print(f"strider: error: {err}", file=sys.stderr)
+        print(f"strider: error: {named_by_flag(str(err), parser, args.command)}",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("strider: interrupted", file=sys.stderr)
