@@ -123,8 +123,9 @@ def load_trajectories(directory: str) -> Any | None:
 
 
 def _save(fig: Any, out: str, dpi: int, directory: str | None = None) -> None:
-    """Write ``fig``; a figure of a partial sweep (``directory``) says so, in its top-left
-    corner and first on stdout."""
+    """Write ``fig``; a figure of a partial sweep (``directory``) says so, in a line above
+    the figure (the saved image grows to hold it, clear of the titles) and first on
+    stdout."""
     note = None
     if directory is not None:
         from strider_jax.sweep.results import partial_note
@@ -132,10 +133,10 @@ def _save(fig: Any, out: str, dpi: int, directory: str | None = None) -> None:
         note = partial_note(directory)
     if note:
         print(note)
-        fig.text(0.005, 0.995, note, ha="left", va="top", fontsize=7, color="firebrick")
+        fig.text(0.005, 1.0, note, ha="left", va="bottom", fontsize=7, color="firebrick")
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
+    fig.savefig(path, dpi=dpi, bbox_inches="tight" if note else None)
     print(f"wrote {path}")
 
 
