@@ -7,9 +7,11 @@ well-conditioned sets (``tests/test_kernel.py``). Here designs are drawn over ev
 parameter's allowed range and the release pose (:func:`full_range`, the sampler of the
 review of 2026-12-25); for each design beyond the tolerance, the XLA engine runs it again
 with ``l1`` changed by one part in 1e13, and the design counts as *within its conditioning*
-where that change moves the XLA engine's worst column at least a tenth as far as the two
-engines differ (rounding alone then decides such a step). A design outside its conditioning
-would be a defect of one engine.
+where that change moves its failure code, or moves the XLA engine's columns at least a
+tenth as far as the two engines differ, in the worst column beyond the tolerance or over
+all columns (each change relative to ``ATOL + |value|``, a change of more than 100 %
+counted as 100 %: order one is order one): rounding alone then decides such a step. A
+design outside its conditioning would be a defect of one engine.
 
 Usage (from the repository root)::
 
@@ -90,18 +92,19 @@ def full_range(n: int, seed: int) -> dict[str, np.ndarray]:
 
 
 def _relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``|a - b| / (ATOL + |b|)``, 0 where equal (NaN alike), inf where one is not finite."""
     same = (a == b) | (np.isnan(a) & np.isnan(b))
     gap = np.where(same, 0.0, np.abs(a - b))
-    return np.nan_to_num(gap / np.maximum(np.abs(b), 1e-300), nan=np.inf)
+    return np.nan_to_num(gap / (ATOL + np.abs(b)), nan=np.inf)
 
 
 def compare(contact: str, n: int, t_max: float, seed: int) -> dict[str, Any]:
     """One contact mode: counts, the worst relative gap per column, and each disagreeing
     design's gap beside the XLA engine's own change under the perturbation."""
     from strider_jax import Config, design_from_columns
+    from strider_jax.core.failure import Failure
     from strider_jax.core.names import METRIC_NAMES
     from strider_jax.core.params import check_values
-    from strider_jax.core.failure import Failure
     from strider_jax.engines.kernel.engine import simulate_kernel
     from strider_jax.physics.simulate import _simulate_jit
 
@@ -129,17 +132,23 @@ def compare(contact: str, n: int, t_max: float, seed: int) -> dict[str, Any]:
     for i in np.flatnonzero(beyond):
         gaps = {name: float(_relative(got[name][i:i + 1], ref[name][i:i + 1])[0])
                 for name in METRIC_NAMES}
-        worst = max(gaps, key=gaps.get)
+        out = [name for name in METRIC_NAMES  # the columns beyond the tolerance
+               if not abs(got[name][i] - ref[name][i]) <= ATOL + RTOL * abs(ref[name][i])]
+        worst = max(out or METRIC_NAMES, key=gaps.get)
         pair = {k: np.array([v[i], v[i]]) for k, v in cols.items()}
         pair["l1"] = pair["l1"] * np.array([1.0, 1.0 + PERTURBATION])
         moved = {k: np.asarray(v) for k, v in xla(pair, 2).items()}
-        own = float(_relative(moved[worst][1:], moved[worst][:1])[0])
+        own = {name: float(_relative(moved[name][1:], moved[name][:1])[0])
+               for name in METRIC_NAMES}
         codes_moved = bool(moved["failure"][0] != moved["failure"][1])
+        within = (codes_moved or own[worst] >= WITHIN * gaps[worst]
+                  or min(1.0, max(own.values())) >= WITHIN * min(1.0, max(gaps.values())))
         designs.append({
             "design": int(i), "worst_column": worst, "gap": gaps[worst],
+            "max_gap": max(gaps.values()),
             "xla_failure": int(ref["failure"][i]), "kernel_failure": int(got["failure"][i]),
-            "xla_own_change": own, "xla_own_failure_change": codes_moved,
-            "within_conditioning": bool(own >= WITHIN * gaps[worst] or codes_moved),
+            "xla_own_change": own[worst], "xla_own_max_change": max(own.values()),
+            "xla_own_failure_change": codes_moved, "within_conditioning": bool(within),
         })
     stepping = int(np.sum(ref["failure"] != int(Failure.INFEASIBLE_START)))
     return {

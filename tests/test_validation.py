@@ -292,6 +292,21 @@ def test_empty_batches_answer_or_are_refused_clearly():
             call()
 
 
+def test_a_set_value_keeps_the_designs_precision_and_counts_are_checked():
+    """``Design.set`` casts the value to the field's dtype (an fp64 value in an fp32 design
+    became fp64 under x64); ``starts_by_robust_cost`` refuses a count below
+    one by name (review of 2026-12-25)."""
+    from strider_jax.core.params import param
+    from strider_jax.refine.robust import starts_by_robust_cost
+
+    design = make_design().astype(np.float32)
+    for name in ("l3", "k"):
+        changed = design.set(name, np.float64(0.6))
+        assert np.asarray(getattr(changed, param(name).field)).dtype == np.float32, name
+    with pytest.raises(ValueError, match="n = 0 is invalid; allowed: an integer >= 1"):
+        starts_by_robust_cost(design_from_columns({"l3": np.array([0.5, 0.6])}, 2), 0)
+
+
 def test_an_inf_ranks_a_nan_does_not():
     """Ranking by a parameter that may be inf (a torque limit that is off): the inf rows
     rank (they were dropped); NaN rows never do."""
