@@ -206,7 +206,7 @@ def simulate_kernel(designs: Design, config: Config, target: str | None = None,
     m = padded_size(n)  # the JAX programs compile for a few sizes; the loop runs n rows
     flat = jax.device_put(pad_rows(jax.tree.map(  # on the device once, for both programs
         lambda x: np.reshape(np.asarray(x), (n, *x.shape[len(shape):])), designs), m))
-    block = ROW_BLOCK if target == "cpu" else None  # a GPU thread rounds alike for any m
+    block = ROW_BLOCK if target == "cpu" else None  # on a GPU the blocks would run serially
     start, params, states = _prepare(flat, config, block)
     hold = int(config.control_hold is ControlHold.ZOH)
     tail = (settings_row(config), modes.n_steps(config), _MODES[config.contact], hold)
