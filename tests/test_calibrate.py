@@ -115,6 +115,9 @@ def test_json_keys_from_the_cli(capsys):
     assert set(out["margins"]) == set(MARGIN_NAMES)
     assert out["margins"]["margin_floor"] < -0.01
     assert out["valid"] is False and out["physical"] is False
+    # the settings that repeat the fit (review of 2026-12-25)
+    assert out["config"]["t_max"] == 1.0 and out["config"]["precision"] == "f64"
+    assert out["config"]["dt"] > 0 and out["seed"] == 0
 
 
 def test_rounding_sigma_and_target_parsing():

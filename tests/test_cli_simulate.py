@@ -67,11 +67,14 @@ def test_a_setting_given_as_a_flag_is_named_by_the_flag(tmp_path, capsys):
     from strider_jax.cli import build_parser, main, named_by_flag
 
     parser = build_parser()
+    robust = parser.parse_args(["robust", "d", "--cvar", "0", "--out", "o"])
     assert named_by_flag("cvar_alpha = 0.0 is invalid; allowed range (0, 1]", parser,
-                         "robust") == "--cvar = 0.0 is invalid; allowed range (0, 1]"
-    assert named_by_flag("steps = 0 is invalid", parser, "walk") == "--steps = 0 is invalid"
-    assert named_by_flag("sweep 'x' has no column", parser, "top") == "sweep 'x' has no column"
-    assert named_by_flag("nope = 1 is invalid", parser, "walk") == "nope = 1 is invalid"
+                         robust) == "--cvar = 0.0 is invalid; allowed range (0, 1]"
+    walk = parser.parse_args(["walk", "--steps", "0"])
+    assert named_by_flag("steps = 0 is invalid", parser, walk) == "--steps = 0 is invalid"
+    assert named_by_flag("steps = 5 is invalid", parser, walk) == "steps = 5 is invalid"
+    assert named_by_flag("sweep 'x' has no column", parser, walk) == "sweep 'x' has no column"
+    assert named_by_flag("nope = 1 is invalid", parser, walk) == "nope = 1 is invalid"
     assert main(["robust", str(tmp_path), "--top", "2", "--samples", "0",
                  "--out", str(tmp_path / "r")]) == 2
     assert "error: --samples = 0 is invalid" in capsys.readouterr().err

@@ -121,6 +121,11 @@ def test_rod_inertia_is_the_designs_and_tables_round_trip():
     np.testing.assert_array_equal(np.asarray(back.inertia_given),
                                   [[False] * 4, [False, False, False, True]])
     np.testing.assert_allclose(np.asarray(back.link_inertias()), inertia)
+    # an fp32 table (an f32 sweep's) rounds the inertia and the lengths and masses apart:
+    # its rod inertias are still rods
+    f32 = {k: np.asarray(v, np.float32) for k, v in design_to_columns(design).items()}
+    np.testing.assert_array_equal(np.asarray(design_from_rows(f32).inertia_given),
+                                  [[False] * 4, [False, False, False, True]])
 
 
 def test_one_box_for_sampling_and_refinement():

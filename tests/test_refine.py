@@ -194,6 +194,11 @@ def test_cli_refine_from_sweep(tmp_path, capsys):
     settings = json.loads((out / "refine.json").read_text())
     assert settings["method"] == "cost" and settings["config"]["t_max"] == 1.0
     assert settings["config"]["contact"] == "lenient"
+    # enough to repeat the run (review of 2026-12-25): the box as used, every optimiser
+    # setting, where the starts came from
+    assert settings["bounds"] == {k: list(v) for k, v in summary["bounds"].items()}
+    assert settings["settings"]["steps"] == 4 and settings["settings"]["chunk"] == CHUNK
+    assert settings["start_from"] == {"from": str(source), "top": 2}
 
 
 def test_cli_refine_keeps_an_earlier_runs_settings_without_force(tmp_path, capsys):

@@ -194,3 +194,6 @@ def test_cli_constrained_json_keeps_the_cost_keys_and_adds_robustness(tmp_path, 
     assert {r["stop"] for r in js["per_start"]} <= {"kkt", "budget"}
     table = pd.read_parquet(out / "refine.parquet")
     assert table["valid"].any() and (out / "refine.json").is_file()
+    record = json.loads((out / "refine.json").read_text())  # enough to repeat the run
+    assert set(record["bounds"]) == set(js["params"]) and "margin_offset" in record["settings"]
+    assert set(record["start_from"]) in ({"from", "top"}, {"starts", "seed"})

@@ -172,7 +172,7 @@ def test_cli_robust(tmp_path, capsys):
     assert main(["robust", str(tmp_path / "sw"), "--samples", "0", "--out", str(out)]) == 2
     assert "samples = 0 is invalid" in capsys.readouterr().err and not out.exists()
     assert main(["robust", str(tmp_path / "sw"), "--cvar", "2", "--out", str(out)]) == 2
-    assert "cvar_alpha = 2.0 is invalid" in capsys.readouterr().err and not out.exists()
+    assert "--cvar = 2.0 is invalid" in capsys.readouterr().err and not out.exists()
     argv = ["robust", str(tmp_path / "sw"), "--top", "2", "--samples", "3", "--out", str(out),
             "--json"]
     assert main(argv) == 0
@@ -191,3 +191,28 @@ def test_cli_robust(tmp_path, capsys):
     assert main(argv) == 2
     assert "exists; pass --force" in capsys.readouterr().err
     assert main([*argv, "--force"]) == 0
+
+
+def test_robust_designs_perturb_rod_inertias_as_rods(monkeypatch):
+    """A results table holds every inertia resolved; ``strider robust`` must take a rod
+    inertia as the rod formula's, so that each copy's inertia follows its own perturbed
+    length and mass (it took them as given: copies' inertias 3-4 % off, p_valid 0.5625
+    against 0.625; review of 2026-12-25). An inertia set apart from the formula stays given."""
+    from strider_jax.analysis import robustness
+    from strider_jax.core.design import design_to_columns
+
+    seen = []
+
+    def capture(design, *args, **kwargs):  # noqa: ANN001, ANN002, ANN003
+        seen.append(design)
+        raise RuntimeError("captured")
+
+    monkeypatch.setattr(robustness, "evaluate_robust", capture)
+    cols = design_to_columns(stack_designs([make_design(GOOD),
+                                            make_design({**GOOD, "I3": 0.05})]))
+    frame = pd.DataFrame({**cols, "design_id": [0, 1], "valid": [True, True],
+                          "failure": ["ok", "ok"], "cost": [1.0, 2.0]})
+    with pytest.raises(RuntimeError, match="captured"):
+        robustness.robust_designs(frame, CONFIG, top=2, samples=S)
+    given = np.asarray(seen[0].inertia_given)
+    assert not given[0].any() and given[1].tolist() == [False, False, True, False]

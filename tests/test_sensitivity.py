@@ -171,6 +171,13 @@ def test_sobol_linear_model_analytic():
         np.testing.assert_allclose(ind.ST, [0.8, 0.2, 0.0], atol=0.03)
         assert np.all(ind.S1_conf[:2] > 0) and np.all(ind.S1_conf < 0.1)
     assert "failed" in res.skipped  # no failures: the indicator does not vary
+    # the bootstrap intervals are reproducible at the default seed 0 (SALib leaves a seed of
+    # 0 unseeded: it drew them from NumPy's global generator; review of 2026-12-25)
+    again = sobol_indices(LINEAR_BOX, frame, 1024, outputs=["cost"], num_resamples=50)
+    np.random.seed(12345)  # noqa: NPY002 (the global generator, whose state must not matter)
+    third = sobol_indices(LINEAR_BOX, frame, 1024, outputs=["cost"], num_resamples=50)
+    np.testing.assert_array_equal(again.indices["cost"].S1_conf, third.indices["cost"].S1_conf)
+    np.testing.assert_array_equal(again.indices["cost"].S1_conf, res.indices["cost"].S1_conf)
 
 
 def test_sobol_second_order_interaction():

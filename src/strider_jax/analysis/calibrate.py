@@ -57,7 +57,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from strider_jax.core.config import Config, Contact
+from strider_jax.core.config import MODEL_KEYS, Config, Contact
 from strider_jax.core.design import Design, default_design, stack_designs, validate_design
 from strider_jax.core.failure import Failure
 from strider_jax.core.names import MARGIN_NAMES, METRIC_NAMES, metric_range_error
@@ -174,6 +174,8 @@ class Calibration:
             ``success``, ``message``, ``iterations``, ``evaluations``, ``start_valid``,
             ``active_margins`` (those ``<= 5 VALID_MARGIN``), ``runs`` (each SLSQP run's
             ``value``, ``valid``, ``success``, ``message``, ``iterations``); None without one.
+        config: the simulation settings of the fit (``Config.to_dict(MODEL_KEYS)``: dt,
+            t_max, precision, contact, ...); seed: the Latin hypercube's seed.
     """
 
     fitted: dict[str, float]
@@ -197,6 +199,8 @@ class Calibration:
     inertia_ratio: dict[str, float] = dataclasses.field(default_factory=dict)
     contact: str = "liftoff"
     constrained: dict[str, Any] | None = None
+    config: dict[str, Any] = dataclasses.field(default_factory=dict)
+    seed: int = 0
 
     @property
     def within_sigma(self) -> bool:
@@ -229,8 +233,9 @@ class Calibration:
             "chi2": self.chi2,
             "dof": self.dof,
             "at_bound": list(self.at_bound),
-            "bounds": {n: [lo, hi] for n, lo, hi in zip(self.box.names, self.box.low,
-                                                         self.box.high, strict=True)},
+            "bounds": self.box.bounds(),
+            "config": self.config,
+            "seed": self.seed,
             "correlation": _correlation(self.covariance).tolist(),
             "starts": len(self.run.value),
             "ok_starts": int(np.sum(np.asarray(self.run.result.failure) == int(Failure.OK))),
@@ -393,7 +398,7 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
         run=run, best=best, solutions=solutions,
         valid=bool(row.valid) and failure is Failure.OK, margins=margins,
         inertia_ratio=inertia_ratios(fitted_design), contact=config.contact.value,
-        constrained=constrained,
+        constrained=constrained, config=config.to_dict(MODEL_KEYS), seed=int(seed),
     )
 
 

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from strider_jax.core.config import Config, check_count
-from strider_jax.core.design import PARAM_NAMES, Design, design_from_columns
+from strider_jax.core.design import PARAM_NAMES, Design, design_from_rows
 from strider_jax.core.names import MARGIN_NAMES, design_ids
 from strider_jax.robust.objective import DEFAULT_SAMPLES, RobustResult, evaluate_robust
 from strider_jax.robust.perturb import check_samples
@@ -103,8 +103,10 @@ def robust_designs(frame: pd.DataFrame, config: Config, top: int = 10,
         empty.attrs.update(samples=samples, seed=seed, cvar_alpha=cvar_alpha,
                            tolerances=tolerances.to_dict(), contact=config.contact.value)
         return empty
-    cols = {name: rows[name].to_numpy(float) for name in PARAM_NAMES if name in rows}
-    design = design_from_columns(cols, len(rows), dtype=config.dtype)
+    # a table's inertias are resolved: design_from_rows takes one as given only where it
+    # is not the rod formula's, so that each perturbed copy's rod inertia follows its own
+    # length and mass (docs/robustness.md)
+    design = design_from_rows(rows, dtype=config.dtype)
     result = evaluate_robust(design, tolerances, samples, seed, config, cvar_alpha, weight)
     out = robust_frame(design, result, rows["design_id"].to_numpy())
     out = out.sort_values(["valid", "robust_cost"], ascending=[False, True], kind="stable")
@@ -139,7 +141,7 @@ def robust_designs_of_sweep(directory: str | Path, top: int = 10,
     directory = Path(directory)
     manifest = sweep.load_manifest(directory)
     if tolerances is None:
-        tolerances = _spec_tolerances(directory) or Tolerances()
+        tolerances = spec_tolerances(directory) or Tolerances()
     frame = robust_designs(sweep.load(directory), sweep_config(manifest), top, samples, seed,
                            cvar_alpha, tolerances, weight)
     if not len(frame):
@@ -157,7 +159,9 @@ def result_attrs(result: RobustResult) -> dict[str, Any]:
             "tolerances": result.tolerances.to_dict()}
 
 
-def _spec_tolerances(directory: Path) -> Tolerances | None:
+def spec_tolerances(directory: str | Path) -> Tolerances | None:
+    """The `[tolerances]` of the sweep spec in ``directory`` (None without one)."""
+    directory = Path(directory)
     spec_file = directory / "spec.toml"
     if not spec_file.is_file():
         return None

@@ -356,7 +356,8 @@ def sobol_indices(box: Box, frame: pd.DataFrame, n: int, outputs: Sequence[str] 
         second_order: as passed to :func:`sobol_sample`.
         conf_level: confidence level of the bootstrap intervals, in (0, 1).
         num_resamples: bootstrap resamples.
-        seed: bootstrap seed.
+        seed: bootstrap seed (SALib's is ``seed + 1``: it ignores a seed of 0 and draws
+            the confidence intervals from NumPy's global generator).
 
     Returns:
         The :class:`SobolResult`.
@@ -415,7 +416,7 @@ def sobol_indices(box: Box, frame: pd.DataFrame, n: int, outputs: Sequence[str] 
             continue
         res = salib_analyze.analyze(problem, y_used, calc_second_order=second_order,
                                     num_resamples=num_resamples, conf_level=conf_level,
-                                    seed=seed)
+                                    seed=int(seed) + 1)  # SALib leaves a seed of 0 unseeded
         s2 = np.asarray(res["S2"]) if second_order else None
         s2c = np.asarray(res["S2_conf"]) if second_order else None
         indices[out] = SobolIndices(output=out, policy=policy,

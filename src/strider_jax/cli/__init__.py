@@ -76,16 +76,20 @@ SETTING_FLAGS = {"cvar_alpha": "cvar"}
 """Settings whose flag's ``dest`` has another name (``RobustSettings.cvar_alpha``: ``--cvar``)."""
 
 
-def named_by_flag(message: str, parser: argparse.ArgumentParser, command: str) -> str:
-    """A library error ``NAME = value is invalid ...`` about a setting the command takes as
-    a flag, with the flag in place of ``NAME`` (``--rel-tol = -1.0 is invalid ...``): the
-    user reads the name they typed. Other messages are returned as they are."""
+def named_by_flag(message: str, parser: argparse.ArgumentParser,
+                  args: argparse.Namespace) -> str:
+    """A library error ``NAME = value is invalid ...`` about a setting that the command took
+    from a flag (its value is the flag's, ``repr`` for ``repr``), with the flag in place of
+    ``NAME`` (``--rel-tol = -1.0 is invalid ...``): the user reads the name they typed.
+    Other messages (a ``--set NAME=...`` value, a spec key) are returned as they are."""
     name, sep, rest = message.partition(" = ")
     if not sep or not name.isidentifier():
         return message
     dest = SETTING_FLAGS.get(name, name)
+    if not (hasattr(args, dest) and rest.startswith(repr(getattr(args, dest)))):
+        return message
     for group in parser._subparsers._group_actions if parser._subparsers else ():
-        sub = group.choices.get(command)
+        sub = group.choices.get(args.command)
         for action in sub._actions if sub is not None else ():
             if action.dest == dest and action.option_strings:
                 return f"{max(action.option_strings, key=len)} = {rest}"
@@ -121,7 +125,7 @@ def _run(argv: Sequence[str] | None) -> int:
         sys.stdout.flush()  # here, so that a closed pipe is caught in main
         return code
     except ValueError as err:
-        print(f"strider: error: {named_by_flag(str(err), parser, args.command)}",
+        print(f"strider: error: {named_by_flag(str(err), parser, args)}",
               file=sys.stderr)
         return 2
     except KeyboardInterrupt:

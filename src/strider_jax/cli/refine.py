@@ -161,7 +161,7 @@ def _refine(args: argparse.Namespace) -> int:
         refinement_summary,
         refinement_table,
     )
-    from strider_jax.refine.files import write_settings
+    from strider_jax.refine.files import run_fields, write_settings
     from strider_jax.refine.starts import load_starts
 
     t0 = time.perf_counter()
@@ -192,7 +192,7 @@ def _refine(args: argparse.Namespace) -> int:
     paths = write_outputs(args.out, table, convergence_frame(ref.run), ref.best,
                           title=f"refine ({args.optimizer})")
     write_settings(args.out, config, method="cost", optimizer=args.optimizer,
-                   params=list(names))
+                   params=list(names), **run_fields(ref.run.box, ref.settings, args))
     summary = refinement_summary(ref, table)
     best = summary.pop("best")
     summary = {"optimizer": args.optimizer, **summary, **paths,

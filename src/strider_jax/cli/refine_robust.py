@@ -37,7 +37,7 @@ def run_constrained(args: argparse.Namespace) -> int:
     import numpy as np
 
     from strider_jax.core.settings import design_and_config, parse_bounds
-    from strider_jax.refine.files import write_settings
+    from strider_jax.refine.files import run_fields, write_settings
     from strider_jax.refine.robust import (
         RobustSettings,
         refine_robust,
@@ -84,7 +84,8 @@ def run_constrained(args: argparse.Namespace) -> int:
                           title="refine (constrained, robust)")
     write_settings(args.out, config, method="constrained", params=list(names),
                    samples=settings.samples, seed=settings.seed,
-                   cvar_alpha=settings.cvar_alpha, tolerances=ref.tolerances.to_dict())
+                   cvar_alpha=settings.cvar_alpha, tolerances=ref.tolerances.to_dict(),
+                   **run_fields(ref.box, ref.settings, args))
     summary = robust_refinement_summary(ref, table, names)
     per_start = summary.pop("per_start")
     best_record = summary.pop("best")

@@ -250,7 +250,9 @@ def design_from_rows(columns: Mapping[str, Any], base: Design | None = None,
 
     The inverse of :func:`design_to_columns`: a table stores every inertia resolved, so an
     ``I_i`` column is taken as a given inertia only where it differs from the rod formula
-    ``inertia_scale m_i l_i^2 / 12`` of its row (so ``inertia_scale`` stays meaningful).
+    ``inertia_scale m_i l_i^2 / 12`` of its row (relative 1e-9, 1e-6 for an fp32 column),
+    so that ``inertia_scale`` stays meaningful and a perturbed copy's rod inertia follows
+    its own length and mass.
 
     Args:
         columns: ``{name: (N,)}``, e.g. a DataFrame; names that are not parameters are
@@ -274,8 +276,11 @@ def design_from_rows(columns: Mapping[str, Any], base: Design | None = None,
     for i in range(4):
         name = f"I{i + 1}"
         if name in columns:
-            value = np.asarray(columns[name], float)
-            differs = ~given[:, i] & ~np.isclose(value, rod[:, i], rtol=1e-9, atol=0.0)
+            stored = np.asarray(columns[name])
+            value = stored.astype(float)
+            # an fp32 table rounds the resolved inertia and the lengths and masses apart
+            rtol = 1e-9 if stored.dtype == np.float64 else 1e-6
+            differs = ~given[:, i] & ~np.isclose(value, rod[:, i], rtol=rtol, atol=0.0)
             inertia[:, i] = np.where(differs | given[:, i], value, inertia[:, i])
             given[:, i] |= differs
     return design.replace(inertia=jnp.asarray(inertia, design.length.dtype),

@@ -353,6 +353,10 @@ class Box:
         """``high - low``, (P,)."""
         return np.asarray(self.high) - np.asarray(self.low)
 
+    def bounds(self) -> dict[str, list[float]]:
+        """``{name: [low, high]}``, JSON-ready (the ``bounds`` a refinement records)."""
+        return {n: [lo, hi] for n, lo, hi in zip(self.names, self.low, self.high, strict=True)}
+
     def _check_points(self, x: Any, name: str) -> None:
         """``x`` has the box's P coordinates on its last axis (a point of fewer would be
         broadcast over every parameter)."""

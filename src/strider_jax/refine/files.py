@@ -11,7 +11,8 @@ from typing import Any
 
 from strider_jax.core.config import MODEL_KEYS
 
-__all__ = ["OUTPUTS", "SETTINGS_FILE", "TABLE_FILE", "read_settings", "write_settings"]
+__all__ = ["OUTPUTS", "SETTINGS_FILE", "TABLE_FILE", "read_settings", "run_fields",
+           "write_settings"]
 
 TABLE_FILE = "refine.parquet"
 """One row per start (:func:`~strider_jax.refine.tables.refinement_table`)."""
@@ -38,6 +39,19 @@ def write_settings(out_dir: str | Path, config: Any, **fields: Any) -> str:
     path.write_text(json.dumps({**fields, "config": config.to_dict(MODEL_KEYS),
                                 "provenance": provenance()}, indent=2, default=str))
     return str(path)
+
+
+def run_fields(box: Any, settings: Any, args: Any) -> dict[str, Any]:
+    """What a refinement's ``refine.json`` records beside its config, so that the run can
+    be repeated: the box as used (``{name: [low, high]}``: a default box depends on the
+    first start), every optimiser or solver setting (a dataclass), and where the starts
+    came from (``--from``, ``--top``, or ``--starts`` and ``--seed``)."""
+    import dataclasses
+
+    starts = ({"from": args.source, "top": args.top} if getattr(args, "source", None)
+              else {"starts": getattr(args, "starts", None), "seed": getattr(args, "seed", None)})
+    return {"bounds": box.bounds(), "settings": dataclasses.asdict(settings),
+            "start_from": starts}
 
 
 def read_settings(directory: str | Path) -> dict[str, Any]:

@@ -167,7 +167,7 @@ def refinement_summary(ref: Refinement, table: Any) -> dict[str, Any]:
     box = ref.run.box
     summary: dict[str, Any] = {
         "params": list(box.names),
-        "bounds": {n: [lo, hi] for n, lo, hi in zip(box.names, box.low, box.high, strict=True)},
+        "bounds": box.bounds(),
         "starts": int(len(table)),
         "ok_starts": int((table["start_failure"] == "ok").sum()),
         "valid_starts": int(table["start_valid"].sum()),

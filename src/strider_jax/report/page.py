@@ -252,7 +252,7 @@ def build_report(directory: str | Path, out: str | Path, sobol_n: int = 128,
                         f"<p class=note>generated {datetime.now(UTC):%Y-%m-%d %H:%M} "
                         "UTC by strider_jax</p>", "<h2>Answer</h2>",
                         _answer_section(frame, axes, config, robust, robust_samples,
-                                        robust_top, strobe)]
+                                        robust_top, strobe, directory)]
     begin()
     parts.append("<h2>Paper comparison</h2>")
     if paper_n:
@@ -326,16 +326,19 @@ _MARGINS = ("margin_release", "margin_floor", "margin_clearance", "margin_ahead"
 
 def _answer_section(frame: pd.DataFrame, axes: Sequence[str], config: Config,
                     robust: pd.DataFrame | None, samples: int, top: int,
-                    strobe: bool) -> str:
-    """The best designs (valid first) with margins, p_valid and the best step's strobe."""
+                    strobe: bool, directory: str | Path) -> str:
+    """The best designs (valid first) with margins, p_valid and the best step's strobe;
+    ``samples`` copies each (the sweep spec's ``[tolerances]``, as ``strider robust``)
+    where no ``robust`` table is given."""
     from strider_jax.analysis.robustness import best_designs
     from strider_jax.plots._common import valid_mask
 
     model = _model(config)
     if robust is None and samples:
-        from strider_jax.analysis.robustness import robust_designs
+        from strider_jax.analysis.robustness import robust_designs, spec_tolerances
 
-        robust = robust_designs(frame, config, top, samples)
+        robust = robust_designs(frame, config, top, samples,
+                                tolerances=spec_tolerances(directory))
     if robust is not None and len(robust):
         rows = robust.head(top)
         s = robust.attrs.get("samples", "?")

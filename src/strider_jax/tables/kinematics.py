@@ -197,13 +197,13 @@ def trajectory_frame(design: Design, solution: Solution,
 
 def _padded_design(rows: pd.DataFrame, config: Config) -> tuple[Design, int]:
     """The rows' designs, padded (repeating the last) to the next power of two."""
-    from strider_jax.core.design import design_from_columns
+    from strider_jax.core.design import design_from_rows
 
     n = len(rows)
     size = 1 << max(n - 1, 0).bit_length()
     cols = {name: rows[name].to_numpy(float) for name in PARAM_NAMES if name in rows}
     cols = {k: np.concatenate([v, np.repeat(v[-1:], size - n)]) for k, v in cols.items()}
-    return design_from_columns(cols, size, dtype=config.dtype), n
+    return design_from_rows(cols, dtype=config.dtype), n
 
 
 def simulate_rows(rows: pd.DataFrame, config: Config) -> pd.DataFrame:
@@ -234,8 +234,8 @@ def row_design(row: Any, dtype: Any = None) -> Design:
     """The single design of one table row (a pandas Series of parameter columns)."""
     import jax
 
-    from strider_jax.core.design import design_from_columns
+    from strider_jax.core.design import design_from_rows
 
     cols = {name: np.asarray([float(row[name])]) for name in PARAM_NAMES if name in row}
-    return jax.tree.map(lambda x: x[0], design_from_columns(cols, 1, dtype=dtype))
+    return jax.tree.map(lambda x: x[0], design_from_rows(cols, dtype=dtype))
 
