@@ -122,7 +122,9 @@ def test_tables_and_plot(batched, tmp_path):
     frame = convergence_frame(batched.run)
     assert len(frame) == batched.run.history["value"].size
     assert set(frame.columns) >= {"step", "start_id", "value", "best_value", "pg_norm",
-                                  "alpha", "accepted", "trial_value", "trial_failure"}
+                                  "alpha", "accepted", "trial_value", "trial_failure",
+                                  "trial_valid"}
+    assert frame["trial_valid"].iloc[:len(table)].tolist() == table["start_valid"].tolist()
     fig = convergence_figure(frame, best=batched.best)
     fig.savefig(tmp_path / "convergence.png")
     assert (tmp_path / "convergence.png").stat().st_size > 0

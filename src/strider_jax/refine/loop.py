@@ -370,7 +370,8 @@ def minimize(base: Design, objective: Objective, box: Box, u0: Any,
     value0, result0, feasible0, grad0 = run_eval(u)
     valid0 = np.asarray(result0.valid, bool) if keep_valid else None
     loop = _init(u, jnp.asarray(value0, dtype), grad0, jnp.asarray(feasible0), settings)
-    keys = ("value", "best_value", "pg_norm", "alpha", "accepted", "trial_value", "failure")
+    keys = ("value", "best_value", "pg_norm", "alpha", "accepted", "trial_value", "failure",
+            "valid")
     history: dict[str, list[np.ndarray]] = {k: [] for k in keys}
 
     def record(lp: _Loop, accepted: Any, value: np.ndarray, result: StepResult) -> None:
@@ -381,6 +382,7 @@ def minimize(base: Design, objective: Objective, box: Box, u0: Any,
         history["accepted"].append(np.asarray(accepted))
         history["trial_value"].append(np.asarray(value))
         history["failure"].append(np.asarray(result.failure))
+        history["valid"].append(np.asarray(result.valid, bool))
 
     record(loop, feasible0, value0, result0)
     for it in range(1, settings.steps + 1):

@@ -135,8 +135,10 @@ def convergence_frame(run: Run) -> Any:
     """The convergence log in long form: one row per (step, start).
 
     Columns: ``step`` (0 = start), ``start_id``, ``value`` (F at the accepted point),
-    ``best_value``, ``pg_norm``, ``alpha``, ``accepted``, ``trial_value`` and
-    ``trial_failure`` (label) of the point evaluated at that step.
+    ``best_value``, ``pg_norm``, ``alpha``, ``accepted``, ``trial_value``,
+    ``trial_failure`` (label) and ``trial_valid`` of the point evaluated at that step (a
+    start that makes a valid step rejects an ok trial that does not: ``trial_failure``
+    ``ok``, ``trial_valid`` False).
     """
     import pandas as pd
 
@@ -152,6 +154,7 @@ def convergence_frame(run: Run) -> Any:
         "accepted": h["accepted"].ravel().astype(bool),
         "trial_value": h["trial_value"].ravel().astype(float),
         "trial_failure": failure_categorical(h["failure"].ravel()),
+        "trial_valid": h["valid"].ravel().astype(bool),
     })
 
 
