@@ -51,6 +51,11 @@ def test_crosscheck_bad_input_is_a_clear_error(capsys):
     assert "m4" in capsys.readouterr().err
     assert main(["crosscheck", "--engines", "c,warp"]) == 2
     assert "engines" in capsys.readouterr().err
+    # --top and --rel-tol judge the designs of --from; alone they were ignored silently
+    assert main(["crosscheck", "--model", "planar", "--rel-tol", "-1"]) == 2
+    assert "--rel-tol needs --from DIR" in capsys.readouterr().err
+    assert main(["crosscheck", "--top", "3", "--rel-tol", "0.1"]) == 2
+    assert "--top and --rel-tol need --from DIR" in capsys.readouterr().err
 
 
 def test_video_without_ffmpeg_is_a_clear_error(monkeypatch, tmp_path):

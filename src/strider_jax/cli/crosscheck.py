@@ -18,6 +18,10 @@ from strider_jax.cli._common import (
 __all__ = ["add_parser", "run"]
 
 
+TOP = 20
+"""Default ``--top``: the best designs of ``--from`` to confirm in 3D."""
+
+
 def add_parser(subparsers: Any) -> None:
     """Register the ``crosscheck`` subcommand."""
     parser = subparsers.add_parser(
@@ -57,12 +61,12 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument("--from", dest="source", metavar="DIR", default=None,
                         help="3d: the best designs of a refine, robust or sweep output "
                         "directory (release pose included) instead of --set/--n")
-    parser.add_argument("--top", type=int, default=20, metavar="N",
-                        help="with --from: how many of its best designs (default 20)")
-    parser.add_argument("--rel-tol", type=float, default=0.05, metavar="R",
+    parser.add_argument("--top", type=int, default=None, metavar="N",
+                        help=f"with --from: how many of its best designs (default {TOP})")
+    parser.add_argument("--rel-tol", type=float, default=None, metavar="R",
                         help="with --from: a design is confirmed when it steps validly in "
                         "3D with step time and stride within R of the planar model "
-                        "(default 0.05)")
+                        "(default 0.05, crosscheck.confirm.REL_TOL)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     add_output(parser, "--plot", metavar="FILE.png", help="overlay plots of design 0",
                force_help="overwrite an existing --plot file")
@@ -181,8 +185,9 @@ def _run_from(args: argparse.Namespace, settings: dict[str, Any]) -> int:
 
     start = time.perf_counter()
     options, engine = _tripod_options(args)
-    js = crosscheck_from_dir(args.source, args.top, options, engine, settings,
-                             rel_tol=args.rel_tol)
+    tol = {} if args.rel_tol is None else {"rel_tol": args.rel_tol}  # else the library's
+    js = crosscheck_from_dir(args.source, TOP if args.top is None else args.top, options,
+                             engine, settings, **tol)
     js["wall_s"] = time.perf_counter() - start
     js["device"] = _device()
     if args.json:
@@ -214,6 +219,12 @@ def run(args: argparse.Namespace) -> int:
         if args.model != "3d":
             raise ValueError("--from is for --model 3d")
         return _run_from(args, settings)
+    given = [flag for flag, value in (("--top", args.top), ("--rel-tol", args.rel_tol))
+             if value is not None]
+    if given:  # they choose and judge the designs of --from; alone they would do nothing
+        verb = "needs" if len(given) == 1 else "need"
+        raise ValueError(f"{' and '.join(given)} {verb} --from DIR (the 3D confirmation of a "
+                         "sweep's, refine's or robust's best designs)")
     base, config = design_and_config(settings)
     design = crosscheck_designs(base, args.n, args.sample, args.model, args.seed, config.dtype)
     start = time.perf_counter()

@@ -44,6 +44,10 @@ import numpy as np
 __all__ = ["designs_from_dir", "design_from_frame", "confirm_3d", "crosscheck_from_dir"]
 
 
+REL_TOL = 0.05
+"""Default relative tolerance of a 3D confirmation on step time and stride."""
+
+
 def design_from_frame(frame: Any, prefix: str = "", base: Any = None, dtype: Any = None) -> Any:
     """A batch of designs from a table with one column per flat parameter name.
 
@@ -133,7 +137,7 @@ def _rel(a: float, b: float) -> float:
     return abs(a - b) / abs(b) if math.isfinite(a) and math.isfinite(b) and b != 0 else math.nan
 
 
-def confirm_3d(report: Any, design_id: Any = None, rel_tol: float = 0.05,
+def confirm_3d(report: Any, design_id: Any = None, rel_tol: float = REL_TOL,
                target_fraction: float = 0.9) -> dict[str, Any]:
     """Per design and in summary: 3D validity and the 3D step against the planar one.
 
@@ -265,7 +269,7 @@ def _reason(row: Mapping[str, Any], rel_tol: float) -> str | None:
 
 def crosscheck_from_dir(source: str | Path, top: int, options: Any, engine: str = "c",
                         settings: Mapping[str, Any] | None = None,
-                        rel_tol: float = 0.05) -> dict[str, Any]:
+                        rel_tol: float = REL_TOL) -> dict[str, Any]:
     """``strider crosscheck --model 3d --from DIR``: the 3D check of a directory's designs.
 
     Args:
