@@ -169,6 +169,8 @@ def test_damage_after_a_finished_sweep(copy: Path, ref: pd.DataFrame, damage: st
     # the resume recomputed a damaged chunk and kept the file it found under damaged/
     kept = {p.name: p.read_bytes() for p in (copy / "damaged").glob("*/chunks/*.parquet")}
     assert kept == damaged
+    moved = [f for f in (copy / "damaged").rglob("*") if f.is_file()]
+    assert (copy / "damaged").exists() == bool(moved)  # no empty folders where none moved
 
 
 def _partial(out: Path) -> str:

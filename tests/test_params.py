@@ -126,6 +126,9 @@ def test_rod_inertia_is_the_designs_and_tables_round_trip():
     f32 = {k: np.asarray(v, np.float32) for k, v in design_to_columns(design).items()}
     np.testing.assert_array_equal(np.asarray(design_from_rows(f32).inertia_given),
                                   [[False] * 4, [False, False, False, True]])
+    cast = {k: v.astype(np.float64) for k, v in f32.items()}  # as tables/kinematics reads it
+    np.testing.assert_array_equal(np.asarray(design_from_rows(cast).inertia_given),
+                                  [[False] * 4, [False, False, False, True]])
 
 
 def test_one_box_for_sampling_and_refinement():

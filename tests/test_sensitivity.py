@@ -178,6 +178,10 @@ def test_sobol_linear_model_analytic():
     third = sobol_indices(LINEAR_BOX, frame, 1024, outputs=["cost"], num_resamples=50)
     np.testing.assert_array_equal(again.indices["cost"].S1_conf, third.indices["cost"].S1_conf)
     np.testing.assert_array_equal(again.indices["cost"].S1_conf, res.indices["cost"].S1_conf)
+    from strider_jax.analysis.sensitivity import _salib_seed
+
+    assert [_salib_seed(s) for s in (0, 1, -1, 2**40)] == [1, 2, 2**32 - 1, 2**40 % (2**32 - 1) + 1]
+    assert all(1 <= _salib_seed(s) < 2**32 for s in (-(2**33), -1, 0, 2**32 - 2, 2**32 - 1))
 
 
 def test_sobol_second_order_interaction():

@@ -341,6 +341,13 @@ def sobol_sample(box: Box, n: int, seed: int = 0, second_order: bool = False) ->
                               scramble=True, seed=int(seed))
 
 
+def _salib_seed(seed: int) -> int:
+    """SALib's bootstrap seed for ``seed``, in ``[1, 2**32 - 1]``: SALib ignores a seed of 0
+    (it then draws the intervals from NumPy's global generator) and NumPy refuses one
+    outside ``[0, 2**32)``."""
+    return int(seed) % (2**32 - 1) + 1
+
+
 def sobol_indices(box: Box, frame: pd.DataFrame, n: int, outputs: Sequence[str] | None = None,
                   failed: str = "auto", second_order: bool = False, conf_level: float = 0.95,
                   num_resamples: int = 200, seed: int = 0) -> SobolResult:
@@ -356,8 +363,7 @@ def sobol_indices(box: Box, frame: pd.DataFrame, n: int, outputs: Sequence[str] 
         second_order: as passed to :func:`sobol_sample`.
         conf_level: confidence level of the bootstrap intervals, in (0, 1).
         num_resamples: bootstrap resamples.
-        seed: bootstrap seed (SALib's is ``seed + 1``: it ignores a seed of 0 and draws
-            the confidence intervals from NumPy's global generator).
+        seed: bootstrap seed (any integer; :func:`_salib_seed` maps it to SALib's).
 
     Returns:
         The :class:`SobolResult`.
@@ -416,7 +422,7 @@ def sobol_indices(box: Box, frame: pd.DataFrame, n: int, outputs: Sequence[str] 
             continue
         res = salib_analyze.analyze(problem, y_used, calc_second_order=second_order,
                                     num_resamples=num_resamples, conf_level=conf_level,
-                                    seed=int(seed) + 1)  # SALib leaves a seed of 0 unseeded
+                                    seed=_salib_seed(seed))
         s2 = np.asarray(res["S2"]) if second_order else None
         s2c = np.asarray(res["S2_conf"]) if second_order else None
         indices[out] = SobolIndices(output=out, policy=policy,

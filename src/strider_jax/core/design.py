@@ -250,7 +250,7 @@ def design_from_rows(columns: Mapping[str, Any], base: Design | None = None,
 
     The inverse of :func:`design_to_columns`: a table stores every inertia resolved, so an
     ``I_i`` column is taken as a given inertia only where it differs from the rod formula
-    ``inertia_scale m_i l_i^2 / 12`` of its row (relative 1e-9, 1e-6 for an fp32 column),
+    ``inertia_scale m_i l_i^2 / 12`` of its row by more than 1e-6 relative (fp32 rounding),
     so that ``inertia_scale`` stays meaningful and a perturbed copy's rod inertia follows
     its own length and mass.
 
@@ -276,11 +276,10 @@ def design_from_rows(columns: Mapping[str, Any], base: Design | None = None,
     for i in range(4):
         name = f"I{i + 1}"
         if name in columns:
-            stored = np.asarray(columns[name])
-            value = stored.astype(float)
-            # an fp32 table rounds the resolved inertia and the lengths and masses apart
-            rtol = 1e-9 if stored.dtype == np.float64 else 1e-6
-            differs = ~given[:, i] & ~np.isclose(value, rod[:, i], rtol=rtol, atol=0.0)
+            value = np.asarray(columns[name], float)
+            # relative 1e-6: an fp32 table rounds the resolved inertia and the lengths and
+            # masses apart (and a caller may have cast its columns to float64 since)
+            differs = ~given[:, i] & ~np.isclose(value, rod[:, i], rtol=1e-6, atol=0.0)
             inertia[:, i] = np.where(differs | given[:, i], value, inertia[:, i])
             given[:, i] |= differs
     return design.replace(inertia=jnp.asarray(inertia, design.length.dtype),

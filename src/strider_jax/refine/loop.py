@@ -259,8 +259,8 @@ class Run:
         pg_norm: projected-gradient norm at the last accepted point, (N,).
         stop: :class:`Stop` codes, (N,).
         history: per step ``{value, best_value, pg_norm, alpha, accepted, trial_value,
-            failure}`` arrays (T + 1, N) (``trial_*``: the point evaluated at that step,
-            ``value``: the accepted one); row 0 is the start.
+            failure, valid}`` arrays (T + 1, N) (``trial_*``, ``failure`` and ``valid``: the
+            point evaluated at that step, ``value``: the accepted one); row 0 is the start.
         wall_s: wall time of the loop including compilation [s].
     """
 

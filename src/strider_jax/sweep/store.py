@@ -517,6 +517,8 @@ def set_aside(out: Path, paths: Iterable[Path]) -> Path | None:
     folder = out / DAMAGED / f"{stamp}-{os.getpid()}"
     moved = False
     for path in paths:
+        if not Path(path).exists():  # a missing chunk leaves no empty folder behind
+            continue
         target = folder / Path(path).relative_to(out)
         target.parent.mkdir(parents=True, exist_ok=True)
         try:
