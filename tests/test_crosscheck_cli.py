@@ -82,3 +82,14 @@ def test_view3d_renders_or_explains(tmp_path):
         assert img.shape == (120, 480, 3) and img.std() > 5.0
     else:
         assert proc.returncode == 2 and "OpenGL backend" in proc.stderr
+
+
+def test_the_rel_tol_help_names_the_library_default(capsys):
+    """The parser keeps JAX unloaded, so ``--rel-tol``'s help writes the default as a
+    literal: it must be the library's ``REL_TOL``."""
+    from strider_jax.crosscheck.confirm import REL_TOL
+
+    with pytest.raises(SystemExit):
+        main(["crosscheck", "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert f"(default {REL_TOL:g}, crosscheck.confirm.REL_TOL)" in help_text

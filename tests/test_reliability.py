@@ -511,6 +511,32 @@ def test_non_finite_weight_or_threshold_is_refused_or_fails() -> None:
             assert float(result.cost) == _LENIENT.failure_penalty
 
 
+# finite values out of range: a negative weight, friction or clearance, a lean limit > 90
+_OUT_OF_RANGE = {"w1": -1.0, "mu": -1.0, "min_clearance": -0.01, "max_end_lean_deg": 95.0}
+
+
+def test_an_out_of_range_design_never_steps_validly_under_jit() -> None:
+    """The host's range rules hold where it does not check (under the user's ``jit``, or
+    an engine called directly): ``mu = -1`` gave a valid step. Both engines give
+    ``diverged`` (one compile of the function above; the kernel engine's lenient fp32
+    programs are compiled by ``tests/test_kernel.py`` too)."""
+    from strider_jax.engines.kernel.engine import simulate_kernel
+
+    base = make_design()
+    step = jax.jit(_checked_step)
+    values = np.array([float(base.get(n)) for n in _CHECKED])
+    for name, bad in _OUT_OF_RANGE.items():
+        with pytest.raises(ValueError, match=name):
+            simulate(base.set(name, bad), _LENIENT)
+        result = step(_with(values, _CHECKED.index(name), bad))
+        assert Failure(int(result.failure)) is Failure.DIVERGED, name
+        assert not bool(result.valid) and float(result.cost) == _LENIENT.failure_penalty
+    designs = stack_designs([base.set("mu", -1.0), base.set("c4", 1.5), base])
+    kernel = simulate_kernel(designs, Config(contact="lenient", precision="f32"))
+    assert [Failure(int(f)) for f in kernel.failure][::2] == [Failure.DIVERGED, Failure.OK]
+    assert not np.any(np.asarray(kernel.valid)[:2])  # c4 > l4 lands behind: never valid
+
+
 def _with(values: np.ndarray, i: int, value: float) -> np.ndarray:
     out = values.copy()
     out[i] = value

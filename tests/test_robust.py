@@ -96,7 +96,7 @@ def test_cvar_of_the_copies(good_and_paper):
     ({"samples": 0}, r"samples = 0 is invalid; allowed: an integer >= 1"),
     ({"cvar_alpha": 0.0}, r"cvar_alpha = 0\.0 is invalid; allowed range \(0, 1\]"),
     ({"cvar_alpha": 1.5}, r"cvar_alpha = 1\.5 is invalid"),
-    ({"weight": -1.0}, r"penalty weight = -1\.0 is invalid"),
+    ({"weight": -1.0}, r"^weight = -1\.0 is invalid; allowed: a finite number >= 0"),
 ])
 def test_bad_arguments_before_compiling(kwargs, match, monkeypatch):
     import strider_jax.robust.objective as robust

@@ -273,6 +273,36 @@ def test_settings_hold_plain_numbers():
     assert type(ALSettings(tau=np.float64(0.4)).tau) is float
 
 
+
+def _settings_cases():
+    from strider_jax.analysis.front_refinement import FrontSettings
+    from strider_jax.crosscheck.mjcf_tripod import TripodOptions
+    from strider_jax.crosscheck.walk import WalkOptions
+    from strider_jax.refine.constrained import ALSettings
+    from strider_jax.refine.loop import RefineSettings
+    from strider_jax.refine.robust import RobustSettings
+    from strider_jax.robust.settings import RobustSettings as SweepRobust
+    from strider_jax.robust.tolerances import Tolerances
+
+    return [(SweepRobust, "samples", 4), (SweepRobust, "weight", 2.0),
+            (SweepRobust, "cvar_alpha", 0.5), (RobustSettings, "margin_offset", 0.1),
+            (RefineSettings, "steps", 5), (RefineSettings, "learning_rate", 0.01),
+            (ALSettings, "max_evals", 7), (ALSettings, "chunk", 2),
+            (FrontSettings, "weights", 3), (FrontSettings, "augmentation", 0.5),
+            (Tolerances, "length", 0.01), (TripodOptions, "solver_iterations", 50),
+            (TripodOptions, "friction", 0.8), (WalkOptions, "settle", 0.5)]
+
+
+def test_every_setting_is_a_real_number_not_a_bool():
+    """One rule (``core.config.is_integer``/``is_real``) for every numeric setting: a bool
+    is refused by name (``True`` is an ``int`` in Python, so ``weight = True`` passed as 1),
+    a NumPy number in range is taken and stored as a Python one."""
+    for cls, name, good in _settings_cases():
+        with pytest.raises(ValueError, match=rf"{name} = True is invalid"):
+            cls(**{name: True})
+        kept = getattr(cls(**{name: np.asarray(good)[()]}), name)
+        assert kept == good and type(kept) is type(good), (cls.__name__, name, kept)
+
 def test_empty_batches_answer_or_are_refused_clearly():
     """An empty batch through the fused engine gives empty results (it raised in a JAX
     gather); no starts, or no designs to stack, is refused by name (review of 2026-12-25)."""

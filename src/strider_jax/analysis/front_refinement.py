@@ -66,7 +66,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from strider_jax.analysis.front import DEFAULT_OBJECTIVES, FrontError, Objective
-from strider_jax.core.config import Config, plain_numbers
+from strider_jax.core.config import Config, is_integer, is_real, plain_numbers
 from strider_jax.core.design import Design, validate_design
 from strider_jax.core.names import METRIC_NAMES
 from strider_jax.physics.simulate import simulate_step
@@ -174,10 +174,10 @@ class FrontSettings:
         object.__setattr__(self, "objectives", check_gradient_objectives(self.objectives))
         for name in ("weights", "starts_per_weight"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
+            if not (is_integer(value) and value >= 1):
                 raise ValueError(f"{name} = {value!r} is invalid; allowed: int >= 1")
         a = self.augmentation
-        if not (isinstance(a, int | float) and math.isfinite(a) and a > 0.0):
+        if not (is_real(a) and math.isfinite(a) and a > 0.0):
             raise ValueError(f"augmentation = {a!r} is invalid; allowed: finite > 0")
         if not isinstance(self.robust, RobustSettings):
             raise ValueError(f"robust = {self.robust!r} is invalid; expected RobustSettings")

@@ -136,8 +136,7 @@ def robust_designs_of_sweep(directory: str | Path, top: int = 10,
     check_samples(samples)
     check_cvar(cvar_alpha)
     check_weight(weight)
-    if isinstance(top, bool) or not isinstance(top, int) or top < 1:
-        raise ValueError(f"top = {top!r} is invalid; allowed: an integer >= 1")
+    check_count(top, "top")
     directory = Path(directory)
     manifest = sweep.load_manifest(directory)
     if tolerances is None:

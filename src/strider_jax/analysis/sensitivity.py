@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from strider_jax.core.config import Config
+from strider_jax.core.config import Config, is_integer
 from strider_jax.core.design import PARAM_NAMES, PARAMS, Design, design_to_columns
 from strider_jax.core.failure import Failure
 from strider_jax.core.names import METRIC_NAMES
@@ -335,7 +335,7 @@ def sobol_sample(box: Box, n: int, seed: int = 0, second_order: bool = False) ->
     from SALib.sample import sobol as salib_sobol
 
     check_sobol_n(n)
-    if not isinstance(seed, int | np.integer) or isinstance(seed, bool):
+    if not is_integer(seed):
         raise ValueError(f"seed = {seed!r} is invalid; it must be an integer")
     return salib_sobol.sample(box.problem(), n, calc_second_order=second_order,
                               scramble=True, seed=int(seed))

@@ -14,6 +14,7 @@ import time
 from typing import Any
 
 from strider_jax.cli._refine import finish, print_summary, progress_log, write_outputs
+from strider_jax.core.config import is_integer
 
 __all__ = ["run_constrained"]
 
@@ -63,7 +64,7 @@ def run_constrained(args: argparse.Namespace) -> int:
 
         if args.starts != 1:
             raise ValueError("--starts is for --set starts; with --from use --top")
-        if not (isinstance(args.top, int) and args.top >= 1):
+        if not (is_integer(args.top) and args.top >= 1):
             raise ValueError(f"--top = {args.top!r} is invalid; allowed: int >= 1")
         candidates, ids, source_config, _ = designs_from_dir(args.source, 4 * args.top)
         base, config = design_and_config({**source_config, **flat})
@@ -103,7 +104,7 @@ def seeded_starts(flat: dict[str, Any], names: Any, bounds: Any, n: Any,
     from strider_jax.refine.robust import random_valid_starts, robust_box
 
     base, config = design_and_config(flat)
-    if not (isinstance(n, int) and n >= 1):
+    if not (is_integer(n) and n >= 1):
         raise ValueError(f"--starts = {n!r} is invalid; allowed: int >= 1")
     box = robust_box(names, bounds, base)
     singles = [base]

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 from typing import Any
 
 __all__ = ["Config", "Contact", "ControlHold", "Engine", "PENETRATION_TOL", "Precision",
-           "SETTING_KEYS", "MODEL_KEYS", "model_settings", "plain_numbers", "check_count"]
+           "SETTING_KEYS", "MODEL_KEYS", "model_settings", "plain_numbers", "check_count",
+           "is_integer", "is_real"]
 
 SETTING_KEYS: tuple[str, ...] = ("contact", "control_hold", "dt", "t_max", "precision", "engine")
 """The :class:`Config` fields a ``NAME=VALUE`` setting (``--set``, spec and design files)
@@ -170,14 +171,14 @@ class Config:
         _check_range("t_max", self.t_max, 0.0, 60.0, "s", low_open=True)
         if self.t_max < self.dt:
             raise ValueError(f"t_max = {self.t_max!r} s is shorter than dt = {self.dt!r} s")
-        if not (_is_int(self.block_size) and 1 <= self.block_size <= 10_000):
+        if not (is_integer(self.block_size) and 1 <= self.block_size <= 10_000):
             raise ValueError(
                 f"block_size = {self.block_size!r} is invalid; allowed: int in [1, 10000]"
             )
         if self.penetration_tol is not None:
             _check_range("penetration_tol", self.penetration_tol, 0.0, 1.0, "m")
         _check_range("baumgarte", self.baumgarte, 0.0, 0.2 / self.dt, "1/s")
-        if not (_is_int(self.switch_steps) and 0 <= self.switch_steps <= 10_000):
+        if not (is_integer(self.switch_steps) and 0 <= self.switch_steps <= 10_000):
             raise ValueError(
                 f"switch_steps = {self.switch_steps!r} is invalid; allowed: int in [0, 10000]"
             )
@@ -284,7 +285,7 @@ def plain_numbers(settings: Any) -> None:
     """
     for field in dataclasses.fields(settings):
         value = getattr(settings, field.name)
-        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        if not is_real(value):
             continue
         if field.type in (float, "float", "float | None"):
             object.__setattr__(settings, field.name, float(value))
@@ -292,9 +293,16 @@ def plain_numbers(settings: Any) -> None:
             object.__setattr__(settings, field.name, int(value))
 
 
-def _is_int(value: Any) -> bool:
-    """An integer (a Python or NumPy one), not a bool."""
+def is_integer(value: Any) -> bool:
+    """An integer (a Python or NumPy one), not a bool: the one rule for a setting that
+    counts."""
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def is_real(value: Any) -> bool:
+    """A real number (a Python or NumPy int or float), not a bool: the one rule for a
+    numeric setting (its range is checked apart)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
 def check_count(value: Any, name: str) -> int:
@@ -303,15 +311,14 @@ def check_count(value: Any, name: str) -> int:
     Raises:
         ValueError: not an integer (a bool is not), or < 1, naming ``name``.
     """
-    if not (_is_int(value) and value >= 1):
+    if not (is_integer(value) and value >= 1):
         raise ValueError(f"{name} = {value!r} is invalid; allowed: an integer >= 1")
     return int(value)
 
 
 def _check_range(name: str, value: Any, low: float, high: float, unit: str,
                  low_open: bool = False) -> None:
-    ok = (isinstance(value, numbers.Real) and not isinstance(value, bool)
-          and math.isfinite(value))
+    ok = is_real(value) and math.isfinite(value)
     ok = ok and (value > low if low_open else value >= low) and value <= high
     if not ok:
         lo = "(" if low_open else "["

@@ -19,10 +19,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from strider_jax.core.params import PARAM_NAMES, PARAMS, Param, check_values, param, rod_inertia
+from strider_jax.core.params import (
+    PARAM_NAMES,
+    PARAMS,
+    Param,
+    cg_outside,
+    check_values,
+    param,
+    rod_inertia,
+)
 
 __all__ = [
     "Design",
+    "breaks_a_rule",
     "Param",
     "PARAMS",
     "PARAM_NAMES",
@@ -321,6 +330,21 @@ def check_design_shapes(design: Design) -> None:
             raise ValueError(f"design field {name} has shape {shape}; expected {wanted} "
                              f"(the batch shape {batch} of length, then "
                              f"{np.shape(default)}): one value for every design")
+
+
+def breaks_a_rule(design: Design) -> jax.Array:
+    """Whether a design breaks a rule of :func:`validate_design` (a value out of its range,
+    NaN, inf where not allowed, a given inertia that is not positive, a CG off its link),
+    as a traced bool of shape ``batch_shape``: the same rules
+    (:meth:`strider_jax.core.params.Param.invalid`, :func:`~strider_jax.core.params.cg_outside`),
+    for a design that reaches an engine unvalidated (inside the user's own ``jit``)."""
+    shape = design.batch_shape
+    inertia = jnp.where(design.inertia_given, design.inertia, 1.0)
+    bad = [jnp.broadcast_to(spec.invalid(inertia[..., spec.index] if spec.field == "inertia"
+                                         else design.get(name), jnp), shape)
+           for name, spec in PARAMS.items()]
+    bad.append(jnp.any(cg_outside(design.cg, design.length, jnp), axis=-1))
+    return jnp.any(jnp.stack(bad), axis=0)
 
 
 def validate_design(design: Design) -> None:

@@ -51,7 +51,8 @@ _MESSAGES = {
     Failure.NO_TOUCHDOWN: "the swing foot was still in the air (or never armed) at t_max",
     Failure.FELL: "the stance link passed the horizontal before touchdown",
     Failure.LANDED_BEHIND: "the swing foot touched down behind (or on) the stance pin",
-    Failure.DIVERGED: "the state became non-finite or exceeded the speed bound",
+    Failure.DIVERGED: "the state became non-finite or exceeded the speed bound (or the "
+    "design, reaching the engine unchecked, breaks a parameter range)",
     Failure.NO_LIFTOFF: "liftoff contact: the swing foot never left the ground: its normal "
     "force was still positive at t_max, or the foot jammed (the slide it had to start has no "
     "solution with this mu: Painleve's paradox)",

@@ -6,6 +6,8 @@ walk (:mod:`strider_jax.crosscheck.walk`) follows.
 
 from __future__ import annotations
 
+from strider_jax.core.config import is_integer
+
 __all__ = ["PATH_WORDS", "path_letters"]
 
 PATH_WORDS: tuple[str, ...] = ("straight", "left", "right")
@@ -23,7 +25,7 @@ def path_letters(path: str, steps: int) -> str:
     Raises:
         ValueError: ``N < 1``, an unknown word or letter, or a sequence shorter than N - 1.
     """
-    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+    if not (is_integer(steps) and steps >= 1):
         raise ValueError(f"steps = {steps!r} is invalid; allowed: int >= 1")
     n = steps - 1
     if not isinstance(path, str):

@@ -28,6 +28,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from strider_jax.core.config import is_integer
+
 __all__ = [
     "Param",
     "PARAMS",
@@ -84,10 +86,11 @@ class Param(NamedTuple):
         """``value`` is under the lower bound (``<=`` for an open bound), elementwise."""
         return value <= self.low if self.low_open else value < self.low
 
-    def invalid(self, value: Any) -> np.ndarray:
-        """Which values are not allowed: NaN, inf (unless ``allow_inf``) or out of range."""
-        value = np.asarray(value, dtype=float)
-        finite_ok = np.isfinite(value) | (self.allow_inf & ~np.isnan(value))
+    def invalid(self, value: Any, xp: Any = np) -> Any:
+        """Which values are not allowed: NaN, inf (unless ``allow_inf``) or out of range
+        (elementwise); ``xp`` is the array module, ``jax.numpy`` for a traced value."""
+        value = np.asarray(value, dtype=float) if xp is np else xp.asarray(value)
+        finite_ok = xp.isfinite(value) | (self.allow_inf & ~xp.isnan(value))
         return ~finite_ok | self.below(value) | (value > self.high)
 
     def leaves(self, low: float, high: float) -> bool:
@@ -207,9 +210,10 @@ def rod_inertia(mass: Any, length: Any, scale: Any = 1.0) -> Any:
     return scale * mass * length**2 / 12.0
 
 
-def cg_outside(cg: Any, length: Any) -> np.ndarray:
-    """Where the CG lies beyond the end of its link, ``c_i > l_i`` (elementwise)."""
-    return np.asarray(cg) > np.asarray(length)
+def cg_outside(cg: Any, length: Any, xp: Any = np) -> Any:
+    """Where the CG lies beyond the end of its link, ``c_i > l_i`` (elementwise; ``xp`` the
+    array module, ``jax.numpy`` for traced values)."""
+    return xp.asarray(cg) > xp.asarray(length)
 
 
 def _first(mask: np.ndarray) -> int | None:
@@ -258,7 +262,7 @@ def check_sobol_n(n: Any, name: str = "n") -> None:
     Raises:
         ValueError: otherwise, naming ``name``.
     """
-    if isinstance(n, bool) or not (isinstance(n, int) and n >= 2 and n & (n - 1) == 0):
+    if not (is_integer(n) and n >= 2 and n & (n - 1) == 0):
         raise ValueError(f"{name} = {n!r} is invalid; Sobol sampling needs a power of two "
                          ">= 2 (e.g. 64, 128, 256)")
 

@@ -15,7 +15,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from strider_jax.core.config import SETTING_KEYS
+from strider_jax.core.config import SETTING_KEYS, is_real
 from strider_jax.core.params import PARAM_NAMES, param
 
 if TYPE_CHECKING:
@@ -146,7 +146,7 @@ def read_design_file(path: str | Path) -> dict[str, Any]:
             raise ValueError(f"design file {str(path)!r}: {name} must be a value, not a table "
                              "(the file holds name = value lines only)")
         design, _ = split_settings({name: value})
-        if design and (isinstance(value, bool) or not isinstance(value, int | float)):
+        if design and not is_real(value):
             raise ValueError(f"design file {str(path)!r}: {name} = {value!r} is not a number")
     return dict(data)
 

@@ -41,6 +41,8 @@ from typing import Any
 
 import numpy as np
 
+from strider_jax.core.config import is_integer, is_real
+
 __all__ = ["designs_from_dir", "design_from_frame", "confirm_3d", "crosscheck_from_dir"]
 
 
@@ -90,7 +92,7 @@ def designs_from_dir(source: str | Path, top: int = 20) -> tuple[Any, np.ndarray
 
     import pandas as pd
 
-    if isinstance(top, bool) or not isinstance(top, int) or top < 1:
+    if not (is_integer(top) and top >= 1):
         raise ValueError(f"--top = {top!r} is invalid; allowed: int >= 1")
     path = Path(source)
     if not path.is_dir():
@@ -239,8 +241,7 @@ def _nanmin(values: Any) -> float | None:
 
 def _check_fractions(**values: Any) -> None:
     for name, value in values.items():
-        if isinstance(value, bool) or not isinstance(value, int | float) \
-                or not 0.0 < value <= 1.0:
+        if not (is_real(value) and 0.0 < value <= 1.0):
             raise ValueError(f"{name} = {value!r} is invalid; allowed: 0 < {name} <= 1")
 
 

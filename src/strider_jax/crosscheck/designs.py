@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from strider_jax.core.config import is_integer
 from strider_jax.core.design import (
     Design,
     default_design,
@@ -29,7 +30,7 @@ _PERTURB = ("l2", "l3", "l4", "c2", "c3", "c4", "m1", "m2", "m3", "m4", "k", "kp
 
 
 def _check_count(n: Any, where: str) -> None:
-    if not (isinstance(n, int) and n >= 1):
+    if not (is_integer(n) and n >= 1):
         raise ValueError(f"{where} = {n!r} is invalid; allowed: int >= 1")
 
 

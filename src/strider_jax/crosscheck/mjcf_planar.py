@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from strider_jax.core.config import is_real
 from strider_jax.core.design import Design
 from strider_jax.crosscheck._common import design_values, num, tube_inertia, vec
 
@@ -68,7 +69,7 @@ def planar_mjcf(design: Design, dt: float = 1e-3) -> str:
         ValueError: an invalid or batched design, or ``dt`` not in (0, 0.02] s, before
             anything is generated.
     """
-    if not (isinstance(dt, int | float) and 0.0 < dt <= 0.02):
+    if not (is_real(dt) and 0.0 < dt <= 0.02):
         raise ValueError(f"dt = {dt!r} is invalid; allowed range (0, 0.02] s")
     v = design_values(design)
     gravity = v.scalar("g")

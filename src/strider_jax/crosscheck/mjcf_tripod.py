@@ -64,6 +64,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from strider_jax.core.config import is_integer, is_real, plain_numbers
 from strider_jax.core.design import Design
 from strider_jax.crosscheck._common import DesignValues, design_values, num, tube_inertia, vec
 
@@ -161,11 +162,11 @@ class TripodOptions:
         _check("friction", self.friction, 0.0, 5.0, "-")
         if self.stance_half_width is not None:
             _check("stance_half_width", self.stance_half_width, 0.0, 2.0, "m")
-        if not (isinstance(self.stance_offset, int | float)
+        if not (is_real(self.stance_offset)
                 and abs(self.stance_offset) <= 1.0):
             raise ValueError(f"stance_offset = {self.stance_offset!r} is invalid; allowed "
                              "range [-1, 1] m")
-        if not (isinstance(self.timeconst, int | float) and 2.0 * self.dt <= self.timeconst <= 1.0):
+        if not (is_real(self.timeconst) and 2.0 * self.dt <= self.timeconst <= 1.0):
             raise ValueError(f"timeconst = {self.timeconst!r} is invalid; allowed range "
                              f"[2 dt, 1] = [{2.0 * self.dt:g}, 1] s")
         if self.mode not in ("step", "hold"):
@@ -183,9 +184,10 @@ class TripodOptions:
         if not isinstance(self.all_motors, bool):
             raise ValueError(f"all_motors = {self.all_motors!r} is invalid; allowed: "
                              "True|False")
-        if not (isinstance(self.solver_iterations, int) and 1 <= self.solver_iterations <= 1000):
+        if not (is_integer(self.solver_iterations) and 1 <= self.solver_iterations <= 1000):
             raise ValueError(f"solver_iterations = {self.solver_iterations!r} is invalid; "
                              "allowed: int in [1, 1000]")
+        plain_numbers(self)
 
     @property
     def n_steps(self) -> int:
@@ -194,7 +196,7 @@ class TripodOptions:
 
 
 def _check(name: str, value: object, low: float, high: float, unit: str) -> None:
-    ok = isinstance(value, int | float) and math.isfinite(value) and low < value <= high
+    ok = is_real(value) and math.isfinite(value) and low < value <= high
     if not ok:
         raise ValueError(f"{name} = {value!r} is invalid; allowed range ({low:g}, {high:g}] {unit}")
 

@@ -71,6 +71,7 @@ from typing import Any
 
 import numpy as np
 
+from strider_jax.core.config import is_real, plain_numbers
 from strider_jax.core.design import Design, validate_design
 from strider_jax.core.failure import Failure
 from strider_jax.core.gait import PATH_WORDS, path_letters
@@ -213,13 +214,13 @@ class WalkOptions:
                                         ("slip_tol", 0.0, 1.0, False),
                                         ("reset_cg_margin", 0.0, 0.5, True)):
             value = getattr(self, name)
-            ok = (isinstance(value, int | float) and not isinstance(value, bool)
-                  and math.isfinite(value) and value <= high
+            ok = (is_real(value) and math.isfinite(value) and value <= high
                   and (value >= low if closed else value > low))
             if not ok:
                 bracket = "[" if closed else "("
                 raise ValueError(f"{name} = {value!r} is invalid; allowed range "
                                  f"{bracket}{low:g}, {high:g}]")
+        plain_numbers(self)
 
 
 @dataclass(frozen=True)

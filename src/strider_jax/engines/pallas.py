@@ -27,7 +27,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from strider_jax.core.config import Config
+from strider_jax.core.config import Config, is_integer
 from strider_jax.core.design import Design
 from strider_jax.core.types import StepResult
 from strider_jax.physics.metrics import step_result
@@ -108,7 +108,7 @@ def simulate_pallas(designs: Design, config: Config, block: int = 128,
     if config.save_trajectory or not config.early_exit:
         raise ValueError("the Pallas kernel is forward only: save_trajectory and "
                          "early_exit = False need engine = 'xla'")
-    if not (isinstance(block, int) and block >= 1):
+    if not (is_integer(block) and block >= 1):
         raise ValueError(f"block = {block!r} is invalid; allowed: int >= 1")
     if interpret is None:
         interpret = jax.default_backend() == "cpu"

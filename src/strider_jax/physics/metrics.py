@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from strider_jax.core.config import Config
-from strider_jax.core.design import Design
+from strider_jax.core.design import Design, breaks_a_rule
 from strider_jax.core.failure import Failure
 from strider_jax.core.names import MARGIN_NAMES, METRIC_NAMES
 from strider_jax.core.types import State, StepResult
@@ -77,20 +77,17 @@ def _finite_if(failed: jax.Array, value: jax.Array, fill: float) -> jax.Array:
 
 
 def input_failure(design: Design, failure: jax.Array) -> jax.Array:
-    """``failure``, or :attr:`Failure.DIVERGED` where the step succeeded but a weight or
-    threshold (``w1..w4``, ``mu``, ``min_clearance``, ``max_end_lean_deg``) is not finite.
+    """``failure``, or :attr:`Failure.DIVERGED` where the step succeeded but the design
+    breaks a rule of :func:`~strider_jax.core.design.validate_design`
+    (:func:`~strider_jax.core.design.breaks_a_rule`: a value out of its range, NaN, inf
+    where not allowed, a CG off its link).
 
-    The host rejects such a design before compiling (:func:`validate_design`); under the
-    user's own ``jit`` it gets this code (docs/model.md, *Failure codes*), so a NaN weight
-    never gives a valid step.
+    The host rejects such a design before compiling; under the user's own ``jit`` it gets
+    this code (docs/model.md, *Failure codes*), so a NaN weight or ``mu = -1`` never gives
+    a valid step.
     """
-    checked = jnp.concatenate([jnp.ravel(design.cost_weights),
-                               jnp.stack([jnp.asarray(design.mu),
-                                          jnp.asarray(design.min_clearance),
-                                          jnp.asarray(design.max_end_lean_deg)])])
-    bad = ~jnp.all(jnp.isfinite(checked))
-    return jnp.where((failure == int(Failure.OK)) & bad, int(Failure.DIVERGED), failure
-                     ).astype(failure.dtype)
+    return jnp.where((failure == int(Failure.OK)) & breaks_a_rule(design),
+                     int(Failure.DIVERGED), failure).astype(failure.dtype)
 
 
 @jax.named_scope("step_result")

@@ -19,6 +19,7 @@ matplotlib.use("Agg")
 import numpy as np
 from matplotlib.figure import Figure
 
+from strider_jax.core.config import is_integer
 from strider_jax.core.failure import Failure
 
 if TYPE_CHECKING:
@@ -139,7 +140,7 @@ def step_animation(frames: StepFrames, path: str | Path, frame_dt: float = 0.02,
     """
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    if not (isinstance(fps, int) and 1 <= fps <= 100):
+    if not (is_integer(fps) and 1 <= fps <= 100):
         raise ValueError(f"fps = {fps!r} is invalid; allowed: int in [1, 100]")
     idx = frames.strobe_indices(frame_dt)
     path = Path(path)

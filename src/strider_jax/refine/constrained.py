@@ -92,7 +92,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from strider_jax.core.config import plain_numbers
+from strider_jax.core.config import is_integer, is_real, plain_numbers
 from strider_jax.refine.stop import Stop
 
 __all__ = [
@@ -192,17 +192,16 @@ class ALSettings:
                              "quasi_newton|spg")
         for name in ("max_evals", "nonmonotone", "inner_max"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
+            if not (is_integer(value) and value >= 1):
                 raise ValueError(f"{name} = {value!r} is invalid; allowed: int >= 1")
-        if isinstance(self.chunk, bool) or not (isinstance(self.chunk, int) and self.chunk >= 0):
+        if not (is_integer(self.chunk) and self.chunk >= 0):
             raise ValueError(f"chunk = {self.chunk!r} is invalid; allowed: int >= 0 (0 = all)")
         for f in dataclasses.fields(self):
             if f.name in ("max_evals", "nonmonotone", "inner_max", "derivatives",
                           "direction", "chunk"):
                 continue
             value = getattr(self, f.name)
-            ok = isinstance(value, int | float) and not isinstance(value, bool)
-            if not (ok and math.isfinite(value) and value > 0.0):
+            if not (is_real(value) and math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{f.name} = {value!r} is invalid; allowed: finite > 0")
         for name in ("tau", "eps_shrink", "gamma"):
             if not getattr(self, name) < 1.0:

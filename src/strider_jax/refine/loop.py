@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from strider_jax.core.config import Config, plain_numbers
+from strider_jax.core.config import Config, is_integer, is_real, plain_numbers
 from strider_jax.core.design import Design, validate_design
 from strider_jax.core.failure import Failure
 from strider_jax.core.params import cg_outside
@@ -94,16 +94,16 @@ class RefineSettings:
                              + "|".join(DERIVATIVES))
         for name, low in (("steps", 1), ("memory", 1), ("patience", 1)):
             value = getattr(self, name)
-            if not (isinstance(value, int) and value >= low):
+            if not (is_integer(value) and value >= low):
                 raise ValueError(f"{name} = {value!r} is invalid; allowed: int >= {low}")
         for name in ("learning_rate", "gtol", "ftol", "min_step", "max_step", "armijo"):
             value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0.0):
+            if not (is_real(value) and math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} = {value!r} is invalid; allowed: finite >= 0")
         for name in ("learning_rate", "max_step"):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"{name} = {getattr(self, name)!r} is invalid; allowed: > 0")
-        if self.chunk is not None and not (isinstance(self.chunk, int) and self.chunk >= 1):
+        if self.chunk is not None and not (is_integer(self.chunk) and self.chunk >= 1):
             raise ValueError(f"chunk = {self.chunk!r} is invalid; allowed: int >= 1")
         plain_numbers(self)
 

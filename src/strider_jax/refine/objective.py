@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from strider_jax.core.config import Config
+from strider_jax.core.config import Config, is_integer
 from strider_jax.core.design import PARAM_NAMES, Design, check_design_shapes
 from strider_jax.core.names import METRIC_NAMES
 from strider_jax.physics.metrics import StepResult
@@ -288,7 +288,7 @@ def _in_chunks(fn: Callable[..., Any], n: int, chunk: int | None, *trees: Any) -
     """``fn`` over the N rows of ``trees`` in calls of ``chunk`` rows (the last padded by
     repeating its last row: equal chunks share one program), as host arrays of N rows."""
     chunk = default_chunk(n) if chunk is None else chunk
-    if not (isinstance(chunk, int) and chunk >= 1):
+    if not (is_integer(chunk) and chunk >= 1):
         raise ValueError(f"chunk = {chunk!r} is invalid; allowed: int >= 1")
     n_pad = -(-n // chunk) * chunk
     idx = np.minimum(np.arange(n_pad), n - 1)

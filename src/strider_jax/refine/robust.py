@@ -56,7 +56,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from strider_jax.core.batching import pad_rows, padded_size, take_rows
-from strider_jax.core.config import Config, check_count
+from strider_jax.core.config import Config, check_count, is_real
 from strider_jax.core.design import PARAM_NAMES, Design, validate_design
 from strider_jax.core.names import MARGIN_NAMES
 from strider_jax.core.types import StepResult
@@ -127,7 +127,7 @@ class RobustSettings(ObjectiveSettings):
     def __post_init__(self) -> None:
         super().__post_init__()
         value = self.margin_offset
-        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0.0):
+        if not (is_real(value) and math.isfinite(value) and value >= 0.0):
             raise ValueError(f"margin_offset = {value!r} is invalid; allowed: finite >= 0")
         if not isinstance(self.solver, constrained.ALSettings):
             raise ValueError(f"solver = {self.solver!r} is invalid; expected ALSettings")

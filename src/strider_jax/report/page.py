@@ -36,7 +36,7 @@ from strider_jax.analysis.studies import (
     paper_studies,
     sweep_config,
 )
-from strider_jax.core.config import Config, Contact
+from strider_jax.core.config import Config, Contact, is_integer
 
 __all__ = [
     "MODEL_WORDS",
@@ -208,10 +208,10 @@ def build_report(directory: str | Path, out: str | Path, sobol_n: int = 128,
     from strider_jax.plots.oat import oat_figure
     from strider_jax.plots.pairs import pairs_figure
 
-    if not (isinstance(robust_samples, int) and robust_samples >= 0):
+    if not (is_integer(robust_samples) and robust_samples >= 0):
         raise ValueError(f"robust_samples = {robust_samples!r} is invalid; allowed: an "
                          "integer >= 0 (0 = no robustness evaluation)")
-    if not (isinstance(robust_top, int) and robust_top >= 1):
+    if not (is_integer(robust_top) and robust_top >= 1):
         raise ValueError(f"robust_top = {robust_top!r} is invalid; allowed: an integer >= 1")
     if frame is None or manifest is None:
         from strider_jax import sweep

@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from strider_jax.core.config import check_count
+from strider_jax.core.config import check_count, is_integer
 from strider_jax.core.design import Design
 from strider_jax.core.params import rod_inertia
 from strider_jax.robust.tolerances import Tolerances
@@ -117,7 +117,7 @@ def unit_draws(samples: int, seed: int = 0, dtype: Any = None) -> UnitDraws:
         ValueError: ``samples < 1`` or a non-integer seed.
     """
     samples = check_samples(samples)
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+    if not is_integer(seed):
         raise ValueError(f"seed = {seed!r} is invalid; allowed: an integer")
     rng = np.random.default_rng(int(seed))
     dtype = dtype or jnp.result_type(float)

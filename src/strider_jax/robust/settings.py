@@ -7,7 +7,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from strider_jax.core.config import plain_numbers
+from strider_jax.core.config import check_count, is_real, plain_numbers
 
 __all__ = ["RobustSettings", "check_cvar", "check_weight"]
 
@@ -18,8 +18,7 @@ def check_cvar(cvar_alpha: Any) -> float:
     Raises:
         ValueError: outside (0, 1] (names ``cvar_alpha``).
     """
-    ok = isinstance(cvar_alpha, int | float) and not isinstance(cvar_alpha, bool)
-    if not (ok and math.isfinite(cvar_alpha) and 0.0 < cvar_alpha <= 1.0):
+    if not (is_real(cvar_alpha) and math.isfinite(cvar_alpha) and 0.0 < cvar_alpha <= 1.0):
         raise ValueError(f"cvar_alpha = {cvar_alpha!r} is invalid; allowed range (0, 1] "
                          "(1 = the mean over the copies)")
     return float(cvar_alpha)
@@ -27,9 +26,9 @@ def check_cvar(cvar_alpha: Any) -> float:
 
 def check_weight(weight: Any) -> float:
     """``weight`` as a float, finite and >= 0 (the margin-penalty weight ``w``)."""
-    ok = isinstance(weight, int | float) and not isinstance(weight, bool)
-    if not (ok and math.isfinite(weight) and weight >= 0.0):
-        raise ValueError(f"penalty weight = {weight!r} is invalid; allowed: finite, >= 0")
+    if not (is_real(weight) and math.isfinite(weight) and weight >= 0.0):
+        raise ValueError(f"weight = {weight!r} is invalid; allowed: a finite number >= 0 "
+                         "(the margin-penalty weight)")
     return float(weight)
 
 
@@ -53,13 +52,9 @@ class RobustSettings:
     weight: float = 1.0
 
     def __post_init__(self) -> None:
-        s = self.samples
-        if isinstance(s, bool) or not isinstance(s, int) or s < 1:
-            raise ValueError(f"samples = {s!r} is invalid; allowed: an integer >= 1")
+        check_count(self.samples, "samples")
         check_cvar(self.cvar_alpha)
-        value = self.weight
-        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0.0):
-            raise ValueError(f"weight = {value!r} is invalid; allowed: finite >= 0")
+        check_weight(self.weight)
         plain_numbers(self)  # a subclass's float fields too
 
     @property

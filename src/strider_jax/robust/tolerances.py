@@ -17,6 +17,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from strider_jax.core.config import is_real
+
 __all__ = ["Tolerances"]
 
 
@@ -57,8 +59,7 @@ class Tolerances:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            ok = isinstance(value, int | float) and not isinstance(value, bool)
-            if not (ok and math.isfinite(value) and value >= 0.0):
+            if not (is_real(value) and math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"tolerances.{f.name} = {value!r} is invalid; allowed: a "
                                  f"finite number >= 0 ({_UNITS[f.name]})")
             object.__setattr__(self, f.name, float(value))

@@ -6,6 +6,8 @@ import math
 from collections.abc import Iterable, Mapping
 from typing import Any
 
+from strider_jax.core.config import is_integer, is_real
+
 __all__ = ["SpecError", "check_keys", "number", "integer", "choice", "boolean"]
 
 
@@ -34,7 +36,7 @@ def check_keys(table: Any, where: str, allowed: Iterable[str],
 
 def number(value: Any, where: str, allow_inf: bool = False) -> float:
     """A real number (TOML int or float, not a bool), finite unless ``allow_inf``."""
-    ok = isinstance(value, int | float) and not isinstance(value, bool)
+    ok = is_real(value)
     if ok and (math.isnan(value) or (math.isinf(value) and not allow_inf)):
         ok = False
     if not ok:
@@ -45,12 +47,12 @@ def number(value: Any, where: str, allow_inf: bool = False) -> float:
 
 def integer(value: Any, where: str, low: int, high: int | None = None) -> int:
     """An integer in ``[low, high]`` (a TOML integer, not a float or a bool)."""
-    if not isinstance(value, int) or isinstance(value, bool):
+    if not is_integer(value):
         raise SpecError(f"{where} = {value!r} is invalid; expected an integer")
     if value < low or (high is not None and value > high):
         rng = f">= {low}" if high is None else f"in [{low}, {high}]"
         raise SpecError(f"{where} = {value!r} is invalid; allowed: integer {rng}")
-    return value
+    return int(value)
 
 
 def choice(value: Any, where: str, allowed: Iterable[str]) -> str:
