@@ -172,6 +172,23 @@ def test_cuda_kernel_agrees_with_cpu_kernel(designs, precision: str) -> None:
 
 
 @pytest.mark.gpu
+@pytest.mark.parametrize("precision", ["f64", "f32"])
+def test_cuda_results_do_not_depend_on_the_batch(designs, precision: str) -> None:
+    """On the GPU too a design's result is the one it gets in another batch, bit for bit:
+    5 designs (padded to one block of ``ROW_BLOCK["cuda"]`` rows) against the same 5 in
+    the batch of all 1008 and, past one block, of 1008 repeated 17 times."""
+    config = Config(contact="liftoff", t_max=T_MAX, precision=precision)
+    d = designs.astype(config.dtype)
+    few = _as_numpy(simulate_kernel(jax.tree.map(lambda x: x[:5], d), config, target="cuda"))
+    every = _as_numpy(simulate_kernel(d, config, target="cuda"))
+    many = _as_numpy(simulate_kernel(jax.tree.map(lambda x: np.concatenate([x] * 17), d),
+                                     config, target="cuda"))
+    for name, value in few.items():
+        np.testing.assert_array_equal(value, every[name][:5], err_msg=name)
+        np.testing.assert_array_equal(every[name], many[name][-1008:], err_msg=name)
+
+
+@pytest.mark.gpu
 @pytest.mark.parametrize("contact", ["liftoff", "lenient"])
 def test_cuda_schedules_and_out_of_line_callees_agree(designs, monkeypatch,
                                                       contact: str) -> None:

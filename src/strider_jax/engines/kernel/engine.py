@@ -12,9 +12,9 @@
 3. one jitted, vmapped call of :func:`~strider_jax.physics.metrics.step_result` on the release
    and final states, so every column the XLA engine writes, this engine writes.
 
-On the CPU the two JAX programs run in blocks of :data:`ROW_BLOCK` rows (:func:`_rowwise`),
-so a design's result does not depend on the batch it is simulated in (the loop's does not:
-one design per lane or thread).
+The two JAX programs run in blocks of :data:`ROW_BLOCK` rows (:func:`_rowwise`), one
+compiled block program whatever the batch, so a design's result does not depend on the
+batch it is simulated in (the loop's does not: one design per lane or thread).
 
 The constants of a run (``dt``, ``t_max``, ``penetration_tol``, ``baumgarte``,
 ``max_speed``, ``n_steps``, the contact mode and the control hold) are kernel arguments:
@@ -66,13 +66,15 @@ Runner = Callable[[Any, Any, np.ndarray, int, int, int], Any]
 ``n_steps``, ``mode``, ``zoh`` -> the final states (host, or device for CUDA)."""
 
 
-ROW_BLOCK = 16
-"""Rows of each block of the release-state and metrics programs on the CPU
-(:func:`_rowwise`; :func:`~strider_jax.core.batching.padded_size` rounds every batch to a
-multiple of it). XLA's CPU code for a longer array rounds some rows differently (vector
-loops and their remainders): 50 of 143 designs' packed release states differed in their
-last bits alone and in a batch of 1000 (2026-12-25), which an ill-conditioned step grows
-to a different outcome; in blocks, every row runs the same 16-row program."""
+ROW_BLOCK: dict[str, int | None] = {"cpu": 16, "cuda": 1 << 14}
+"""Rows of each block of the release-state and metrics programs per target
+(:func:`_rowwise`; a batch is padded to :func:`~strider_jax.core.batching.padded_size`,
+at least one block). XLA's CPU code for a longer array rounds some rows differently
+(vector loops and their remainders): 50 of 143 designs' packed release states differed
+in their last bits alone and in a batch of 1000 (2026-12-25), which an ill-conditioned
+step grows to a different outcome; in blocks, every row runs the same program. A GPU
+block fills the card (smaller blocks would run one after another); a batch of fewer
+rows is padded to it (the loop runs only the batch's rows)."""
 
 
 def _rowwise(fn: Callable[..., Any], *trees: Any, block: int | None) -> Any:
@@ -203,10 +205,10 @@ def simulate_kernel(designs: Design, config: Config, target: str | None = None,
         raise KernelUnavailable(f"the {target} kernel does not compile here ({run})")
     shape = designs.batch_shape
     n = math.prod(shape)
-    m = padded_size(n)  # the JAX programs compile for a few sizes; the loop runs n rows
+    block = ROW_BLOCK[target]  # None: the whole batch in one call
+    m = padded_size(n) if block is None else max(padded_size(n), block)  # the loop: n rows
     flat = jax.device_put(pad_rows(jax.tree.map(  # on the device once, for both programs
         lambda x: np.reshape(np.asarray(x), (n, *x.shape[len(shape):])), designs), m))
-    block = ROW_BLOCK if target == "cpu" else None  # on a GPU the blocks would run serially
     start, params, states = _prepare(flat, config, block)
     hold = int(config.control_hold is ControlHold.ZOH)
     tail = (settings_row(config), modes.n_steps(config), _MODES[config.contact], hold)
