@@ -58,8 +58,9 @@ def ref(tmp_path_factory: pytest.TempPathFactory) -> pd.DataFrame:
     return load(out)
 
 
-def settle(out: Path, ref: pd.DataFrame) -> str:
-    """Count one injected fault: resume the folder, then compare with ``ref``.
+def settle(out: Path, ref: pd.DataFrame, computed: int | None = None) -> str:
+    """Count one injected fault: resume the folder, then compare with ``ref``; where
+    ``computed`` is given, the resume recomputed exactly that many chunks.
 
     Returns ``"equal"`` or ``"refused"``; a resumed table unequal to ``ref`` fails.
     """
@@ -73,6 +74,7 @@ def settle(out: Path, ref: pd.DataFrame) -> str:
     got = load(out)
     COUNTS["rows_lost"] += max(0, len(ref) - len(got))
     assert summary.complete and summary.rows == len(ref)
+    assert computed is None or summary.computed_chunks == computed
     try:
         pd.testing.assert_frame_equal(got, ref, check_exact=True)
     except AssertionError:
@@ -158,19 +160,52 @@ DAMAGE: dict[str, Callable[[Path], None]] = {
 
 @pytest.mark.parametrize("damage", list(DAMAGE))
 def test_damage_after_a_finished_sweep(copy: Path, ref: pd.DataFrame, damage: str) -> None:
-    before = {p: p.read_bytes() for p in (copy / "chunks").glob("*.parquet")}
+    """The resume recomputes exactly the damaged or missing chunk (none for a manifest or
+    a run record) and keeps every damaged file it replaces under ``damaged/``: a changed
+    chunk, a missing chunk's orphan record, a damaged manifest."""
+    watched = [*(copy / "chunks").glob("*.parquet"), *(copy / "records").glob("*.json"),
+               copy / "manifest.json"]
+    before = {p: p.read_bytes() for p in watched}
     DAMAGE[damage](copy)
-    damaged = {p.name: p.read_bytes() for p in before if p.exists()
-               and p.read_bytes() != before[p]}
+    changed = {p.relative_to(copy).as_posix(): p.read_bytes() for p in watched
+               if p.exists() and p.read_bytes() != before[p]}
+    orphans = {f"records/{p.stem}.json": before[copy / "records" / f"{p.stem}.json"]
+               for p in watched if p.suffix == ".parquet" and not p.exists()
+               and (copy / "records" / f"{p.stem}.json").exists()}
     if "run record" not in damage:
         with pytest.raises(ValueError, match="chunk-0000000|manifest.json"):
             load(copy)
-    assert settle(copy, ref) == "equal"
-    # the resume recomputed a damaged chunk and kept the file it found under damaged/
-    kept = {p.name: p.read_bytes() for p in (copy / "damaged").glob("*/chunks/*.parquet")}
-    assert kept == damaged
+    assert settle(copy, ref, computed=1 if "chunk" in damage else 0) == "equal"
+    kept = {"/".join(p.relative_to(copy).parts[2:]): p.read_bytes()
+            for p in (copy / "damaged").rglob("*") if p.is_file()}
+    wanted = {**orphans, **{k: v for k, v in changed.items()
+                            if k.startswith("chunks/") or k == "manifest.json"}}
+    assert {k: v for k, v in kept.items() if k in wanted or k.startswith("chunks/")
+            or k == "manifest.json"} == wanted, sorted(kept)
     moved = [f for f in (copy / "damaged").rglob("*") if f.is_file()]
     assert (copy / "damaged").exists() == bool(moved)  # no empty folders where none moved
+
+
+def test_an_interrupted_sweep_that_keeps_trajectories_resumes(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """Its manifest says it keeps trajectories (``keep_trajectories``) and gets their records
+    at the end; the resume and ``strider info`` of an unfinished one took the flag for the
+    records (a ``TypeError``: only ``--force-new`` got out, losing every chunk), as in a
+    folder of the older layout (``"trajectories": true``) made here."""
+    spec = parse_spec(TINY + "[output]\ntrajectories = true\nbest = 2\n")
+    out = tmp_path / "traj"
+    assert run_sweep(spec, out, quiet=True).complete
+    manifest = load_manifest(out)
+    assert manifest["keep_trajectories"] is True
+    assert isinstance(manifest["trajectories"], dict)
+    _partial(out)
+    older = {k: v for k, v in load_manifest(out).items() if k != "keep_trajectories"}
+    (out / "manifest.json").write_text(json.dumps({**older, "trajectories": True}))
+    assert main(["info", str(out)]) == 0
+    capsys.readouterr()
+    summary = run_sweep(spec, out, quiet=True)
+    assert summary.complete and summary.computed_chunks == 1
+    assert isinstance(load_manifest(out)["trajectories"], dict)
 
 
 def _partial(out: Path) -> str:
@@ -405,3 +440,11 @@ def test_sigterm_ends_a_large_run_within_10_s(tmp_path: Path,
     assert not (out / LOCK_FILE).exists()
     assert runs(out) and runs(out)[-1]["interrupted"]
     load(out)  # whatever finished verifies
+
+
+def test_runs_started_in_one_second_keep_a_record_each(tmp_path: Path) -> None:
+    """A run's record is named by its start to the microsecond: four runs of one process in
+    one second left three records (each named to the second)."""
+    for _ in range(4):
+        results_mod.write_run_record(tmp_path, results_mod.now("microseconds"), {})
+    assert len(runs(tmp_path)) == 4

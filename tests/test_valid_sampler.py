@@ -68,6 +68,31 @@ def test_resume_recomputes_the_same_round(sampled, tmp_path):
         frame[["design_id", "l3", "l4", "found_by", "round", "valid"]].astype(str))
 
 
+def test_a_resume_plans_each_round_from_every_earlier_one(tmp_path, monkeypatch):
+    """Rounds 1 and 3 of 4 lost: round 3 is planned from rounds 0-2 as in the run that
+    lost nothing (it saw rounds 0 and 1 only: its designs differed); an interrupted run
+    leaves its record (``interrupted``)."""
+    from strider_jax.sweep.results import runs
+    from sweep_interrupts import sigint_after_first_chunk
+
+    spec = parse_spec(SPEC.replace("n = 16", "n = 32"))
+    out = tmp_path / "sweep"
+    run_sweep(spec, out, quiet=True)
+    whole = load(out)
+    for i in (1, 3):
+        for path in [*out.glob(f"chunks/chunk-0000000{i}.parquet"),
+                     *out.glob(f"records/chunk-0000000{i}.json")]:
+            path.unlink()
+    assert run_sweep(spec, out, quiet=True).computed_chunks == 2
+    columns = ["design_id", "l3", "l4", "found_by", "round", "valid", "cost"]
+    assert load(out)[columns].astype(str).equals(whole[columns].astype(str))
+    cut = tmp_path / "cut"
+    with sigint_after_first_chunk(monkeypatch), pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, cut, quiet=True)
+    assert [r["interrupted"] for r in runs(cut)] == [True]
+    assert run_sweep(spec, cut, quiet=True).complete and len(runs(cut)) == 2
+
+
 def test_front_of_a_sampled_sweep_is_valid_and_crosscheck_reads_it(sampled, tmp_path):
     from strider_jax.analysis.front import front_of_sweep, write_front
     from strider_jax.crosscheck.confirm import designs_from_dir

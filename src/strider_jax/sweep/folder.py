@@ -62,7 +62,7 @@ def _new_manifest(spec: SweepSpec, config: Config, spec_hash: str, chunk: int,
         "n_designs": spec.n_designs, "chunk": chunk, "n_chunks": -(-spec.n_designs // chunk),
         "precision": config.precision.value,
         "config": config.to_dict(),
-        "invalid": spec.invalid, "trajectories": spec.trajectories, "best": spec.best,
+        "invalid": spec.invalid, "keep_trajectories": spec.trajectories, "best": spec.best,
         "spec": spec.normalized(), "versions": versions(),
         "created_on": {**distributed.describe(info, devices), "host": socket.gethostname()},
         "created": store.now(), "finished": None, "status": "incomplete", "counts": None,
@@ -135,7 +135,8 @@ def _rebuild_manifest(out: Path, spec: SweepSpec, config: Config, spec_hash: str
                       info: distributed.ProcessInfo, damage: Exception,
                       say: Callable[[str], None]) -> dict[str, Any]:
     """A new manifest for ``out`` from ``spec`` and the chunks that verify (their own
-    metadata gives the spec hash and the chunk size)."""
+    metadata gives the spec hash and the chunk size); a damaged manifest is kept in
+    ``damaged/`` (:func:`~strider_jax.sweep.store.set_aside`)."""
     sizes, foreign = set(), set()
     good = 0
     for path in store._chunk_files(out):
@@ -160,6 +161,9 @@ def _rebuild_manifest(out: Path, spec: SweepSpec, config: Config, spec_hash: str
                                                     spec.n_designs))
     manifest = _new_manifest(spec, config, spec_hash, size, devices, info)
     manifest["rebuilt"] = store.now()
+    kept = store.set_aside(out, (out / store.MANIFEST,))
+    if kept is not None:
+        say(f"the damaged {store.MANIFEST} is kept in {kept.relative_to(out)}/")
     store.write_json(manifest, out / store.MANIFEST)
     if spec.text:
         (out / store.SPEC_FILE).write_text(spec.text)

@@ -165,7 +165,7 @@ def run_sweep(spec_or_path: SweepSpec | str | Path, out_dir: str | Path, *,
             return _summary(out, spec, spec_hash, config, names, devs, info, kernel, size,
                             call_t0, _Done(), 0.0, estimate, plan_only=True)
         meta = {"spec_hash": spec_hash, "precision": config.precision.value}
-        started, t0 = store.now(), time.perf_counter()
+        started, t0 = store.now("microseconds"), time.perf_counter()
         done = _Done()
         estimate: Estimate | None = None
 

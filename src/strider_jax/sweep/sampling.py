@@ -283,7 +283,7 @@ def run_valid_sweep(spec: Any, out_dir: str | Path, *, precision: str | None = N
         kernel = Kernel(config, names, devs, chunk)
         pipe = Pipeline(kernel, base, spec.invalid, spec.robust, spec.tolerances)
         meta = {"spec_hash": spec_hash, "precision": config.precision.value}
-        started, t0 = store.now(), time.perf_counter()
+        started, t0 = store.now("microseconds"), time.perf_counter()
         frames: list[Any] = []
         loaded = False
         computed = 0
@@ -300,12 +300,13 @@ def run_valid_sweep(spec: Any, out_dir: str | Path, *, precision: str | None = N
             for index in sorted(missing):
                 prior = None
                 if (index + 1) * chunk > vs.start:
-                    if not loaded:
-                        done = results.load(out)
-                        frames = [done[done["design_id"] < index * chunk]]
+                    if not loaded:  # every round on disk, then each one computed here
+                        frames = [results.load(out)]
                         loaded = True
                     prior_frame = pd.concat(frames, ignore_index=True)
-                    prior = _prior_columns(prior_frame, names)
+                    prior_frame = prior_frame[prior_frame["design_id"] < index * chunk]
+                    prior = _prior_columns(prior_frame.sort_values("design_id", kind="stable"),
+                                           names)
                 cols, found_by, sigma = plan_round(block, index, prior, rules)
                 start = index * chunk
                 ids = np.arange(start, start + chunk, dtype=np.int64)
@@ -321,16 +322,26 @@ def run_valid_sweep(spec: Any, out_dir: str | Path, *, precision: str | None = N
                 if first_chunk_s is None:
                     first_chunk_s = time.perf_counter() - t0
                 bar.update(chunk)
+            interrupted = False
+        except BaseException:  # an interrupted run is recorded too, then goes on failing
+            interrupted = True
+            raise
         finally:
             bar.close()
-        elapsed = time.perf_counter() - t0
-        rate = computed * chunk / elapsed if elapsed > 0 else 0.0
-        store.write_run_record(out, started, {
-            **distributed.describe(info, devs), "chunk": chunk, "chunks_computed": computed,
-            "designs_computed": computed * chunk, "elapsed_s": elapsed,
-            "first_chunk_s": first_chunk_s, "designs_per_s": rate, "interrupted": False,
-            "compile_count": kernel.compile_count, "precision": config.precision.value,
-            "engine": kernel.engine, "method": "valid"})
+            elapsed = time.perf_counter() - t0
+            rate = computed * chunk / elapsed if elapsed > 0 else 0.0
+            try:
+                store.write_run_record(out, started, {
+                    **distributed.describe(info, devs), "chunk": chunk,
+                    "chunks_computed": computed, "designs_computed": computed * chunk,
+                    "elapsed_s": elapsed, "first_chunk_s": first_chunk_s,
+                    "designs_per_s": rate, "interrupted": interrupted,
+                    "compile_count": kernel.compile_count,
+                    "precision": config.precision.value, "engine": kernel.engine,
+                    "method": "valid"})
+            except OSError:
+                if not interrupted:  # else the interruption's own error goes on
+                    raise
         complete, n_best, best_s = finalize(out, spec, config, base, n_chunks, devs)
         counts = results.failure_counts(out)
         best = results.top_designs(out, 5) if counts["rows"] else pd.DataFrame()

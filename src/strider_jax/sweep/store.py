@@ -158,9 +158,10 @@ SAMPLER_COLUMNS = ("found_by", "round")
 ``neighbour``, ``near_valid``) and its round (:mod:`strider_jax.sweep.sampling`)."""
 
 
-def now() -> str:
-    """The current UTC time, ISO 8601 with seconds."""
-    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+def now(timespec: str = "seconds") -> str:
+    """The current UTC time, ISO 8601 to ``timespec`` (``"microseconds"`` for a run's start,
+    which names its record)."""
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec=timespec)
 
 
 def chunk_path(out: Path, index: int, folder: str = CHUNKS) -> Path:
@@ -209,7 +210,7 @@ def write_run_record(out: Path, started: str, fields: Mapping[str, Any]) -> Path
     host, pid = socket.gethostname(), os.getpid()
     record = {"started": started, "finished": now(), "host": host, "pid": pid, **fields,
               **provenance()}
-    stamp = started.replace(":", "").replace("-", "").replace("+", "_")
+    stamp = started.replace(":", "").replace("-", "").replace("+", "_").replace(".", "_")
     path = out / RUNS / f"{stamp}-{host}-{pid}.json"
     try:
         write_json(record, path)
@@ -468,7 +469,8 @@ def verify_trajectories(out: str | Path, manifest: Mapping[str, Any] | None = No
         manifest = load_manifest(out)
     legacy = int(manifest.get("format", 1)) < 3
     spec_hash = manifest.get("spec_hash")
-    listed = dict(manifest.get("trajectories") or {})
+    listed = manifest.get("trajectories")  # the records of a finished sweep
+    listed = dict(listed) if isinstance(listed, Mapping) else {}  # older runs: a bool
     problems = {name: "is missing" for name in listed
                 if not (out / TRAJECTORIES / name).is_file()}
     for path in trajectory_files(out):
