@@ -346,3 +346,18 @@ def test_liftoff_options_and_mu_are_checked() -> None:
         simulate_reference({"contact": "liftoff"}, integrator="rk4")
     with pytest.raises(ValueError, match="mu"):
         simulate_reference({"contact": "liftoff", "mu": -0.1})
+
+
+def test_a_release_pose_with_the_swing_foot_ahead_of_the_pin_is_infeasible() -> None:
+    """A shank angle of 15 deg puts the released swing foot ahead of ``O``: no release
+    pose in either model (the JAX one simulated it: ``landed_behind``, and at 12 deg with
+    ``k = 10`` an ``ok`` step of cost 8.98 where the reference says ``infeasible_start``);
+    the optimised design's -4 deg is a pose in both."""
+    from strider_jax import Config, Failure, make_design, simulate
+
+    for params, expected in (({"shank_angle0_deg": 15.0}, "infeasible_start"),
+                             ({"shank_angle0_deg": 12.0, "k": 10.0}, "infeasible_start"),
+                             (OPTIMISED, "ok")):
+        assert simulate_reference({**params, "contact": "lenient"}).failure == expected
+        jax_failure = simulate(make_design(**params), Config(contact="lenient")).result.failure
+        assert Failure(int(jax_failure)).label == expected, params

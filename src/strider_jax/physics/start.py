@@ -8,8 +8,8 @@ $$\\cos q_2 = a(\\lambda) = \\frac{l_1 \\cos\\lambda - l_4 \\cos\\theta_{sh0}}{l
 \\qquad q_2 = -\\arccos a \\in (-\\pi/2, 0)\\ \\text{(down and backward)}.$$
 
 The lean then solves ``x_CG(lambda) = cg_offset`` by a fixed number of Newton steps,
-inside the jitted code and differentiable. A start is feasible when ``0 < a < 1`` and
-the Newton residual is small.
+inside the jitted code and differentiable. A start is feasible when ``0 < a < 1``, the
+Newton residual is small and the swing foot lies behind the stance pin (``x_F < 0``).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import jax.numpy as jnp
 
 from strider_jax.core.design import Design
 from strider_jax.core.types import StartPose
-from strider_jax.physics.model import com_position
+from strider_jax.physics.model import com_position, foot_position
 
 __all__ = ["StartPose", "start_pose", "release_margin"]
 
@@ -63,7 +63,8 @@ def start_pose(design: Design) -> StartPose:
     lean = jax.lax.fori_loop(0, _NEWTON_STEPS, newton, jnp.zeros_like(design.cg_offset))
     q, a = _pose(design, lean)
     tol = 1e-4 if lean.dtype == jnp.float32 else 1e-9
-    feasible = (a > _A_EPS) & (a < 1.0 - _A_EPS) & (jnp.abs(residual(lean)) < tol)
+    behind = foot_position(design, q)[0] < 0.0  # the swing foot on the ground behind O
+    feasible = (a > _A_EPS) & (a < 1.0 - _A_EPS) & (jnp.abs(residual(lean)) < tol) & behind
     return StartPose(q=q, feasible=feasible)
 
 
@@ -92,8 +93,10 @@ def release_margin(design: Design) -> jax.Array:
     with ``a`` clamped into the interval (pelvis at its limit): the same lean on the
     boundary, so ``m`` is continuous and changes sign where the pose stops existing. A pose
     whose CG equation has no root while ``a`` is in range (the Newton residual test of
-    :func:`start_pose`) gets no sign of its own here; :mod:`strider_jax.physics.metrics` makes the
-    margin of every ``infeasible_start`` negative.
+    :func:`start_pose`), or whose swing foot is not behind ``O`` (``x_F >= 0``: a shank
+    angle above about 11 deg at the paper's lengths), gets no sign of its own here;
+    :mod:`strider_jax.physics.metrics` makes the margin of every ``infeasible_start``
+    negative.
     """
     l1, l2, l3, l4 = design.length
     drop = l4 * jnp.cos(jnp.deg2rad(design.shank_angle0_deg))
