@@ -152,3 +152,16 @@ def test_json_design_ids_are_the_given_ids():
         assert (g["cost_3d"], g["cost_planar"]) == (cost3d[i], planar.cost[i])
         assert g["rank_3d"] == i and g["rank_planar"] == 3 - i
     assert [d["design_id"] for d in report.to_json()["designs"]] == [0, 1, 2, 3, 4]
+
+
+def test_a_blow_up_is_diverged_not_a_restart_from_the_release_pose():
+    """A flexure damping of 2000 N m s/rad makes the explicit 3D step unstable at once:
+    MuJoCo's auto-reset put the release pose back and went on (``landed_behind`` at
+    3 ms; at 1e5 ``ok``, a stride of -139 m, with the reset off and no check): it is off,
+    and MuJoCo's instability warnings end the rollout as ``diverged``."""
+    options = TripodOptions(swing_contact=False, t_max=0.2)
+    for kd in (2000.0, 1e5):
+        step = tripod_step(make_design(kd=kd), rollout_tripod_c(make_design(kd=kd), options))
+        assert step.failure == int(Failure.DIVERGED) and not step.stepped, kd
+    assert tripod_step(make_design(), rollout_tripod_c(make_design(), options)).failure != int(
+        Failure.DIVERGED)

@@ -153,6 +153,18 @@ def tube_inertia(i_perp: float, mass: float, axis: np.ndarray,
     return i_perp * (np.eye(3) - outer) + i_axial * outer
 
 
+def unstable(data: Any) -> bool:
+    """Whether MuJoCo C found the simulation unstable (a NaN, inf or huge ``qacc``,
+    ``qpos`` or ``qvel``: its ``mjWARN_BAD*`` warnings). The models disable MuJoCo's
+    auto-reset, which otherwise puts the state back to ``qpos0`` and goes on, so that a
+    blow-up reads as the release pose; a rollout stops here, ``diverged``."""
+    import mujoco
+
+    return any(data.warning[int(w)].number > 0 for w in (
+        mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
+        mujoco.mjtWarning.mjWARN_BADQVEL))
+
+
 def hermite_root(p0: float, v0: float, p1: float, v1: float, h: float) -> float:
     """Step fraction ``s`` in [0, 1] where the cubic Hermite of a height crosses zero.
 

@@ -46,7 +46,7 @@ ACTUATORS: tuple[str, ...] = ("rotator", "flexure", "knee")
 
 _LINKS = ("stance", "pelvis", "thigh", "shank")
 _DISABLE = ("contact", "constraint", "equality", "frictionloss", "limit", "spring",
-            "damper", "clampctrl", "warmstart", "filterparent", "sensor")
+            "damper", "clampctrl", "warmstart", "filterparent", "sensor", "autoreset")
 _GEOM_RADIUS = 0.015  # m, visual capsules only (no contacts)
 
 

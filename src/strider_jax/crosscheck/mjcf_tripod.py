@@ -423,7 +423,7 @@ def tripod_mjcf(design: Design, options: TripodOptions | None = None,
         '<compiler angle="radian" inertiafromgeom="false" autolimits="true"/>'
         f'<option timestep="{num(options.dt)}" integrator="Euler" '
         f'gravity="0 0 {num(-v.scalar("g"))}" iterations="{options.solver_iterations}" '
-        'ls_iterations="20" tolerance="1e-10"/>'
+        'ls_iterations="20" tolerance="1e-10"><flag autoreset="disable"/></option>'
         '<visual><headlight ambient="0.4 0.4 0.4" diffuse="0.6 0.6 0.6"/>'
         '<global offwidth="1280" offheight="720"/></visual>'
         '<asset><texture type="skybox" builtin="gradient" rgb1="0.75 0.82 0.9" '

@@ -66,6 +66,7 @@ from strider_jax.crosscheck._common import (
     model_axes,
     release_angles,
     split_designs,
+    unstable,
 )
 from strider_jax.crosscheck.mjcf_tripod import (
     ACTUATORS,
@@ -206,7 +207,8 @@ def release_loop(model: Any, data: Any, v: DesignValues, options: TripodOptions,
                                      data.site_xpos[layout.site_k],
                                      data.site_xpos[layout.site_f], layout)
         mujoco.mj_step(model, data)
-        obs.append(data.sensordata.copy())
+        obs.append(data.sensordata.copy() if not unstable(data)
+                   else np.full_like(data.sensordata, np.nan))  # diverged
         z_foot, z_hip = obs[-1][sl["pos_F"]][2], obs[-1][sl["pos_H"]][2]
         if not np.all(np.isfinite(obs[-1])) or z_hip <= 0.0:
             break

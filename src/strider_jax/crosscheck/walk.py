@@ -75,7 +75,7 @@ from strider_jax.core.config import is_real, plain_numbers
 from strider_jax.core.design import Design, validate_design
 from strider_jax.core.failure import Failure
 from strider_jax.core.gait import PATH_WORDS, path_letters
-from strider_jax.crosscheck._common import DesignValues, design_values
+from strider_jax.crosscheck._common import DesignValues, design_values, unstable
 from strider_jax.crosscheck.mjcf_tripod import (
     ACTUATORS,
     InfeasibleStart,
@@ -618,7 +618,7 @@ class _Sim:
             ref = path[i] + (x - i) * seg
             d.ctrl[:] = ref + lead * seg * n_way * rate
             mj.mj_step(m, d)
-            if not np.all(np.isfinite(d.qpos)):
+            if unstable(d) or not np.all(np.isfinite(d.qpos)):
                 return {"failure": "diverged", "peak": peak, "slip": worst_slip, "cg": cg,
                         "qpos": qpos, "min_hub": -math.inf, "speed": math.inf,
                         "lifted": True, "error": math.inf}
@@ -665,7 +665,7 @@ class _Sim:
                 ref, ref_d = goal, np.zeros(4)
             d.ctrl[:4] = ref + lead * ref_d
             mj.mj_step(m, d)
-            if not np.all(np.isfinite(d.qpos)):
+            if unstable(d) or not np.all(np.isfinite(d.qpos)):
                 return {"failure": "diverged", "peak": peak, "slip": worst_slip, "cg": cg,
                         "qpos": qpos, "min_hub": -math.inf, "max_lean": math.inf}
             theta, omega = d.qpos[self.qadr], d.qvel[self.dadr]
