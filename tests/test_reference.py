@@ -361,3 +361,20 @@ def test_a_release_pose_with_the_swing_foot_ahead_of_the_pin_is_infeasible() -> 
         assert simulate_reference({**params, "contact": "lenient"}).failure == expected
         jax_failure = simulate(make_design(**params), Config(contact="lenient")).result.failure
         assert Failure(int(jax_failure)).label == expected, params
+
+
+@pytest.mark.parametrize("engine", ["xla", "kernel"])
+def test_t_max_between_two_steps_ends_the_window_there(engine: str) -> None:
+    """The default lenient step touches down at 0.61762 s. At ``t_max = 0.6175`` (not a
+    whole number of 1 ms steps) it is ``no_touchdown`` as in the reference (the free modes
+    ran 618 steps: ``ok``); at ``dt = 4 ms``, ``t_max = 0.6178`` it is ``ok`` as in the
+    reference (154 steps ended at 0.616 s: ``no_touchdown``)."""
+    from strider_jax import Config, Failure, make_design, simulate
+
+    for settings, expected in (({"t_max": 0.6175}, "no_touchdown"),
+                               ({"t_max": 0.6178, "dt": 0.004}, "ok")):
+        reference = simulate_reference({"t_max": settings["t_max"], "contact": "lenient"})
+        assert reference.failure == expected
+        config = Config(contact="lenient", engine=engine, precision="f64", **settings)
+        got = simulate(make_design(), config).result.failure
+        assert Failure(int(got)).label == expected, settings

@@ -188,9 +188,11 @@ class Config:
 
     @property
     def window_steps(self) -> int:
-        """Number of RK4 steps of ``dt`` in ``[0, t_max]``; a contact mode may add spare
-        steps (:func:`strider_jax.physics.modes.n_steps`)."""
-        return max(1, round(self.t_max / self.dt))
+        """The fewest RK4 steps of ``dt`` that reach ``t_max``; a contact mode may add spare
+        steps (:func:`strider_jax.physics.modes.n_steps`). Where ``t_max`` is not a whole
+        number of steps the free modes' last step ends after it, and a touchdown after
+        ``t_max`` is ``no_touchdown`` (:func:`strider_jax.physics.metrics.step_result`)."""
+        return max(1, math.ceil(self.t_max / self.dt - 1e-9))
 
     @property
     def resolved_penetration_tol(self) -> float:

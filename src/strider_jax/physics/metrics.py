@@ -90,6 +90,17 @@ def input_failure(design: Design, failure: jax.Array) -> jax.Array:
                      int(Failure.DIVERGED), failure).astype(failure.dtype)
 
 
+def late_failure(failure: jax.Array, t: jax.Array, config: Config) -> jax.Array:
+    """``failure``, or :attr:`Failure.NO_TOUCHDOWN` where the step succeeded after
+    ``t_max`` (by more than ``1e-3 dt``, the rounding of the step times): the free modes
+    run whole steps of ``dt`` (:attr:`~strider_jax.core.config.Config.window_steps`), so
+    where ``t_max`` is not a whole number of them the last step ends after it (a touchdown
+    at 0.6176 s was ``ok`` at ``t_max = 0.6175``; the lift-off mode cuts its last step)."""
+    late = t > config.t_max + 1e-3 * config.dt
+    return jnp.where((failure == int(Failure.OK)) & late, int(Failure.NO_TOUCHDOWN),
+                     failure).astype(failure.dtype)
+
+
 @jax.named_scope("step_result")
 def step_result(design: Design, start: State, final: State, config: Config) -> StepResult:
     """Metrics and cost of one design from its release and final states."""
@@ -109,7 +120,8 @@ def step_result(design: Design, start: State, final: State, config: Config) -> S
     cg_change = cg1[1] - com_position(design, q0)[1]
     terms = cost_terms(design.cost_weights, start_ratio, end_ratio, v_foot[0], v_foot[1],
                        cg_change, stride, start_spacing)
-    final = dataclasses.replace(final, failure=input_failure(design, final.failure))
+    final = dataclasses.replace(final, failure=late_failure(
+        input_failure(design, final.failure), final.t, config))
     ok = final.failure == int(Failure.OK)
     end_lean_deg = jnp.rad2deg(jnp.pi - q1[0])
     margins = _margins(design, final, config, step_time, foot1[0], hip1, end_lean_deg)
