@@ -35,14 +35,16 @@ def test_crosscheck_planar_json(capsys):
 def test_crosscheck_3d_json_and_plot(capsys, tmp_path):
     plot = tmp_path / "x.png"
     js = _json(capsys, ["crosscheck", "--model", "3d", "--t-max-3d", "1.0",
-                        "--no-swing-contact", "--set", "contact=lenient", "--json",
-                        "--plot", str(plot)])
+                        "--no-swing-contact", "--json", "--plot", str(plot)])
+    # a swing foot through the floor beside the planar model whose foot falls freely
+    assert js["planar_contact"] == "lenient"
     row = js["designs"][0]
     for key in ("stepped", "step_time", "stride", "stance_slip", "swing_foot_ground_time"):
         assert key in row
         assert key in js["total"] or key == "stepped"
     assert row["stepped"] is True and js["total"]["stepped"] == 1
     assert row["planar"]["failure"] == "ok"
+    assert abs(row["planar"]["step_time"] - row["step_time"]) < 0.01  # not lift-off's 1.53 s
     assert plot.stat().st_size > 10_000
 
 

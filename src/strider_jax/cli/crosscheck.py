@@ -110,7 +110,9 @@ def _planar_table(summary: dict[str, Any]) -> str:
     return _format(rows)
 
 
-def _tripod_table(summary: dict[str, Any]) -> str:
+def _tripod_table(summary: dict[str, Any], contact: str | None = None) -> str:
+    """The 3D report's rows beside the planar model's; ``contact``: the planar contact,
+    printed above them."""
     head = ["id", "planar", "3d", "T2d[s]", "T3d[s]", "stride2d", "stride3d", "lean2d",
             "lean3d", "slip[mm]", "ground[s]", "drag[mm]", "cost2d", "cost3d"]
     rows = [head]
@@ -121,7 +123,7 @@ def _tripod_table(summary: dict[str, Any]) -> str:
                      _f(p["end_lean_deg"], ".1f"), _f(d["end_lean_deg"], ".1f"),
                      _f(1e3 * d["stance_slip"], ".2f"), _f(d["swing_foot_ground_time"], ".3f"),
                      _f(1e3 * d["swing_foot_drag"], ".2f"), _f(p["cost"]), _f(d["cost"])])
-    return _format(rows)
+    return (f"planar contact: {contact}\n" if contact else "") + _format(rows)
 
 
 def _format(rows: list[list[str]]) -> str:
@@ -159,7 +161,7 @@ def _run_tripod(args: argparse.Namespace, design: Any, config: Any) -> dict[str,
         from strider_jax.plots.crosscheck import tripod_figure
 
         tripod_figure(report).savefig(args.plot, dpi=120)
-    return report.to_json()
+    return {**report.to_json(), "planar_contact": config.contact.value}
 
 
 def _tripod_options(args: argparse.Namespace) -> tuple[Any, str]:
@@ -225,7 +227,9 @@ def run(args: argparse.Namespace) -> int:
         verb = "needs" if len(given) == 1 else "need"
         raise ValueError(f"{' and '.join(given)} {verb} --from DIR (the 3D confirmation of a "
                          "sweep's, refine's or robust's best designs)")
-    base, config = design_and_config(settings)
+    if args.model == "3d" and "contact" not in settings:  # the planar model the 3D one is
+        settings = {**settings, "contact": "lenient" if args.no_swing_contact else "liftoff"}
+    base, config = design_and_config(settings)  # (a swing foot through the floor: lenient)
     design = crosscheck_designs(base, args.n, args.sample, args.model, args.seed, config.dtype)
     start = time.perf_counter()
     if args.model == "planar":
@@ -237,7 +241,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(summary)
         return 0
-    print(_planar_table(summary) if args.model == "planar" else _tripod_table(summary))
+    print(_planar_table(summary) if args.model == "planar"
+          else _tripod_table(summary, summary["planar_contact"]))
     total = summary["total"]
     if args.model == "planar":
         for name, t in total["engines"].items():
