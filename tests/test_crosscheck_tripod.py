@@ -165,3 +165,13 @@ def test_a_blow_up_is_diverged_not_a_restart_from_the_release_pose():
         assert step.failure == int(Failure.DIVERGED) and not step.stepped, kd
     assert tripod_step(make_design(), rollout_tripod_c(make_design(), options)).failure != int(
         Failure.DIVERGED)
+
+
+def test_mjx_gives_a_design_without_a_jointed_release_its_code_as_c_does():
+    """The paper's design cannot reach the ground with jointed stance legs: MuJoCo C says
+    ``infeasible_start``; the MJX path raised ``InfeasibleStart`` for the whole batch."""
+    pytest.importorskip("mujoco.mjx")
+    options = TripodOptions(stance_legs="jointed", t_max=0.05)
+    for engine in ("c", "mjx64"):
+        report = crosscheck_tripod(make_design(), options, engine=engine)
+        assert [s.failure for s in report.steps] == [int(Failure.INFEASIBLE_START)], engine

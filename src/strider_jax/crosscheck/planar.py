@@ -557,8 +557,9 @@ def crosscheck_planar(design: Design, config: Config | None = None,
 
     Args:
         design: one design or a batch (B, ...); validated before anything compiles.
-        config: settings of the JAX model (``dt``, ``t_max``, ``contact``); forced to
-            ``control_hold="zoh"`` and ``precision="f64"``.
+        config: settings of the JAX model (``dt``, ``t_max``); forced to
+            ``control_hold="zoh"``, ``precision="f64"`` and ``contact="lenient"`` (the MJX
+            chain has no floor: the free release is what it can match).
         engines: any of ``c`` (MuJoCo C, f64), ``mjx64`` and ``mjx32`` (MJX vmapped).
 
     Returns:

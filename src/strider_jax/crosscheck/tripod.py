@@ -42,6 +42,7 @@ Example:
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
@@ -277,11 +278,16 @@ def rollout_tripod_mjx(design: Design, options: TripodOptions | None = None,
         q0, feasible = start_angles(design)
     else:
         q0, feasible = release_angles(q0, len(singles)), np.ones(len(singles), dtype=bool)
-    ok = [b for b in range(len(singles)) if feasible[b]]
+    built = {}
+    for b in range(len(singles)):
+        if feasible[b]:
+            with contextlib.suppress(InfeasibleStart):  # a jointed stance leg out of reach:
+                built[b] = tripod_model(singles[b], options, q0[b])  # None, as in MuJoCo C
+    ok = list(built)
     out: list[TripodRollout | None] = [None] * len(singles)
     if not ok:
         return out
-    models = [tripod_model(singles[b], options, q0[b]) for b in ok]
+    models = list(built.values())
     layout = _layout(models[0])
     n = options.n_steps
     obs = np.zeros((len(ok), n, models[0].nsensordata))
