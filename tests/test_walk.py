@@ -281,6 +281,18 @@ def test_role_change_next_step_starts_on_the_landed_feet():
     assert second.letter == "L" and second.step.stepped
 
 
+def test_after_a_simulated_reset_the_next_step_starts_where_it_left_the_feet():
+    """The simulated reset slides the feet (here 4.5 mm): step 2 is released from the
+    feet where the reset left them (``landing_feet``, as docs/model.md says), not from the
+    settled feet before it (4.6-7 mm off)."""
+    w = W.walk(make_design(**RESETTER), steps=2,
+               options=W.WalkOptions(tripod=TripodOptions(dt=2e-3, t_max=1.5)))
+    assert [s.failure for s in w.steps] == ["ok", "ok"]
+    first, second = w.steps
+    assert first.reset_slip > 1e-3  # the reset did move the feet
+    np.testing.assert_allclose(second.release_feet, first.landing_feet[[0, 2, 1]], atol=1e-6)
+
+
 def test_front_walk_columns():
     import pandas as pd
 

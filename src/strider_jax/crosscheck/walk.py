@@ -968,19 +968,18 @@ def walk(design: Design, steps: int = 10, path: str = "straight",
         nxt = None
         if run.failure == "ok":
             letter = letters[k] if k < steps - 1 else _continuation(letters)
-            world_feet = _to_world(origin, heading, np.c_[run.feet, np.zeros(3)])[:, :2]
-            o2, h2, tri2, _ = _next_frame(world_feet, letter)
-            q2 = release_angles(v, tri2.d, q_start, options.release)
-            why = _release_failure(tri2, q2)
+            nxt, why = _next_release(run, v, q_start, options, origin, heading, letter)
             if why:  # no next release pose: the reset has no target
                 run.failure = why
-            else:
-                nxt = (o2, h2, tri2, q2)
-                if options.reset == "simulated":
-                    try:
-                        _reset_towards(run, design, v, options, nxt, origin, heading)
-                    except InfeasibleStart:  # the next release's stance legs cannot reach
-                        run.failure = Failure.INFEASIBLE_START.label
+            elif options.reset == "simulated":
+                try:
+                    _reset_towards(run, design, v, options, nxt, origin, heading)
+                except InfeasibleStart:  # the next release's stance legs cannot reach
+                    run.failure = Failure.INFEASIBLE_START.label
+                if run.failure == "ok":  # the next step starts where the reset left the feet
+                    nxt, why = _next_release(run, v, q_start, options, origin, heading,
+                                             letter)
+                    run.failure = why or run.failure
         walked.append(_walk_step(k + 1, "-" if k == 0 else letters[k - 1], run, tri, q0, v,
                                  origin, heading, _wrap(heading - prev_heading), w1))
         if run.failure != "ok":
@@ -992,6 +991,19 @@ def walk(design: Design, steps: int = 10, path: str = "straight",
         prev_heading, origin, heading, tri, q0 = heading, o2, h2, tri2, q2
     taken = sum(1 for s in walked if s.failure == "ok")
     return Walk(walked, steps, taken, failure, letters, time.perf_counter() - t0)
+
+
+def _next_release(run: _StepRun, v: DesignValues, q_start: np.ndarray, options: WalkOptions,
+                  origin: np.ndarray, heading: float, letter: str
+                  ) -> tuple[tuple[np.ndarray, float, Triangle, np.ndarray] | None, str | None]:
+    """The next step's ``(origin, heading, triangle, release angles)`` from the feet where
+    ``run`` leaves them (``run.feet``, step frame) and the path ``letter``; or ``None`` and
+    why there is no release pose on that triangle."""
+    world_feet = _to_world(origin, heading, np.c_[run.feet, np.zeros(3)])[:, :2]
+    o2, h2, tri2, _ = _next_frame(world_feet, letter)
+    q2 = release_angles(v, tri2.d, q_start, options.release)
+    why = _release_failure(tri2, q2)
+    return (None, why) if why else ((o2, h2, tri2, q2), None)
 
 
 def _reset_towards(run: _StepRun, design: Design, v: DesignValues, options: WalkOptions,
