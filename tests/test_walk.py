@@ -293,6 +293,27 @@ def test_after_a_simulated_reset_the_next_step_starts_where_it_left_the_feet():
     np.testing.assert_allclose(second.release_feet, first.landing_feet[[0, 2, 1]], atol=1e-6)
 
 
+def test_settle_slip_is_the_slide_over_the_whole_settle(monkeypatch):
+    """``settle_slip`` is the largest foot slide since the landing, summed over every
+    settle window (it was the largest slide within one 0.05 s window: 26.6 against
+    43.7 mm for design 343 at 1 ms)."""
+    design = make_design(**RESETTER)
+    v, q = W._start(design)
+    options = W.WalkOptions(tripod=TripodOptions(dt=2e-3, t_max=1.5))
+    seen = []
+    velocity = W._Sim.contact_velocity
+
+    def recorded(self):
+        seen.append(velocity(self))
+        return seen[-1]
+
+    monkeypatch.setattr(W._Sim, "contact_velocity", recorded)
+    run = W._run_step(design, v, W._first_triangle(v, q, options.tripod), q, options)
+    assert run.failure == "ok" and len(seen) > 2 * round(W._WINDOW / 2e-3)  # windows > 1
+    slide = np.cumsum(np.array(seen) * 2e-3, axis=0)
+    assert run.settle_slip == pytest.approx(np.linalg.norm(slide, axis=2).max(), rel=1e-9)
+
+
 def test_front_walk_columns():
     import pandas as pd
 

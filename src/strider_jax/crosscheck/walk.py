@@ -639,15 +639,18 @@ class _Sim:
                 "error": float(np.abs(d.qpos[qadr] - path[-1]).max())}
 
     def pd_phase(self, start: np.ndarray, goal: np.ndarray, duration: float, hold: float,
-                 walk: WalkOptions, limits: np.ndarray, saturate: bool) -> dict[str, Any]:
-        """Quintic PD tracking from ``start`` to ``goal`` joint angles (ACTUATORS order)."""
+                 walk: WalkOptions, limits: np.ndarray, saturate: bool,
+                 slide: np.ndarray | None = None) -> dict[str, Any]:
+        """Quintic PD tracking from ``start`` to ``goal`` joint angles (ACTUATORS order);
+        ``slide`` (3, 2): each foot's contact-point slide so far [m] (a phase in several
+        calls), returned updated with the largest foot slide, ``slip``."""
         mj, m, d = self.mj, self.model, self.data
         self.servo(walk, limits if saturate else None)
         dt = self.options.dt
         n_move = max(1, round(duration / dt)) if duration > 0 else 0
         n = n_move + round(hold / dt)
         peak = np.zeros(4)
-        slide = np.zeros((3, 2))
+        slide = np.zeros((3, 2)) if slide is None else np.array(slide)
         worst_slip, min_hub, max_lean = 0.0, math.inf, 0.0
         cg, qpos = [], []
         hub = m.body("hub").id
@@ -686,7 +689,7 @@ class _Sim:
         error = float(np.abs(d.qpos[self.qadr] - goal).max())
         return {"failure": None, "peak": peak, "slip": worst_slip, "cg": cg, "qpos": qpos,
                 "min_hub": min_hub, "max_lean": max_lean, "speed": speed, "error": error,
-                "feet_down": down}
+                "feet_down": down, "slide": slide}
 
 
 def tip_energy(model: Any, data: Any, site: str = "F") -> tuple[float, float, float]:
@@ -795,10 +798,12 @@ def _run_step(design: Design, v: DesignValues, tri: Triangle, q0: np.ndarray,
     tip = tip_energy(sim.model, sim.data)[2]
     out = _StepRun("ok", step, margin, tip, feet0, step_cg, list(roll.qpos), np.zeros(4),
                    np.full(len(RESET_MOTORS), math.nan), math.nan, math.nan, math.nan, sim)
-    waited = 0.0
+    waited, slide = 0.0, None  # the feet's slide over the whole settle, window to window
     while True:
-        settle = sim.pd_phase(theta, theta, 0.0, _WINDOW, options, limits, saturate=True)
+        settle = sim.pd_phase(theta, theta, 0.0, _WINDOW, options, limits, saturate=True,
+                              slide=slide)
         waited += _WINDOW
+        slide = settle.get("slide")
         out.cg += settle["cg"]
         out.qpos += settle["qpos"]
         out.settle_peak = np.maximum(out.settle_peak, settle["peak"])
