@@ -25,13 +25,29 @@ N_RANDOM = 40
 BOX = {"l3": (0.5, 1.5), "l4": (1.2, 1.5), "c4": (0.05, 0.75), "k": (1.0, 10.0)}
 
 
+# the paper's design with what the random set keeps fixed changed: the knee damping, the PD
+# gains, the masses, CGs and lengths of the other links, gravity, a rotator torque limit
+# that saturates (a flexure limit that saturates is off by 1.7e-4 at 1 ms: RK4 across the
+# kink, 4e-6 at 0.25 ms), so that a sign or a lever arm of any of them shows
+CHANGED = ({"b_knee": 0.2}, {"kp": 150.0, "kd": 3.0}, {"m1": 2.5, "m3": 0.9},
+           {"m2": 4.0, "m4": 1.5}, {"c1": 0.8, "c2": 0.12, "c3": 0.2}, {"l1": 1.8, "l2": 0.2},
+           {"g": 9.0}, {"tau_max_rotator": 1.5})
+
+
 def _designs() -> dict[str, np.ndarray]:
+    from strider_jax.core.params import PARAMS
+
     rng = np.random.default_rng(20261212)
     cols = {name: rng.uniform(lo, hi, N_RANDOM) for name, (lo, hi) in BOX.items()}
     fixed = {"l3": [0.5, 0.5], "l4": [1.3, 1.3], "c4": [0.42, 0.42], "k": [5.0, 5.0]}
     out = {name: np.concatenate([fixed[name], cols[name]]) for name in BOX}
     out["inertia_scale"] = np.concatenate([[1.0, 3.689], np.ones(N_RANDOM)])
     out["shank_angle0_deg"] = np.concatenate([[0.0, -4.0], np.zeros(N_RANDOM)])
+    n = len(out["l3"])
+    for name in sorted({k for change in CHANGED for k in change} | set(out)):
+        column = out.get(name, np.full(n, PARAMS[name].default))
+        out[name] = np.concatenate([column, [c.get(name, PARAMS[name].default)
+                                             for c in CHANGED]])
     return out
 
 
@@ -54,6 +70,7 @@ def test_same_failure_codes(pair):
     jax_labels = [Failure(int(f)).label for f in result.failure]
     assert jax_labels == [r.failure for r in refs]
     assert jax_labels.count("ok") >= 22  # both issue designs and >= 20 random ones
+    assert jax_labels[-len(CHANGED):] == ["ok"] * len(CHANGED)
 
 
 def test_metrics_agree(pair):

@@ -24,9 +24,14 @@ N_DESIGNS = 4
 
 
 def _batch(n: int = N_DESIGNS, seed: int = 0):
+    """The paper's design, then perturbed ones, the last with knee damping and a rotator
+    torque limit that saturates (the knee motor and the limits act in both models: a
+    knee motor of the wrong sign is 140 rad off, none of the other designs sees it)."""
     extra = design_sets.perturbed_designs(n - 1, seed=seed, base=make_design())
-    return stack_designs([make_design()] + [jax.tree.map(lambda x, i=i: x[i], extra)
-                                            for i in range(n - 1)])
+    singles = [make_design()] + [jax.tree.map(lambda x, i=i: x[i], extra)
+                                 for i in range(n - 1)]
+    singles[-1] = singles[-1].set("b_knee", 0.2).set("tau_max_rotator", 1.5)
+    return stack_designs(singles)
 
 
 @pytest.fixture(scope="module")
