@@ -76,15 +76,36 @@ def test_fp32_matches_fp64_at_nominal():
         assert abs(v32 - float(v64)) <= 1e-3 * abs(float(v64)) + 1e-6, name
 
 
+def _link_lagrangian(design, q, qd):
+    """``T - V`` of the chain from each link's CG position and velocity (``e_i = (sin q_i,
+    -cos q_i)``, absolute angles, the joints summed from the pin): nothing of the closed
+    form's lever constants (``A``, ``B``), as the reference's energy test does."""
+    def cgs(q):
+        e = jnp.stack([jnp.sin(q), -jnp.cos(q)], axis=-1)
+        joints = jnp.cumsum(design.length[:, None] * e, axis=0) - design.length[:, None] * e
+        return joints + design.cg[:, None] * e
+
+    x, v = jax.jvp(cgs, (q,), (qd,))
+    kinetic = 0.5 * jnp.sum(design.mass * jnp.sum(v**2, axis=-1))
+    kinetic += 0.5 * jnp.sum(design.link_inertias() * qd**2)
+    return kinetic - jnp.sum(design.mass * design.gravity * x[:, 1])
+
+
 def test_closed_form_eom_matches_autodiff_lagrangian():
-    """M, h, G from the closed form equal those of jax autodiff on T - V at random states."""
+    """M, h, G from the closed form equal those of jax autodiff on T - V at random states,
+    with ``T - V`` from the links' CG kinematics (a wrong lever arm in the closed form's
+    ``A`` halved the step time and passed when ``T`` came from ``mass_matrix``); the
+    model's ``kinetic_energy`` and ``potential_energy`` give the same ``T - V``."""
     design = make_design(l3=0.8, c4=0.3, inertia_scale=2.0)
     consts = chain_constants(design)
     rng = np.random.default_rng(0)
     for _ in range(5):
         q = jnp.asarray(rng.uniform(-3, 3, 4))
         qd = jnp.asarray(rng.uniform(-2, 2, 4))
-        lag = lambda q, qd: kinetic_energy(consts, q, qd) - potential_energy(consts, q)  # noqa: E731
+        lag = lambda q, qd: _link_lagrangian(design, q, qd)  # noqa: E731
+        np.testing.assert_allclose(
+            kinetic_energy(consts, q, qd) - potential_energy(consts, q), lag(q, qd),
+            rtol=1e-12, atol=1e-12)
         M = jax.hessian(lag, argnums=1)(q, qd)
         np.testing.assert_allclose(M, mass_matrix(consts, q), rtol=1e-12, atol=1e-12)
         # Euler-Lagrange: M qdd + (d/dq dL/dqd) qd - dL/dq = Q
