@@ -233,7 +233,7 @@ def test_no_penetration(runs):
 
 def test_normal_force_is_nonnegative_until_liftoff(runs):
     _, solution, _, _, _ = runs
-    lifted = 0
+    lifted = slid = 0
     for i in range(N):
         s = _valid(solution, i)
         force, phase = s["contact_force"], s["contact_phase"]
@@ -256,7 +256,11 @@ def test_normal_force_is_nonnegative_until_liftoff(runs):
         assert np.all(np.abs(force[stick, 0]) <= mu * force[stick, 1] + 1e-9), i
         np.testing.assert_allclose(np.abs(force[slide, 0]), mu * force[slide, 1], rtol=1e-12,
                                    atol=1e-12)
-    assert lifted >= 8
+        # ... and against the slide (the edge's magnitude holds for either sign)
+        assert np.all(force[phase == int(Phase.SLIDE_FORWARD), 0] <= 0.0), i
+        assert np.all(force[phase == int(Phase.SLIDE_BACKWARD), 0] >= 0.0), i
+        slid += int(slide.sum())
+    assert lifted >= 8 and slid > 0
 
 
 def test_energy_balance(runs):
