@@ -103,7 +103,9 @@ def test_margin_changes_sign_where_the_outcome_changes(brackets, name):
                 assert at_lo[m] * at_hi[m] > 0.0, (m, at_lo[m], at_hi[m])
     if continuous:  # the margin goes to zero from both sides (7^3 = 343x shorter bracket)
         scale = max(abs(first_lo[margin]), abs(first_hi[margin]))
-        assert max(abs(at_lo[margin]), abs(at_hi[margin])) <= 0.05 * scale
+        # (linear in the parameter: 1/343 = 0.003 of the first bracket's; measured
+        # 0.0007-0.0046; a jump of a percent of the margin's scale would fail)
+        assert max(abs(at_lo[margin]), abs(at_hi[margin])) <= 0.01 * scale
     assert hi - lo <= (BOUNDARIES[name][2] - BOUNDARIES[name][1]) / 7**ROUNDS * 1.0001
 
 
