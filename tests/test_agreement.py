@@ -18,7 +18,7 @@ import pytest
 
 from strider_jax import METRIC_NAMES, Config, Failure, design_from_columns, simulate
 from strider_jax.core.design import design_to_columns
-from strider_jax.reference import simulate_reference
+from strider_jax.reference import resolve_params, simulate_reference
 
 REL, ABS = 1e-4, 1e-6
 N_RANDOM = 40
@@ -105,3 +105,25 @@ def test_reference_imports_nothing_from_the_jax_model():
                 top = name.split(".")[0]
                 assert name.startswith("strider_jax.reference") or top in allowed, (
                     f"{path.name} imports {name}")
+
+
+@pytest.mark.parametrize(("name", "value"), [
+    ("kp", -1.0), ("kp", 0.0), ("kd", -0.1), ("phi0", 4.0), ("phi0", -math.pi),
+    ("shank_angle0_deg", 90.0), ("shank_angle0_deg", 90.5), ("mu", -0.1), ("mu", 0.0),
+    ("max_end_lean_deg", 0.0), ("max_end_lean_deg", 90.0), ("c4", 1.3), ("c4", 1.31),
+    ("b_knee", 0.0), ("g", 0.0), ("w2", -1.0), ("tau_max_flexure", 0.0)])
+def test_both_models_take_and_refuse_the_same_values(name: str, value: float) -> None:
+    """The parameter ranges are the model's, typed in both (the reference took kp = -1 and
+    phi0 = 4 and refused a shank angle of 90 deg)."""
+    from strider_jax import make_design
+    from strider_jax.core.design import validate_design
+
+    def refused(check) -> bool:
+        try:
+            check()
+        except ValueError:
+            return True
+        return False
+
+    jax_refuses = refused(lambda: validate_design(make_design(**{name: value})))
+    assert refused(lambda: resolve_params({name: value})) == jax_refuses, jax_refuses

@@ -169,16 +169,17 @@ def resolve_params(params: Mapping[str, float | str | None] | None = None) -> di
             out[key] = out["inertia_scale"] * out[f"m{i}"] * out[f"l{i}"] ** 2 / 12.0
         else:
             _check(key, out[key], out[key] > 0, "None or a finite number > 0 (kg m^2)")
-    for key in ("kd", "b_knee"):
+    for key in ("kp", "kd", "b_knee"):
         _check(key, out[key], out[key] >= 0, "a finite number >= 0")
+    _check("phi0", out["phi0"], abs(out["phi0"]) <= math.pi, "a finite number in [-pi, pi]")
     _check("arm_height", out["arm_height"], out["arm_height"] > 0, "a finite number > 0 (m)")
     _check("g", out["g"], out["g"] > 0, "a finite number > 0 (m/s^2)")
     _check("t_max", out["t_max"], out["t_max"] > 0, "a finite number > 0 (s)")
     _check(
         "shank_angle0_deg",
         out["shank_angle0_deg"],
-        abs(out["shank_angle0_deg"]) < 90,
-        "a finite number in (-90, 90) (deg)",
+        abs(out["shank_angle0_deg"]) <= 90,
+        "a finite number in [-90, 90] (deg)",
     )
     for key in ("w1", "w2", "w3", "w4", "mu", "min_clearance"):
         _check(key, out[key], out[key] >= 0, "a finite number >= 0")

@@ -17,6 +17,10 @@ from strider_jax.reference.equations import (
 )
 from strider_jax.reference.model import FAILED_MARGIN
 
+POSE_EPS = 1e-6
+"""The pose exists while ``eps < cos(theta_2) < 1 - eps`` (docs/model.md, *Start pose*): a
+pelvis not quite horizontal nor pointing straight down."""
+
 
 def _pose_from_lean(p: Mapping[str, Any], lean: float) -> np.ndarray | None:
     """Absolute angles (4,) with the foot on the ground for stance lean ``lean`` (rad).
@@ -26,7 +30,7 @@ def _pose_from_lean(p: Mapping[str, Any], lean: float) -> np.ndarray | None:
     """
     th4 = math.radians(p["shank_angle0_deg"])
     cos_a = (p["l1"] * math.cos(lean) - p["l4"] * math.cos(th4)) / (p["l2"] + p["l3"])
-    if not 0.0 <= cos_a <= 1.0:
+    if not POSE_EPS < cos_a < 1.0 - POSE_EPS:
         return None
     th2 = -math.acos(cos_a)
     return np.array([math.pi - lean, th2, th2, th4])
@@ -93,9 +97,10 @@ def release_margin(p: Mapping[str, Any], pose: np.ndarray | None = None) -> floa
     """Signed distance of the start-pose equation from infeasibility, m.
 
     With ``c = cos(theta_2)`` of the collinear pelvis and thigh, ``(l2 + l3) c = l1 cos(lean)
-    - l4 cos(theta_sh0)`` is the drop from hip to knee; the pose exists for ``0 <= c <= 1``,
-    so the margin is ``(l2 + l3) min(c, 1 - c)`` at the start lean. Where no pose exists the
-    lean is the root nearest 0 of ``x_CG = cg_offset`` with ``c`` clipped into ``[0, 1]``
+    - l4 cos(theta_sh0)`` is the drop from hip to knee; the pose exists for
+    ``eps < c < 1 - eps`` (:data:`POSE_EPS`), so the margin is
+    ``(l2 + l3) min(c - eps, 1 - eps - c)`` at the start lean. Where no pose exists the
+    lean is the root nearest 0 of ``x_CG = cg_offset`` with ``c`` clipped into that range
     (the pelvis held at its limit), so the margin is continuous through the boundary, and
     it is at most ``-FAILED_MARGIN``.
 
@@ -112,10 +117,11 @@ def release_margin(p: Mapping[str, Any], pose: np.ndarray | None = None) -> floa
 
     if pose is not None:
         c = cos_a(math.pi - float(pose[0]))
-        return len_pt * min(c, 1.0 - c)
+        return len_pt * min(c - POSE_EPS, 1.0 - POSE_EPS - c)
 
     def residual(lean: np.ndarray) -> np.ndarray:
-        c = np.clip((p["l1"] * np.cos(lean) - shank_drop) / len_pt, 0.0, 1.0)
+        c = np.clip((p["l1"] * np.cos(lean) - shank_drop) / len_pt, POSE_EPS,
+                    1.0 - POSE_EPS)
         th2 = -np.arccos(c)
         pose_ = np.stack([np.pi - lean, th2, th2, np.full_like(lean, th4)], axis=-1)
         return robot_cg(p, pose_)[..., 0] - p["cg_offset"]
@@ -129,4 +135,4 @@ def release_margin(p: Mapping[str, Any], pose: np.ndarray | None = None) -> floa
     if not roots:
         return -FAILED_MARGIN
     c = cos_a(min(roots, key=abs))
-    return min(len_pt * min(c, 1.0 - c), -FAILED_MARGIN)
+    return min(len_pt * min(c - POSE_EPS, 1.0 - POSE_EPS - c), -FAILED_MARGIN)
