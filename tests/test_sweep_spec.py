@@ -112,6 +112,12 @@ def test_spec_hash_ignores_chunk_and_names_but_not_values() -> None:
     ({"axes": "l3 = { start = 0.5, stop = 1.5, num = 0 }"}, "axes.l3.num = 0 is invalid"),
     ({"axes": "l3 = { start = 0.5, stop = 1.5, num = 2.5 }"}, "expected an integer"),
     ({"axes": "l3 = []"}, "axes.l3.values must be a non-empty list"),
+    ({"axes": "l3 = { start = 0.5, stop = 1.5, n = 4 }"},
+     "unknown key 'n'; allowed keys: start, stop, num, scale (an axis is one of "
+     "{values = [...]}, {start, stop, num[, scale]} or {random, low, high, n"),
+    ({"axes": "l3 = { low = 0.5, high = 1.5, num = 4 }"},
+     "unknown key 'low'; allowed keys: start, stop, num, scale (an axis is one of {values"),
+    ({"axes": "l3 = { start = 0.5, stop = 1.5, num = 1 }"}, "num = 1 gives start = 0.5 only"),
     ({"axes": "l3 = [0.6, 0.7, 0.6]"}, "axes.l3.values[2] = 0.6 repeats axes.l3.values[0]"),
     ({"axes": 'l3 = { random = "uniform", low = 0.5, high = 1.5, n = 4, seed = 1.5 }'},
      "axes.l3.seed = 1.5 is invalid; expected an integer"),

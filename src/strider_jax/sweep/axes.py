@@ -179,6 +179,19 @@ def _ordered_range(low: float, high: float, where: str, lo_key: str, hi_key: str
         raise SpecError(f"{where}: scale 'log' needs {lo_key} > 0, got {low:g}")
 
 
+_FORMS = "{values = [...]}, {start, stop, num[, scale]} or {random, low, high, n[, seed]}"
+
+
+def _form_keys(raw: Mapping[str, Any], where: str, allowed: tuple[str, ...],
+               required: tuple[str, ...] = ()) -> None:
+    """:func:`check_keys` for the axis form guessed from ``raw``'s keys; an unknown key's
+    message names all three forms (a ``{start, stop, n}`` is not the random form's ``n``)."""
+    try:
+        check_keys(raw, where, allowed, required)
+    except SpecError as error:
+        raise SpecError(f"{error} (an axis is one of {_FORMS})") from None
+
+
 def parse_axis(name: str, raw: Any, where: str, allow_inf: bool = False) -> GridAxis:
     """Parse one ``[axes]`` entry.
 
@@ -207,7 +220,7 @@ def parse_axis(name: str, raw: Any, where: str, allow_inf: bool = False) -> Grid
         )
     kind = kinds[0]
     if kind == "values":
-        check_keys(raw, where, ("values",))
+        _form_keys(raw, where, ("values",))
         items = raw["values"]
         if not isinstance(items, list) or not items:
             raise SpecError(f"{where}.values must be a non-empty list of numbers, got {items!r}")
@@ -223,18 +236,21 @@ def parse_axis(name: str, raw: Any, where: str, allow_inf: bool = False) -> Grid
             seen[value] = j
         table: dict[str, Any] = {"values": values.tolist()}
     elif kind == "linspace":
-        check_keys(raw, where, ("start", "stop", "num", "scale"), ("start", "stop", "num"))
+        _form_keys(raw, where, ("start", "stop", "num", "scale"), ("start", "stop", "num"))
         start = number(raw["start"], f"{where}.start")
         stop = number(raw["stop"], f"{where}.stop")
         num = integer(raw["num"], f"{where}.num", 1, MAX_AXIS_VALUES)
         scale = choice(raw.get("scale", "linear"), f"{where}.scale", ("linear", "log"))
         _ordered_range(start, stop, where, "start", "stop", scale == "log", num == 1)
+        if num == 1 and start != stop:
+            raise SpecError(f"{where}: num = 1 gives start = {start:g} only and drops stop = "
+                            f"{stop:g}; give stop = start, num >= 2, or values = [{start:g}]")
         space = np.geomspace if scale == "log" else np.linspace
         values = space(start, stop, num, dtype=np.float64)
         table = {"start": start, "stop": stop, "num": num, "scale": scale}
     else:
-        check_keys(raw, where, ("random", "low", "high", "n", "seed"), ("random", "low", "high",
-                                                                        "n"))
+        _form_keys(raw, where, ("random", "low", "high", "n", "seed"),
+                   ("random", "low", "high", "n"))
         dist = choice(raw["random"], f"{where}.random", ("uniform", "log-uniform"))
         low = number(raw["low"], f"{where}.low")
         high = number(raw["high"], f"{where}.high")
