@@ -149,7 +149,8 @@ def test_another_sweeps_spec_does_not_adopt_the_chunks(
         tiny: tuple[Path, pd.DataFrame], tmp_path: Path) -> None:
     out = copy_of(tiny, tmp_path)
     (out / "manifest.json").write_text("{")
-    with pytest.raises(ValueError, match="different sweep.*--force-new"):
+    with pytest.raises(ValueError, match=r"chunk files \(chunk-00000000.parquet, .*another "
+                                         "sweep.*give that sweep's spec, or pass --force-new"):
         run_sweep(parse_spec(TINY.replace("num = 4", "num = 5")), out, quiet=True)
 
 
@@ -330,6 +331,25 @@ def test_a_foreign_or_duplicated_chunk_is_named_then_recomputed(
     assert "chunk-00000001.parquet" in capsys.readouterr().err
     assert summary.complete and summary.computed_chunks == 1
     pd.testing.assert_frame_equal(load(out), tiny[1], check_exact=True)
+
+
+def test_a_foreign_chunk_in_a_folder_without_its_manifest_is_set_aside(
+        tiny: tuple[Path, pd.DataFrame], other: Path, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """The manifest lost and another sweep's chunk among this one's: the manifest is rebuilt
+    from the good chunks, the foreign one named, kept in damaged/ and recomputed, as with
+    the manifest there (the resume refused, advising --force-new, which discards all)."""
+    out = copy_of(tiny, tmp_path)
+    shutil.copy(chunk(other, 1), chunk(out, 1))
+    shutil.copy(other / "records" / "chunk-00000001.json",
+                out / "records" / "chunk-00000001.json")
+    (out / "manifest.json").unlink()
+    capsys.readouterr()
+    summary = run_sweep(parse_spec(TINY), out)
+    assert "chunks/chunk-00000001.parquet belongs to another sweep" in capsys.readouterr().err
+    assert summary.complete and summary.computed_chunks == 1
+    pd.testing.assert_frame_equal(load(out), tiny[1], check_exact=True)
+    assert len(list((out / "damaged").glob("*/chunks/chunk-00000001.parquet"))) == 1
 
 
 def test_trajectory_files_are_recorded_and_verified(

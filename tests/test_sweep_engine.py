@@ -342,6 +342,28 @@ def test_resume_by_other_code_is_said_and_recorded(grid: tuple[Path, object], tm
     assert len(load_manifest(out)["resumed_by"]) == 1
 
 
+def test_a_chunk_by_other_code_is_named_also_in_a_rebuilt_manifest(
+        grid: tuple[Path, object], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Each chunk's record names the code that wrote it: a chunk copied in from other code
+    (the manifest's own writer the same) is named on resume, also where the manifest was
+    lost and is rebuilt (it was taken in silently)."""
+    import shutil
+
+    for lose_manifest in (False, True):
+        out = tmp_path / f"grid{int(lose_manifest)}"
+        shutil.copytree(grid[0], out)
+        record = out / "records" / "chunk-00000001.json"
+        assert json.loads(record.read_text())["strider_jax_source"]  # this code's tree
+        record.write_text(json.dumps({**json.loads(record.read_text()),
+                                      "strider_jax_source": "1" * 40}))
+        if lose_manifest:
+            (out / "manifest.json").unlink()
+        capsys.readouterr()
+        assert run_sweep(parse_spec(GRID), out, quiet=False).complete
+        assert f"{'1' * 12}: chunk(s) 1" in capsys.readouterr().err
+        assert load_manifest(out)["resumed_by"][-1]["other_code_chunks"] == {"1" * 40: [1]}
+
+
 def test_a_chunk_changed_under_its_old_mtime_or_manifest_is_caught(
         grid: tuple[Path, object], tmp_path: Path) -> None:
     """The per-process memos of checksums and places: a byte changed in place with the file's
@@ -368,3 +390,31 @@ def test_evaluate_of_no_designs_is_an_empty_table(grid: tuple[Path, object]) -> 
     got = evaluate({"k": np.zeros(0), "l3": np.zeros(0)}, {},
                    Config(contact="lenient", t_max=0.8), chunk=8)
     assert len(got) == 0 and list(got.columns) == list(load(grid[0]).columns)
+
+
+INF_SPEC = ('[settings]\nprecision = "f64"\ncontact = "lenient"\nt_max = 0.3\n'
+            'tau_max_flexure = inf\n[axes]\ntau_max_rotator = { values = [10.0, inf] }\n'
+            '[run]\nchunk = 2\n')
+
+
+def test_an_inf_value_is_strict_json_and_reads_back(tmp_path: Path) -> None:
+    """Every JSON of a results folder (its files and each chunk's metadata) is strict JSON
+    (a bare ``Infinity`` is not: ``jq`` read it as 1.8e308, other parsers refuse it); an inf
+    setting and axis value come back as inf, in the manifest and in the table's constant
+    and swept columns."""
+    import pyarrow.parquet as pq
+
+    out = tmp_path / "inf"
+    assert run_sweep(parse_spec(INF_SPEC), out, quiet=True).complete
+
+    def strict(text: str | bytes, where: Path) -> None:
+        json.loads(text, parse_constant=lambda c: pytest.fail(f"{where}: {c}"))
+
+    for path in out.rglob("*.json"):
+        strict(path.read_text(), path)
+    for path in out.glob("chunks/*.parquet"):
+        strict(pq.read_schema(path).metadata[b"strider"], path)
+    assert load_manifest(out)["spec"]["settings"]["tau_max_flexure"] == np.inf
+    frame = load(out)
+    assert sorted(frame["tau_max_rotator"]) == [10.0, np.inf]
+    assert np.all(frame["tau_max_flexure"] == np.inf)

@@ -52,7 +52,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"  created    {manifest.get('created')} on {created.get('host')} "
           f"({created.get('platform')}, {len(created.get('devices', []))} device(s), "
           f"{created.get('device_kind')}); finished {manifest.get('finished') or '-'}")
-    print("  versions   " + ", ".join(f"{k} {v}" for k, v in versions.items()))
+    shown = {k: v for k, v in versions.items() if k != "strider_jax_dirty"}
+    if versions.get("strider_jax_dirty") and shown.get("strider_jax_commit"):
+        shown["strider_jax_commit"] = f"{shown['strider_jax_commit']} (modified)"
+    print("  versions   " + ", ".join(f"{k} {v}" for k, v in shown.items()))
     print(f"  rows       {counts['rows']}" + (f", {counts['invalid']} left out as invalid ("
           + ", ".join(f"{k}: {v}" for k, v in counts["invalid_by"].items()) + ")"
           if counts["invalid"] else ""))

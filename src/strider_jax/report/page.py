@@ -130,6 +130,8 @@ def _claims_html(claims: Sequence[Claim]) -> str:
 def _summary(frame: pd.DataFrame, manifest: Mapping[str, Any], axes: Sequence[str]) -> str:
     items = [(k, v) for k, v in manifest.items()
              if isinstance(v, str | int | float | bool) and not isinstance(v, dict)]
+    items += [(f"versions.{k}", v) for k, v in (manifest.get("versions") or {}).items()
+              if v is not None]  # the code and libraries that computed the sweep
     meta = "".join(f"<tr><th class=l>{html.escape(str(k))}</th><td class=l>"
                    f"{html.escape(str(v))}</td></tr>" for k, v in items)
     counts = frame["failure"].astype(str).value_counts()

@@ -42,10 +42,21 @@ def versions() -> dict[str, str]:
 
     code = provenance()
     return {"strider_jax": strider_jax.__version__, "strider_jax_commit": code["commit"],
-            "strider_jax_source": code["source"], "jax": jax.__version__,
-            "jaxlib": getattr(jax.lib, "__version__", jax.__version__),
+            "strider_jax_dirty": code["dirty"], "strider_jax_source": code["source"],
+            "jax": jax.__version__, "jaxlib": getattr(jax.lib, "__version__", jax.__version__),
             "numpy": np.__version__, "pyarrow": pyarrow.__version__,
+            **{name: _installed(name) for name in ("scipy", "numba", "pandas")},
             "python": platform.python_version()}
+
+
+def _installed(name: str) -> str | None:
+    """The installed version of the distribution ``name`` (not imported), or None."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return None
 
 
 def reporter(quiet: bool) -> Callable[[str], None]:
@@ -137,22 +148,33 @@ def _rebuild_manifest(out: Path, spec: SweepSpec, config: Config, spec_hash: str
     """A new manifest for ``out`` from ``spec`` and the chunks that verify (their own
     metadata gives the spec hash and the chunk size); a damaged manifest is kept in
     ``damaged/`` (:func:`~strider_jax.sweep.store.set_aside`)."""
-    sizes, foreign = set(), set()
+    sizes: set[int] = set()
+    foreign: dict[Path, str] = {}  # chunk file -> its spec hash
     good = 0
     for path in store._chunk_files(out):
         if store.check_chunk(path, store._read_record(path)) is not None:
-            continue  # _repair deletes it
+            continue  # _repair moves it to damaged/
         meta = results.chunk_meta(path)
         if meta.get("spec_hash") != spec_hash:
-            foreign.add(str(meta.get("spec_hash", "?"))[:12])
+            foreign[path] = str(meta.get("spec_hash", "?"))[:12]
             continue
         index, start, stop = int(meta["chunk"]), int(meta["start"]), int(meta["stop"])
         sizes.add(start // index if index else stop - start)
         good += 1
-    if foreign:
-        raise ValueError(f"{damage}; and {str(out)!r} holds chunks of a different sweep (spec "
-                         f"hash {', '.join(sorted(foreign))} != {spec_hash[:12]}): pass "
-                         "--force-new to discard them, or give that sweep's spec")
+    if foreign and not good:  # every chunk is another sweep's: likely the wrong spec
+        names = ", ".join(p.name for p in list(foreign)[:5]) + (
+            f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
+        raise ValueError(f"{str(out)!r} has no {store.MANIFEST} and its chunk files ({names}) "
+                         f"belong to another sweep (spec hash "
+                         f"{', '.join(sorted(set(foreign.values())))} != {spec_hash[:12]}): "
+                         "give that sweep's spec, or pass --force-new to discard them")
+    for path, other in foreign.items():  # a few among this sweep's: set aside, recomputed
+        kept = store.set_aside(out, (path, store.record_path(path),
+                                     store.chunk_path(out, store.chunk_index(path) or 0,
+                                                      store.TRAJECTORIES)))
+        where = f" (kept in {kept.relative_to(out)}/)" if kept is not None else ""
+        say(f"{store.CHUNKS}/{path.name} belongs to another sweep (spec hash {other}): "
+            f"recomputing it{where}")
     if len(sizes) > 1:
         raise ValueError(f"{damage}; and its chunks disagree on the chunk size "
                          f"({sorted(sizes)}): pass --force-new to start over")
@@ -233,14 +255,22 @@ def _note_other_code(out: Path, manifest: dict[str, Any], say: Callable[[str], N
     writers = [(manifest.get("versions") or {}).get("strider_jax_source"),
                *(r.get("strider_jax_source") for r in manifest.get("resumed_by", []))]
     last = writers[-1]
-    if now["source"] is None or last is None or now["source"] == last:
+    by_chunk: dict[str, list[int]] = {}  # chunks whose records name other code than this
+    for index, record in sorted(store.chunk_records(out).items()):
+        source = record.get("strider_jax_source")
+        if source is not None and now["source"] is not None and source != now["source"]:
+            by_chunk.setdefault(source, []).append(index)
+    if now["source"] is None or ((last is None or now["source"] == last) and not by_chunk):
         return
+    shown = "; ".join(f"{src[:12]}: chunk(s) {', '.join(map(str, ids[:8]))}"
+                      + (f" and {len(ids) - 8} more" if len(ids) > 8 else "")
+                      for src, ids in by_chunk.items())
     say(f"resuming {str(out)!r} with other code (strider_jax source {now['source'][:12]}; "
-        f"its chunks so far: {last[:12]}): where the model changed, chunks of the two "
-        "differ; --force-new recomputes them all")
+        f"the chunks so far: {shown or last[:12]}): where the model changed, chunks of the "
+        "two differ; --force-new recomputes them all")
     manifest.setdefault("resumed_by", []).append(
         {"strider_jax_source": now["source"], "strider_jax_commit": now["commit"],
-         "at": store.now()})
+         "at": store.now(), "other_code_chunks": by_chunk})
     try:
         store.write_json(manifest, out / store.MANIFEST)
     except OSError as err:

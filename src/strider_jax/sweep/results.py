@@ -8,7 +8,6 @@ Host-only code (pyarrow, pandas); nothing here is traced.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +34,7 @@ from strider_jax.sweep.store import (
     _verified_files,
     chunk_path,
     done_chunks,
+    load_json,
     load_manifest,
     trajectory_files,
     verify_trajectories,
@@ -92,7 +92,7 @@ def restore_constants(table: pa.Table, meta: Mapping[str, Any] | None = None,
     """
     if meta is None:
         raw = (table.schema.metadata or {}).get(META_KEY)
-        meta = json.loads(raw) if raw else {}
+        meta = load_json(raw) if raw else {}
     constants = meta.get("constants", {})
     dtype = np.dtype(meta.get("dtype", "float64"))
     out = {}
@@ -110,7 +110,7 @@ def chunk_meta(path: Path) -> dict[str, Any]:
     """The ``strider`` bookkeeping stored in one chunk file."""
     try:
         meta = pq.read_schema(path).metadata or {}
-        return json.loads(meta[META_KEY]) if META_KEY in meta else {}
+        return load_json(meta[META_KEY]) if META_KEY in meta else {}
     except (OSError, ValueError, pa.ArrowException) as err:
         raise ValueError(f"chunk file {str(path)!r} cannot be read ({err})") from None
 
@@ -355,7 +355,7 @@ def runs(out: str | Path) -> list[dict[str, Any]]:
     records = []
     for f in sorted(folder.glob("*.json")):
         try:
-            record = json.loads(f.read_text())
+            record = load_json(f.read_text())
         except (OSError, ValueError):
             continue  # a damaged run record is only bookkeeping
         if isinstance(record, dict):

@@ -56,6 +56,7 @@ import datetime as _dt
 import errno
 import hashlib
 import json
+import math
 import os
 import re
 import shutil
@@ -85,6 +86,8 @@ __all__ = [
     "chunk_table",
     "check_chunk",
     "done_chunks",
+    "dump_json",
+    "load_json",
     "load_manifest",
     "read_manifest",
     "remove_stale_temporaries",
@@ -219,12 +222,44 @@ def write_run_record(out: Path, started: str, fields: Mapping[str, Any]) -> Path
     return path
 
 
+_FLOAT_TAG = "__float__"
+
+
+def _tag_floats(obj: Any) -> Any:
+    """``obj`` with every non-finite float as ``{"__float__": "inf"}`` (or ``"-inf"``,
+    ``"nan"``): strict JSON has no such numbers (a bare ``Infinity`` was read by ``jq`` as
+    1.8e308 and refused by other parsers)."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return {_FLOAT_TAG: repr(obj)}
+    if isinstance(obj, Mapping):
+        return {k: _tag_floats(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_tag_floats(v) for v in obj]
+    return obj
+
+
+def _untag_floats(table: dict[str, Any]) -> Any:
+    return float(table[_FLOAT_TAG]) if set(table) == {_FLOAT_TAG} else table
+
+
+def dump_json(obj: Any, **options: Any) -> str:
+    """The results folder's JSON (manifest, records, chunk metadata): strict, non-finite
+    floats tagged (:func:`load_json` reads them back)."""
+    return json.dumps(_tag_floats(obj), allow_nan=False, **options)
+
+
+def load_json(text: str | bytes) -> Any:
+    """Parse a results folder's JSON, tagged non-finite floats as floats again (a bare
+    ``Infinity`` of an older folder too)."""
+    return json.loads(text, object_hook=_untag_floats)
+
+
 def write_json(obj: Any, path: Path) -> None:
-    """Write ``obj`` as JSON to ``path`` atomically."""
+    """Write ``obj`` as JSON to ``path`` atomically (:func:`dump_json`)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{socket.gethostname()}-{os.getpid()}.tmp")
     try:
-        _write_file(tmp, (json.dumps(obj, indent=2, sort_keys=False) + "\n").encode())
+        _write_file(tmp, (dump_json(obj, indent=2, sort_keys=False) + "\n").encode())
         os.replace(tmp, path)
     finally:
         with contextlib.suppress(FileNotFoundError):
@@ -273,7 +308,7 @@ def write_chunk(table: pa.Table, path: Path) -> None:
     """Write a chunk table and its record atomically (dictionary encoding only for
     ``failure``): bytes to a temporary file, the record (rows, bytes, SHA-256, chunk
     index, spec hash), rename."""
-    meta = json.loads((table.schema.metadata or {}).get(META_KEY, b"{}"))
+    meta = load_json((table.schema.metadata or {}).get(META_KEY, b"{}"))
     _write_recorded(table, path, meta.get("chunk"), meta.get("spec_hash"),
                     use_dictionary=["failure"], write_statistics=["design_id"])
 
@@ -291,9 +326,12 @@ def _write_recorded(table: pa.Table, path: Path, chunk: int | str | None,
     pq.write_table(table, sink, **options)
     data = sink.getvalue().to_pybytes()
     digest = hashlib.sha256(data).hexdigest()
+    from strider_jax.core.provenance import source_tree
+
     record = {"file": path.name, "rows": table.num_rows, "bytes": len(data), "sha256": digest,
               "chunk": chunk, "spec_hash": spec_hash,
-              "written": now(), "host": socket.gethostname(), "pid": os.getpid()}
+              "written": now(), "host": socket.gethostname(), "pid": os.getpid(),
+              "strider_jax_source": source_tree()}  # the code that wrote it
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = _tmp_name(path)
     try:
@@ -309,7 +347,7 @@ def _write_recorded(table: pa.Table, path: Path, chunk: int | str | None,
 
 def _read_record(path: Path) -> dict[str, Any] | None:
     try:
-        record = json.loads(record_path(path).read_text())
+        record = load_json(record_path(path).read_text())
     except (OSError, ValueError):
         return None
     ok = isinstance(record, dict) and all(k in record for k in ("rows", "bytes", "sha256"))
@@ -421,7 +459,7 @@ def _place_problem(path: Path, index: int, record: Mapping[str, Any] | None,
                 f"{str(record['spec_hash'])[:12]} != {spec_hash[:12]})")
     try:
         raw = (pq.read_schema(path).metadata or {}).get(META_KEY)
-        meta = json.loads(raw) if raw else {}
+        meta = load_json(raw) if raw else {}
         ids = pq.read_table(path, columns=["design_id"]).column("design_id").to_numpy()
     except (OSError, ValueError, pa.ArrowException) as err:
         return f"cannot be read ({err})"
@@ -610,7 +648,7 @@ def chunk_table(design_id: np.ndarray, params: Mapping[str, np.ndarray],
     table = pa.table(cols)
     meta = {**meta, "valid": int(valid.sum()), "constants": constants,
             "dtype": np.dtype(dtype).name}
-    return table.replace_schema_metadata({META_KEY: json.dumps(meta).encode()})
+    return table.replace_schema_metadata({META_KEY: dump_json(meta).encode()})
 
 
 def trajectory_table(design_id: np.ndarray, t: np.ndarray, q: np.ndarray, qd: np.ndarray,
@@ -653,7 +691,8 @@ def _require_sweep(out: Path) -> Path:
         hint = ""
         if _chunk_files(out):
             hint = (f"; its chunk files remain: run `strider sweep SPEC --out {out}` with the "
-                    "sweep's spec to rebuild the manifest from them")
+                    "sweep's spec to rebuild the manifest (the chunks that verify against "
+                    "their records are kept, the others recomputed and kept in damaged/)")
         raise ValueError(f"{str(out)!r} is not a sweep results directory (no {MANIFEST}){hint}")
     return out
 
@@ -670,7 +709,7 @@ def read_manifest(out: Path, required: Sequence[str] = _MANIFEST_KEYS) -> dict[s
     out = _require_sweep(Path(out))
     path = out / MANIFEST
     try:
-        manifest = json.loads(path.read_text())
+        manifest = load_json(path.read_text())
         if not isinstance(manifest, dict):
             raise ValueError("not a JSON object")
         missing = [k for k in required if k not in manifest]
