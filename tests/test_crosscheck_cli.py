@@ -58,6 +58,15 @@ def test_crosscheck_bad_input_is_a_clear_error(capsys):
     assert "--rel-tol needs --from DIR" in capsys.readouterr().err
     assert main(["crosscheck", "--top", "3", "--rel-tol", "0.1"]) == 2
     assert "--top and --rel-tol need --from DIR" in capsys.readouterr().err
+    # the other model's flags were accepted and did nothing (--dt-3d 99 passed on planar)
+    assert main(["crosscheck", "--model", "planar", "--dt-3d", "99", "--friction", "9"]) == 2
+    assert "--dt-3d, --friction are for --model 3d, not --model planar" in (
+        capsys.readouterr().err)
+    assert main(["crosscheck", "--model", "3d", "--dt-study"]) == 2
+    assert "--dt-study is for --model planar" in capsys.readouterr().err
+    # the 3D settings' errors name their flag (they said dt =, the planar --set name)
+    assert main(["crosscheck", "--model", "3d", "--dt-3d", "0.1"]) == 2
+    assert "--dt-3d = 0.1 is invalid" in capsys.readouterr().err
 
 
 def test_video_without_ffmpeg_is_a_clear_error(monkeypatch, tmp_path):

@@ -125,6 +125,22 @@ def settings_from_args(args: argparse.Namespace) -> dict[str, Any]:
     return settings
 
 
+_TRIPOD_FLAGS = {"dt": "--dt-3d", "t_max": "--t-max-3d"}
+"""The 3D model's settings whose flags carry another name than the planar ``--set`` ones."""
+
+
+def tripod_options(options_class: Any, **values: Any) -> Any:
+    """``options_class(**values)`` (the 3D tripod's options from the flags), its errors
+    naming the flag: ``--dt-3d = 0.1 is invalid`` (not ``dt``, a planar setting's name)."""
+    try:
+        return options_class(**values)
+    except ValueError as error:
+        name, sep, rest = str(error).partition(" = ")
+        if sep and name in _TRIPOD_FLAGS:
+            raise ValueError(f"{_TRIPOD_FLAGS[name]} = {rest}") from None
+        raise
+
+
 def enable_x64() -> None:
     """Turn on 64-bit JAX (the CLI is the only place that does)."""
     import jax

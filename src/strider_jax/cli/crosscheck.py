@@ -13,6 +13,7 @@ from strider_jax.cli._common import (
     enable_x64,
     print_json,
     settings_from_args,
+    tripod_options,
 )
 
 __all__ = ["add_parser", "run"]
@@ -20,6 +21,15 @@ __all__ = ["add_parser", "run"]
 
 TOP = 20
 """Default ``--top``: the best designs of ``--from`` to confirm in 3D."""
+
+
+_3D_DEFAULTS = {"engine": "auto", "t_max_3d": 2.0, "dt_3d": 5e-4, "foot_radius": 0.02,
+                "max_lean_deg": 45.0, "friction": 1.0, "stance_half_width": None,
+                "no_swing_contact": False}
+_PLANAR_DEFAULTS = {"engines": "c,mjx64,mjx32", "dt_study": False}
+_MODEL_FLAGS = {  # per --model, the flags of the other model: (flag, dest, default)
+    "planar": [("--" + k.replace("_", "-"), k, v) for k, v in _3D_DEFAULTS.items()],
+    "3d": [("--" + k.replace("_", "-"), k, v) for k, v in _PLANAR_DEFAULTS.items()]}
 
 
 def add_parser(subparsers: Any) -> None:
@@ -40,20 +50,24 @@ def add_parser(subparsers: Any) -> None:
                         "planar default), random / grid over the paper's l3, l4, c4 box "
                         "(3d default: random; grid gives round(N^(1/3))^3 designs)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the extra designs")
-    parser.add_argument("--engines", default="c,mjx64,mjx32", metavar="LIST",
+    parser.add_argument("--engines", default=_PLANAR_DEFAULTS["engines"], metavar="LIST",
                         help="planar: comma list of c, mjx64, mjx32 (default all)")
-    parser.add_argument("--engine", choices=("auto", "c", "mjx64", "mjx32"), default="auto",
+    parser.add_argument("--engine", choices=("auto", "c", "mjx64", "mjx32"),
+                        default=_3D_DEFAULTS["engine"],
                         help="3d: MuJoCo C (f64) or MJX; auto = mjx64 on a GPU, else c")
     parser.add_argument("--dt-study", action="store_true",
                         help="planar: also report zoh-vs-continuous difference against dt")
-    parser.add_argument("--t-max-3d", type=float, default=2.0, metavar="S",
+    parser.add_argument("--t-max-3d", type=float, default=_3D_DEFAULTS["t_max_3d"], metavar="S",
                         help="3d: simulated window [s]")
-    parser.add_argument("--dt-3d", type=float, default=5e-4, metavar="S",
+    parser.add_argument("--dt-3d", type=float, default=_3D_DEFAULTS["dt_3d"], metavar="S",
                         help="3d: MuJoCo timestep [s]")
-    parser.add_argument("--foot-radius", type=float, default=0.02, metavar="M")
-    parser.add_argument("--max-lean-deg", type=float, default=45.0, metavar="DEG",
+    parser.add_argument("--foot-radius", type=float, default=_3D_DEFAULTS["foot_radius"],
+                        metavar="M", help="3d: the sphere feet's radius [m]")
+    parser.add_argument("--max-lean-deg", type=float, default=_3D_DEFAULTS["max_lean_deg"],
+                        metavar="DEG",
                         help="3d: a touchdown leaning further forward is a fall")
-    parser.add_argument("--friction", type=float, default=1.0, metavar="MU")
+    parser.add_argument("--friction", type=float, default=_3D_DEFAULTS["friction"],
+                        metavar="MU", help="3d: the floor's friction coefficient")
     parser.add_argument("--stance-half-width", type=float, default=None, metavar="M",
                         help="3d: lateral stance-foot offset (default: equilateral triangle)")
     parser.add_argument("--no-swing-contact", action="store_true",
@@ -170,10 +184,11 @@ def _tripod_options(args: argparse.Namespace) -> tuple[Any, str]:
 
     from strider_jax.crosscheck.mjcf_tripod import TripodOptions
 
-    options = TripodOptions(dt=args.dt_3d, t_max=args.t_max_3d, foot_radius=args.foot_radius,
-                            friction=args.friction, stance_half_width=args.stance_half_width,
-                            max_lean_deg=args.max_lean_deg,
-                            swing_contact=not args.no_swing_contact)
+    options = tripod_options(TripodOptions, dt=args.dt_3d, t_max=args.t_max_3d,
+                             foot_radius=args.foot_radius, friction=args.friction,
+                             stance_half_width=args.stance_half_width,
+                             max_lean_deg=args.max_lean_deg,
+                             swing_contact=not args.no_swing_contact)
     engine = args.engine
     if engine == "auto":
         engine = "mjx64" if jax.devices()[0].platform == "gpu" else "c"
@@ -217,6 +232,13 @@ def run(args: argparse.Namespace) -> int:
     from strider_jax.core.settings import design_and_config
     from strider_jax.crosscheck.designs import crosscheck_designs
     settings = settings_from_args(args)
+    other = [flag for flag, dest, default in _MODEL_FLAGS[args.model]
+             if getattr(args, dest) != default]
+    if other:  # the other model's flags: they would change nothing here
+        verb = "is" if len(other) == 1 else "are"
+        raise ValueError(f"{', '.join(other)} {verb} for --model "
+                         f"{'3d' if args.model == 'planar' else 'planar'}, not --model "
+                         f"{args.model}")
     if args.source is not None:
         if args.model != "3d":
             raise ValueError("--from is for --model 3d")

@@ -19,12 +19,17 @@ from strider_jax.cli._common import (
     enable_x64,
     print_json,
     settings_from_args,
+    tripod_options,
 )
 
 __all__ = ["add_parser", "run"]
 
 _FILES = ("walk.json", "steps.csv", "trace.csv", "path.png", "walk.parquet")
 """What ``--out`` receives (one design: the first four; ``--from``: ``walk.parquet``)."""
+
+
+TOP = 20
+"""Default ``--top``: the best designs of ``--from`` to walk."""
 
 
 def add_parser(subparsers: Any) -> None:
@@ -61,8 +66,8 @@ def add_parser(subparsers: Any) -> None:
                         help="also the straight gait's step-to-step map (slow: ~12 steps)")
     parser.add_argument("--from", dest="source", metavar="DIR", default=None,
                         help="walk the best designs of a refine, robust or sweep directory")
-    parser.add_argument("--top", type=int, default=20, metavar="N",
-                        help="with --from: how many of its best designs")
+    parser.add_argument("--top", type=int, default=None, metavar="N",
+                        help=f"with --from: how many of its best designs (default {TOP})")
     add_output(parser, "--out", metavar="DIR", default=None, help="write the results here",
                files=_FILES, force_help="overwrite files in --out")
     add_output(parser, "--video", metavar="FILE", default=None,
@@ -77,7 +82,8 @@ def _options(args: argparse.Namespace) -> Any:
     from strider_jax.crosscheck.mjcf_tripod import TripodOptions
     from strider_jax.crosscheck.walk import WalkOptions
 
-    tripod = TripodOptions(dt=args.dt_3d, t_max=args.t_max_3d, friction=args.friction)
+    tripod = tripod_options(TripodOptions, dt=args.dt_3d, t_max=args.t_max_3d,
+                            friction=args.friction)
     return WalkOptions(tripod=tripod, settle=args.settle, reset_time=args.reset_time,
                        slip_tol=args.slip_tol, reset=args.reset, legs=args.legs)
 
@@ -98,6 +104,12 @@ def run(args: argparse.Namespace) -> int:
     from strider_jax.crosscheck.walk import path_letters
 
     path_letters(args.path, args.steps)  # bad --path / --steps: error before any work
+    with_from = [f for f, given in (("--video", args.video is not None),
+                                    ("--camera", args.camera != "track")) if given]
+    if args.source is not None and with_from:  # one design's animation: not of a table
+        raise ValueError(f"{' and '.join(with_from)} animate one design; not with --from")
+    if args.source is None and args.top is not None:
+        raise ValueError("--top needs --from DIR (how many of its best designs to walk)")
     options = _options(args)
     if args.source is not None:
         return _run_from(args, options)
@@ -174,7 +186,8 @@ def _run_from(args: argparse.Namespace, options: Any) -> int:
     enable_x64()
     from strider_jax.crosscheck.walk import walk_table
 
-    table = walk_table(args.source, top=args.top, steps=args.steps, path=args.path,
+    table = walk_table(args.source, top=TOP if args.top is None else args.top,
+                       steps=args.steps, path=args.path,
                        options=options, with_map=args.map)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
