@@ -111,7 +111,8 @@ def test_json_has_issue_keys(report):
 
 
 def test_event_rule_reproduces_jax_touchdown(report):
-    # the host event rule on the JAX trajectory itself gives the JAX step time
+    # the host event rule on MuJoCo C's rollout gives the JAX step time; on the JAX
+    # trajectory without its last sample it finds the step still running
     v = planar.design_values(jax.tree.map(lambda x: x[0], report.design))
     roll = report.jax_rollouts[0]
     grid = planar.Rollout(t=roll.t[:-1], q=roll.q[:-1], qd=roll.qd[:-1])

@@ -6,8 +6,9 @@ One step ``k`` of a walk (every rule and assumption: ``docs/model.md``, "Walking
 1. **Release.** The tripod MJCF (:func:`~strider_jax.crosscheck.mjcf_tripod.tripod_mjcf`)
    is built in the step's own frame from its *release triangle*: the two stance feet at
    ``(0, e +- w, 0)`` and the swing foot at ``(-d, 0, 0)``. Step 1 is the design's own
-   release (``e = 0``, ``w = d / sqrt(3)``, the planar start pose), so it is exactly
-   today's 3D single step. Later steps keep the collinear pelvis and thigh
+   release (``e = 0``, ``w = d / sqrt(3)``, the planar start pose), so with rod legs
+   (``legs = "rod"``) it is exactly today's 3D single step (the default jointed legs step
+   close to it). Later steps keep the collinear pelvis and thigh
    (``q_2 = q_3``) and either the design's release shank angle ``q_4`` (``release =
    "shank"``) or its ``cg_offset`` (``"cg"``), solving the rest so that the swing foot lies
    on the landed foot (:func:`release_angles`).
