@@ -60,10 +60,18 @@ def _paper_like(sign: int = 1) -> dict:
     return studies
 
 
+def _lenient_threshold(c) -> bool:
+    return c.source.startswith("Sec.") and c.contact == "lenient"
+
+
 def test_paper_claims_reproduced_by_paper_like_data():
     claims = paper_claims(_paper_like(+1))
     assert len(claims) == 13  # lenient 9 + 2, strict 2
-    assert all(c.reproduced is True for c in claims), [c for c in claims if not c.reproduced]
+    # the failure thresholds name immediate_contact, which only strict contact has
+    assert all(c.reproduced is None and "strict contact decides" in c.evidence
+               for c in claims if _lenient_threshold(c))
+    assert all(c.reproduced is True for c in claims if not _lenient_threshold(c)), [
+        c for c in claims if not c.reproduced]
     assert {c.contact for c in claims} == {"lenient", "strict"}
     c = claims[0]
     assert c.source == "Fig. 8" and "rho = -1.00" in c.evidence and "0.05 m below" in c.evidence
@@ -71,8 +79,9 @@ def test_paper_claims_reproduced_by_paper_like_data():
 
 def test_paper_claims_refuted_by_opposite_data():
     claims = paper_claims(_paper_like(-1))
-    assert all(c.reproduced is False for c in claims), [c for c in claims if c.reproduced]
-    by = {(c.source, c.contact, c.claim[:30]): c for c in claims}
+    assert all(c.reproduced is False for c in claims if not _lenient_threshold(c)), [
+        c for c in claims if c.reproduced]
+    by = {(c.source, c.contact, c.claim[:30]): c for c in claims if c.contact == "strict"}
     l4_fail = [c for k, c in by.items() if k[0] == "Sec. l4"][0]
     assert "l4 < 1.1 m: 0/12 fail (none); l4 >= 1.1 m: 5/9 succeed" in l4_fail.evidence
     c4_fail = [c for k, c in by.items() if k[0] == "Sec. c4"][0]
@@ -91,14 +100,14 @@ def test_paper_claims_undecided_without_successes():
 
 def test_threshold_one_grid_step_and_failure_mode():
     studies = _paper_like(+1)
-    f = studies["l4/lenient"][0].copy()
+    f = studies["l4/strict"][0].copy()
 
     def decide(boundary, code="immediate_contact"):
         f["failure"] = pd.Categorical(np.where(f["l4"] < boundary - 1e-9, code, "ok"),
                                       dtype=FAILURE_DTYPE)
-        studies["l4/lenient"] = (f, None)
+        studies["l4/strict"] = (f, None)
         (c,) = [c for c in paper_claims(studies)
-                if c.source == "Sec. l4" and c.contact == "lenient"]
+                if c.source == "Sec. l4" and c.contact == "strict"]
         return c
 
     c = decide(1.25)
@@ -106,6 +115,25 @@ def test_threshold_one_grid_step_and_failure_mode():
     assert decide(1.15).reproduced is True  # one grid step (0.05 m) above 1.1
     c = decide(1.1, code="infeasible_start")  # fails below 1.1 m, but not by impact
     assert c.reproduced is False and "infeasible_start x12" in c.evidence
+    c = decide(9.0)  # every design fails: no threshold to place (it read as refuted)
+    assert c.reproduced is None and "every design fails" in c.evidence
+
+
+def test_a_trend_is_decided_in_each_separate_range_of_successes():
+    """Two ranges of successful designs, each decreasing as the paper says but the second
+    higher: pooled, the clearance rises with l3 (rho +0.53 refuted Fig. 8 in lenient
+    contact); decided in each range it is reproduced, and a range against it refutes."""
+    studies = _paper_like(+1)
+    x = studies["l3/lenient"][0]["l3"].to_numpy()
+    for second, expected in ((lambda x: 2.0 - 0.2 * x, True), (lambda x: 0.5 + 0.2 * x, False)):
+        f = studies["l3/lenient"][0].copy()
+        f["max_clearance"] = np.where(x <= 0.9 + 1e-9, 0.3 - 0.1 * x, second(x))
+        f["failure"] = pd.Categorical(np.where((x > 0.9) & (x < 1.2), "fell", "ok"),
+                                      dtype=FAILURE_DTYPE)
+        studies["l3/lenient"] = (f, None)
+        (c,) = [c for c in paper_claims(studies) if c.source == "Fig. 8"
+                and c.contact == "lenient" and "clearance decreases" in c.claim]
+        assert c.reproduced is expected and "separate ranges of successes" in c.evidence
 
 
 def test_sweep_config_and_fixed_settings():

@@ -11,6 +11,7 @@ import pytest
 
 from strider_jax import Config, make_design, simulate, stack_designs
 from strider_jax.analysis.sensitivity import (
+    MIN_BLOCKS,
     Box,
     box_from_spec,
     local_sensitivity,
@@ -242,6 +243,7 @@ def test_sobol_invalid_samples_are_not_simulated():
                 "k": np.full(len(columns["l4"]), 5.0)}
         frame = ev(cols, base_settings, config, chunk).drop(columns=["l3", "k"])
         frame["l4"] = columns["l4"]
+        frame["valid"] = True
         return frame
 
     res, frame = sobol_analysis(box, 64, outputs=["cost", "stride"], evaluate=evaluate,
@@ -254,6 +256,24 @@ def test_sobol_invalid_samples_are_not_simulated():
     assert frame.loc[invalid, "stride"].isna().all()
     assert res.indices["stride"].blocks_used == (~invalid.reshape(64, 4).any(axis=1)).sum()
     assert res.indices["failed"].ST[1] > 0.1  # c4 drives invalidity as much as l4
+    # a margin under the penalty policy (the report's): the blocks of simulated designs
+    # count (it was skipped whole, "non-finite values", for one such sample)
+    margins, _ = sobol_analysis(box, 64, outputs=["margin_time"], failed="penalty",
+                                evaluate=evaluate, num_resamples=20)
+    assert "margin_time" in margins.indices and not margins.skipped
+    simulated = ~invalid.reshape(64, 4).any(axis=1)
+    assert margins.indices["margin_time"].blocks_used == simulated.sum()
+    assert not frame.loc[invalid, "valid"].any()  # not simulated: no valid step (NaN: True)
+
+
+def test_a_rare_outcome_indicator_is_not_reliable():
+    """Failures in a few blocks only: the 'failed' indicator's indices rest on those few
+    (1 valid design in 96 gave S1 = ST = 0 +- 0 for every parameter, marked reliable)."""
+    res, _ = sobol_analysis(LINEAR_BOX, 64, outputs=["cost"], num_resamples=20,
+                            evaluate=_fake_evaluate(fail_above=0.97))
+    failed = res.indices["failed"]
+    assert 0 < failed.blocks_varying < MIN_BLOCKS and not failed.reliable
+    assert res.indices["cost"].reliable
 
 
 def test_sobol_input_validation():

@@ -226,6 +226,8 @@ class SobolIndices:
         ST_conf: half-width of their confidence interval, (D,).
         blocks_used: Saltelli blocks used.
         blocks_total: Saltelli blocks sampled.
+        blocks_varying: used blocks in which the output takes more than one value (a 0/1
+            indicator varies in few blocks where one outcome is rare).
         variance: variance of the output over the used samples [unit^2].
         S2: second-order indices (D, D) (upper triangle; NaN elsewhere), or None when no
             second-order samples were drawn.
@@ -243,11 +245,16 @@ class SobolIndices:
     variance: float
     S2: np.ndarray | None = None
     S2_conf: np.ndarray | None = None
+    blocks_varying: int | None = None
 
     @property
     def reliable(self) -> bool:
-        """At least :data:`MIN_BLOCKS` and a quarter of the blocks entered the estimate."""
-        return self.blocks_used >= max(MIN_BLOCKS, self.blocks_total // 4)
+        """At least :data:`MIN_BLOCKS` and a quarter of the blocks entered the estimate, and
+        the output varies in at least :data:`MIN_BLOCKS` of them (1 valid design in 96 gave
+        the validity indicator ``S1 = ST = 0 +- 0`` for every parameter)."""
+        varying = self.blocks_used if self.blocks_varying is None else self.blocks_varying
+        return (self.blocks_used >= max(MIN_BLOCKS, self.blocks_total // 4)
+                and varying >= MIN_BLOCKS)
 
 
 MIN_BLOCKS = 16
@@ -285,14 +292,15 @@ class SobolResult:
 
     def table(self) -> pd.DataFrame:
         """Long table: output, param, S1, S1_conf, ST, ST_conf, policy, blocks_used,
-        reliable."""
+        blocks_varying, reliable."""
         rows = []
         for out, ind in self.indices.items():
             for j, name in enumerate(self.box.names):
                 rows.append({"output": out, "param": name, "S1": ind.S1[j],
                              "S1_conf": ind.S1_conf[j], "ST": ind.ST[j],
                              "ST_conf": ind.ST_conf[j], "policy": ind.policy,
-                             "blocks_used": ind.blocks_used, "reliable": ind.reliable})
+                             "blocks_used": ind.blocks_used,
+                             "blocks_varying": ind.blocks_varying, "reliable": ind.reliable})
         return pd.DataFrame(rows)
 
     def to_json(self) -> dict[str, Any]:
@@ -304,7 +312,8 @@ class SobolResult:
             "failure_counts": self.failure_counts,
             "indices": {
                 out: {"policy": ind.policy, "blocks_used": ind.blocks_used,
-                      "blocks_total": ind.blocks_total, "reliable": ind.reliable,
+                      "blocks_total": ind.blocks_total, "blocks_varying": ind.blocks_varying,
+                      "reliable": ind.reliable,
                       "variance": ind.variance,
                       **{key: {n: float(getattr(ind, key)[j])
                                for j, n in enumerate(self.box.names)}
@@ -397,6 +406,7 @@ def sobol_indices(box: Box, frame: pd.DataFrame, n: int, outputs: Sequence[str] 
         raise ValueError(f"{n_failed} of {len(frame)} designs failed and failed='error'; "
                          "use failed='auto', 'penalty' or 'drop-blocks'")
     complete = ~is_failed.reshape(n, block).any(axis=1)
+    unsimulated = (labels == "invalid").reshape(n, block).any(axis=1)
     indices: dict[str, SobolIndices] = {}
     skipped: dict[str, str] = {}
     problem = box.problem()
@@ -407,9 +417,13 @@ def sobol_indices(box: Box, frame: pd.DataFrame, n: int, outputs: Sequence[str] 
             policy = "penalty" if (out == "cost" or failed == "error") else "drop-blocks"
         jobs.append((out, frame[out].to_numpy(float), policy))
     for out, y, policy in jobs:
-        keep = complete if policy == "drop-blocks" else np.ones(n, dtype=bool)
+        # a block holding a design that breaks a rule (not simulated, its output NaN: a
+        # margin) is dropped whatever the policy; the cost has the penalty there
+        valued = np.isfinite(y.reshape(n, block)).all(axis=1) | ~unsimulated
+        keep = (complete if policy == "drop-blocks" else np.ones(n, dtype=bool)) & valued
         used = int(keep.sum())
-        y_used = y.reshape(n, block)[keep].ravel()
+        blocks = y.reshape(n, block)[keep]
+        y_used = blocks.ravel()
         if used < 2:
             skipped[out] = f"only {used} complete Saltelli block(s) of {n}"
             continue
@@ -429,7 +443,8 @@ def sobol_indices(box: Box, frame: pd.DataFrame, n: int, outputs: Sequence[str] 
                                     S1=np.asarray(res["S1"]), S1_conf=np.asarray(res["S1_conf"]),
                                     ST=np.asarray(res["ST"]), ST_conf=np.asarray(res["ST_conf"]),
                                     blocks_used=used, blocks_total=n, variance=var, S2=s2,
-                                    S2_conf=s2c)
+                                    S2_conf=s2c, blocks_varying=int(
+                                        (blocks.max(axis=1) > blocks.min(axis=1)).sum()))
     counts = pd.Series(labels).value_counts()
     return SobolResult(box=box, n=n, second_order=second_order, conf_level=conf_level,
                        n_designs=len(frame), n_failed=n_failed,
@@ -494,8 +509,9 @@ def sobol_analysis(box: Box, n: int, base_settings: Mapping[str, Any] | None = N
                min(chunk, valid.size))
     frame = pd.DataFrame({"design_id": np.arange(len(x)), **columns})
     for col in part.columns:
-        if col not in frame.columns:
-            frame[col] = pd.Series(np.nan, index=frame.index, dtype=part[col].dtype
+        if col not in frame.columns:  # a design not simulated is no valid step (a bool
+            empty = False if part[col].dtype == bool else np.nan  # NaN would read True)
+            frame[col] = pd.Series(empty, index=frame.index, dtype=part[col].dtype
                                    if col != "failure" else FAILURE_DTYPE)
     for col in part.columns:
         if col != "design_id":

@@ -219,7 +219,35 @@ def _trend(frame: pd.DataFrame, param: str, metric: str, sign: int, source: str,
     ev = (f"rho = {rho:+.2f} over {len(rows)} ok designs ({param} in [{x.min():g}, "
           f"{x.max():g}] m); {_fmt_points(x, y, param, name, unit)}"
           + (f"; relative range {rel:.2f}" if slight else "") + _dip(rows))
+    runs = [r for r in _success_runs(frame, param, lo, hi) if len(r) >= 3]
+    if len(runs) > 1:  # the successes form separate ranges: the trend is decided in each
+        rhos = [_spearman(r[param].to_numpy(float), np.abs(r[metric].to_numpy(float))
+                          if magnitude else r[metric].to_numpy(float)) for r in runs]
+        ok = all(np.isfinite(v) and v * sign >= RHO for v in rhos) and (
+            not slight or rel <= SLIGHT_REL)
+        rule += "; in each separate range of successful designs"
+        ev += "; separate ranges of successes: " + ", ".join(
+            f"{param} in [{r[param].min():g}, {r[param].max():g}] m rho = {v:+.2f}"
+            for r, v in zip(runs, rhos, strict=True))
     return Claim(source, claim, contact, ok, ev, rule)
+
+
+def _success_runs(frame: pd.DataFrame, param: str, lo: float, hi: float
+                  ) -> list[pd.DataFrame]:
+    """The ok designs in ``[lo, hi]`` split where a failed design lies between two (the
+    study's successes may form separate ranges: one trend pooled over two regimes can
+    have the other sign than each)."""
+    inside = frame[(frame[param] >= lo - 1e-12) & (frame[param] <= hi + 1e-12)]
+    inside = inside.sort_values(param, kind="stable")
+    ok = (inside["failure"].astype(str) == "ok").to_numpy()
+    runs, start = [], None
+    for i, good in enumerate([*ok, False]):
+        if good and start is None:
+            start = i
+        elif not good and start is not None:
+            runs.append(inside.iloc[start:i])
+            start = None
+    return runs
 
 
 def _dip(rows: pd.DataFrame) -> str:
@@ -267,8 +295,14 @@ def _threshold(frame: pd.DataFrame, param: str, x0: float, source: str, claim: s
           f"({_codes(labels[below & ~ok])}); {param} >= {x0:g} m: "
           f"{int(ok[~below].sum())}/{int((~below).sum())} succeed"
           + (f" (failures: {_codes(labels[~below & ~ok])})" if (~ok[~below]).any() else ""))
+    if contact != "strict":  # the claim's failure is one this contact mode cannot have
+        held = "is held by" if contact == "liftoff" else "passes through"
+        return Claim(source, claim, contact, None,
+                     f"{contact} contact has no immediate_contact (its swing foot {held} "
+                     f"the floor): strict contact decides this claim; {ev}", rule)
     if not ok.any():
-        return Claim(source, claim, contact, False, f"every design fails; {ev}", rule)
+        return Claim(source, claim, contact, None,
+                     f"every design fails: no threshold to place; {ev}", rule)
     first_ok = float(x[ok].min())
     ev += f"; smallest successful {param} = {first_ok:g} m"
     reproduced = bool(below.any() and np.all(labels[below] == Failure.IMMEDIATE_CONTACT.label)

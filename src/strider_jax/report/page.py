@@ -526,16 +526,26 @@ def _sobol_section(frame: pd.DataFrame, axes: Sequence[str], config: Config, n: 
     table = table[table["reliable"].astype(bool)]
     shown = list(dict.fromkeys(table["output"]))
     unreliable = [m for m in metrics if m not in reliable]
-    blocks = steps.indices[metrics[0]].blocks_used if metrics[0] in steps.indices else 0
+    failed = sample["failure"].astype(str).to_numpy() != "ok"
+    if "invalid" in sample:
+        failed |= sample["invalid"].to_numpy(bool)
+    blocks = int((~failed.reshape(n, -1).any(axis=1)).sum())  # blocks without a failure
     lines = (f"<p>Not shown: {', '.join(unreliable)}: only {blocks} of {n} Saltelli blocks "
              "hold no failed design, too few for a reliable estimate (a step metric is "
              "undefined where the step fails).</p>" if unreliable else "")
+    hidden = sorted({*result.skipped, *(o for o in margins if o in result.indices
+                                         and not result.indices[o].reliable)})
+    if hidden:
+        why = {o: result.skipped.get(o, "too few blocks hold a value, or vary") for o in hidden}
+        lines += ("<p>Not estimated: " + "; ".join(f"{o} ({html.escape(r)})"
+                                                  for o, r in why.items()) + ".</p>")
     note = (f"<p class=note>{result.n_designs} designs sampled (Saltelli, n = {n}) over the "
-            f"sweep's box, {result.n_failed} failed. Shown: the margins of a valid step and "
-            "the indicators 'failed' and 'invalid' (1 - valid), which are defined for every "
-            "design, so every sample counts; a step metric only where at least a quarter of "
-            f"the blocks (and 16) hold no failed design. Intervals: {result.conf_level:.0%} "
-            "bootstrap.</p>")
+            f"sweep's box, {result.n_failed} failed. Shown where reliable: the margins of a "
+            "valid step (every block whose designs were all simulated) and the indicators "
+            "'failed' and 'invalid' (1 - valid), defined for every design (reliable where "
+            "they vary in at least 16 blocks); a step metric only where at least a quarter "
+            f"of the blocks (and 16) hold no failed design. Intervals: "
+            f"{result.conf_level:.0%} bootstrap.</p>")
     if not shown:
         return note + lines + (f"<p>no reliable Sobol estimate: n = {n} gives fewer than "
                                "16 Saltelli blocks, or no output varies over the box; "
