@@ -121,6 +121,9 @@ def test_event_rule_reproduces_jax_touchdown(report):
     assert ev.failure == int(Failure.OK)
     assert abs(ev.step_time - report.step_time[0]) < 1e-12
     assert planar.detect_events(v, grid, report.config).failure == planar.RUNNING
+    # a t_max between two steps, just before the touchdown: no_touchdown, as in JAX
+    early = report.config.replace(t_max=round(report.step_time[0] - 2e-4, 6))
+    assert planar.detect_events(v, c_roll, early).failure == int(Failure.NO_TOUCHDOWN)
 
 
 def test_mjx_models_batch_in_one_group():

@@ -254,6 +254,11 @@ def test_oat_figure_data(oat_study, tmp_path):
         marked = np.concatenate([ln.get_xdata() for ln in ax.lines
                                  if str(ln.get_gid()).startswith(f"failed-{metric}-")])
         np.testing.assert_array_equal(np.sort(marked), np.sort(frame.loc[~ok, "l4"]))
+        # ok steps that are not valid are drawn hollow (they read as successful steps)
+        invalid = ok & ~frame["valid"].to_numpy(bool)
+        hollow = [ln for ln in ax.lines if ln.get_gid() == f"invalid-{metric}"]
+        assert invalid.any() and len(hollow) == 1  # the paper's design: ok, not valid
+        np.testing.assert_array_equal(hollow[0].get_xdata(), frame.loc[invalid, "l4"])
 
 
 def test_foot_velocity_matches_finite_difference(oat_study):

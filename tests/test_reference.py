@@ -361,6 +361,15 @@ def test_a_release_pose_with_the_swing_foot_ahead_of_the_pin_is_infeasible() -> 
         assert simulate_reference({**params, "contact": "lenient"}).failure == expected
         jax_failure = simulate(make_design(**params), Config(contact="lenient")).result.failure
         assert Failure(int(jax_failure)).label == expected, params
+    # margin_release measures the rule: the foot's distance behind O, through zero between
+    # 11 and 11.5 deg (it was a flat -1e-9 beyond, no direction back for a refinement)
+    for angle in (11.0, 11.5, 12.0):
+        r = simulate(make_design(shank_angle0_deg=angle), Config(contact="lenient")).result
+        ref = simulate_reference({"shank_angle0_deg": angle, "contact": "lenient"})
+        margin = float(r.margin_release)
+        assert margin == pytest.approx(ref.metrics["margin_release"], abs=1e-9)
+        assert margin == pytest.approx(float(r.start_spacing), abs=1e-9)
+        assert (margin > 0) == (angle < 11.2)
 
 
 @pytest.mark.parametrize("engine", ["xla", "kernel"])
@@ -378,3 +387,8 @@ def test_t_max_between_two_steps_ends_the_window_there(engine: str) -> None:
         config = Config(contact="lenient", engine=engine, precision="f64", **settings)
         got = simulate(make_design(), config).result.failure
         assert Failure(int(got)).label == expected, settings
+    # a whole number of small steps in fp32: the step time is a sum of 10294 rounded steps,
+    # 1e-4 s off, and the step that ends at t_max is no late one
+    f32 = Config(contact="lenient", engine=engine, precision="f32", dt=6e-5, t_max=0.61764)
+    assert Failure(int(simulate(make_design(dtype=np.float32), f32).result.failure)) is (
+        Failure.OK)

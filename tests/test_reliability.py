@@ -149,8 +149,9 @@ def test_another_sweeps_spec_does_not_adopt_the_chunks(
         tiny: tuple[Path, pd.DataFrame], tmp_path: Path) -> None:
     out = copy_of(tiny, tmp_path)
     (out / "manifest.json").write_text("{")
-    with pytest.raises(ValueError, match=r"chunk files \(chunk-00000000.parquet, .*another "
-                                         "sweep.*give that sweep's spec, or pass --force-new"):
+    with pytest.raises(ValueError, match=r"manifest.json is missing or damaged and its chunk "
+                                         r"files \(chunk-00000000.parquet, .*another sweep.*"
+                                         "give that sweep's spec, or pass --force-new"):
         run_sweep(parse_spec(TINY.replace("num = 4", "num = 5")), out, quiet=True)
 
 
@@ -555,6 +556,10 @@ def test_an_out_of_range_design_never_steps_validly_under_jit() -> None:
     kernel = simulate_kernel(designs, Config(contact="lenient", precision="f32"))
     assert [Failure(int(f)) for f in kernel.failure][::2] == [Failure.DIVERGED, Failure.OK]
     assert not np.any(np.asarray(kernel.valid)[:2])  # c4 > l4 lands behind: never valid
+    from strider_jax.physics.metrics import input_failure  # a CG off its link that stepped
+    ok = jax.numpy.zeros((), jax.numpy.int32)
+    assert int(jax.jit(input_failure)(base.set("c4", 1.31), ok)) == int(Failure.DIVERGED)
+    assert int(jax.jit(input_failure)(base, ok)) == int(Failure.OK)
 
 
 def _with(values: np.ndarray, i: int, value: float) -> np.ndarray:

@@ -292,3 +292,14 @@ def test_answer_uses_a_robustness_table(grid_frame, tmp_path):
         build_report("demo", tmp_path / "x.html", frame=grid_frame, manifest={"axes": AXES},
                      robust_samples=-1)
     assert not (tmp_path / "x.html").exists()
+
+
+def test_the_summary_counts_the_designs_left_out_by_a_rule(grid_frame):
+    """The summary's count names the designs a rule left out (a manifest of 144 beside 132
+    rows was left unexplained)."""
+    from strider_jax.report.page import _summary
+
+    text = _summary(grid_frame, {"n_designs": len(grid_frame) + 12,
+                                 "counts": {"invalid": 12}}, AXES)
+    assert f"<p>{len(grid_frame)} designs, 3 swept axes; 12 more break a design rule" in text
+    assert "break a design rule" not in _summary(grid_frame, {"counts": {"invalid": 0}}, AXES)

@@ -234,10 +234,13 @@ def test_cli_top_and_info(grid: tuple[Path, object], capsys: pytest.CaptureFixtu
     assert main(["info", out]) == 0
     text = capsys.readouterr().out
     assert "complete: 3/3 chunks" in text and "diverged 7" in text and counted in text
+    assert "engine auto (ran: kernel)" in text  # the loop that ran, in the manifest too
     assert main(["info", out, "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["counts"]["rows"] == 21 and info["runs"][0]["compile_count"] == 1
     assert info["runs"][0]["engine"] == "kernel"  # auto, many designs, a CPU
+    assert info["manifest"]["engines"] == ["kernel"]
+    assert set(info["manifest"]["versions"]) >= {"strider_jax_dirty", "scipy", "numba"}
     assert info["counts"]["valid"] == int(df["valid"].sum())
     assert info["provenance"]["strider_jax"] == info["runs"][0]["strider_jax"]
     assert info["manifest"]["versions"]["strider_jax_commit"] == info["runs"][0]["commit"]
@@ -398,12 +401,10 @@ INF_SPEC = ('[settings]\nprecision = "f64"\ncontact = "lenient"\nt_max = 0.3\n'
 
 
 def test_an_inf_value_is_strict_json_and_reads_back(tmp_path: Path) -> None:
-    """Every JSON of a results folder (its files and each chunk's metadata) is strict JSON
-    (a bare ``Infinity`` is not: ``jq`` read it as 1.8e308, other parsers refuse it); an inf
-    setting and axis value come back as inf, in the manifest and in the table's constant
-    and swept columns."""
-    import pyarrow.parquet as pq
-
+    """Every JSON file of a results folder is strict JSON (a bare ``Infinity`` is not:
+    ``jq`` read it as 1.8e308, other parsers refuse it); an inf setting and axis value come
+    back as inf, in the manifest and in the table's constant and swept columns. (A chunk's
+    own metadata, inside its Parquet file, stays Python's JSON: older versions read it.)"""
     out = tmp_path / "inf"
     assert run_sweep(parse_spec(INF_SPEC), out, quiet=True).complete
 
@@ -412,8 +413,6 @@ def test_an_inf_value_is_strict_json_and_reads_back(tmp_path: Path) -> None:
 
     for path in out.rglob("*.json"):
         strict(path.read_text(), path)
-    for path in out.glob("chunks/*.parquet"):
-        strict(pq.read_schema(path).metadata[b"strider"], path)
     assert load_manifest(out)["spec"]["settings"]["tau_max_flexure"] == np.inf
     frame = load(out)
     assert sorted(frame["tau_max_rotator"]) == [10.0, np.inf]

@@ -302,6 +302,16 @@ def test_every_setting_is_a_real_number_not_a_bool():
             cls(**{name: True})
         kept = getattr(cls(**{name: np.asarray(good)[()]}), name)
         assert kept == good and type(kept) is type(good), (cls.__name__, name, kept)
+    from strider_jax.analysis.sensitivity import Box, sobol_analysis
+    from strider_jax.analysis.studies import paper_studies
+    from strider_jax.engines.fused import simulate_fused
+
+    for call, name in ((lambda: paper_studies(n=True), "n"),
+                       (lambda: sobol_analysis(Box(("l3",), (0.5,), (1.0,)), 8, chunk=True),
+                        "chunk"),
+                       (lambda: simulate_fused(make_design(), Config(), lanes=True), "lanes")):
+        with pytest.raises(ValueError, match=rf"{name} = True is invalid"):
+            call()
 
 def test_empty_batches_answer_or_are_refused_clearly():
     """An empty batch through the fused engine gives empty results (it raised in a JAX

@@ -369,7 +369,7 @@ def test_bad_input_is_an_error_or_a_failure_code(capsys):
     assert main(["walk", "--steps", "1", "--top", "3"]) == 2
     assert "--top needs --from DIR" in capsys.readouterr().err
     assert main(["walk", "--from", ".", "--video", "w.gif"]) == 2
-    assert "--video animate" in capsys.readouterr().err
+    assert "--video animates one design; not with --from" in capsys.readouterr().err
     assert main(["walk", "--t-max-3d", "20"]) == 2
     assert "--t-max-3d = 20.0 is invalid" in capsys.readouterr().err
 

@@ -57,7 +57,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from strider_jax.core.config import MODEL_KEYS, Config, Contact
+from strider_jax.core.config import MODEL_KEYS, Config, Contact, is_integer
 from strider_jax.core.design import Design, default_design, stack_designs, validate_design
 from strider_jax.core.failure import Failure
 from strider_jax.core.names import MARGIN_NAMES, METRIC_NAMES, metric_range_error
@@ -323,7 +323,7 @@ def calibrate(targets: Mapping[str, float], free: Sequence[str], base: Design | 
     """
     if not targets:
         raise ValueError("no targets: give at least one METRIC=VALUE")
-    if not (isinstance(starts, int) and starts >= 1):
+    if not (is_integer(starts) and starts >= 1):
         raise ValueError(f"starts = {starts!r} is invalid; allowed: int >= 1")
     targets = {k: float(v) for k, v in targets.items()}
     sigma = {k: float(sigma[k]) if sigma and k in sigma else rounding_sigma(v)

@@ -486,7 +486,7 @@ def sobol_analysis(box: Box, n: int, base_settings: Mapping[str, Any] | None = N
     """
     config = config or Config()
     config.check_runtime()
-    if not (isinstance(chunk, int) and chunk >= 1):
+    if not (is_integer(chunk) and chunk >= 1):
         raise ValueError(f"chunk = {chunk!r} is invalid; allowed: int >= 1")
     from strider_jax.core.design import make_design
     from strider_jax.sweep import evaluate as sweep_evaluate

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from strider_jax.core.config import Config
+from strider_jax.core.config import Config, is_integer
 from strider_jax.core.failure import Failure
 from strider_jax.core.params import PAPER_BOX, PARAM_NAMES, rod_inertia
 
@@ -161,7 +161,7 @@ def paper_studies(config: Config | None = None, n: int = 21, trajectories: bool 
     from strider_jax.physics.simulate import simulate
     from strider_jax.tables.frames import results_frame
 
-    if not (isinstance(n, int) and n >= 3):
+    if not (is_integer(n) and n >= 3):
         raise ValueError(f"n = {n!r} is invalid; the paper studies need an int >= 3")
     config = config or Config()
     params = list(PAPER_RANGES)

@@ -46,8 +46,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"  designs    {manifest['n_designs']} in chunks of {manifest['chunk']}; axes "
           f"{', '.join(manifest['axes'])}")
     cfg = manifest.get("config", {})
+    ran = ", ".join(manifest.get("engines") or []) or "-"
     print(f"  settings   precision {manifest['precision']}, dt {cfg.get('dt')} s, t_max "
-          f"{cfg.get('t_max')} s, contact {cfg.get('contact')}, control {cfg.get('control_hold')}")
+          f"{cfg.get('t_max')} s, contact {cfg.get('contact')}, control {cfg.get('control_hold')}"
+          f", engine {cfg.get('engine')} (ran: {ran})")
     print(f"  spec hash  {manifest['spec_hash'][:16]} (source {manifest.get('source')})")
     print(f"  created    {manifest.get('created')} on {created.get('host')} "
           f"({created.get('platform')}, {len(created.get('devices', []))} device(s), "

@@ -107,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
     with_from = [f for f, given in (("--video", args.video is not None),
                                     ("--camera", args.camera != "track")) if given]
     if args.source is not None and with_from:  # one design's animation: not of a table
-        raise ValueError(f"{' and '.join(with_from)} animate one design; not with --from")
+        verb = "animates" if len(with_from) == 1 else "animate"
+        raise ValueError(f"{' and '.join(with_from)} {verb} one design; not with --from")
     if args.source is None and args.top is not None:
         raise ValueError("--top needs --from DIR (how many of its best designs to walk)")
     options = _options(args)

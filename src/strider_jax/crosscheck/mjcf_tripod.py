@@ -191,8 +191,8 @@ class TripodOptions:
 
     @property
     def n_steps(self) -> int:
-        """Number of MuJoCo steps in ``t_max``."""
-        return max(1, round(self.t_max / self.dt))
+        """The fewest MuJoCo steps that reach ``t_max`` (as ``Config.window_steps``)."""
+        return max(1, math.ceil(self.t_max / self.dt - 1e-9))
 
 
 def _check(name: str, value: object, low: float, high: float, unit: str) -> None:

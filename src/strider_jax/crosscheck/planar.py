@@ -280,7 +280,8 @@ def detect_events(v: DesignValues, rollout: Rollout, config: Config) -> Events:
     earlier step end), ``y_F(k) < 0`` is touchdown (``landed_behind`` when ``x_F <= 0``);
     hip below the pin is ``fell``; in strict mode a pre-arming dip below
     ``-penetration_tol`` (sampled at step ends) is ``immediate_contact``; the last step of
-    ``t_max`` is ``no_touchdown``.
+    ``t_max`` is ``no_touchdown``, and so is an ``ok`` touchdown after ``t_max`` (the last
+    step ends after it where ``t_max`` is not a whole number of steps).
     """
     q, qd, dt = rollout.q, rollout.qd, config.dt
     n = q.shape[0] - 1
@@ -300,6 +301,8 @@ def detect_events(v: DesignValues, rollout: Rollout, config: Config) -> Events:
             s = hermite_root(p[k - 1], vy[k - 1], p[k], vy[k], dt)
             x_end = (1.0 - s) * x[k - 1] + s * x[k]
             code = Failure.LANDED_BEHIND if x_end <= 0.0 else Failure.OK
+            if code is Failure.OK and (k - 1 + s) * dt > config.t_max + 1e-3 * dt:
+                code = Failure.NO_TOUCHDOWN  # after t_max (physics/metrics.late_failure)
             return Events(int(code), k, (k - 1 + s) * dt)
         if -math.cos(q[k, 0]) <= 0.0:
             return Events(int(Failure.FELL), k, k * dt)

@@ -29,9 +29,8 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from strider_jax.core.config import Config
+from strider_jax.core.config import Config, is_integer
 from strider_jax.core.design import Design
 from strider_jax.core.types import ChainConstants, State, StepResult
 from strider_jax.physics import modes
@@ -189,9 +188,9 @@ def simulate_fused(designs: Design, config: Config, lanes: int | None = None,
         raise ValueError("the fused engine is forward only: save_trajectory and "
                          "early_exit = False need engine = 'xla'")
     lanes = default_lanes() if lanes is None else lanes
-    if not (isinstance(lanes, int | np.integer) and lanes >= 1):
+    if not (is_integer(lanes) and lanes >= 1):
         raise ValueError(f"lanes = {lanes!r} is invalid; allowed: int >= 1")
-    if not (isinstance(block, int | np.integer) and 1 <= block <= 10_000):
+    if not (is_integer(block) and 1 <= block <= 10_000):
         raise ValueError(f"block = {block!r} is invalid; allowed: int in [1, 10000]")
     shape = designs.batch_shape
     flat = jax.tree.map(lambda x: jnp.reshape(x, (-1, *x.shape[len(shape):])), designs)

@@ -92,11 +92,18 @@ def input_failure(design: Design, failure: jax.Array) -> jax.Array:
 
 def late_failure(failure: jax.Array, t: jax.Array, config: Config) -> jax.Array:
     """``failure``, or :attr:`Failure.NO_TOUCHDOWN` where the step succeeded after
-    ``t_max`` (by more than ``1e-3 dt``, the rounding of the step times): the free modes
-    run whole steps of ``dt`` (:attr:`~strider_jax.core.config.Config.window_steps`), so
-    where ``t_max`` is not a whole number of them the last step ends after it (a touchdown
-    at 0.6176 s was ``ok`` at ``t_max = 0.6175``; the lift-off mode cuts its last step)."""
-    late = t > config.t_max + 1e-3 * config.dt
+    ``t_max``. The free modes run whole steps of ``dt``
+    (:attr:`~strider_jax.core.config.Config.window_steps`): where ``t_max`` is not a whole
+    number of them the last step ends after it (a touchdown at 0.6176 s was ``ok`` at
+    ``t_max = 0.6175``; the lift-off mode cuts its last step). Where it is, the window
+    ends at ``t_max`` and nothing changes. ``t`` is a sum of steps, so "after" allows its
+    rounding (``n eps t_max``, more than a step in fp32 at a small ``dt``) and ``1e-3 dt``.
+    """
+    n = config.window_steps
+    if abs(n * config.dt - config.t_max) <= 1e-9 * config.t_max:
+        return failure
+    slack = 1e-3 * config.dt + n * float(jnp.finfo(t.dtype).eps) * config.t_max
+    late = t > config.t_max + slack
     return jnp.where((failure == int(Failure.OK)) & late, int(Failure.NO_TOUCHDOWN),
                      failure).astype(failure.dtype)
 

@@ -85,16 +85,16 @@ def release_margin(design: Design) -> jax.Array:
     ``(l_2 + l_3) a = l_1 cos(lambda) - l_4 cos(theta_sh0)`` is the drop from the hip to the
     knee, so
 
-    m = (l_2 + l_3) min(a - eps, 1 - eps - a)   [m]
+    m = min((l_2 + l_3) min(a - eps, 1 - eps - a), -x_F)   [m]
 
     is how far the drop is from zero (pelvis horizontal, knee level with the hip) and from
-    the full pelvis-plus-thigh length (the leg just reaches the ground). ``a`` is taken at
+    the full pelvis-plus-thigh length (the leg just reaches the ground), and how far the
+    released swing foot lies behind the stance pin ``O``. ``a`` is taken at
     the solved lean where the pose exists, else at the lean that solves ``x_CG = cg_offset``
     with ``a`` clamped into the interval (pelvis at its limit): the same lean on the
     boundary, so ``m`` is continuous and changes sign where the pose stops existing. A pose
     whose CG equation has no root while ``a`` is in range (the Newton residual test of
-    :func:`start_pose`), or whose swing foot is not behind ``O`` (``x_F >= 0``: a shank
-    angle above about 11 deg at the paper's lengths), gets no sign of its own here;
+    :func:`start_pose`) gets no sign of its own here;
     :mod:`strider_jax.physics.metrics` makes the margin of every ``infeasible_start``
     negative.
     """
@@ -112,4 +112,7 @@ def release_margin(design: Design) -> jax.Array:
     lean = jnp.where(pose.feasible, jnp.pi - pose.q[0],
                      _newton(clamped_residual, jnp.zeros_like(design.cg_offset)))
     a = a_of(lean)
-    return (l2 + l3) * jnp.minimum(a - _A_EPS, 1.0 - _A_EPS - a)
+    pelvis = -jnp.arccos(jnp.clip(a, _A_EPS, 1.0 - _A_EPS))
+    q = jnp.stack([jnp.pi - lean, pelvis, pelvis, jnp.deg2rad(design.shank_angle0_deg)])
+    behind = -foot_position(design, q)[0]  # the swing foot's distance behind O
+    return jnp.minimum((l2 + l3) * jnp.minimum(a - _A_EPS, 1.0 - _A_EPS - a), behind)

@@ -162,6 +162,7 @@ def oat_figure(frame: pd.DataFrame, param: str, trajectories: pd.DataFrame | Non
     if ids:
         ax_y.legend(fontsize=7)
     codes = failure_codes(rows)
+    invalid = ok & ~rows["valid"].to_numpy(bool) if "valid" in rows else np.zeros_like(ok)
     span = 2 * m // len(end_metrics)
     present: set[int] = set()
     for k, metric in enumerate(end_metrics):
@@ -169,6 +170,9 @@ def oat_figure(frame: pd.DataFrame, param: str, trajectories: pd.DataFrame | Non
         shown = np.where(ok, rows[metric].to_numpy(float), np.nan)
         (line,) = ax.plot(pvals, shown, "-o", ms=3.5, color="tab:blue", label="ok")
         line.set_gid(f"end-{metric}")
+        if invalid.any():  # ok steps that are not valid (a margin < 0): hollow markers
+            ax.plot(pvals[invalid], shown[invalid], "o", ms=3.5, mfc="white", mec="tab:blue",
+                    ls="none", gid=f"invalid-{metric}")
         for code in np.unique(codes[~ok]):
             f = Failure(int(code))
             sel = codes == code
@@ -181,7 +185,11 @@ def oat_figure(frame: pd.DataFrame, param: str, trajectories: pd.DataFrame | Non
         ax.set_title(f"{metric} at end of step" if metric not in ("max_clearance",
                      "clearance_peak_time") else metric)
         ax.grid(alpha=0.3)
-    handles = [Line2D([], [], marker="o", color="tab:blue", label="successful step")]
+    valid_word = "valid step" if "valid" in rows else "successful step"
+    handles = [Line2D([], [], marker="o", color="tab:blue", label=valid_word)]
+    if invalid.any():
+        handles.append(Line2D([], [], marker="o", ls="none", mfc="white", mec="tab:blue",
+                              label="steps, not valid (a margin < 0)"))
     handles += [Line2D([], [], marker="X", ls="none", ms=8, mec="k",
                        color=failure_style(Failure(c))["color"],
                        label=f"failed: {Failure(c).label}") for c in sorted(present)]

@@ -98,11 +98,11 @@ def release_margin(p: Mapping[str, Any], pose: np.ndarray | None = None) -> floa
 
     With ``c = cos(theta_2)`` of the collinear pelvis and thigh, ``(l2 + l3) c = l1 cos(lean)
     - l4 cos(theta_sh0)`` is the drop from hip to knee; the pose exists for
-    ``eps < c < 1 - eps`` (:data:`POSE_EPS`), so the margin is
-    ``(l2 + l3) min(c - eps, 1 - eps - c)`` at the start lean. Where no pose exists the
-    lean is the root nearest 0 of ``x_CG = cg_offset`` with ``c`` clipped into that range
-    (the pelvis held at its limit), so the margin is continuous through the boundary, and
-    it is at most ``-FAILED_MARGIN``.
+    ``eps < c < 1 - eps`` (:data:`POSE_EPS`) with the swing foot behind ``O``, so the
+    margin is ``min((l2 + l3) min(c - eps, 1 - eps - c), -x_F)`` at the start lean. Where
+    no pose exists the lean is the root nearest 0 of ``x_CG = cg_offset`` with ``c``
+    clipped into that range (the pelvis held at its limit), so the margin is continuous
+    through the boundary, and it is at most ``-FAILED_MARGIN``.
 
     Args:
         p: Resolved parameters.
@@ -115,9 +115,14 @@ def release_margin(p: Mapping[str, Any], pose: np.ndarray | None = None) -> floa
     def cos_a(lean: float) -> float:
         return (p["l1"] * math.cos(lean) - shank_drop) / len_pt
 
+    def behind(lean: float) -> float:  # the released swing foot's distance behind O
+        th2 = -math.acos(min(max(cos_a(lean), POSE_EPS), 1.0 - POSE_EPS))
+        return -float(foot_position(p, np.array([math.pi - lean, th2, th2, th4]))[0])
+
     if pose is not None:
-        c = cos_a(math.pi - float(pose[0]))
-        return len_pt * min(c - POSE_EPS, 1.0 - POSE_EPS - c)
+        lean = math.pi - float(pose[0])
+        c = cos_a(lean)
+        return min(len_pt * min(c - POSE_EPS, 1.0 - POSE_EPS - c), behind(lean))
 
     def residual(lean: np.ndarray) -> np.ndarray:
         c = np.clip((p["l1"] * np.cos(lean) - shank_drop) / len_pt, POSE_EPS,
@@ -134,5 +139,6 @@ def release_margin(p: Mapping[str, Any], pose: np.ndarray | None = None) -> floa
                             xtol=1e-15, rtol=1e-15))
     if not roots:
         return -FAILED_MARGIN
-    c = cos_a(min(roots, key=abs))
-    return min(len_pt * min(c - POSE_EPS, 1.0 - POSE_EPS - c), -FAILED_MARGIN)
+    lean = min(roots, key=abs)
+    c = cos_a(lean)
+    return min(len_pt * min(c - POSE_EPS, 1.0 - POSE_EPS - c), behind(lean), -FAILED_MARGIN)

@@ -140,8 +140,11 @@ def _summary(frame: pd.DataFrame, manifest: Mapping[str, Any], axes: Sequence[st
     ranges = "".join(f"<tr><td class=l>{a}</td><td>{frame[a].min():.4g}</td>"
                      f"<td>{frame[a].max():.4g}</td><td>{frame[a].nunique()}</td></tr>"
                      for a in axes)
-    return (f"<p>{len(frame)} designs, {len(axes)} swept axes.</p>"
-            f"<div class=scroll><table>{meta}</table></div>"
+    skipped = int((manifest.get("counts") or {}).get("invalid") or 0)  # left out by rule
+    head = (f"<p>{len(frame)} designs, {len(axes)} swept axes"
+            + (f"; {skipped} more break a design rule and were not simulated (the spec's "
+               "invalid = \"skip\")" if skipped > 0 else "") + ".</p>")
+    return (head + f"<div class=scroll><table>{meta}</table></div>"
             "<div class=scroll><table><tr><th class=l>outcome</th><th>designs</th>"
             f"<th>share</th></tr>{fail}</table></div>"
             "<div class=scroll><table><tr><th class=l>axis</th><th>min</th><th>max</th>"

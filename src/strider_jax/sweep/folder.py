@@ -164,8 +164,8 @@ def _rebuild_manifest(out: Path, spec: SweepSpec, config: Config, spec_hash: str
     if foreign and not good:  # every chunk is another sweep's: likely the wrong spec
         names = ", ".join(p.name for p in list(foreign)[:5]) + (
             f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
-        raise ValueError(f"{str(out)!r} has no {store.MANIFEST} and its chunk files ({names}) "
-                         f"belong to another sweep (spec hash "
+        raise ValueError(f"{str(out)!r}: its {store.MANIFEST} is missing or damaged and its "
+                         f"chunk files ({names}) belong to another sweep (spec hash "
                          f"{', '.join(sorted(set(foreign.values())))} != {spec_hash[:12]}): "
                          "give that sweep's spec, or pass --force-new to discard them")
     for path, other in foreign.items():  # a few among this sweep's: set aside, recomputed
@@ -514,10 +514,12 @@ def finalize(out: Path, spec: SweepSpec, config: Config, base: Design, n_chunks:
     best_s = time.perf_counter() - t0 if n_best else 0.0
     manifest = store.load_manifest(out)
     if manifest.get("status") != "complete":
+        engines = sorted({r["engine"] for r in results.runs(out) if r.get("engine")})
         manifest.update(status="complete", finished=store.now(),
                         counts=results.failure_counts(out),
                         chunks={str(i): r for i, r in store.chunk_records(out).items()},
-                        trajectories=store.trajectory_records(out))
+                        trajectories=store.trajectory_records(out),
+                        engines=engines)  # the loops that ran (config.engine may be auto)
         try:
             store.write_json(manifest, out / store.MANIFEST)
         except OSError as err:

@@ -648,7 +648,9 @@ def chunk_table(design_id: np.ndarray, params: Mapping[str, np.ndarray],
     table = pa.table(cols)
     meta = {**meta, "valid": int(valid.sum()), "constants": constants,
             "dtype": np.dtype(dtype).name}
-    return table.replace_schema_metadata({META_KEY: dump_json(meta).encode()})
+    # Python's JSON inside the Parquet file (an inf as Infinity): read by this package only,
+    # and by its older versions too (a tagged inf in "constants" broke their resume)
+    return table.replace_schema_metadata({META_KEY: json.dumps(meta).encode()})
 
 
 def trajectory_table(design_id: np.ndarray, t: np.ndarray, q: np.ndarray, qd: np.ndarray,
