@@ -134,6 +134,14 @@ def test_a_trend_is_decided_in_each_separate_range_of_successes():
         (c,) = [c for c in paper_claims(studies) if c.source == "Fig. 8"
                 and c.contact == "lenient" and "clearance decreases" in c.claim]
         assert c.reproduced is expected and "separate ranges of successes" in c.evidence
+    # a value with an ok and a failed design ends a range, whatever the rows' order
+    from strider_jax.analysis.studies import _success_runs
+
+    rows = pd.DataFrame({"l3": [0.1, 0.2, 0.2, 0.3, 0.4, 0.5],
+                         "failure": ["ok", "ok", "fell", "ok", "ok", "ok"]})
+    for order in ([0, 1, 2, 3, 4, 5], [0, 2, 1, 3, 4, 5]):
+        runs = _success_runs(rows.iloc[order], "l3", -np.inf, np.inf)
+        assert [list(r["l3"]) for r in runs] == [[0.1], [0.3, 0.4, 0.5]]
 
 
 def test_sweep_config_and_fixed_settings():

@@ -219,16 +219,22 @@ def _trend(frame: pd.DataFrame, param: str, metric: str, sign: int, source: str,
     ev = (f"rho = {rho:+.2f} over {len(rows)} ok designs ({param} in [{x.min():g}, "
           f"{x.max():g}] m); {_fmt_points(x, y, param, name, unit)}"
           + (f"; relative range {rel:.2f}" if slight else "") + _dip(rows))
-    runs = [r for r in _success_runs(frame, param, lo, hi) if len(r) >= 3]
-    if len(runs) > 1:  # the successes form separate ranges: the trend is decided in each
+    ranges = _success_runs(frame, param, lo, hi)
+    if len(ranges) > 1:  # the successes form separate ranges: the trend is decided in each
+        runs = [r for r in ranges if len(r) >= 3]
+        rule += "; in each separate range of 3 or more successful designs"
+        if not runs:
+            return Claim(source, claim, contact, None, ev + f"; {len(ranges)} separate "
+                         "ranges of successes, none of 3 designs", rule)
         rhos = [_spearman(r[param].to_numpy(float), np.abs(r[metric].to_numpy(float))
                           if magnitude else r[metric].to_numpy(float)) for r in runs]
         ok = all(np.isfinite(v) and v * sign >= RHO for v in rhos) and (
             not slight or rel <= SLIGHT_REL)
-        rule += "; in each separate range of successful designs"
         ev += "; separate ranges of successes: " + ", ".join(
             f"{param} in [{r[param].min():g}, {r[param].max():g}] m rho = {v:+.2f}"
-            for r, v in zip(runs, rhos, strict=True))
+            for r, v in zip(runs, rhos, strict=True)) + (
+            f" ({len(ranges) - len(runs)} shorter left out)" if len(ranges) > len(runs)
+            else "")
     return Claim(source, claim, contact, ok, ev, rule)
 
 
@@ -238,15 +244,16 @@ def _success_runs(frame: pd.DataFrame, param: str, lo: float, hi: float
     study's successes may form separate ranges: one trend pooled over two regimes can
     have the other sign than each)."""
     inside = frame[(frame[param] >= lo - 1e-12) & (frame[param] <= hi + 1e-12)]
-    inside = inside.sort_values(param, kind="stable")
-    ok = (inside["failure"].astype(str) == "ok").to_numpy()
-    runs, start = [], None
-    for i, good in enumerate([*ok, False]):
-        if good and start is None:
-            start = i
-        elif not good and start is not None:
-            runs.append(inside.iloc[start:i])
-            start = None
+    ok = inside["failure"].astype(str) == "ok"
+    levels = ok.groupby(inside[param]).all()  # a value with a failed design ends a range
+    runs, current = [], []
+    for value, good in [*levels.items(), (None, False)]:
+        if good:
+            current.append(value)
+        elif current:
+            rows = inside[inside[param].isin(current) & ok]
+            runs.append(rows.sort_values(param, kind="stable"))
+            current = []
     return runs
 
 
