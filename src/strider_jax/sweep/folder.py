@@ -10,7 +10,7 @@ import shutil
 import socket
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -169,12 +169,9 @@ def _rebuild_manifest(out: Path, spec: SweepSpec, config: Config, spec_hash: str
                          f"{', '.join(sorted(set(foreign.values())))} != {spec_hash[:12]}): "
                          "give that sweep's spec, or pass --force-new to discard them")
     for path, other in foreign.items():  # a few among this sweep's: set aside, recomputed
-        kept = store.set_aside(out, (path, store.record_path(path),
-                                     store.chunk_path(out, store.chunk_index(path) or 0,
-                                                      store.TRAJECTORIES)))
-        where = f" (kept in {kept.relative_to(out)}/)" if kept is not None else ""
+        kept = _set_aside_chunk(out, store.chunk_index(path))
         say(f"{store.CHUNKS}/{path.name} belongs to another sweep (spec hash {other}): "
-            f"recomputing it{where}")
+            f"recomputing it{_kept_words(out, kept)}")
     if len(sizes) > 1:
         raise ValueError(f"{damage}; and its chunks disagree on the chunk size "
                          f"({sorted(sizes)}): pass --force-new to start over")
@@ -185,13 +182,26 @@ def _rebuild_manifest(out: Path, spec: SweepSpec, config: Config, spec_hash: str
     manifest["rebuilt"] = store.now()
     kept = store.set_aside(out, (out / store.MANIFEST,))
     if kept is not None:
-        say(f"the damaged {store.MANIFEST} is kept in {kept.relative_to(out)}/")
+        say(f"the damaged {store.MANIFEST} is{_kept_words(out, kept)}")
     store.write_json(manifest, out / store.MANIFEST)
     if spec.text:
         (out / store.SPEC_FILE).write_text(spec.text)
     say(f"{store.MANIFEST} was damaged or missing; rebuilt it from the spec and {good} "
         "verified chunk(s)")
     return manifest
+
+
+def _set_aside_chunk(out: Path, index: int) -> Path | None:
+    """Move chunk ``index`` with its record and trajectory file into ``damaged/``
+    (:func:`~strider_jax.sweep.store.set_aside`); the folder, or None where none existed."""
+    path = store.chunk_path(out, index)
+    return store.set_aside(out, (path, store.record_path(path),
+                                 store.chunk_path(out, index, store.TRAJECTORIES)))
+
+
+def _kept_words(out: Path, folder: Path | None) -> str:
+    """`` (kept in damaged/<time>-<pid>/)`` for a message, or nothing."""
+    return f" (kept in {folder.relative_to(out)}/)" if folder is not None else ""
 
 
 def _repair(out: Path, manifest: dict[str, Any], say: Callable[[str], None]) -> None:
@@ -202,27 +212,21 @@ def _repair(out: Path, manifest: dict[str, Any], say: Callable[[str], None]) -> 
     problems = store.verify_chunks(out, manifest)
     n_chunks = int(manifest["n_chunks"])
     bad_trajectories = store.verify_trajectories(out, manifest)
-
-    def kept(folder: Path | None) -> str:
-        return f" (kept in {folder.relative_to(out)}/)" if folder is not None else ""
-
     for name, why in bad_trajectories.items():
         path = out / store.TRAJECTORIES / name
         folder = store.set_aside(out, (path, store.record_path(path)))
         index = store.chunk_index(path)
         if index is None:
-            say(f"{store.TRAJECTORIES}/{name} {why}: recomputing it{kept(folder)}")
+            say(f"{store.TRAJECTORIES}/{name} {why}: recomputing it{_kept_words(out, folder)}")
         elif index not in problems:
             problems[index] = f"has a trajectory file that {why}"
     for index, why in problems.items():
-        path = store.chunk_path(out, index)
-        folder = store.set_aside(out, (path, store.record_path(path),
-                                       store.chunk_path(out, index, store.TRAJECTORIES)))
+        name, kept = store.chunk_path(out, index).name, _set_aside_chunk(out, index)
         if index < n_chunks:
-            say(f"{store.CHUNKS}/{path.name} {why}: recomputing it{kept(folder)}")
+            say(f"{store.CHUNKS}/{name} {why}: recomputing it{_kept_words(out, kept)}")
         else:
-            say(f"{store.CHUNKS}/{path.name} {why} and lies beyond the sweep: moved it"
-                f"{kept(folder)}")
+            say(f"{store.CHUNKS}/{name} {why} and lies beyond the sweep: moved it"
+                f"{_kept_words(out, kept)}")
     if (problems or bad_trajectories) and manifest.get("status") == "complete":
         manifest.update(status="incomplete", finished=None, counts=None)
         manifest.pop("chunks", None)
@@ -246,7 +250,8 @@ def _check_same_sweep(out: Path, manifest: dict[str, Any], spec_hash: str) -> No
             f"!= {spec_hash[:12]}); pass --force-new to discard them, or choose another --out")
 
 
-def _note_other_code(out: Path, manifest: dict[str, Any], say: Callable[[str], None]) -> None:
+def _note_other_code(out: Path, manifest: dict[str, Any], records: Mapping[int, Any],
+                     say: Callable[[str], None]) -> None:
     """A resume by other code than wrote the folder's chunks so far (``provenance()
     ["source"]``, the package's source tree): said, and recorded in the manifest's
     ``resumed_by`` (the source, commit and time of each such resume), since where the model
@@ -256,7 +261,7 @@ def _note_other_code(out: Path, manifest: dict[str, Any], say: Callable[[str], N
                *(r.get("strider_jax_source") for r in manifest.get("resumed_by", []))]
     last = writers[-1]
     by_chunk: dict[str, list[int]] = {}  # chunks whose records name other code than this
-    for index, record in sorted(store.chunk_records(out).items()):
+    for index, record in sorted(records.items()):  # the chunks' own records
         source = record.get("strider_jax_source")
         if source is not None and now["source"] is not None and source != now["source"]:
             by_chunk.setdefault(source, []).append(index)
@@ -329,9 +334,9 @@ def _prepare(out: Path, spec: SweepSpec, config: Config, spec_hash: str, chunk: 
             manifest = _rebuild_manifest(out, spec, config, spec_hash, chunk, devices, info,
                                          err, say)
         _check_same_sweep(out, manifest, spec_hash)
-        _note_other_code(out, manifest, say)
-        left = spec.n_designs - sum(int(r.get("rows", 0)) for r in
-                                     store.chunk_records(out).values())
+        records = store.chunk_records(out)
+        _note_other_code(out, manifest, records, say)
+        left = spec.n_designs - sum(int(r.get("rows", 0)) for r in records.values())
         check_plan(out, spec, config, int(manifest["chunk"]), max(left, 0), say)
         removed = store.remove_stale_temporaries(out)
         if chunk is not None and chunk != manifest["chunk"]:

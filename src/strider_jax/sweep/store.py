@@ -243,8 +243,9 @@ def _untag_floats(table: dict[str, Any]) -> Any:
 
 
 def dump_json(obj: Any, **options: Any) -> str:
-    """The results folder's JSON (manifest, records, chunk metadata): strict, non-finite
-    floats tagged (:func:`load_json` reads them back)."""
+    """The results folder's JSON files (manifest, records, run records): strict, non-finite
+    floats tagged (:func:`load_json` reads them back; a chunk's metadata inside its Parquet
+    file stays Python's JSON, :func:`chunk_table`)."""
     return json.dumps(_tag_floats(obj), allow_nan=False, **options)
 
 
